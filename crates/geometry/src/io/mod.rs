@@ -1,0 +1,272 @@
+//! Reading and writing mesh files: OBJ, STL (ASCII and binary), PLY (ASCII and
+//! binary) and OFF in; PLY, OBJ and GLB out.
+//!
+//! Every reader returns a typed [`MeshError`] that names the file, the line or
+//! element, and the reason. Third-party parsers run behind `catch_unwind`, so a
+//! panic in one of them on hostile input still comes back as an error.
+
+mod glb;
+mod obj;
+mod off;
+mod ply;
+mod stl;
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::error::{Location, MeshError};
+use crate::mesh::TriMesh;
+
+/// Guards against memory exhaustion on hostile or huge files.
+#[derive(Debug, Clone, Copy)]
+pub struct ReadLimits {
+    pub max_file_bytes: u64,
+    pub max_vertices: u64,
+    pub max_faces: u64,
+}
+
+impl Default for ReadLimits {
+    fn default() -> Self {
+        ReadLimits {
+            max_file_bytes: 2 << 30,
+            max_vertices: 50_000_000,
+            max_faces: 50_000_000,
+        }
+    }
+}
+
+/// How [`read_mesh_with`] treats what it reads.
+#[derive(Debug, Clone, Copy)]
+pub struct ReadOptions {
+    pub limits: ReadLimits,
+    /// Merge coincident vertices (within 1e-9 of the bounding-box diagonal).
+    pub merge: bool,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            limits: ReadLimits::default(),
+            merge: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MeshFormat {
+    Obj,
+    Stl,
+    Ply,
+    Off,
+    Glb,
+}
+
+impl MeshFormat {
+    pub fn from_path(path: &Path) -> Option<Self> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        Some(match ext.as_str() {
+            "obj" => MeshFormat::Obj,
+            "stl" => MeshFormat::Stl,
+            "ply" => MeshFormat::Ply,
+            "off" => MeshFormat::Off,
+            "glb" => MeshFormat::Glb,
+            _ => return None,
+        })
+    }
+}
+
+/// Reads a mesh with the default options (coincident vertices merged).
+pub fn read_mesh(path: impl AsRef<Path>) -> Result<TriMesh, MeshError> {
+    read_mesh_with(path, &ReadOptions::default())
+}
+
+/// Reads a mesh file, choosing the format by its extension.
+pub fn read_mesh_with(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<TriMesh, MeshError> {
+    let path = path.as_ref();
+    let format = MeshFormat::from_path(path)
+        .filter(|f| *f != MeshFormat::Glb)
+        .ok_or_else(|| MeshError::UnsupportedFormat {
+            path: path.to_path_buf(),
+            writing: false,
+        })?;
+    let io_err = |source| MeshError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let len = std::fs::metadata(path).map_err(io_err)?.len();
+    if len > opts.limits.max_file_bytes {
+        return Err(MeshError::TooLarge {
+            path: path.to_path_buf(),
+            what: "the file size in bytes",
+            found: len,
+            limit: opts.limits.max_file_bytes,
+        });
+    }
+    let bytes = std::fs::read(path).map_err(io_err)?;
+    let mut mesh = parse_mesh(path, format, &bytes, &opts.limits)?;
+    if opts.merge {
+        mesh.merge_coincident();
+    }
+    if mesh.faces.is_empty() {
+        return Err(MeshError::Empty {
+            path: path.to_path_buf(),
+            reason: "no non-degenerate triangles".into(),
+        });
+    }
+    Ok(mesh)
+}
+
+/// Parses mesh bytes; `path` only names the source in errors.
+pub fn parse_mesh(
+    path: &Path,
+    format: MeshFormat,
+    bytes: &[u8],
+    limits: &ReadLimits,
+) -> Result<TriMesh, MeshError> {
+    let result = std::panic::catch_unwind(|| match format {
+        MeshFormat::Obj => obj::parse(path, bytes, limits),
+        MeshFormat::Stl => stl::parse(path, bytes, limits),
+        MeshFormat::Ply => ply::parse(path, bytes, limits),
+        MeshFormat::Off => off::parse(path, bytes, limits),
+        MeshFormat::Glb => Err(MeshError::UnsupportedFormat {
+            path: path.to_path_buf(),
+            writing: false,
+        }),
+    });
+    let mesh = match result {
+        Ok(r) => r?,
+        Err(_) => {
+            return Err(MeshError::malformed(
+                path,
+                Location::File,
+                "the parser failed on this input (malformed file)",
+            ))
+        }
+    };
+    if mesh.faces.is_empty() {
+        return Err(MeshError::Empty {
+            path: path.to_path_buf(),
+            reason: "no faces".into(),
+        });
+    }
+    Ok(mesh)
+}
+
+/// Checks what every reader produces: finite coordinates and in-range indices,
+/// naming the element that is wrong.
+pub(crate) fn check_parsed(
+    path: &Path,
+    mesh: &TriMesh,
+    vertex_location: impl Fn(usize) -> Location,
+    face_location: impl Fn(usize) -> Location,
+) -> Result<(), MeshError> {
+    if let Some(i) = mesh.vertices.iter().position(|v| !v.is_finite()) {
+        return Err(MeshError::malformed(
+            path,
+            vertex_location(i),
+            format!(
+                "vertex {i} has a non-finite coordinate ({}, {}, {})",
+                mesh.vertices[i].x, mesh.vertices[i].y, mesh.vertices[i].z
+            ),
+        ));
+    }
+    let n = mesh.vertices.len();
+    for (i, f) in mesh.faces.iter().enumerate() {
+        if let Some(&bad) = f.iter().find(|&&v| v as usize >= n) {
+            return Err(MeshError::malformed(
+                path,
+                face_location(i),
+                format!("face {i} refers to vertex {bad}, but the file has {n} vertices"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn check_count(
+    path: &Path,
+    what: &'static str,
+    found: u64,
+    limit: u64,
+) -> Result<(), MeshError> {
+    if found > limit {
+        return Err(MeshError::TooLarge {
+            path: path.to_path_buf(),
+            what,
+            found,
+            limit,
+        });
+    }
+    Ok(())
+}
+
+/// Fan-triangulates a polygon; `None` if it has fewer than three corners.
+pub(crate) fn fan(poly: &[u32], out: &mut Vec<[u32; 3]>) -> Option<()> {
+    if poly.len() < 3 {
+        return None;
+    }
+    for k in 1..poly.len() - 1 {
+        out.push([poly[0], poly[k], poly[k + 1]]);
+    }
+    Some(())
+}
+
+/// Writes a mesh, choosing the format by extension (.ply binary, .obj, .glb).
+/// The write is atomic: a temporary file in the same folder, then a rename.
+pub fn write_mesh(path: impl AsRef<Path>, mesh: &TriMesh) -> Result<(), MeshError> {
+    let path = path.as_ref();
+    let bytes = match MeshFormat::from_path(path) {
+        Some(MeshFormat::Ply) => ply::to_bytes(mesh),
+        Some(MeshFormat::Obj) => obj::to_bytes(mesh),
+        Some(MeshFormat::Glb) => glb::to_bytes(mesh),
+        _ => {
+            return Err(MeshError::UnsupportedFormat {
+                path: path.to_path_buf(),
+                writing: true,
+            })
+        }
+    }
+    .map_err(|reason| MeshError::Invalid(format!("{}: {reason}", path.display())))?;
+    atomic_write(path, &bytes).map_err(|source| MeshError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes `bytes` to `path` atomically: nothing half-written is ever visible there.
+pub fn atomic_write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile_in(dir, path)?;
+    let result = (|| {
+        tmp.1.write_all(bytes)?;
+        tmp.1.sync_all()?;
+        std::fs::rename(&tmp.0, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp.0);
+    }
+    result
+}
+
+fn tempfile_in(dir: &Path, target: &Path) -> std::io::Result<(std::path::PathBuf, std::fs::File)> {
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    for attempt in 0..100u32 {
+        let p = dir.join(format!(".{name}.tmp{}-{attempt}", std::process::id()));
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&p)
+        {
+            Ok(f) => return Ok((p, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::other("could not create a temporary file"))
+}

@@ -1,0 +1,21 @@
+//! Geometry core of proximity3d: triangle meshes and their files, BVH queries
+//! (rays, closest points, generalized winding numbers, signed distance),
+//! surface sampling, iso-surfaces, procedural shapes and the metrics of DESIGN §9.
+
+pub mod aabb;
+pub mod error;
+pub mod io;
+pub mod mesh;
+
+pub use aabb::Aabb;
+pub use error::{Location, MeshError};
+pub use glam::{DVec3, Vec3};
+pub use io::{read_mesh, write_mesh};
+pub use mesh::{MeshReport, Similarity, TriMesh};
+pub mod bvh;
+pub use bvh::{ClosestPoint, MeshBvh, RayHit};
+pub mod isosurface;
+pub mod sampling;
+pub use sampling::{sample_surface, SurfaceSamples};
+pub mod procedural;
+pub mod sdf;
