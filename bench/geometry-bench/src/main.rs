@@ -1,1 +1,241 @@
-fn main() {}
+//! Benchmarks of the geometry core against their peers. Run through the Python
+//! scripts in `bench/` (which time Embree and SciPy in the same run), or alone:
+//!
+//!   geometry-bench rays --mesh M.obj --rays 1000000 --threads 2 --out DIR
+//!   geometry-bench emd  --mesh M.obj --points 4096 --out DIR
+//!
+//! Each prints one JSON object on stdout.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use glam::Vec3;
+use proximity3d_geometry::metrics::emd::{solve_assignment, CostMatrix};
+use proximity3d_geometry::{read_mesh, sample_surface, MeshBvh, TriMesh};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+
+struct Args {
+    cmd: String,
+    mesh: PathBuf,
+    rays: usize,
+    points: usize,
+    threads: usize,
+    tmax: f32,
+    seed: u64,
+    out: PathBuf,
+    repeats: usize,
+}
+
+fn parse_args() -> Result<Args> {
+    let mut it = std::env::args().skip(1);
+    let cmd = it.next().context("usage: geometry-bench rays|emd --mesh M [--out DIR]")?;
+    let mut a = Args {
+        cmd,
+        mesh: PathBuf::new(),
+        rays: 1_000_000,
+        points: 4096,
+        threads: 2,
+        tmax: 0.03,
+        seed: 0,
+        out: PathBuf::from("bench/out"),
+        repeats: 5,
+    };
+    while let Some(k) = it.next() {
+        let v = it.next().with_context(|| format!("{k} needs a value"))?;
+        match k.as_str() {
+            "--mesh" => a.mesh = v.into(),
+            "--rays" => a.rays = v.parse()?,
+            "--points" => a.points = v.parse()?,
+            "--threads" => a.threads = v.parse()?,
+            "--tmax" => a.tmax = v.parse()?,
+            "--seed" => a.seed = v.parse()?,
+            "--out" => a.out = v.into(),
+            "--repeats" => a.repeats = v.parse()?,
+            _ => bail!("unknown option {k}"),
+        }
+    }
+    Ok(a)
+}
+
+fn main() -> Result<()> {
+    let a = parse_args()?;
+    rayon::ThreadPoolBuilder::new().num_threads(a.threads).build_global()?;
+    std::fs::create_dir_all(&a.out)?;
+    let mut mesh = read_mesh(&a.mesh)?;
+    // The object at the pipeline's scale: longest side 0.10 m (DESIGN §2).
+    mesh.normalize(0.10)?;
+    match a.cmd.as_str() {
+        "rays" => rays(&a, mesh),
+        "emd" => emd(&a, mesh),
+        c => bail!("unknown benchmark {c}"),
+    }
+}
+
+fn write_f32(path: &std::path::Path, v: &[f32]) -> Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    for x in v {
+        f.write_all(&x.to_le_bytes())?;
+    }
+    Ok(())
+}
+
+/// Best of `repeats` wall times of `f`, in seconds.
+fn best_of<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut best = f64::INFINITY;
+    let mut out = None;
+    for _ in 0..repeats.max(1) {
+        let t = Instant::now();
+        let r = f();
+        best = best.min(t.elapsed().as_secs_f64());
+        out = Some(r);
+    }
+    (best, out.expect("at least one repeat"))
+}
+
+/// Short incoherent rays: origins 0.5–10 mm off the surface along its normal,
+/// directions uniform on the sphere, at most `tmax` long.
+fn rays(a: &Args, mesh: TriMesh) -> Result<()> {
+    let s = sample_surface(&mesh, a.rays, a.seed);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed + 1);
+    let mut origins = Vec::with_capacity(a.rays);
+    let mut dirs = Vec::with_capacity(a.rays);
+    for (p, n) in s.points.iter().zip(&s.normals) {
+        let off = rng.random_range(0.0005..0.010);
+        origins.push((*p + *n * off).as_vec3());
+        let d = loop {
+            let v = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let l = v.length_squared();
+            if l > 1e-4 && l <= 1.0 {
+                break v / l.sqrt();
+            }
+        };
+        dirs.push(d);
+    }
+    let faces = mesh.faces.len();
+    let t = Instant::now();
+    let bvh = MeshBvh::new(mesh.clone());
+    let build_ours = t.elapsed().as_secs_f64();
+    let (t_ours, dist) = best_of(a.repeats, || bvh.ray_distances(&origins, &dirs, a.tmax));
+
+    // obvhs: CWBVH (8-wide, SIMD traversal).
+    let tris: Vec<obvhs::triangle::Triangle> = mesh
+        .faces
+        .iter()
+        .map(|f| {
+            let v = |i: u32| {
+                let p = mesh.vertices[i as usize].as_vec3();
+                obvhs_vec(p)
+            };
+            obvhs::triangle::Triangle { v0: v(f[0]), v1: v(f[1]), v2: v(f[2]) }
+        })
+        .collect();
+    let t = Instant::now();
+    let cw = obvhs::cwbvh::builder::build_cwbvh_from_tris(
+        &tris,
+        obvhs::BvhBuildParams::medium_build(),
+        &mut std::time::Duration::default(),
+    );
+    let build_obvhs = t.elapsed().as_secs_f64();
+    let (t_obvhs, d_obvhs) = best_of(a.repeats, || {
+        origins
+            .par_iter()
+            .zip(dirs.par_iter())
+            .with_min_len(256)
+            .map(|(o, d)| {
+                let ray = obvhs::ray::Ray::new(obvhs_vec(*o).into(), obvhs_vec(*d).into(), 0.0, a.tmax);
+                let mut hit = obvhs::ray::RayHit::none();
+                if cw.ray_traverse(ray, &mut hit, |r, id| tris[cw.primitive_indices[id] as usize].intersect(r)) {
+                    hit.t.min(a.tmax)
+                } else {
+                    a.tmax
+                }
+            })
+            .collect::<Vec<f32>>()
+    });
+
+    // parry3d: TriMesh with its own BVH.
+    use parry3d::query::RayCast;
+    let pv = mesh
+        .vertices
+        .iter()
+        .map(|v| parry3d::math::Point::new(v.x as f32, v.y as f32, v.z as f32))
+        .collect();
+    let t = Instant::now();
+    let pm = parry3d::shape::TriMesh::new(pv, mesh.faces.clone())?;
+    let build_parry = t.elapsed().as_secs_f64();
+    let (t_parry, d_parry) = best_of(a.repeats, || {
+        origins
+            .par_iter()
+            .zip(dirs.par_iter())
+            .with_min_len(256)
+            .map(|(o, d)| {
+                let ray = parry3d::query::Ray::new(
+                    parry3d::math::Point::new(o.x, o.y, o.z),
+                    parry3d::math::Vector::new(d.x, d.y, d.z),
+                );
+                pm.cast_local_ray(&ray, a.tmax, false).unwrap_or(a.tmax).min(a.tmax)
+            })
+            .collect::<Vec<f32>>()
+    });
+    let maxdiff = |x: &[f32]| x.iter().zip(&dist).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+    let hits = dist.iter().filter(|&&d| d < a.tmax).count();
+    let mut o = Vec::with_capacity(origins.len() * 3);
+    let mut dd = Vec::with_capacity(origins.len() * 3);
+    for (p, d) in origins.iter().zip(&dirs) {
+        o.extend_from_slice(&p.to_array());
+        dd.extend_from_slice(&d.to_array());
+    }
+    write_f32(&a.out.join("ray_origins.f32"), &o)?;
+    write_f32(&a.out.join("ray_dirs.f32"), &dd)?;
+    write_f32(&a.out.join("ray_dist_ours.f32"), &dist)?;
+    let mut mf = Vec::new();
+    for v in &mesh.vertices {
+        mf.extend_from_slice(&v.as_vec3().to_array());
+    }
+    write_f32(&a.out.join("mesh_vertices.f32"), &mf)?;
+    let idx: Vec<u8> = mesh.faces.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+    std::fs::write(a.out.join("mesh_faces.u32"), idx)?;
+    let n = a.rays as f64;
+    let j = serde_json::json!({
+        "faces": faces, "rays": a.rays, "threads": a.threads, "tmax": a.tmax, "hits": hits,
+        "ours": {"build_s": build_ours, "trace_s": t_ours, "mrays_per_s": n / t_ours / 1e6},
+        "obvhs_cwbvh": {"build_s": build_obvhs, "trace_s": t_obvhs, "mrays_per_s": n / t_obvhs / 1e6, "max_abs_diff_vs_ours": maxdiff(&d_obvhs)},
+        "parry3d": {"build_s": build_parry, "trace_s": t_parry, "mrays_per_s": n / t_parry / 1e6, "max_abs_diff_vs_ours": maxdiff(&d_parry)},
+    });
+    println!("{j}");
+    Ok(())
+}
+
+fn obvhs_vec(p: Vec3) -> glam::Vec3A {
+    glam::Vec3A::new(p.x, p.y, p.z)
+}
+
+/// Exact EMD on `points` samples of the mesh (TouchSDF normalisation), timed;
+/// the two clouds are written for the SciPy side.
+fn emd(a: &Args, mut mesh: TriMesh) -> Result<()> {
+    mesh.normalize(2.0)?;
+    let pa = sample_surface(&mesh, a.points, a.seed).points;
+    let pb = sample_surface(&mesh, a.points, a.seed + 1).points;
+    let aa: Vec<[f64; 3]> = pa.iter().map(|p| p.to_array()).collect();
+    let bb: Vec<[f64; 3]> = pb.iter().map(|p| p.to_array()).collect();
+    let t = Instant::now();
+    let c = CostMatrix::euclidean(&aa, &bb);
+    let t_cost = t.elapsed().as_secs_f64();
+    let (t_solve, sol) = best_of(a.repeats, || solve_assignment(&c));
+    let mut buf = Vec::new();
+    for p in aa.iter().chain(&bb) {
+        for x in p {
+            buf.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    std::fs::write(a.out.join("emd_points.f64"), buf)?;
+    let j = serde_json::json!({
+        "points": a.points, "threads": a.threads,
+        "cost_matrix_s": t_cost, "solve_s": t_solve, "total_cost": sol.cost, "emd": sol.cost / a.points as f64,
+    });
+    println!("{j}");
+    Ok(())
+}

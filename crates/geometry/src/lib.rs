@@ -19,3 +19,4 @@ pub mod sampling;
 pub use sampling::{sample_surface, SurfaceSamples};
 pub mod procedural;
 pub mod sdf;
+pub mod metrics;

@@ -1,0 +1,180 @@
+//! The evaluation metrics of DESIGN §9, exactly as defined there.
+//!
+//! Both meshes are first normalised by the ground truth's transform (TouchSDF:
+//! centre its bounding box, scale by half its largest extent, so its longest side
+//! spans [-1, 1]). Then `points` are sampled on each surface by area, seeded.
+
+pub mod emd;
+
+use glam::DVec3;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::bvh::MeshBvh;
+use crate::mesh::{Similarity, TriMesh};
+use crate::sampling::sample_surface;
+
+/// What the metrics are computed with.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MetricOptions {
+    /// Points sampled on each surface for the Chamfer, surface-error, F-score and
+    /// Hausdorff figures.
+    pub points: usize,
+    /// Points per cloud for the exact EMD (the first of the samples above when
+    /// fewer, otherwise an extra sampling).
+    pub emd_points: usize,
+    pub seed: u64,
+    /// The F-score threshold as a fraction of the ground truth's longest side
+    /// (1 % by default: 0.02 in the [-1, 1] normalisation).
+    pub fscore_fraction: f64,
+}
+
+impl Default for MetricOptions {
+    fn default() -> Self {
+        MetricOptions {
+            points: 4096,
+            emd_points: 2048,
+            seed: 0,
+            fscore_fraction: 0.01,
+        }
+    }
+}
+
+/// The figures of DESIGN §9, in the ground truth's [-1, 1] normalisation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Chamfer-L2²: mean squared nearest-neighbour distance, both directions summed.
+    pub cd_l2: f64,
+    /// Chamfer-L1: the same with plain distances.
+    pub cd_l1: f64,
+    /// Exact EMD: the mean matched distance of the optimal one-to-one assignment.
+    pub emd: f64,
+    /// Average surface error: the mean of the two directions' mean
+    /// point-to-triangle distances.
+    pub surface_error: f64,
+    /// F-score at `fscore_threshold`, from point-to-triangle distances.
+    pub fscore: f64,
+    /// Hausdorff distance: the largest point-to-triangle distance either way.
+    pub hausdorff: f64,
+    /// |area(pred) − area(gt)| / area(gt), in percent.
+    pub area_error: f64,
+    pub fscore_threshold: f64,
+    pub points: usize,
+    pub emd_points: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum MetricError {
+    #[error("the {0} mesh has no area to sample")]
+    NoArea(&'static str),
+    #[error("the ground truth's bounding box is degenerate")]
+    DegenerateGroundTruth,
+    #[error("invalid options: {0}")]
+    Options(String),
+}
+
+/// TouchSDF's normalisation of a ground truth: bbox centre to the origin, half the
+/// largest extent to 1.
+pub fn eval_normalization(gt: &TriMesh) -> Result<Similarity, MetricError> {
+    let t = gt
+        .normalization(2.0)
+        .map_err(|_| MetricError::DegenerateGroundTruth)?;
+    Ok(t)
+}
+
+/// Computes every metric of `pred` against `gt` (both in the same frame).
+pub fn evaluate(pred: &TriMesh, gt: &TriMesh, opts: &MetricOptions) -> Result<Metrics, MetricError> {
+    if opts.points == 0 || opts.emd_points == 0 {
+        return Err(MetricError::Options("point counts must be positive".into()));
+    }
+    let t = eval_normalization(gt)?;
+    let (mut p, mut g) = (pred.clone(), gt.clone());
+    p.transform(&t);
+    g.transform(&t);
+    let (ap, ag) = (p.area(), g.area());
+    if !(ag > 0.0) {
+        return Err(MetricError::NoArea("ground-truth"));
+    }
+    if !(ap > 0.0) {
+        return Err(MetricError::NoArea("predicted"));
+    }
+    let sp = sample_surface(&p, opts.points, seed_for(opts.seed, 1));
+    let sg = sample_surface(&g, opts.points, seed_for(opts.seed, 2));
+    let (cd_l2, cd_l1) = chamfer(&sp.points, &sg.points);
+    let bp = MeshBvh::new(p);
+    let bg = MeshBvh::new(g);
+    let d_pg = bg.distances(&sp.points);
+    let d_gp = bp.distances(&sg.points);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let surface_error = 0.5 * (mean(&d_pg) + mean(&d_gp));
+    let tau = opts.fscore_fraction * 2.0;
+    let frac = |v: &[f64]| v.iter().filter(|&&d| d <= tau).count() as f64 / v.len() as f64;
+    let (precision, recall) = (frac(&d_pg), frac(&d_gp));
+    let fscore = if precision + recall > 0.0 {
+        2.0 * precision * recall / (precision + recall)
+    } else {
+        0.0
+    };
+    let hausdorff = d_pg.iter().chain(&d_gp).fold(0.0f64, |a, &b| a.max(b));
+    let (ep, eg) = if opts.emd_points <= opts.points {
+        (sp.points[..opts.emd_points].to_vec(), sg.points[..opts.emd_points].to_vec())
+    } else {
+        (
+            sample_surface(bp.mesh(), opts.emd_points, seed_for(opts.seed, 3)).points,
+            sample_surface(bg.mesh(), opts.emd_points, seed_for(opts.seed, 4)).points,
+        )
+    };
+    let emd = emd::emd(&to_arrays(&ep), &to_arrays(&eg));
+    Ok(Metrics {
+        cd_l2,
+        cd_l1,
+        emd,
+        surface_error,
+        fscore,
+        hausdorff,
+        area_error: 100.0 * (ap - ag).abs() / ag,
+        fscore_threshold: tau,
+        points: opts.points,
+        emd_points: opts.emd_points,
+    })
+}
+
+/// The sampling floor of DESIGN §9: the ground truth against an independent
+/// resampling of itself, with the same options.
+pub fn sampling_floor(gt: &TriMesh, opts: &MetricOptions) -> Result<Metrics, MetricError> {
+    let other = MetricOptions {
+        seed: opts.seed.wrapping_add(0x0F10_0A5E),
+        ..*opts
+    };
+    // Same mesh on both sides; only the pred-side seeds differ from evaluate's.
+    let mut m = evaluate(gt, gt, &other)?;
+    m.area_error = 0.0;
+    Ok(m)
+}
+
+fn seed_for(seed: u64, stream: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(stream)
+}
+
+fn to_arrays(p: &[DVec3]) -> Vec<[f64; 3]> {
+    p.iter().map(|v| v.to_array()).collect()
+}
+
+/// One direction of nearest-neighbour distances (squared), from `a` to `b`.
+pub fn nearest_squared(a: &[DVec3], b: &[DVec3]) -> Vec<f64> {
+    let bt: Vec<[f64; 3]> = to_arrays(b);
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&bt);
+    a.par_iter()
+        .map(|p| tree.nearest_one::<SquaredEuclidean>(&p.to_array()).distance)
+        .collect()
+}
+
+/// (CD-L2², CD-L1) between two clouds, each direction's mean summed.
+pub fn chamfer(a: &[DVec3], b: &[DVec3]) -> (f64, f64) {
+    let ab = nearest_squared(a, b);
+    let ba = nearest_squared(b, a);
+    let m2 = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let m1 = |v: &[f64]| v.iter().map(|x| x.sqrt()).sum::<f64>() / v.len() as f64;
+    (m2(&ab) + m2(&ba), m1(&ab) + m1(&ba))
+}
