@@ -31,7 +31,9 @@ struct Args {
 
 fn parse_args() -> Result<Args> {
     let mut it = std::env::args().skip(1);
-    let cmd = it.next().context("usage: geometry-bench rays|emd --mesh M [--out DIR]")?;
+    let cmd = it
+        .next()
+        .context("usage: geometry-bench rays|emd --mesh M [--out DIR]")?;
     let mut a = Args {
         cmd,
         mesh: PathBuf::new(),
@@ -62,7 +64,9 @@ fn parse_args() -> Result<Args> {
 
 fn main() -> Result<()> {
     let a = parse_args()?;
-    rayon::ThreadPoolBuilder::new().num_threads(a.threads).build_global()?;
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads)
+        .build_global()?;
     std::fs::create_dir_all(&a.out)?;
     let mut mesh = read_mesh(&a.mesh)?;
     // The object at the pipeline's scale: longest side 0.10 m (DESIGN §2).
@@ -106,7 +110,11 @@ fn rays(a: &Args, mesh: TriMesh) -> Result<()> {
         let off = rng.random_range(0.0005..0.010);
         origins.push((*p + *n * off).as_vec3());
         let d = loop {
-            let v = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let v = Vec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
             let l = v.length_squared();
             if l > 1e-4 && l <= 1.0 {
                 break v / l.sqrt();
@@ -129,7 +137,11 @@ fn rays(a: &Args, mesh: TriMesh) -> Result<()> {
                 let p = mesh.vertices[i as usize].as_vec3();
                 obvhs_vec(p)
             };
-            obvhs::triangle::Triangle { v0: v(f[0]), v1: v(f[1]), v2: v(f[2]) }
+            obvhs::triangle::Triangle {
+                v0: v(f[0]),
+                v1: v(f[1]),
+                v2: v(f[2]),
+            }
         })
         .collect();
     let t = Instant::now();
@@ -145,9 +157,11 @@ fn rays(a: &Args, mesh: TriMesh) -> Result<()> {
             .zip(dirs.par_iter())
             .with_min_len(256)
             .map(|(o, d)| {
-                let ray = obvhs::ray::Ray::new(obvhs_vec(*o).into(), obvhs_vec(*d).into(), 0.0, a.tmax);
+                let ray = obvhs::ray::Ray::new(obvhs_vec(*o), obvhs_vec(*d), 0.0, a.tmax);
                 let mut hit = obvhs::ray::RayHit::none();
-                if cw.ray_traverse(ray, &mut hit, |r, id| tris[cw.primitive_indices[id] as usize].intersect(r)) {
+                if cw.ray_traverse(ray, &mut hit, |r, id| {
+                    tris[cw.primitive_indices[id] as usize].intersect(r)
+                }) {
                     hit.t.min(a.tmax)
                 } else {
                     a.tmax
@@ -176,11 +190,18 @@ fn rays(a: &Args, mesh: TriMesh) -> Result<()> {
                     parry3d::math::Point::new(o.x, o.y, o.z),
                     parry3d::math::Vector::new(d.x, d.y, d.z),
                 );
-                pm.cast_local_ray(&ray, a.tmax, false).unwrap_or(a.tmax).min(a.tmax)
+                pm.cast_local_ray(&ray, a.tmax, false)
+                    .unwrap_or(a.tmax)
+                    .min(a.tmax)
             })
             .collect::<Vec<f32>>()
     });
-    let maxdiff = |x: &[f32]| x.iter().zip(&dist).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+    let maxdiff = |x: &[f32]| {
+        x.iter()
+            .zip(&dist)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max)
+    };
     let hits = dist.iter().filter(|&&d| d < a.tmax).count();
     let mut o = Vec::with_capacity(origins.len() * 3);
     let mut dd = Vec::with_capacity(origins.len() * 3);
@@ -196,7 +217,12 @@ fn rays(a: &Args, mesh: TriMesh) -> Result<()> {
         mf.extend_from_slice(&v.as_vec3().to_array());
     }
     write_f32(&a.out.join("mesh_vertices.f32"), &mf)?;
-    let idx: Vec<u8> = mesh.faces.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+    let idx: Vec<u8> = mesh
+        .faces
+        .iter()
+        .flatten()
+        .flat_map(|i| i.to_le_bytes())
+        .collect();
     std::fs::write(a.out.join("mesh_faces.u32"), idx)?;
     let n = a.rays as f64;
     let j = serde_json::json!({

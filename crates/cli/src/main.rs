@@ -1,1 +1,44 @@
-fn main() {}
+//! `proximity3d`: shape from capacitive proximity on a sensing manifold.
+//!
+//! A thin layer over the library crates: argument parsing, progress and output.
+
+mod commands;
+
+use clap::{Parser, Subcommand};
+
+/// Recover the 3D shape of a nearby conductive object from a curved capacitive
+/// sensor, and simulate, train, evaluate and draw everything on the way.
+///
+/// Units are SI throughout (metres, radians). Every command has --help; with
+/// --json a command prints exactly one JSON object on stdout.
+#[derive(Parser)]
+#[command(name = "proximity3d", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Compare a predicted mesh with a ground truth (DESIGN §9 metrics).
+    Metrics(commands::metrics::Args),
+    /// Inspect and convert mesh files (OBJ, STL, PLY, OFF in; PLY, OBJ, GLB out).
+    #[command(subcommand)]
+    Mesh(commands::mesh::MeshCommand),
+    /// Seeded procedural shapes: the built-in data source that needs no files.
+    #[command(subcommand)]
+    Shapes(commands::shapes::ShapesCommand),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Metrics(a) => commands::metrics::run(a),
+        Command::Mesh(c) => commands::mesh::run(c),
+        Command::Shapes(c) => commands::shapes::run(c),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -240,9 +240,7 @@ impl MeshBvh {
         let mut stack = [0u32; STACK];
         let mut sp = 0usize;
         let mut ni = 0u32;
-        if slab(&self.nodes[0], o, inv, best.t).is_none() {
-            return None;
-        }
+        slab(&self.nodes[0], o, inv, best.t)?;
         loop {
             let node = &self.nodes[ni as usize];
             if node.count > 0 {

@@ -17,6 +17,6 @@ pub use bvh::{ClosestPoint, MeshBvh, RayHit};
 pub mod isosurface;
 pub mod sampling;
 pub use sampling::{sample_surface, SurfaceSamples};
+pub mod metrics;
 pub mod procedural;
 pub mod sdf;
-pub mod metrics;

@@ -178,7 +178,7 @@ impl TriMesh {
     pub fn normalization(&self, size: f64) -> Result<Similarity, MeshError> {
         let b = self.bbox();
         let ext = b.max_extent();
-        if !(ext > 0.0) || !ext.is_finite() {
+        if ext.is_nan() || ext <= 0.0 || !ext.is_finite() {
             return Err(MeshError::Invalid(format!(
                 "cannot normalise a mesh whose bounding box has longest side {ext}"
             )));

@@ -108,10 +108,10 @@ pub(super) fn to_bytes(mesh: &TriMesh) -> Result<Vec<u8>, String> {
     });
     root.scene = Some(scene);
     let mut js = json::serialize::to_vec(&root).map_err(|e| e.to_string())?;
-    while js.len() % 4 != 0 {
+    while !js.len().is_multiple_of(4) {
         js.push(b' ');
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + js.len() + 8 + bin.len();

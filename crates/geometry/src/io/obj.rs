@@ -19,13 +19,24 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
         MeshError::malformed(path, Location::Line(line), "the file is not UTF-8 text")
     })?;
     // Count first, so that a huge file is refused before tobj allocates for it.
+    // tobj drops faces of one or two corners silently, so catch those here too.
     let (mut nv, mut nf) = (0u64, 0u64);
-    for l in text.lines() {
-        let l = l.trim_start();
-        if l.starts_with("v ") || l.starts_with("v\t") {
-            nv += 1;
-        } else if l.starts_with("f ") || l.starts_with("f\t") {
-            nf += 1;
+    for (i, l) in text.lines().enumerate() {
+        let mut tok = l.split_whitespace();
+        match tok.next() {
+            Some("v") => nv += 1,
+            Some("f") => {
+                nf += 1;
+                let corners = tok.take_while(|t| !t.starts_with('#')).count();
+                if corners < 3 {
+                    return Err(MeshError::malformed(
+                        path,
+                        Location::Line(i + 1),
+                        format!("a face with {corners} corners can't be triangulated"),
+                    ));
+                }
+            }
+            _ => {}
         }
     }
     check_count(path, "the vertex count", nv, limits.max_vertices)?;
@@ -35,7 +46,6 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
         single_index: false,
         ignore_points: true,
         ignore_lines: true,
-        ..Default::default()
     };
     let (models, _materials) = tobj::load_obj_buf(&mut std::io::Cursor::new(bytes), &opts, |_| {
         Err(tobj::LoadError::OpenFileFailed)
@@ -45,10 +55,8 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
     for m in &models {
         let off = mesh.vertices.len() as u32;
         let pos = &m.mesh.positions;
-        mesh.vertices.extend(
-            pos.chunks_exact(3)
-                .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64)),
-        );
+        mesh.vertices
+            .extend(pos.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])));
         mesh.faces.extend(
             m.mesh
                 .indices

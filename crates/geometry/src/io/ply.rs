@@ -7,8 +7,7 @@ use std::path::Path;
 use glam::DVec3;
 use ply_rs_bw::parser::Parser;
 use ply_rs_bw::ply::{
-    Addable, DefaultElement, ElementDef, Encoding, Ply, Property, PropertyAccess, PropertyDef,
-    PropertyType, ScalarType,
+    DefaultElement, ElementDef, Encoding, Property, PropertyAccess, PropertyType, ScalarType,
 };
 
 use super::{check_count, check_parsed, fan, ReadLimits};
@@ -183,8 +182,10 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
             }
         }
     }
-    let mut mesh = TriMesh::default();
-    mesh.vertices = vertices.iter().map(|v| DVec3::from(v.0)).collect();
+    let mut mesh = TriMesh {
+        vertices: vertices.iter().map(|v| DVec3::from(v.0)).collect(),
+        faces: Vec::new(),
+    };
     let mut origin = Vec::with_capacity(faces.len());
     for (i, f) in faces.iter().enumerate() {
         let poly = f.0.as_ref().ok_or_else(|| {
@@ -225,55 +226,32 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
     Ok(mesh)
 }
 
-/// Binary little-endian PLY: float x, y, z and an int list of vertex indices.
+/// Binary little-endian PLY: float x, y, z and a uchar/int list of vertex
+/// indices. Written by hand: ply-rs-bw 1.0's writer stores the element count in
+/// place of each binary list's length, which corrupts every face.
 pub(super) fn to_bytes(mesh: &TriMesh) -> Result<Vec<u8>, String> {
-    let mut ply = Ply::<DefaultElement>::new();
-    ply.header.encoding = Encoding::BinaryLittleEndian;
-    ply.header
-        .comments
-        .push("proximity3d mesh; units: metres unless stated".into());
-    let mut v = ElementDef::new("vertex".into());
-    for c in ["x", "y", "z"] {
-        v.properties.add(PropertyDef::new(
-            c.into(),
-            PropertyType::Scalar(ScalarType::Float),
-        ));
+    let header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment proximity3d mesh; units: metres unless stated\n\
+         element vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
+         element face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        mesh.vertices.len(),
+        mesh.faces.len()
+    );
+    let mut out =
+        Vec::with_capacity(header.len() + mesh.vertices.len() * 12 + mesh.faces.len() * 13);
+    out.extend_from_slice(header.as_bytes());
+    for v in &mesh.vertices {
+        for c in [v.x as f32, v.y as f32, v.z as f32] {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
     }
-    ply.header.elements.add(v);
-    let mut f = ElementDef::new("face".into());
-    f.properties.add(PropertyDef::new(
-        "vertex_indices".into(),
-        PropertyType::List(ScalarType::UChar, ScalarType::Int),
-    ));
-    ply.header.elements.add(f);
-    let verts = mesh
-        .vertices
-        .iter()
-        .map(|p| {
-            let mut e = DefaultElement::new();
-            e.insert("x".into(), Property::Float(p.x as f32));
-            e.insert("y".into(), Property::Float(p.y as f32));
-            e.insert("z".into(), Property::Float(p.z as f32));
-            e
-        })
-        .collect();
-    let faces = mesh
-        .faces
-        .iter()
-        .map(|t| {
-            let mut e = DefaultElement::new();
-            e.insert(
-                "vertex_indices".into(),
-                Property::ListInt(t.iter().map(|&i| i as i32).collect()),
-            );
-            e
-        })
-        .collect();
-    ply.payload.insert("vertex".into(), verts);
-    ply.payload.insert("face".into(), faces);
-    let mut out = Vec::new();
-    ply_rs_bw::writer::Writer::new()
-        .write_ply(&mut out, &mut ply)
-        .map_err(|e| e.to_string())?;
+    for f in &mesh.faces {
+        out.push(3);
+        for &i in f {
+            let i =
+                i32::try_from(i).map_err(|_| format!("vertex index {i} does not fit a PLY int"))?;
+            out.extend_from_slice(&i.to_le_bytes());
+        }
+    }
     Ok(out)
 }

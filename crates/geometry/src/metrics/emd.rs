@@ -29,12 +29,14 @@ impl CostMatrix {
         assert_eq!(a.len(), b.len(), "EMD needs clouds of equal size");
         let n = a.len();
         let mut data = vec![0.0; n * n];
-        data.par_chunks_mut(n.max(1)).zip(a.par_iter()).for_each(|(row, p)| {
-            for (c, q) in row.iter_mut().zip(b) {
-                let (dx, dy, dz) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
-                *c = (dx * dx + dy * dy + dz * dz).sqrt();
-            }
-        });
+        data.par_chunks_mut(n.max(1))
+            .zip(a.par_iter())
+            .for_each(|(row, p)| {
+                for (c, q) in row.iter_mut().zip(b) {
+                    let (dx, dy, dz) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+                    *c = (dx * dx + dy * dy + dz * dz).sqrt();
+                }
+            });
         CostMatrix { n, data }
     }
 
@@ -163,7 +165,10 @@ fn jv_init(c: &CostMatrix) -> (Vec<usize>, Vec<usize>, Vec<f64>, Vec<usize>) {
 pub fn solve_assignment_dense(c: &CostMatrix) -> Assignment {
     let n = c.n;
     if n == 0 {
-        return Assignment { row_to_col: vec![], cost: 0.0 };
+        return Assignment {
+            row_to_col: vec![],
+            cost: 0.0,
+        };
     }
     let (mut x, mut y, mut v, free) = jv_init(c);
     const NONE: usize = usize::MAX;
@@ -189,7 +194,8 @@ pub fn solve_assignment_dense(c: &CostMatrix) -> Assignment {
                 last = low;
                 min = d[cols[up]];
                 up += 1;
-                for k in up..n {
+                let mut k = up;
+                while k < n {
                     let j = cols[k];
                     let h = d[j];
                     if h <= min {
@@ -201,6 +207,7 @@ pub fn solve_assignment_dense(c: &CostMatrix) -> Assignment {
                         cols[up] = j;
                         up += 1;
                     }
+                    k += 1;
                 }
                 for &j in &cols[low..up] {
                     if y[j] == NONE {
@@ -253,7 +260,10 @@ pub fn solve_assignment_dense(c: &CostMatrix) -> Assignment {
         }
     }
     let cost = (0..n).map(|i| c.data[i * n + x[i]]).sum();
-    Assignment { row_to_col: x, cost }
+    Assignment {
+        row_to_col: x,
+        cost,
+    }
 }
 
 /// EMD as the mean matched Euclidean distance of the optimal assignment.
@@ -307,7 +317,11 @@ pub fn solve_assignment(c: &CostMatrix) -> Assignment {
         })
         .collect();
     let (x0, y0, v0, free0) = jv_init(c);
-    let to32 = |a: Vec<usize>| -> Vec<u32> { a.into_iter().map(|j| if j == usize::MAX { NONE } else { j as u32 }).collect() };
+    let to32 = |a: Vec<usize>| -> Vec<u32> {
+        a.into_iter()
+            .map(|j| if j == usize::MAX { NONE } else { j as u32 })
+            .collect()
+    };
     let (mut x, mut y, mut v) = (to32(x0), to32(y0), v0);
     let mut d = vec![f64::INFINITY; n];
     let mut pred = vec![0u32; n];

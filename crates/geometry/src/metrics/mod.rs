@@ -84,7 +84,11 @@ pub fn eval_normalization(gt: &TriMesh) -> Result<Similarity, MetricError> {
 }
 
 /// Computes every metric of `pred` against `gt` (both in the same frame).
-pub fn evaluate(pred: &TriMesh, gt: &TriMesh, opts: &MetricOptions) -> Result<Metrics, MetricError> {
+pub fn evaluate(
+    pred: &TriMesh,
+    gt: &TriMesh,
+    opts: &MetricOptions,
+) -> Result<Metrics, MetricError> {
     if opts.points == 0 || opts.emd_points == 0 {
         return Err(MetricError::Options("point counts must be positive".into()));
     }
@@ -93,10 +97,10 @@ pub fn evaluate(pred: &TriMesh, gt: &TriMesh, opts: &MetricOptions) -> Result<Me
     p.transform(&t);
     g.transform(&t);
     let (ap, ag) = (p.area(), g.area());
-    if !(ag > 0.0) {
+    if ag.is_nan() || ag <= 0.0 {
         return Err(MetricError::NoArea("ground-truth"));
     }
-    if !(ap > 0.0) {
+    if ap.is_nan() || ap <= 0.0 {
         return Err(MetricError::NoArea("predicted"));
     }
     let sp = sample_surface(&p, opts.points, seed_for(opts.seed, 1));
@@ -118,7 +122,10 @@ pub fn evaluate(pred: &TriMesh, gt: &TriMesh, opts: &MetricOptions) -> Result<Me
     };
     let hausdorff = d_pg.iter().chain(&d_gp).fold(0.0f64, |a, &b| a.max(b));
     let (ep, eg) = if opts.emd_points <= opts.points {
-        (sp.points[..opts.emd_points].to_vec(), sg.points[..opts.emd_points].to_vec())
+        (
+            sp.points[..opts.emd_points].to_vec(),
+            sg.points[..opts.emd_points].to_vec(),
+        )
     } else {
         (
             sample_surface(bp.mesh(), opts.emd_points, seed_for(opts.seed, 3)).points,
@@ -154,7 +161,8 @@ pub fn sampling_floor(gt: &TriMesh, opts: &MetricOptions) -> Result<Metrics, Met
 }
 
 fn seed_for(seed: u64, stream: u64) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(stream)
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(stream)
 }
 
 fn to_arrays(p: &[DVec3]) -> Vec<[f64; 3]> {

@@ -1,0 +1,128 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::write_mesh;
+use serde::Serialize;
+
+#[derive(clap::Subcommand)]
+pub enum ShapesCommand {
+    /// List the shape families.
+    List {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write seeded procedural meshes: closed, outward-wound, longest side SIZE.
+    Generate {
+        /// A family name, or "all" to cycle through every family.
+        #[arg(long, default_value = "all")]
+        family: String,
+        /// How many shapes.
+        #[arg(long, default_value_t = 15)]
+        count: u64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Marching-cubes cells along the longest side.
+        #[arg(long, default_value_t = 96)]
+        resolution: usize,
+        /// Longest side in metres.
+        #[arg(long, default_value_t = 0.10)]
+        size: f64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Mesh format: ply, obj or glb.
+        #[arg(long, default_value = "ply")]
+        format: String,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Serialize)]
+struct Written {
+    file: PathBuf,
+    family: &'static str,
+    seed: u64,
+    faces: usize,
+    watertight: bool,
+    volume_m3: f64,
+}
+
+pub fn run(c: ShapesCommand) -> Result<()> {
+    match c {
+        ShapesCommand::List { json } => {
+            let names: Vec<&str> = Family::ALL.iter().map(|f| f.name()).collect();
+            if json {
+                return super::print_json(&serde_json::json!({ "families": names }));
+            }
+            for n in names {
+                println!("{n}");
+            }
+            Ok(())
+        }
+        ShapesCommand::Generate {
+            family,
+            count,
+            seed,
+            resolution,
+            size,
+            out,
+            format,
+            json,
+        } => {
+            anyhow::ensure!(
+                ["ply", "obj", "glb"].contains(&format.as_str()),
+                "--format must be ply, obj or glb"
+            );
+            anyhow::ensure!(
+                (8..=1024).contains(&resolution),
+                "--resolution must be within 8..=1024"
+            );
+            anyhow::ensure!(
+                size > 0.0 && size.is_finite(),
+                "--size must be a positive length in metres"
+            );
+            let fixed: Option<Family> = if family == "all" {
+                None
+            } else {
+                Some(family.parse().map_err(anyhow::Error::msg)?)
+            };
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let opts = ProceduralOptions {
+                resolution,
+                size,
+                rotate: true,
+            };
+            let mut written = Vec::new();
+            for i in 0..count {
+                let f = fixed.unwrap_or_else(|| Family::for_index(i));
+                let s = seed.wrapping_add(i);
+                let m = generate(f, s, &opts);
+                let r = m.report();
+                let file = out.join(format!("{:04}_{}_{s}.{format}", i, f.name()));
+                write_mesh(&file, &m)?;
+                if !json {
+                    println!(
+                        "{} ({} faces, watertight {})",
+                        file.display(),
+                        r.faces,
+                        r.watertight
+                    );
+                }
+                written.push(Written {
+                    file,
+                    family: f.name(),
+                    seed: s,
+                    faces: r.faces,
+                    watertight: r.watertight,
+                    volume_m3: r.signed_volume,
+                });
+            }
+            if json {
+                return super::print_json(&serde_json::json!({ "shapes": written }));
+            }
+            Ok(())
+        }
+    }
+}

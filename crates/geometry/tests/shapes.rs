@@ -1,0 +1,212 @@
+//! Marching cubes, the mesh type's reports, and the procedural shapes.
+
+mod common;
+
+use proximity3d_geometry::isosurface::{
+    extract_dense, extract_sparse, marching_cubes, Grid, SparseOptions,
+};
+use proximity3d_geometry::procedural::{generate, generate_nth, Family, ProceduralOptions};
+use proximity3d_geometry::sdf::Sdf;
+use proximity3d_geometry::{sample_surface, DVec3, MeshBvh, TriMesh};
+
+const PI: f64 = std::f64::consts::PI;
+
+#[test]
+fn every_marching_cubes_case_is_closed_and_outward() {
+    // One cube with each of the 256 sign patterns, padded by outside values, must
+    // give a closed mesh of positive volume.
+    for case in 1..255usize {
+        let g = Grid {
+            origin: DVec3::ZERO,
+            cell: 1.0,
+            dims: [3, 3, 3],
+        };
+        let mut vals = vec![1.0; 64];
+        for c in 0..8 {
+            let (i, j, k) = (1 + (c & 1), 1 + ((c >> 1) & 1), 1 + ((c >> 2) & 1));
+            vals[i + 4 * (j + 4 * k)] = if (case >> c) & 1 == 1 { -0.7 } else { 0.4 };
+        }
+        let m = marching_cubes(&g, &vals);
+        let r = m.report();
+        assert!(r.watertight, "case {case}: {r:?}");
+        assert!(
+            r.signed_volume > 0.0,
+            "case {case}: volume {}",
+            r.signed_volume
+        );
+    }
+}
+
+#[test]
+fn analytic_sdfs_give_watertight_meshes_of_the_right_volume() {
+    let cases: Vec<(Sdf, f64)> = vec![
+        (Sdf::Sphere { r: 0.8 }, 4.0 / 3.0 * PI * 0.512),
+        (
+            Sdf::Cuboid {
+                h: DVec3::new(0.5, 0.3, 0.7),
+            },
+            8.0 * 0.5 * 0.3 * 0.7,
+        ),
+        (
+            Sdf::Torus {
+                big: 0.6,
+                small: 0.2,
+            },
+            2.0 * PI * PI * 0.6 * 0.04,
+        ),
+        (Sdf::Cylinder { r: 0.4, h: 0.6 }, PI * 0.16 * 1.2),
+        (
+            Sdf::Ring {
+                outer: 0.7,
+                inner: 0.5,
+                h: 0.3,
+            },
+            PI * (0.49 - 0.25) * 0.6,
+        ),
+    ];
+    for (sdf, vol) in cases {
+        let g = Grid::cube(DVec3::ZERO, 1.0, 96);
+        let (m, evals) = extract_sparse(&|p: DVec3| sdf.eval(p), &g, &SparseOptions::default());
+        let r = m.report();
+        assert!(r.watertight && r.components == 1, "{sdf:?}: {r:?}");
+        assert!(
+            (r.signed_volume - vol).abs() / vol < 0.01,
+            "{sdf:?}: {} vs {vol}",
+            r.signed_volume
+        );
+        assert!(
+            evals < 97usize.pow(3),
+            "sparse extraction evaluated {evals} points"
+        );
+        // Vertices lie on the zero set (to the accuracy of linear interpolation).
+        for v in m.vertices.iter().step_by(17) {
+            assert!(
+                sdf.eval(*v).abs() < 0.25 * g.cell,
+                "{sdf:?}: f(v) = {}",
+                sdf.eval(*v)
+            );
+        }
+    }
+}
+
+#[test]
+fn sparse_and_dense_extraction_agree() {
+    let sdf = Sdf::Torus {
+        big: 0.5,
+        small: 0.15,
+    };
+    let g = Grid::cube(DVec3::ZERO, 1.0, 48);
+    let f = |p: DVec3| sdf.eval(p);
+    let (a, _) = extract_sparse(&f, &g, &SparseOptions::default());
+    let b = extract_dense(&f, &g);
+    assert_eq!(a.faces.len(), b.faces.len());
+    assert!((a.signed_volume() - b.signed_volume()).abs() < 1e-12);
+}
+
+#[test]
+fn every_family_is_watertight_outward_and_deterministic() {
+    let opts = ProceduralOptions {
+        resolution: 48,
+        ..Default::default()
+    };
+    for seed in 0..4 {
+        for f in Family::ALL {
+            let m = generate(f, seed, &opts);
+            let r = m.report();
+            assert!(r.watertight, "{} seed {seed}: {r:?}", f.name());
+            assert!(r.signed_volume > 0.0, "{} seed {seed}", f.name());
+            assert_eq!(r.components, 1, "{} seed {seed}", f.name());
+            let ext = m.bbox().max_extent();
+            assert!(
+                (ext - 0.10).abs() < 1e-9,
+                "{}: longest side {ext}",
+                f.name()
+            );
+            assert!(m.bbox().center().length() < 1e-9);
+        }
+    }
+    let a = generate(Family::Branched, 7, &opts);
+    let b = generate(Family::Branched, 7, &opts);
+    let c = generate(Family::Branched, 8, &opts);
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    let (fam, _) = generate_nth(0, 3, &opts);
+    assert_eq!(fam, Family::ALL[3]);
+}
+
+#[test]
+fn mesh_reports_and_repairs() {
+    let cube = common::unit_cube();
+    let r = cube.report();
+    assert!(r.watertight && r.components == 1);
+    assert!((r.signed_volume - 1.0).abs() < 1e-12);
+    assert!((r.area - 6.0).abs() < 1e-12);
+    let mut flipped = cube.clone();
+    flipped.flip();
+    assert!((flipped.signed_volume() + 1.0).abs() < 1e-12);
+    // One face turned around: watertight by edges, but inconsistently wound.
+    let mut bad = cube.clone();
+    bad.faces[0].swap(1, 2);
+    let rb = bad.report();
+    assert!(!rb.watertight && rb.inconsistent_edges == 3, "{rb:?}");
+    // A face removed: three boundary edges.
+    let mut open = cube.clone();
+    open.faces.pop();
+    assert_eq!(open.report().boundary_edges, 3);
+    // Unwelded triangles (as STL stores them) are merged back into a closed cube.
+    let mut soup = TriMesh::default();
+    for f in 0..cube.faces.len() {
+        let base = soup.vertices.len() as u32;
+        soup.vertices
+            .extend(cube.triangle(f).map(|v| v + DVec3::splat(1e-13)));
+        soup.faces.push([base, base + 1, base + 2]);
+    }
+    assert!(!soup.report().watertight);
+    assert_eq!(soup.merge_coincident(), 36 - 8);
+    assert!(soup.report().watertight);
+    // Two cubes are two components.
+    let mut two = cube.clone();
+    let mut other = cube.clone();
+    other.transform(&proximity3d_geometry::Similarity {
+        scale: 1.0,
+        translation: [3.0, 0.0, 0.0],
+    });
+    two.append(&other);
+    assert_eq!(two.report().components, 2);
+    // Normalisation: bbox centred, longest side as asked, and invertible.
+    let mut n = cube.clone();
+    n.vertices[7] = DVec3::new(1.0, 1.0, 3.0);
+    let t = n.normalize(0.1).unwrap();
+    let b = n.bbox();
+    assert!(b.center().length() < 1e-12 && (b.max_extent() - 0.1).abs() < 1e-12);
+    let back = t.inverse().apply(n.vertices[7]);
+    assert!(back.distance(DVec3::new(1.0, 1.0, 3.0)) < 1e-12);
+    assert!(TriMesh::new(vec![DVec3::ZERO; 3], vec![[0, 1, 3]]).is_err());
+    assert!(TriMesh::new(vec![DVec3::NAN; 3], vec![[0, 1, 2]]).is_err());
+}
+
+#[test]
+fn surface_samples_are_seeded_uniform_and_on_the_surface() {
+    let m = common::sphere(1.0, 32);
+    let a = sample_surface(&m, 20000, 3);
+    let b = sample_surface(&m, 20000, 3);
+    assert_eq!(a.points, b.points);
+    assert_ne!(a.points, sample_surface(&m, 20000, 4).points);
+    let bvh = MeshBvh::new(m.clone());
+    for p in a.points.iter().step_by(100) {
+        assert!(bvh.distance(*p) < 1e-12);
+    }
+    // Area-uniform: the mean is the centre and each octant holds an eighth.
+    let mean = a.points.iter().fold(DVec3::ZERO, |s, p| s + *p) / a.points.len() as f64;
+    assert!(mean.length() < 0.02, "{mean}");
+    let mut oct = [0usize; 8];
+    for p in &a.points {
+        oct[(p.x > 0.0) as usize | ((p.y > 0.0) as usize) << 1 | ((p.z > 0.0) as usize) << 2] += 1;
+    }
+    for c in oct {
+        assert!((c as f64 / 2500.0 - 1.0).abs() < 0.08, "{oct:?}");
+    }
+    for (n, p) in a.normals.iter().zip(&a.points).step_by(50) {
+        assert!(n.dot(p.normalize()) > 0.9, "outward normals");
+    }
+}
