@@ -8,7 +8,7 @@
 //! `bench/geometry-bench` measures the ray path against both and against Embree
 //! (docs/design.md, "Ray casting").
 
-use glam::{DMat3, DVec3, Vec3, Vec3A};
+use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 
 use crate::aabb::Aabb;
@@ -23,14 +23,6 @@ struct Node {
     first: u32,
     max: [f32; 3],
     count: u32,
-}
-
-/// Triangle data for the ray path, in leaf order: v0 and the two edges.
-#[derive(Debug, Clone, Copy)]
-struct RayTri {
-    v0: Vec3A,
-    e1: Vec3A,
-    e2: Vec3A,
 }
 
 /// Order-2 expansion of a node's triangles for the fast winding number.
@@ -71,7 +63,8 @@ pub struct MeshBvh {
     nodes: Vec<Node>,
     /// Face index of each leaf slot.
     order: Vec<u32>,
-    tris: Vec<RayTri>,
+    /// The ray path: this tree collapsed to four-wide nodes (crate::bvh4).
+    rays: crate::bvh4::Bvh4,
     dipoles: Vec<Dipole>,
 }
 
@@ -139,22 +132,19 @@ impl MeshBvh {
             n.min = b.min.to_array().map(round_down);
             n.max = b.max.to_array().map(round_up);
         }
-        let tris = order
+        let tris: Vec<crate::bvh4::Tri> = order
             .iter()
-            .map(|&f| {
-                let [a, b, c] = mesh.triangle(f as usize);
-                RayTri {
-                    v0: a.as_vec3().into(),
-                    e1: (b - a).as_vec3().into(),
-                    e2: (c - a).as_vec3().into(),
-                }
+            .map(|&f| crate::bvh4::Tri {
+                v: mesh.triangle(f as usize).map(|p| p.as_vec3()),
+                face: f,
             })
             .collect();
+        let rays = crate::bvh4::Bvh4::build(&Binary(&nodes), &tris);
         let mut bvh = MeshBvh {
             mesh,
             nodes,
             order,
-            tris,
+            rays,
             dipoles: Vec::new(),
         };
         bvh.dipoles = bvh.compute_dipoles(&node_boxes);
@@ -221,76 +211,16 @@ impl MeshBvh {
         d
     }
 
-    /// First hit along `dir` (unit length) from `origin`, within `(0, t_max]`.
+    /// First hit along `dir` (unit length) from `origin`, within `(0, t_max)`.
     /// Both sides of a triangle count.
     #[inline]
     pub fn ray_cast(&self, origin: Vec3, dir: Vec3, t_max: f32) -> Option<RayHit> {
-        if self.tris.is_empty() {
-            return None;
-        }
-        let o = Vec3A::from(origin);
-        let d = Vec3A::from(dir);
-        let inv = Vec3A::ONE / d;
-        let mut best = RayHit {
-            t: t_max,
-            face: u32::MAX,
-            u: 0.0,
-            v: 0.0,
-        };
-        let mut stack = [0u32; STACK];
-        let mut sp = 0usize;
-        let mut ni = 0u32;
-        slab(&self.nodes[0], o, inv, best.t)?;
-        loop {
-            let node = &self.nodes[ni as usize];
-            if node.count > 0 {
-                for k in node.first..node.first + node.count {
-                    let tri = &self.tris[k as usize];
-                    if let Some((t, u, v)) = intersect(tri, o, d, best.t) {
-                        best = RayHit { t, face: k, u, v };
-                    }
-                }
-            } else {
-                let (a, b) = (node.first, node.first + 1);
-                let ta = slab(&self.nodes[a as usize], o, inv, best.t);
-                let tb = slab(&self.nodes[b as usize], o, inv, best.t);
-                match (ta, tb) {
-                    (Some(x), Some(y)) => {
-                        let (near, far) = if x <= y { (a, b) } else { (b, a) };
-                        if sp < stack.len() {
-                            stack[sp] = far;
-                            sp += 1;
-                        }
-                        ni = near;
-                        continue;
-                    }
-                    (Some(_), None) => {
-                        ni = a;
-                        continue;
-                    }
-                    (None, Some(_)) => {
-                        ni = b;
-                        continue;
-                    }
-                    (None, None) => {}
-                }
-            }
-            // Pop, skipping nodes the current best hit already rules out.
-            loop {
-                if sp == 0 {
-                    return (best.face != u32::MAX).then(|| RayHit {
-                        face: self.order[best.face as usize],
-                        ..best
-                    });
-                }
-                sp -= 1;
-                let cand = stack[sp];
-                if slab(&self.nodes[cand as usize], o, inv, best.t).is_some() {
-                    ni = cand;
-                    break;
-                }
-            }
-        }
+        self.rays.ray_cast(origin, dir, t_max).map(|h| RayHit {
+            t: h.t,
+            face: h.face,
+            u: h.u,
+            v: h.v,
+        })
     }
 
     /// Hit distances for many rays, `t_max` for a miss; parallel with rayon.
@@ -486,38 +416,6 @@ pub fn solid_angle(a: DVec3, b: DVec3, c: DVec3) -> f64 {
     2.0 * det.atan2(den)
 }
 
-#[inline(always)]
-fn slab(n: &Node, o: Vec3A, inv: Vec3A, t_max: f32) -> Option<f32> {
-    let t0 = (Vec3A::from(n.min) - o) * inv;
-    let t1 = (Vec3A::from(n.max) - o) * inv;
-    let tmin = t0.min(t1).max_element().max(0.0);
-    let tmax = t0.max(t1).min_element().min(t_max);
-    (tmin <= tmax).then_some(tmin)
-}
-
-/// Möller–Trumbore; hits in (0, t_max].
-#[inline(always)]
-fn intersect(tri: &RayTri, o: Vec3A, d: Vec3A, t_max: f32) -> Option<(f32, f32, f32)> {
-    let p = d.cross(tri.e2);
-    let det = tri.e1.dot(p);
-    if det.abs() < 1e-20 {
-        return None;
-    }
-    let inv = 1.0 / det;
-    let s = o - tri.v0;
-    let u = s.dot(p) * inv;
-    if !(0.0..=1.0).contains(&u) {
-        return None;
-    }
-    let q = s.cross(tri.e1);
-    let v = d.dot(q) * inv;
-    if v < 0.0 || u + v > 1.0 {
-        return None;
-    }
-    let t = tri.e2.dot(q) * inv;
-    (t > 0.0 && t < t_max).then_some((t, u, v))
-}
-
 fn node_dist2(n: &Node, p: DVec3) -> f64 {
     let min = DVec3::from(n.min.map(|x| x as f64));
     let max = DVec3::from(n.max.map(|x| x as f64));
@@ -656,7 +554,7 @@ fn sah_split(order: &mut [u32], boxes: &[Aabb], cent: &[DVec3], bb: &Aabb) -> Op
     // Traversal cost 1 against intersection cost 1 per triangle, relative to the parent's area.
     let leaf_cost = n as f64;
     let split_cost = 1.0 + best.0 / bb.surface_area().max(f64::MIN_POSITIVE);
-    if split_cost >= leaf_cost && n <= 16 {
+    if split_cost >= leaf_cost && n <= 8 {
         return None;
     }
     let (axis, bin) = (best.1, best.2);
@@ -694,4 +592,22 @@ fn median_split(order: &mut [u32], cent: &[DVec3]) -> usize {
         cent[a as usize][axis].total_cmp(&cent[b as usize][axis])
     });
     mid
+}
+
+/// The binary tree as the 4-wide builder sees it.
+struct Binary<'a>(&'a [Node]);
+
+impl crate::bvh4::Binary for Binary<'_> {
+    fn bounds(&self, node: u32) -> ([f32; 3], [f32; 3]) {
+        let n = &self.0[node as usize];
+        (n.min, n.max)
+    }
+    fn kind(&self, node: u32) -> Result<(u32, u32), (u32, u32)> {
+        let n = &self.0[node as usize];
+        if n.count > 0 {
+            Err((n.first, n.count))
+        } else {
+            Ok((n.first, n.first + 1))
+        }
+    }
 }

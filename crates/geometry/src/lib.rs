@@ -20,3 +20,4 @@ pub use sampling::{sample_surface, SurfaceSamples};
 pub mod metrics;
 pub mod procedural;
 pub mod sdf;
+mod bvh4;
