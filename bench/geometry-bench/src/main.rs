@@ -3,6 +3,7 @@
 //!
 //!   geometry-bench rays --mesh M.obj --rays 1000000 --threads 2 --out DIR
 //!   geometry-bench emd  --mesh M.obj --points 4096 --out DIR
+//!   geometry-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
 //!
 //! Each prints one JSON object on stdout.
 
@@ -20,6 +21,7 @@ use rayon::prelude::*;
 struct Args {
     cmd: String,
     mesh: PathBuf,
+    gt: PathBuf,
     rays: usize,
     points: usize,
     threads: usize,
@@ -37,6 +39,7 @@ fn parse_args() -> Result<Args> {
     let mut a = Args {
         cmd,
         mesh: PathBuf::new(),
+        gt: PathBuf::new(),
         rays: 1_000_000,
         points: 4096,
         threads: 2,
@@ -49,6 +52,7 @@ fn parse_args() -> Result<Args> {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
         match k.as_str() {
             "--mesh" => a.mesh = v.into(),
+            "--gt" => a.gt = v.into(),
             "--rays" => a.rays = v.parse()?,
             "--points" => a.points = v.parse()?,
             "--threads" => a.threads = v.parse()?,
@@ -68,6 +72,9 @@ fn main() -> Result<()> {
         .num_threads(a.threads)
         .build_global()?;
     std::fs::create_dir_all(&a.out)?;
+    if a.cmd == "metrics" {
+        return metrics(&a);
+    }
     let mut mesh = read_mesh(&a.mesh)?;
     // The object at the pipeline's scale: longest side 0.10 m (DESIGN §2).
     mesh.normalize(0.10)?;
@@ -263,5 +270,35 @@ fn emd(a: &Args, mut mesh: TriMesh) -> Result<()> {
         "cost_matrix_s": t_cost, "solve_s": t_solve, "total_cost": sol.cost, "emd": sol.cost / a.points as f64,
     });
     println!("{j}");
+    Ok(())
+}
+
+/// Our metrics of `--mesh` against `--gt`, with the normalised meshes and the
+/// samples they came from, for an independent recomputation in Python.
+fn metrics(a: &Args) -> Result<()> {
+    use proximity3d_geometry::metrics::{evaluate_detailed, MetricOptions};
+    let pred = read_mesh(&a.mesh)?;
+    let gt = read_mesh(&a.gt)?;
+    let opts = MetricOptions {
+        seed: a.seed,
+        ..Default::default()
+    };
+    let (m, s) = evaluate_detailed(&pred, &gt, &opts)?;
+    proximity3d_geometry::write_mesh(a.out.join("pred_norm.ply"), &s.pred_mesh)?;
+    proximity3d_geometry::write_mesh(a.out.join("gt_norm.ply"), &s.gt_mesh)?;
+    for (name, pts) in [
+        ("pred_points", &s.pred_points),
+        ("gt_points", &s.gt_points),
+        ("pred_emd", &s.pred_emd_points),
+        ("gt_emd", &s.gt_emd_points),
+    ] {
+        let buf: Vec<u8> = pts
+            .iter()
+            .flat_map(|p| p.to_array())
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        std::fs::write(a.out.join(format!("{name}.f64")), buf)?;
+    }
+    println!("{}", serde_json::to_string(&m)?);
     Ok(())
 }

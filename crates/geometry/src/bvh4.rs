@@ -71,7 +71,13 @@ impl Bvh4 {
     /// Collapses a binary tree: each node takes up to four descendants, opening
     /// the largest internal child first.
     pub(crate) fn build(b: &impl Binary, tris: &[Tri]) -> Bvh4 {
-        let mut out = Bvh4 { nodes: Vec::new(), leaves: Vec::new(), packets: Vec::new(), root: EMPTY, stack_need: 1 };
+        let mut out = Bvh4 {
+            nodes: Vec::new(),
+            leaves: Vec::new(),
+            packets: Vec::new(),
+            root: EMPTY,
+            stack_need: 1,
+        };
         if tris.is_empty() {
             return out;
         }
@@ -85,13 +91,23 @@ impl Bvh4 {
         if c == EMPTY || c & LEAF != 0 {
             return 0;
         }
-        1 + self.nodes[c as usize].child.iter().map(|&k| self.depth(k)).max().unwrap_or(0)
+        1 + self.nodes[c as usize]
+            .child
+            .iter()
+            .map(|&k| self.depth(k))
+            .max()
+            .unwrap_or(0)
     }
 
     fn make_leaf(&mut self, tris: &[Tri], first: u32, count: u32) -> u32 {
         let start = self.packets.len() as u32;
         for chunk in tris[first as usize..(first + count) as usize].chunks(4) {
-            let mut p = Packet { v0: [Vec4::ZERO; 3], e1: [Vec4::ZERO; 3], e2: [Vec4::ZERO; 3], face: [EMPTY; 4] };
+            let mut p = Packet {
+                v0: [Vec4::ZERO; 3],
+                e1: [Vec4::ZERO; 3],
+                e2: [Vec4::ZERO; 3],
+                face: [EMPTY; 4],
+            };
             for (lane, t) in chunk.iter().enumerate() {
                 let (a, e1, e2) = (t.v[0], t.v[1] - t.v[0], t.v[2] - t.v[0]);
                 for k in 0..3 {
@@ -173,12 +189,31 @@ impl Bvh4 {
             return None;
         }
         // A zero component would give 0 · ∞ = NaN in the slab test.
-        let safe = |x: f32| if x.abs() < 1e-30 { 1e-30f32.copysign(x) } else { x };
+        let safe = |x: f32| {
+            if x.abs() < 1e-30 {
+                1e-30f32.copysign(x)
+            } else {
+                x
+            }
+        };
         let inv = [1.0 / safe(dir.x), 1.0 / safe(dir.y), 1.0 / safe(dir.z)];
-        let o = [Vec4::splat(origin.x), Vec4::splat(origin.y), Vec4::splat(origin.z)];
+        let o = [
+            Vec4::splat(origin.x),
+            Vec4::splat(origin.y),
+            Vec4::splat(origin.z),
+        ];
         let d = [Vec4::splat(dir.x), Vec4::splat(dir.y), Vec4::splat(dir.z)];
-        let iv = [Vec4::splat(inv[0]), Vec4::splat(inv[1]), Vec4::splat(inv[2])];
-        let mut best = Hit4 { t: t_max, face: EMPTY, u: 0.0, v: 0.0 };
+        let iv = [
+            Vec4::splat(inv[0]),
+            Vec4::splat(inv[1]),
+            Vec4::splat(inv[2]),
+        ];
+        let mut best = Hit4 {
+            t: t_max,
+            face: EMPTY,
+            u: 0.0,
+            v: 0.0,
+        };
         let mut sp = 0usize;
         let mut cur = self.root;
         loop {
@@ -195,8 +230,16 @@ impl Bvh4 {
                 let ty1 = (n.max[1] - o[1]) * iv[1];
                 let tz0 = (n.min[2] - o[2]) * iv[2];
                 let tz1 = (n.max[2] - o[2]) * iv[2];
-                let tmin = tx0.min(tx1).max(ty0.min(ty1)).max(tz0.min(tz1)).max(Vec4::ZERO);
-                let tmax = tx0.max(tx1).min(ty0.max(ty1)).min(tz0.max(tz1)).min(Vec4::splat(best.t));
+                let tmin = tx0
+                    .min(tx1)
+                    .max(ty0.min(ty1))
+                    .max(tz0.min(tz1))
+                    .max(Vec4::ZERO);
+                let tmax = tx0
+                    .max(tx1)
+                    .min(ty0.max(ty1))
+                    .min(tz0.max(tz1))
+                    .min(Vec4::splat(best.t));
                 let mut mask = tmin.cmple(tmax).bitmask();
                 // Hit children, nearest first.
                 let mut hits = [(0u32, 0.0f32); 4];
@@ -248,7 +291,11 @@ impl Bvh4 {
 #[inline(always)]
 fn intersect4(p: &Packet, o: &[Vec4; 3], d: &[Vec4; 3], best: &mut Hit4) {
     let cross = |a: &[Vec4; 3], b: &[Vec4; 3]| {
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
     };
     let dot = |a: &[Vec4; 3], b: &[Vec4; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let pv = cross(d, &p.e2);
@@ -272,7 +319,12 @@ fn intersect4(p: &Packet, o: &[Vec4; 3], d: &[Vec4; 3], best: &mut Hit4) {
         let lane = mask.trailing_zeros() as usize;
         mask &= mask - 1;
         if t[lane] < best.t {
-            *best = Hit4 { t: t[lane], face: p.face[lane], u: u[lane], v: v[lane] };
+            *best = Hit4 {
+                t: t[lane],
+                face: p.face[lane],
+                u: u[lane],
+                v: v[lane],
+            };
         }
     }
 }

@@ -17,7 +17,7 @@ pub use bvh::{ClosestPoint, MeshBvh, RayHit};
 pub mod isosurface;
 pub mod sampling;
 pub use sampling::{sample_surface, SurfaceSamples};
+mod bvh4;
 pub mod metrics;
 pub mod procedural;
 pub mod sdf;
-mod bvh4;

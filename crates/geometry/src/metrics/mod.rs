@@ -83,12 +83,33 @@ pub fn eval_normalization(gt: &TriMesh) -> Result<Similarity, MetricError> {
     Ok(t)
 }
 
+/// What [`evaluate_detailed`] computed the metrics from, in the evaluation frame.
+#[derive(Debug, Clone)]
+pub struct EvalSamples {
+    pub pred_mesh: TriMesh,
+    pub gt_mesh: TriMesh,
+    pub pred_points: Vec<DVec3>,
+    pub gt_points: Vec<DVec3>,
+    pub pred_emd_points: Vec<DVec3>,
+    pub gt_emd_points: Vec<DVec3>,
+}
+
 /// Computes every metric of `pred` against `gt` (both in the same frame).
 pub fn evaluate(
     pred: &TriMesh,
     gt: &TriMesh,
     opts: &MetricOptions,
 ) -> Result<Metrics, MetricError> {
+    evaluate_detailed(pred, gt, opts).map(|(m, _)| m)
+}
+
+/// [`evaluate`], also returning the normalised meshes and the samples (for
+/// cross-checks and pictures).
+pub fn evaluate_detailed(
+    pred: &TriMesh,
+    gt: &TriMesh,
+    opts: &MetricOptions,
+) -> Result<(Metrics, EvalSamples), MetricError> {
     if opts.points == 0 || opts.emd_points == 0 {
         return Err(MetricError::Options("point counts must be positive".into()));
     }
@@ -133,7 +154,7 @@ pub fn evaluate(
         )
     };
     let emd = emd::emd(&to_arrays(&ep), &to_arrays(&eg));
-    Ok(Metrics {
+    let metrics = Metrics {
         cd_l2,
         cd_l1,
         emd,
@@ -144,7 +165,16 @@ pub fn evaluate(
         fscore_threshold: tau,
         points: opts.points,
         emd_points: opts.emd_points,
-    })
+    };
+    let samples = EvalSamples {
+        pred_points: sp.points,
+        gt_points: sg.points,
+        pred_emd_points: ep,
+        gt_emd_points: eg,
+        pred_mesh: bp.mesh().clone(),
+        gt_mesh: bg.mesh().clone(),
+    };
+    Ok((metrics, samples))
 }
 
 /// The sampling floor of DESIGN §9: the ground truth against an independent
