@@ -1,0 +1,12 @@
+//! Sensing manifolds (DESIGN §3): channel sites x_j with orthonormal frames
+//! R_j = [t¹_j, t²_j, n_j], the textile adjacency graph, the sensor's surface
+//! mesh, the presets `hemisphere`, `palm` and `elbow`, manifold files, and the
+//! rotations and poses that place a sensor around an object (DESIGN §2).
+
+pub mod manifold;
+pub mod pose;
+pub mod presets;
+
+pub use manifold::{ManifoldError, SensingManifold};
+pub use pose::{rho, rho_inverse, Pose, PoseError};
+pub use presets::Preset;

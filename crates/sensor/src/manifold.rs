@@ -1,0 +1,476 @@
+//! The `SensingManifold` type: validation, content hash and files.
+
+use std::collections::{BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+
+use glam::{DMat3, DVec3};
+use proximity3d_geometry::TriMesh;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::pose::orthonormality_error;
+
+/// N channel sites with their frames, the textile graph and the sensor's surface
+/// (DESIGN §3). Everything is in the sensor frame, in metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensingManifold {
+    pub name: String,
+    /// x_j: the channel sites.
+    pub sites: Vec<DVec3>,
+    /// R_j = [t¹_j, t²_j, n_j] as columns: warp, weft and the outward sensing normal.
+    pub frames: Vec<DMat3>,
+    /// Undirected edges (i < j), sorted.
+    pub edges: Vec<[u32; 2]>,
+    /// Warp × weft layout when the sites form a grid (site index = a · weft + b).
+    pub grid: Option<[usize; 2]>,
+    /// The sensor's own surface, for clearance checks and pictures.
+    pub surface: Option<TriMesh>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ManifoldError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Parse { path: PathBuf, reason: String },
+    #[error("{origin}: {element}: {reason}")]
+    Invalid {
+        origin: String,
+        element: String,
+        reason: String,
+    },
+    #[error(
+        "unknown sensor '{0}': expected hemisphere, palm, elbow or a .json/.toml manifold file"
+    )]
+    Unknown(String),
+}
+
+/// Tolerance of the frame checks.
+pub const FRAME_TOLERANCE: f64 = 1e-6;
+
+impl SensingManifold {
+    pub fn len(&self) -> usize {
+        self.sites.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.sites.is_empty()
+    }
+
+    /// n_j, the sensing normal of site j.
+    pub fn normal(&self, j: usize) -> DVec3 {
+        self.frames[j].z_axis
+    }
+
+    /// χ_j = [x_j, ρ(R_j)].
+    pub fn chi(&self, j: usize) -> [f64; 9] {
+        let x = self.sites[j];
+        let r = crate::rho(&self.frames[j]);
+        [x.x, x.y, x.z, r[0], r[1], r[2], r[3], r[4], r[5]]
+    }
+
+    /// N(j): the neighbours of every site.
+    pub fn neighbours(&self) -> Vec<Vec<u32>> {
+        let mut nb = vec![Vec::new(); self.sites.len()];
+        for &[a, b] in &self.edges {
+            nb[a as usize].push(b);
+            nb[b as usize].push(a);
+        }
+        for l in &mut nb {
+            l.sort_unstable();
+        }
+        nb
+    }
+
+    /// Checks every element; `origin` names the source in errors. Returns warnings
+    /// (a disconnected graph) that are not errors.
+    pub fn validate(&self, origin: &str) -> Result<Vec<String>, ManifoldError> {
+        let bad = |element: String, reason: String| ManifoldError::Invalid {
+            origin: origin.to_string(),
+            element,
+            reason,
+        };
+        if self.sites.is_empty() {
+            return Err(bad("sites".into(), "there are no sites".into()));
+        }
+        if self.frames.len() != self.sites.len() {
+            return Err(bad(
+                "frames".into(),
+                format!(
+                    "{} frames for {} sites",
+                    self.frames.len(),
+                    self.sites.len()
+                ),
+            ));
+        }
+        let mut seen: HashMap<[u64; 3], usize> = HashMap::new();
+        for (j, x) in self.sites.iter().enumerate() {
+            if !x.is_finite() {
+                return Err(bad(
+                    format!("sites[{j}]"),
+                    format!("non-finite coordinate {x}"),
+                ));
+            }
+            // Duplicates to 1 µm.
+            let key = (*x * 1e6).round().to_array().map(|c| c as i64 as u64);
+            if let Some(&i) = seen.get(&key) {
+                return Err(bad(
+                    format!("sites[{j}]"),
+                    format!("duplicates sites[{i}] at {x}"),
+                ));
+            }
+            seen.insert(key, j);
+        }
+        for (j, r) in self.frames.iter().enumerate() {
+            if !r.is_finite() {
+                return Err(bad(format!("frames[{j}]"), "non-finite entry".into()));
+            }
+            let e = orthonormality_error(r);
+            if e > FRAME_TOLERANCE {
+                return Err(bad(
+                    format!("frames[{j}]"),
+                    format!("not orthonormal (max |RᵀR − I| = {e:.2e})"),
+                ));
+            }
+            if r.determinant() < 0.0 {
+                return Err(bad(
+                    format!("frames[{j}]"),
+                    "left-handed (t¹ × t² = −n)".into(),
+                ));
+            }
+        }
+        let n = self.sites.len() as u32;
+        let mut set = BTreeSet::new();
+        for (k, &[a, b]) in self.edges.iter().enumerate() {
+            if a >= n || b >= n {
+                return Err(bad(
+                    format!("edges[{k}]"),
+                    format!("site {} out of range ({n} sites)", a.max(b)),
+                ));
+            }
+            if a == b {
+                return Err(bad(format!("edges[{k}]"), format!("self-loop on site {a}")));
+            }
+            if !set.insert((a.min(b), a.max(b))) {
+                return Err(bad(
+                    format!("edges[{k}]"),
+                    format!("duplicate edge {a}–{b}"),
+                ));
+            }
+        }
+        if let Some([w, f]) = self.grid {
+            if w * f != self.sites.len() {
+                return Err(bad(
+                    "grid".into(),
+                    format!("{w} × {f} ≠ {} sites", self.sites.len()),
+                ));
+            }
+        }
+        if let Some(s) = &self.surface {
+            s.validate()
+                .map_err(|e| bad("surface".into(), e.to_string()))?;
+        }
+        let mut warnings = Vec::new();
+        let comps = self.graph_components();
+        if comps > 1 {
+            warnings.push(format!(
+                "{origin}: the adjacency graph has {comps} components (disconnected)"
+            ));
+        }
+        Ok(warnings)
+    }
+
+    fn graph_components(&self) -> usize {
+        let nb = self.neighbours();
+        let mut seen = vec![false; self.sites.len()];
+        let mut count = 0;
+        for s in 0..self.sites.len() {
+            if seen[s] {
+                continue;
+            }
+            count += 1;
+            let mut stack = vec![s];
+            seen[s] = true;
+            while let Some(v) = stack.pop() {
+                for &w in &nb[v] {
+                    if !std::mem::replace(&mut seen[w as usize], true) {
+                        stack.push(w as usize);
+                    }
+                }
+            }
+        }
+        count
+    }
+
+    /// A stable content hash (SHA-256 over sites, frames, edges and the surface,
+    /// as little-endian f64/u32), which models and datasets record.
+    pub fn content_hash(&self) -> String {
+        let mut h = Sha256::new();
+        h.update(b"proximity3d-manifold-v1");
+        h.update((self.sites.len() as u64).to_le_bytes());
+        for x in &self.sites {
+            for c in x.to_array() {
+                h.update(c.to_le_bytes());
+            }
+        }
+        for r in &self.frames {
+            for c in r.to_cols_array() {
+                h.update(c.to_le_bytes());
+            }
+        }
+        h.update((self.edges.len() as u64).to_le_bytes());
+        for e in &self.edges {
+            h.update(e[0].to_le_bytes());
+            h.update(e[1].to_le_bytes());
+        }
+        if let Some(s) = &self.surface {
+            h.update((s.vertices.len() as u64).to_le_bytes());
+            for v in &s.vertices {
+                for c in v.to_array() {
+                    h.update(c.to_le_bytes());
+                }
+            }
+            for f in &s.faces {
+                for i in f {
+                    h.update(i.to_le_bytes());
+                }
+            }
+        }
+        let d = h.finalize();
+        d.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// A short form of the hash for file names and messages.
+    pub fn short_hash(&self) -> String {
+        self.content_hash()[..12].to_string()
+    }
+
+    /// Loads a preset by name or a manifold file (.json or .toml).
+    pub fn load(spec: &str) -> Result<(SensingManifold, Vec<String>), ManifoldError> {
+        if let Some(p) = crate::presets::Preset::from_name(spec) {
+            return Ok((p.build(), Vec::new()));
+        }
+        let path = Path::new(spec);
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("json") | Some("toml") => Self::read(path),
+            _ => Err(ManifoldError::Unknown(spec.into())),
+        }
+    }
+
+    /// Reads a manifold file; see [`ManifoldFile`] for the fields.
+    pub fn read(path: &Path) -> Result<(SensingManifold, Vec<String>), ManifoldError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ManifoldError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let parse = |reason: String| ManifoldError::Parse {
+            path: path.into(),
+            reason,
+        };
+        let file: ManifoldFile = match path.extension().and_then(|e| e.to_str()) {
+            Some("toml") => toml::from_str(&text).map_err(|e| parse(e.to_string()))?,
+            _ => serde_json::from_str(&text).map_err(|e| parse(e.to_string()))?,
+        };
+        file.into_manifold(&path.display().to_string(), path.parent())
+    }
+
+    /// Writes a manifold file (JSON or TOML by extension), atomically.
+    pub fn write(&self, path: &Path) -> Result<(), ManifoldError> {
+        let f = ManifoldFile::from_manifold(self);
+        let text = match path.extension().and_then(|e| e.to_str()) {
+            Some("toml") => toml::to_string(&f).map_err(|e| ManifoldError::Parse {
+                path: path.into(),
+                reason: e.to_string(),
+            })?,
+            _ => serde_json::to_string_pretty(&f).map_err(|e| ManifoldError::Parse {
+                path: path.into(),
+                reason: e.to_string(),
+            })?,
+        };
+        proximity3d_geometry::io::atomic_write(path, text.as_bytes()).map_err(|source| {
+            ManifoldError::Io {
+                path: path.into(),
+                source,
+            }
+        })
+    }
+}
+
+/// The manifold file format (JSON or TOML). Lengths are in `units` ("m" or "mm").
+/// Each site needs a frame: either `frames` (rows of R_j = [t¹ t² n]) or `normals`
+/// plus `warp` directions, which are orthonormalised (t² = n × t¹).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ManifoldFile {
+    pub name: String,
+    #[serde(default = "default_units")]
+    pub units: String,
+    pub sites: Vec<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames: Option<Vec<[[f64; 3]; 3]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normals: Option<Vec<[f64; 3]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warp: Option<Vec<[f64; 3]>>,
+    #[serde(default)]
+    pub edges: Vec<[u32; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<[usize; 2]>,
+    /// The surface inline.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub surface: Option<SurfaceFile>,
+    /// Or a mesh file, relative to the manifold file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub surface_mesh: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceFile {
+    pub vertices: Vec<[f64; 3]>,
+    pub faces: Vec<[u32; 3]>,
+}
+
+fn default_units() -> String {
+    "m".into()
+}
+
+impl ManifoldFile {
+    pub fn from_manifold(m: &SensingManifold) -> Self {
+        ManifoldFile {
+            name: m.name.clone(),
+            units: "m".into(),
+            sites: m.sites.iter().map(|x| x.to_array()).collect(),
+            frames: Some(
+                m.frames
+                    .iter()
+                    .map(|r| {
+                        let t = r.transpose();
+                        [
+                            t.x_axis.to_array(),
+                            t.y_axis.to_array(),
+                            t.z_axis.to_array(),
+                        ]
+                    })
+                    .collect(),
+            ),
+            normals: None,
+            warp: None,
+            edges: m.edges.clone(),
+            grid: m.grid,
+            surface: m.surface.as_ref().map(|s| SurfaceFile {
+                vertices: s.vertices.iter().map(|v| v.to_array()).collect(),
+                faces: s.faces.clone(),
+            }),
+            surface_mesh: None,
+        }
+    }
+
+    pub fn into_manifold(
+        self,
+        origin: &str,
+        dir: Option<&Path>,
+    ) -> Result<(SensingManifold, Vec<String>), ManifoldError> {
+        let bad = |element: &str, reason: String| ManifoldError::Invalid {
+            origin: origin.to_string(),
+            element: element.to_string(),
+            reason,
+        };
+        let scale = match self.units.as_str() {
+            "m" => 1.0,
+            "mm" => 1e-3,
+            u => return Err(bad("units", format!("'{u}' is not 'm' or 'mm'"))),
+        };
+        let sites: Vec<DVec3> = self.sites.iter().map(|x| DVec3::from(*x) * scale).collect();
+        let frames: Vec<DMat3> = match (self.frames, self.normals, self.warp) {
+            (Some(f), None, None) => f
+                .iter()
+                .map(|rows| {
+                    DMat3::from_cols(
+                        DVec3::from(rows[0]),
+                        DVec3::from(rows[1]),
+                        DVec3::from(rows[2]),
+                    )
+                    .transpose()
+                })
+                .collect(),
+            (None, Some(n), Some(w)) => {
+                if n.len() != sites.len() || w.len() != sites.len() {
+                    return Err(bad(
+                        "normals",
+                        format!(
+                            "{} normals and {} warp directions for {} sites",
+                            n.len(),
+                            w.len(),
+                            sites.len()
+                        ),
+                    ));
+                }
+                let mut out = Vec::with_capacity(n.len());
+                for (j, (n, w)) in n.iter().zip(&w).enumerate() {
+                    let nn = DVec3::from(*n).try_normalize().ok_or_else(|| {
+                        bad(&format!("normals[{j}]"), "zero or non-finite normal".into())
+                    })?;
+                    let t1 = (DVec3::from(*w) - nn * nn.dot(DVec3::from(*w)))
+                        .try_normalize()
+                        .ok_or_else(|| {
+                            bad(
+                                &format!("warp[{j}]"),
+                                "parallel to the normal, zero or non-finite".into(),
+                            )
+                        })?;
+                    out.push(DMat3::from_cols(t1, nn.cross(t1), nn));
+                }
+                out
+            }
+            _ => {
+                return Err(bad(
+                    "frames",
+                    "give either 'frames' or both 'normals' and 'warp'".into(),
+                ))
+            }
+        };
+        let surface = match (self.surface, self.surface_mesh) {
+            (Some(s), None) => Some(TriMesh {
+                vertices: s.vertices.iter().map(|v| DVec3::from(*v) * scale).collect(),
+                faces: s.faces,
+            }),
+            (None, Some(p)) => {
+                let p = dir.map(|d| d.join(&p)).unwrap_or_else(|| PathBuf::from(&p));
+                let mut m = proximity3d_geometry::read_mesh(&p)
+                    .map_err(|e| bad("surface_mesh", e.to_string()))?;
+                m.transform(&proximity3d_geometry::Similarity {
+                    scale,
+                    translation: [0.0; 3],
+                });
+                Some(m)
+            }
+            (None, None) => None,
+            (Some(_), Some(_)) => {
+                return Err(bad(
+                    "surface",
+                    "give 'surface' or 'surface_mesh', not both".into(),
+                ))
+            }
+        };
+        let mut edges: Vec<[u32; 2]> = self.edges;
+        let m = SensingManifold {
+            name: self.name,
+            sites,
+            frames,
+            edges: edges.clone(),
+            grid: self.grid,
+            surface,
+        };
+        let warnings = m.validate(origin)?;
+        for e in &mut edges {
+            *e = [e[0].min(e[1]), e[0].max(e[1])];
+        }
+        edges.sort_unstable();
+        Ok((SensingManifold { edges, ..m }, warnings))
+    }
+}

@@ -1,0 +1,317 @@
+//! The preset manifolds of DESIGN §3: 10 × 10 warp–weft grids on a dome, a palm
+//! and an elbow, sensing side towards +z, with their surface meshes.
+
+use glam::{DMat3, DVec3};
+use proximity3d_geometry::TriMesh;
+
+use crate::manifold::SensingManifold;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    Hemisphere,
+    Palm,
+    Elbow,
+}
+
+/// Radius of the hemisphere dome.
+pub const HEMISPHERE_RADIUS: f64 = 0.05;
+/// Gnomonic grid angles: 10 values evenly in [−65°, 65°].
+pub const HEMISPHERE_HALF_ANGLE_DEG: f64 = 65.0;
+/// Palm patch (80 mm × 90 mm) and its principal radii.
+pub const PALM_SIZE: [f64; 2] = [0.080, 0.090];
+pub const PALM_RADII: [f64; 2] = [0.120, 0.200];
+/// Elbow torus: major and minor radius, and the patch's extent (90° × 180°).
+pub const ELBOW_RADII: [f64; 2] = [0.080, 0.040];
+/// Thickness of the palm and elbow bodies behind their sensing surfaces.
+pub const BODY_THICKNESS: f64 = 0.008;
+
+const GRID: usize = 10;
+
+impl Preset {
+    pub const ALL: [Preset; 3] = [Preset::Hemisphere, Preset::Palm, Preset::Elbow];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Preset::Hemisphere => "hemisphere",
+            Preset::Palm => "palm",
+            Preset::Elbow => "elbow",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Preset> {
+        Preset::ALL.into_iter().find(|p| p.name() == s)
+    }
+
+    pub fn build(&self) -> SensingManifold {
+        match self {
+            Preset::Hemisphere => hemisphere(),
+            Preset::Palm => palm(),
+            Preset::Elbow => elbow(),
+        }
+    }
+}
+
+/// 8-neighbourhood on a warp × weft grid (site = a · weft + b).
+pub fn grid_edges(warp: usize, weft: usize) -> Vec<[u32; 2]> {
+    let id = |a: usize, b: usize| (a * weft + b) as u32;
+    let mut e = Vec::new();
+    for a in 0..warp {
+        for b in 0..weft {
+            for (da, db) in [(0i64, 1i64), (1, -1), (1, 0), (1, 1)] {
+                let (a2, b2) = (a as i64 + da, b as i64 + db);
+                if a2 >= 0 && b2 >= 0 && (a2 as usize) < warp && (b2 as usize) < weft {
+                    let (p, q) = (id(a, b), id(a2 as usize, b2 as usize));
+                    e.push([p.min(q), p.max(q)]);
+                }
+            }
+        }
+    }
+    e.sort_unstable();
+    e
+}
+
+/// The frame from two tangents: t¹ along `du`, t² = `dv` made orthogonal, n = t¹ × t².
+fn frame(du: DVec3, dv: DVec3) -> DMat3 {
+    let t1 = du.normalize();
+    let t2 = (dv - t1 * t1.dot(dv)).normalize();
+    DMat3::from_cols(t1, t2, t1.cross(t2))
+}
+
+fn linspace(lo: f64, hi: f64, n: usize) -> impl Iterator<Item = f64> {
+    (0..n).map(move |i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
+}
+
+/// Cell centres of `n` equal cells over [lo, hi].
+fn centres(lo: f64, hi: f64, n: usize) -> impl Iterator<Item = f64> {
+    (0..n).map(move |i| lo + (hi - lo) * (i as f64 + 0.5) / n as f64)
+}
+
+fn from_grid(
+    name: &str,
+    f: impl Fn(f64, f64) -> (DVec3, DVec3, DVec3),
+    us: Vec<f64>,
+    vs: Vec<f64>,
+    surface: TriMesh,
+) -> SensingManifold {
+    let (mut sites, mut frames) = (Vec::new(), Vec::new());
+    for &u in &us {
+        for &v in &vs {
+            let (p, du, dv) = f(u, v);
+            sites.push(p);
+            frames.push(frame(du, dv));
+        }
+    }
+    SensingManifold {
+        name: name.into(),
+        sites,
+        frames,
+        edges: grid_edges(us.len(), vs.len()),
+        grid: Some([us.len(), vs.len()]),
+        surface: Some(surface),
+    }
+}
+
+/// The paper's main sensor: site(a, b) = R · normalize(tan α_a, tan β_b, 1).
+fn hemisphere() -> SensingManifold {
+    let r = HEMISPHERE_RADIUS;
+    let half = HEMISPHERE_HALF_ANGLE_DEG.to_radians();
+    let f = |al: f64, be: f64| {
+        let v = DVec3::new(al.tan(), be.tan(), 1.0);
+        let vn = v.normalize();
+        // ∂(v/|v|) = (I − v̂v̂ᵀ) ∂v / |v|, with ∂v/∂α = sec²α e_x and ∂v/∂β = sec²β e_y.
+        let proj = |d: DVec3| (d - vn * vn.dot(d)) / v.length();
+        let du = proj(DVec3::X / al.cos().powi(2));
+        let dv = proj(DVec3::Y / be.cos().powi(2));
+        (vn * r, du * r, dv * r)
+    };
+    let a: Vec<f64> = linspace(-half, half, GRID).collect();
+    from_grid("hemisphere", f, a.clone(), a, dome(r, 24, 64))
+}
+
+/// A shallow concave patch, z = u²/2R₁ + v²/2R₂, sensing towards +z.
+fn palm() -> SensingManifold {
+    let [r1, r2] = PALM_RADII;
+    let [w, h] = PALM_SIZE;
+    let f = move |u: f64, v: f64| {
+        let p = DVec3::new(u, v, u * u / (2.0 * r1) + v * v / (2.0 * r2));
+        (
+            p,
+            DVec3::new(1.0, 0.0, u / r1),
+            DVec3::new(0.0, 1.0, v / r2),
+        )
+    };
+    let surface = slab(
+        &f,
+        linspace(-w / 2.0, w / 2.0, 33).collect(),
+        linspace(-h / 2.0, h / 2.0, 37).collect(),
+        BODY_THICKNESS,
+    );
+    from_grid(
+        "palm",
+        f,
+        centres(-w / 2.0, w / 2.0, GRID).collect(),
+        centres(-h / 2.0, h / 2.0, GRID).collect(),
+        surface,
+    )
+}
+
+/// The outer side of a torus (90° along the major circle, 180° around the minor
+/// one), turned so that its centre faces +z with the tube's centre at the origin.
+fn elbow() -> SensingManifold {
+    let [big, small] = ELBOW_RADII;
+    // Maps the torus's outward x axis to +z: rows (0,0,−1), (0,1,0), (1,0,0).
+    let m = DMat3::from_cols(
+        DVec3::new(0.0, 0.0, 1.0),
+        DVec3::Y,
+        DVec3::new(-1.0, 0.0, 0.0),
+    );
+    let f = move |phi: f64, th: f64| {
+        let p = DVec3::new(
+            (big + small * th.cos()) * phi.cos(),
+            (big + small * th.cos()) * phi.sin(),
+            small * th.sin(),
+        );
+        let dphi = DVec3::new(
+            -(big + small * th.cos()) * phi.sin(),
+            (big + small * th.cos()) * phi.cos(),
+            0.0,
+        );
+        let dth = DVec3::new(
+            -small * th.sin() * phi.cos(),
+            -small * th.sin() * phi.sin(),
+            small * th.cos(),
+        );
+        (m * (p - DVec3::new(big, 0.0, 0.0)), m * dphi, m * dth)
+    };
+    let (pq, tq) = (45f64.to_radians(), 90f64.to_radians());
+    let surface = slab(
+        &f,
+        linspace(-pq, pq, 37).collect(),
+        linspace(-tq, tq, 73).collect(),
+        BODY_THICKNESS,
+    );
+    from_grid(
+        "elbow",
+        f,
+        centres(-pq, pq, GRID).collect(),
+        centres(-tq, tq, GRID).collect(),
+        surface,
+    )
+}
+
+/// A closed half-ball: the dome of radius `r` over z ≥ 0 and its base disc.
+pub fn dome(r: f64, n_lat: usize, n_lon: usize) -> TriMesh {
+    let mut v = vec![DVec3::new(0.0, 0.0, r)];
+    for i in 1..=n_lat {
+        let th = std::f64::consts::FRAC_PI_2 * i as f64 / n_lat as f64;
+        for k in 0..n_lon {
+            let ph = std::f64::consts::TAU * k as f64 / n_lon as f64;
+            let z = if i == n_lat { 0.0 } else { r * th.cos() };
+            v.push(DVec3::new(
+                r * th.sin() * ph.cos(),
+                r * th.sin() * ph.sin(),
+                z,
+            ));
+        }
+    }
+    let centre = v.len() as u32;
+    v.push(DVec3::ZERO);
+    let ring = |i: usize, k: usize| (1 + (i - 1) * n_lon + k % n_lon) as u32;
+    let mut f = Vec::new();
+    for k in 0..n_lon {
+        f.push([0, ring(1, k), ring(1, k + 1)]);
+    }
+    for i in 1..n_lat {
+        for k in 0..n_lon {
+            let (a, b, c, d) = (
+                ring(i, k),
+                ring(i, k + 1),
+                ring(i + 1, k + 1),
+                ring(i + 1, k),
+            );
+            f.push([a, d, c]);
+            f.push([a, c, b]);
+        }
+    }
+    for k in 0..n_lon {
+        f.push([centre, ring(n_lat, k + 1), ring(n_lat, k)]);
+    }
+    outward(TriMesh {
+        vertices: v,
+        faces: f,
+    })
+}
+
+/// A closed body of `thickness` behind a parametric patch (front surface, back
+/// surface offset along −n, and the four side walls).
+pub fn slab(
+    f: &impl Fn(f64, f64) -> (DVec3, DVec3, DVec3),
+    us: Vec<f64>,
+    vs: Vec<f64>,
+    thickness: f64,
+) -> TriMesh {
+    let (nu, nv) = (us.len(), vs.len());
+    let mut v = Vec::with_capacity(2 * nu * nv);
+    for back in [false, true] {
+        for &u in &us {
+            for &w in &vs {
+                let (p, du, dv) = f(u, w);
+                let n = du.cross(dv).normalize();
+                v.push(if back { p - n * thickness } else { p });
+            }
+        }
+    }
+    let id = |b: usize, i: usize, j: usize| (b * nu * nv + i * nv + j) as u32;
+    let mut faces = Vec::new();
+    let mut quad = |a: u32, b: u32, c: u32, d: u32| {
+        faces.push([a, b, c]);
+        faces.push([a, c, d]);
+    };
+    for i in 0..nu - 1 {
+        for j in 0..nv - 1 {
+            quad(
+                id(0, i, j),
+                id(0, i + 1, j),
+                id(0, i + 1, j + 1),
+                id(0, i, j + 1),
+            );
+            quad(
+                id(1, i, j),
+                id(1, i, j + 1),
+                id(1, i + 1, j + 1),
+                id(1, i + 1, j),
+            );
+        }
+    }
+    // Walls: walk the border of the (i, j) grid counter-clockwise.
+    let mut border = Vec::new();
+    for i in 0..nu - 1 {
+        border.push((i, 0));
+    }
+    for j in 0..nv - 1 {
+        border.push((nu - 1, j));
+    }
+    for i in (1..nu).rev() {
+        border.push((i, nv - 1));
+    }
+    for j in (1..nv).rev() {
+        border.push((0, j));
+    }
+    for k in 0..border.len() {
+        let (a, b) = (border[k], border[(k + 1) % border.len()]);
+        quad(
+            id(0, a.0, a.1),
+            id(1, a.0, a.1),
+            id(1, b.0, b.1),
+            id(0, b.0, b.1),
+        );
+    }
+    outward(TriMesh { vertices: v, faces })
+}
+
+fn outward(mut m: TriMesh) -> TriMesh {
+    if m.signed_volume() < 0.0 {
+        m.flip();
+    }
+    m
+}
