@@ -3,6 +3,7 @@
 //!
 //!   geometry-bench rays --mesh M.obj --rays 1000000 --threads 2 --out DIR
 //!   geometry-bench emd  --mesh M.obj --points 4096 --out DIR
+//!   geometry-bench scan --mesh M.obj --points 512 (views) --threads 2
 //!   geometry-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
 //!
 //! Each prints one JSON object on stdout.
@@ -81,6 +82,7 @@ fn main() -> Result<()> {
     match a.cmd.as_str() {
         "rays" => rays(&a, mesh),
         "emd" => emd(&a, mesh),
+        "scan" => scan(&a, mesh),
         c => bail!("unknown benchmark {c}"),
     }
 }
@@ -300,5 +302,39 @@ fn metrics(a: &Args) -> Result<()> {
         std::fs::write(a.out.join(format!("{name}.f64")), buf)?;
     }
     println!("{}", serde_json::to_string(&m)?);
+    Ok(())
+}
+
+/// Valid-view scanning throughput: `--points` valid views (512 by default in the
+/// issue) of one object with the hemisphere sensor, band search included.
+fn scan(a: &Args, mesh: TriMesh) -> Result<()> {
+    use proximity3d_sim::{GeometricPrior, PriorConfig, ScanConfig, Scanner, Scene};
+    let sensor = proximity3d_sensor::Preset::Hemisphere.build();
+    let prior = GeometricPrior::new(PriorConfig::default());
+    let faces = mesh.faces.len();
+    let t = Instant::now();
+    let scene = Scene::new(mesh);
+    let build = t.elapsed().as_secs_f64();
+    let scanner = Scanner::new(&prior, &sensor, ScanConfig::default());
+    let key = proximity3d_sim::scan::object_key(scene.mesh());
+    let (secs, views) = best_of(a.repeats, || scanner.scan(&scene, a.seed, key, a.points));
+    let views = views?;
+    let n = views.len() as f64;
+    let attempts = views.iter().map(|v| v.attempts as f64).sum::<f64>() / n;
+    let steps = views.iter().map(|v| v.steps as f64).sum::<f64>() / n;
+    let active = views
+        .iter()
+        .map(|v| v.field.iter().filter(|&&g| g > 0.0).count() as f64)
+        .sum::<f64>()
+        / n;
+    println!(
+        "{}",
+        serde_json::json!({
+            "faces": faces, "views": views.len(), "threads": a.threads, "bvh_build_s": build,
+            "scan_s": secs, "views_per_s": n / secs, "mean_attempts": attempts, "mean_steps": steps,
+            "mean_active_sites": active,
+            "projected_1624x512_hours": secs / n * 1624.0 * 512.0 / 3600.0,
+        })
+    );
     Ok(())
 }

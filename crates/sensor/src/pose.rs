@@ -99,7 +99,8 @@ impl Pose {
         }
     }
 
-    /// Checks that R̄ is a rotation (orthonormal, det +1, to 1e-6) and all is finite.
+    /// Checks that R̄ is a rotation (orthonormal to 1e-4, det +1) and all is finite.
+    /// Files round numbers; [`Pose::orthonormalized`] removes what is left.
     pub fn validate(&self, index: usize) -> Result<(), PoseError> {
         let bad = |reason: String| PoseError::Invalid { index, reason };
         if !self.rotation.is_finite() || !self.translation.is_finite() {
@@ -115,6 +116,17 @@ impl Pose {
             return Err(bad("the rotation is a reflection (det R = −1)".into()));
         }
         Ok(())
+    }
+
+    /// The nearest rotation by Gram–Schmidt on the first two columns.
+    pub fn orthonormalized(&self) -> Pose {
+        match crate::rho_inverse(&crate::rho(&self.rotation)) {
+            Some(r) => Pose {
+                rotation: r,
+                ..*self
+            },
+            None => *self,
+        }
     }
 
     pub fn to_json(&self) -> PoseJson {
@@ -161,5 +173,5 @@ pub fn read_poses_json(path: &std::path::Path) -> Result<Vec<Pose>, PoseError> {
     for (i, p) in poses.iter().enumerate() {
         p.validate(i).map_err(|e| err(e.to_string()))?;
     }
-    Ok(poses)
+    Ok(poses.iter().map(|p| p.orthonormalized()).collect())
 }

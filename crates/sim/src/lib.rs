@@ -1,0 +1,10 @@
+//! Forward simulation (DESIGN §4–§6): the geometric prior response model, the
+//! valid-view scanner, scans files and datasets.
+
+pub mod prior;
+pub mod scan;
+pub mod scans;
+
+pub use prior::{GeometricPrior, PriorConfig, ResponseModel, Scene};
+pub use scan::{ScanConfig, Scanner, ViewResult};
+pub use scans::{ScanSet, ScansError};

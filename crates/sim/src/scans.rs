@@ -1,0 +1,416 @@
+//! Scans files (DESIGN §6): a set of posed fields for one object.
+//!
+//! safetensors with `fields` [V, N] f32 and `poses` [V, 3, 4] f32 (rows of
+//! [R̄ | b], metres), and string metadata (see `docs/formats.md`); or the same in
+//! JSON, which may carry raw capacitances with a per-channel baseline instead.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use proximity3d_sensor::pose::PoseJson;
+use proximity3d_sensor::{Pose, SensingManifold};
+use safetensors::tensor::{Dtype, TensorView};
+use serde::{Deserialize, Serialize};
+
+pub const FORMAT: &str = "proximity3d-scans";
+pub const VERSION: u32 = 1;
+
+/// Posed proximity fields of one object, with what produced them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanSet {
+    pub sensor_name: String,
+    pub sensor_hash: String,
+    pub channels: usize,
+    /// `geometric_prior`, or `measured` for hardware scans.
+    pub response_model: String,
+    pub poses: Vec<Pose>,
+    /// fields[i][j]: view i, channel j, in the sensor's channel order.
+    pub fields: Vec<Vec<f32>>,
+    /// Everything else worth recording (prior and scan configs, seed, source
+    /// mesh, normalisation), as JSON strings.
+    pub metadata: HashMap<String, String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScansError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error("{path}: view {view}: {reason}")]
+    View {
+        path: PathBuf,
+        view: usize,
+        reason: String,
+    },
+    #[error("the scans were made with sensor '{found}' ({found_hash}, {found_channels} channels), but this needs '{want}' ({want_hash}, {want_channels} channels)")]
+    SensorMismatch {
+        found: String,
+        found_hash: String,
+        found_channels: usize,
+        want: String,
+        want_hash: String,
+        want_channels: usize,
+    },
+}
+
+/// The JSON form, for people and hardware.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScansJson {
+    pub format: String,
+    pub version: u32,
+    pub sensor: SensorRef,
+    pub response_model: String,
+    pub units: String,
+    pub poses: Vec<PoseJson>,
+    /// Normalised responses, [V][N].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fields: Option<Vec<Vec<f32>>>,
+    /// Or raw capacitances [V][N] with the per-channel baseline C₀ [N]:
+    /// C = |C̃ − C₀| / scale.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub raw: Option<Vec<Vec<f64>>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<Vec<f64>>,
+    /// The normalising scale: one number, one per channel, or (absent) the largest
+    /// |C̃ − C₀| of the whole scan.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<serde_json::Value>,
+    #[serde(default)]
+    pub metadata: HashMap<String, String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorRef {
+    pub name: String,
+    pub hash: String,
+    pub channels: usize,
+}
+
+impl ScanSet {
+    pub fn views(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// Refuses scans made with another sensor.
+    pub fn check_sensor(&self, sensor: &SensingManifold) -> Result<(), ScansError> {
+        let hash = sensor.content_hash();
+        if self.channels != sensor.len() || self.sensor_hash != hash {
+            return Err(ScansError::SensorMismatch {
+                found: self.sensor_name.clone(),
+                found_hash: short(&self.sensor_hash),
+                found_channels: self.channels,
+                want: sensor.name.clone(),
+                want_hash: short(&hash),
+                want_channels: sensor.len(),
+            });
+        }
+        Ok(())
+    }
+
+    fn check(&self, path: &Path) -> Result<(), ScansError> {
+        let fmt = |reason: String| ScansError::Format {
+            path: path.into(),
+            reason,
+        };
+        if self.poses.len() != self.fields.len() {
+            return Err(fmt(format!(
+                "{} poses but {} fields",
+                self.poses.len(),
+                self.fields.len()
+            )));
+        }
+        if self.poses.is_empty() {
+            return Err(fmt("no views".into()));
+        }
+        for (i, (p, f)) in self.poses.iter().zip(&self.fields).enumerate() {
+            let view = |reason: String| ScansError::View {
+                path: path.into(),
+                view: i,
+                reason,
+            };
+            p.validate(i).map_err(|e| view(e.to_string()))?;
+            if f.len() != self.channels {
+                return Err(view(format!(
+                    "{} values for {} channels",
+                    f.len(),
+                    self.channels
+                )));
+            }
+            if let Some(j) = f.iter().position(|v| !v.is_finite()) {
+                return Err(view(format!("channel {j} is not finite")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the safetensors form, atomically.
+    pub fn write_safetensors(&self, path: &Path) -> Result<(), ScansError> {
+        let fmt = |reason: String| ScansError::Format {
+            path: path.into(),
+            reason,
+        };
+        self.check(path)?;
+        let v = self.views();
+        let fields: Vec<u8> = self
+            .fields
+            .iter()
+            .flatten()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        let poses: Vec<u8> = self
+            .poses
+            .iter()
+            .flat_map(|p| p.to_rows())
+            .flat_map(|x| (x as f32).to_le_bytes())
+            .collect();
+        let tensors = [
+            (
+                "fields",
+                TensorView::new(Dtype::F32, vec![v, self.channels], &fields)
+                    .map_err(|e| fmt(e.to_string()))?,
+            ),
+            (
+                "poses",
+                TensorView::new(Dtype::F32, vec![v, 3, 4], &poses)
+                    .map_err(|e| fmt(e.to_string()))?,
+            ),
+        ];
+        let mut meta = self.metadata.clone();
+        meta.insert("format".into(), FORMAT.into());
+        meta.insert("version".into(), VERSION.to_string());
+        meta.insert("sensor_name".into(), self.sensor_name.clone());
+        meta.insert("sensor_hash".into(), self.sensor_hash.clone());
+        meta.insert("channels".into(), self.channels.to_string());
+        meta.insert("response_model".into(), self.response_model.clone());
+        meta.insert("units".into(), "m".into());
+        let bytes = safetensors::serialize(tensors, Some(meta)).map_err(|e| fmt(e.to_string()))?;
+        proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|source| ScansError::Io {
+            path: path.into(),
+            source,
+        })
+    }
+
+    /// Reads a scans file: safetensors, or JSON by the `.json` extension.
+    pub fn read(path: &Path) -> Result<ScanSet, ScansError> {
+        if path.extension().and_then(|e| e.to_str()) == Some("json") {
+            return Self::read_json(path);
+        }
+        let bytes = std::fs::read(path).map_err(|source| ScansError::Io {
+            path: path.into(),
+            source,
+        })?;
+        Self::from_safetensors(path, &bytes)
+    }
+
+    pub fn from_safetensors(path: &Path, bytes: &[u8]) -> Result<ScanSet, ScansError> {
+        let fmt = |reason: String| ScansError::Format {
+            path: path.into(),
+            reason,
+        };
+        let st = safetensors::SafeTensors::deserialize(bytes)
+            .map_err(|e| fmt(format!("not a safetensors file: {e}")))?;
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| fmt(e.to_string()))?;
+        let mut meta = header.metadata().clone().unwrap_or_default();
+        if meta.get("format").map(String::as_str) != Some(FORMAT) {
+            return Err(fmt(
+                "not a proximity3d scans file (metadata 'format' is missing)".into(),
+            ));
+        }
+        let take = |m: &mut HashMap<String, String>, k: &str| {
+            m.remove(k)
+                .ok_or_else(|| fmt(format!("metadata '{k}' is missing")))
+        };
+        let sensor_name = take(&mut meta, "sensor_name")?;
+        let sensor_hash = take(&mut meta, "sensor_hash")?;
+        let channels: usize = take(&mut meta, "channels")?
+            .parse()
+            .map_err(|_| fmt("metadata 'channels' is not a number".into()))?;
+        let response_model = take(&mut meta, "response_model")?;
+        for k in ["format", "version", "units"] {
+            meta.remove(k);
+        }
+        let read_f32 = |name: &str, shape: &[usize]| -> Result<Vec<f32>, ScansError> {
+            let t = st
+                .tensor(name)
+                .map_err(|_| fmt(format!("tensor '{name}' is missing")))?;
+            if t.dtype() != Dtype::F32 {
+                return Err(fmt(format!(
+                    "tensor '{name}' is {:?}, expected F32",
+                    t.dtype()
+                )));
+            }
+            if t.shape() != shape {
+                return Err(fmt(format!(
+                    "tensor '{name}' has shape {:?}, expected {shape:?}",
+                    t.shape()
+                )));
+            }
+            Ok(t.data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect())
+        };
+        let v = st
+            .tensor("fields")
+            .map_err(|_| fmt("tensor 'fields' is missing".into()))?
+            .shape()
+            .first()
+            .copied()
+            .unwrap_or(0);
+        let fields = read_f32("fields", &[v, channels])?;
+        let poses = read_f32("poses", &[v, 3, 4])?;
+        let s = ScanSet {
+            sensor_name,
+            sensor_hash,
+            channels,
+            response_model,
+            poses: poses
+                .chunks_exact(12)
+                .map(|c| {
+                    let mut m = [0.0f64; 12];
+                    for (a, b) in m.iter_mut().zip(c) {
+                        *a = *b as f64;
+                    }
+                    Pose::from_rows(&m)
+                })
+                .collect(),
+            fields: fields
+                .chunks_exact(channels.max(1))
+                .map(|c| c.to_vec())
+                .collect(),
+            metadata: meta,
+        };
+        s.check(path)?;
+        Ok(s.orthonormalized())
+    }
+
+    /// f32 storage and printed files round a rotation by ~1e-7; Gram–Schmidt
+    /// restores it.
+    fn orthonormalized(mut self) -> ScanSet {
+        self.poses = self.poses.iter().map(|p| p.orthonormalized()).collect();
+        self
+    }
+
+    pub fn to_json(&self) -> ScansJson {
+        ScansJson {
+            format: FORMAT.into(),
+            version: VERSION,
+            sensor: SensorRef {
+                name: self.sensor_name.clone(),
+                hash: self.sensor_hash.clone(),
+                channels: self.channels,
+            },
+            response_model: self.response_model.clone(),
+            units: "m".into(),
+            poses: self.poses.iter().map(|p| p.to_json()).collect(),
+            fields: Some(self.fields.clone()),
+            raw: None,
+            baseline: None,
+            scale: None,
+            metadata: self.metadata.clone(),
+        }
+    }
+
+    pub fn write_json(&self, path: &Path) -> Result<(), ScansError> {
+        self.check(path)?;
+        let text =
+            serde_json::to_string_pretty(&self.to_json()).map_err(|e| ScansError::Format {
+                path: path.into(),
+                reason: e.to_string(),
+            })?;
+        proximity3d_geometry::io::atomic_write(path, text.as_bytes()).map_err(|source| {
+            ScansError::Io {
+                path: path.into(),
+                source,
+            }
+        })
+    }
+
+    pub fn read_json(path: &Path) -> Result<ScanSet, ScansError> {
+        let fmt = |reason: String| ScansError::Format {
+            path: path.into(),
+            reason,
+        };
+        let text = std::fs::read_to_string(path).map_err(|source| ScansError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let j: ScansJson = serde_json::from_str(&text).map_err(|e| fmt(e.to_string()))?;
+        if j.format != FORMAT {
+            return Err(fmt(format!(
+                "'format' is '{}', expected '{FORMAT}'",
+                j.format
+            )));
+        }
+        if j.units != "m" {
+            return Err(fmt(format!(
+                "'units' is '{}'; poses must be in metres ('m')",
+                j.units
+            )));
+        }
+        let n = j.sensor.channels;
+        let fields = match (j.fields, j.raw, j.baseline) {
+            (Some(f), None, None) => f,
+            (None, Some(raw), Some(base)) => {
+                if base.len() != n {
+                    return Err(fmt(format!(
+                        "'baseline' has {} values for {n} channels",
+                        base.len()
+                    )));
+                }
+                let mut diff: Vec<Vec<f64>> = Vec::with_capacity(raw.len());
+                for (i, r) in raw.iter().enumerate() {
+                    if r.len() != n {
+                        return Err(ScansError::View {
+                            path: path.into(),
+                            view: i,
+                            reason: format!("{} raw values for {n} channels", r.len()),
+                        });
+                    }
+                    diff.push(r.iter().zip(&base).map(|(c, c0)| (c - c0).abs()).collect());
+                }
+                let scale: Vec<f64> = match &j.scale {
+                    None => {
+                        let m = diff.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
+                        vec![if m > 0.0 { m } else { 1.0 }; n]
+                    }
+                    Some(serde_json::Value::Number(x)) => vec![x.as_f64().unwrap_or(1.0); n],
+                    Some(serde_json::Value::Array(a)) if a.len() == n => {
+                        a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()
+                    }
+                    Some(_) => return Err(fmt(format!("'scale' must be a number or {n} numbers"))),
+                };
+                if let Some(k) = scale.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+                    return Err(fmt(format!("'scale' for channel {k} must be positive")));
+                }
+                diff.iter()
+                    .map(|d| d.iter().zip(&scale).map(|(x, s)| (x / s) as f32).collect())
+                    .collect()
+            }
+            _ => return Err(fmt("give either 'fields', or 'raw' with 'baseline'".into())),
+        };
+        let s = ScanSet {
+            sensor_name: j.sensor.name,
+            sensor_hash: j.sensor.hash,
+            channels: n,
+            response_model: j.response_model,
+            poses: j.poses.iter().map(Pose::from_json).collect(),
+            fields,
+            metadata: j.metadata,
+        };
+        s.check(path)?;
+        Ok(s.orthonormalized())
+    }
+}
+
+fn short(h: &str) -> String {
+    h.chars().take(12).collect()
+}
