@@ -4,6 +4,7 @@
 //!   geometry-bench rays --mesh M.obj --rays 1000000 --threads 2 --out DIR
 //!   geometry-bench emd  --mesh M.obj --points 4096 --out DIR
 //!   geometry-bench scan --mesh M.obj --points 512 (views) --threads 2
+//!   geometry-bench prior --mesh M.obj --points 64 (views) --out DIR   (for bench/prior_vs_open3d.py)
 //!   geometry-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
 //!
 //! Each prints one JSON object on stdout.
@@ -83,6 +84,7 @@ fn main() -> Result<()> {
         "rays" => rays(&a, mesh),
         "emd" => emd(&a, mesh),
         "scan" => scan(&a, mesh),
+        "prior" => prior(&a, mesh),
         c => bail!("unknown benchmark {c}"),
     }
 }
@@ -334,6 +336,76 @@ fn scan(a: &Args, mesh: TriMesh) -> Result<()> {
             "scan_s": secs, "views_per_s": n / secs, "mean_attempts": attempts, "mean_steps": steps,
             "mean_active_sites": active,
             "projected_1624x512_hours": secs / n * 1624.0 * 512.0 / 3600.0,
+        })
+    );
+    Ok(())
+}
+
+fn write_f64(path: &std::path::Path, v: impl IntoIterator<Item = f64>) -> Result<()> {
+    let b: Vec<u8> = v.into_iter().flat_map(|x| x.to_le_bytes()).collect();
+    std::fs::write(path, b)?;
+    Ok(())
+}
+
+/// The geometric prior per view at `--points` valid poses of the object, timed;
+/// writes the directions, sensor, poses and fields for the Open3D peer.
+fn prior(a: &Args, mesh: TriMesh) -> Result<()> {
+    use proximity3d_sim::{GeometricPrior, PriorConfig, ResponseModel, ScanConfig, Scanner, Scene};
+    let sensor = proximity3d_sensor::Preset::Hemisphere.build();
+    let prior = GeometricPrior::new(PriorConfig::default());
+    let scene = Scene::new(mesh.clone());
+    let scanner = Scanner::new(&prior, &sensor, ScanConfig::default());
+    let key = proximity3d_sim::scan::object_key(scene.mesh());
+    let views = scanner.scan(&scene, a.seed, key, a.points)?;
+    let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
+    let (secs, fields) = best_of(a.repeats, || {
+        poses
+            .iter()
+            .map(|p| prior.respond(&scene, &sensor, p))
+            .collect::<Vec<_>>()
+    });
+    write_f64(
+        &a.out.join("prior_directions.f64"),
+        prior.directions.iter().flat_map(|d| d.to_array()),
+    )?;
+    write_f64(
+        &a.out.join("prior_sites.f64"),
+        sensor.sites.iter().flat_map(|d| d.to_array()),
+    )?;
+    write_f64(
+        &a.out.join("prior_frames.f64"),
+        sensor
+            .frames
+            .iter()
+            .flat_map(|r| r.transpose().to_cols_array()),
+    )?;
+    write_f64(
+        &a.out.join("prior_poses.f64"),
+        poses.iter().flat_map(|p| p.to_rows()),
+    )?;
+    write_f32(&a.out.join("prior_fields.f32"), &fields.concat())?;
+    let mut mf = Vec::new();
+    for v in &mesh.vertices {
+        mf.extend_from_slice(&v.as_vec3().to_array());
+    }
+    write_f32(&a.out.join("mesh_vertices.f32"), &mf)?;
+    let idx: Vec<u8> = mesh
+        .faces
+        .iter()
+        .flatten()
+        .flat_map(|i| i.to_le_bytes())
+        .collect();
+    std::fs::write(a.out.join("mesh_faces.u32"), idx)?;
+    let active = fields
+        .iter()
+        .map(|f| f.iter().filter(|&&g| g > 0.0).count())
+        .sum::<usize>() as f64
+        / fields.len() as f64;
+    println!(
+        "{}",
+        serde_json::json!({
+            "faces": mesh.faces.len(), "views": poses.len(), "threads": a.threads, "k": prior.config.k, "d_max": prior.config.d_max,
+            "total_s": secs, "per_view_ms": secs / poses.len() as f64 * 1e3, "mean_active_sites": active,
         })
     );
     Ok(())

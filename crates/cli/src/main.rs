@@ -28,6 +28,11 @@ enum Command {
     /// Seeded procedural shapes: the built-in data source that needs no files.
     #[command(subcommand)]
     Shapes(commands::shapes::ShapesCommand),
+    /// Sensing manifolds: describe, export or draw a preset or a manifold file.
+    #[command(subcommand)]
+    Sensor(commands::sensor::SensorCommand),
+    /// Simulate posed proximity fields of a mesh (valid views or given poses).
+    Simulate(commands::simulate::Args),
 }
 
 fn main() {
@@ -36,6 +41,8 @@ fn main() {
         Command::Metrics(a) => commands::metrics::run(a),
         Command::Mesh(c) => commands::mesh::run(c),
         Command::Shapes(c) => commands::shapes::run(c),
+        Command::Sensor(c) => commands::sensor::run(c),
+        Command::Simulate(a) => commands::simulate::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -381,9 +381,25 @@ impl<'a> Scanner<'a> {
         object: u64,
         n: usize,
     ) -> Result<Vec<ViewResult>, ScanError> {
+        self.scan_with(scene, seed, object, n, &|| {})
+    }
+
+    /// [`scan`](Self::scan), calling `on_view` as each view is found (progress).
+    pub fn scan_with(
+        &self,
+        scene: &Scene,
+        seed: u64,
+        object: u64,
+        n: usize,
+        on_view: &(dyn Fn() + Sync),
+    ) -> Result<Vec<ViewResult>, ScanError> {
         (0..n as u64)
             .into_par_iter()
-            .map(|i| self.view(scene, seed, object, i))
+            .map(|i| {
+                let v = self.view(scene, seed, object, i);
+                on_view();
+                v
+            })
             .collect()
     }
 }

@@ -1,0 +1,151 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+#[derive(clap::Subcommand)]
+pub enum SensorCommand {
+    /// Sites, frames, graph, surface and content hash of a sensor.
+    Info {
+        /// hemisphere, palm, elbow, or a manifold file (.json or .toml).
+        #[arg(default_value = "hemisphere")]
+        sensor: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a sensor as a manifold file (.json or .toml, metres).
+    Export {
+        #[arg(default_value = "hemisphere")]
+        sensor: String,
+        /// Output file (.json or .toml).
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write the surface mesh (.ply, .obj or .glb).
+        #[arg(long)]
+        mesh: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw a sensor: surface, sites, frames (t¹ red, t² green, n blue) and graph.
+    Render {
+        #[arg(default_value = "hemisphere")]
+        sensor: String,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 900)]
+        width: usize,
+        #[arg(long, default_value_t = 700)]
+        height: usize,
+    },
+}
+
+#[derive(Serialize)]
+struct Info {
+    name: String,
+    channels: usize,
+    edges: usize,
+    grid: Option<[usize; 2]>,
+    hash: String,
+    units: &'static str,
+    bbox_min: [f64; 3],
+    bbox_max: [f64; 3],
+    mean_edge_length: f64,
+    min_edge_length: f64,
+    max_edge_length: f64,
+    surface_faces: Option<usize>,
+    surface_watertight: Option<bool>,
+}
+
+pub fn run(c: SensorCommand) -> Result<()> {
+    match c {
+        SensorCommand::Info { sensor, json } => {
+            let m = super::load_sensor(&sensor)?;
+            let lens: Vec<f64> = m
+                .edges
+                .iter()
+                .map(|&[a, b]| m.sites[a as usize].distance(m.sites[b as usize]))
+                .collect();
+            let b = proximity3d_geometry::Aabb::from_points(&m.sites);
+            let info = Info {
+                name: m.name.clone(),
+                channels: m.len(),
+                edges: m.edges.len(),
+                grid: m.grid,
+                hash: m.content_hash(),
+                units: "m",
+                bbox_min: b.min.to_array(),
+                bbox_max: b.max.to_array(),
+                mean_edge_length: lens.iter().sum::<f64>() / lens.len().max(1) as f64,
+                min_edge_length: lens.iter().cloned().fold(f64::INFINITY, f64::min),
+                max_edge_length: lens.iter().cloned().fold(0.0, f64::max),
+                surface_faces: m.surface.as_ref().map(|s| s.faces.len()),
+                surface_watertight: m.surface.as_ref().map(|s| s.report().watertight),
+            };
+            if json {
+                return super::print_json(&info);
+            }
+            println!(
+                "{} ({} channels, {} edges{})",
+                info.name,
+                info.channels,
+                info.edges,
+                info.grid
+                    .map_or(String::new(), |g| format!(", {} × {} grid", g[0], g[1]))
+            );
+            println!("  hash {}", info.hash);
+            println!(
+                "  sites span {:.1} × {:.1} × {:.1} mm; edges {:.1}–{:.1} mm (mean {:.1})",
+                (b.max.x - b.min.x) * 1e3,
+                (b.max.y - b.min.y) * 1e3,
+                (b.max.z - b.min.z) * 1e3,
+                info.min_edge_length * 1e3,
+                info.max_edge_length * 1e3,
+                info.mean_edge_length * 1e3
+            );
+            if let Some(f) = info.surface_faces {
+                println!(
+                    "  surface: {f} faces, watertight {}",
+                    info.surface_watertight.unwrap_or(false)
+                );
+            }
+            Ok(())
+        }
+        SensorCommand::Export {
+            sensor,
+            out,
+            mesh,
+            json,
+        } => {
+            let m = super::load_sensor(&sensor)?;
+            m.write(&out)?;
+            if let (Some(p), Some(s)) = (&mesh, &m.surface) {
+                proximity3d_geometry::write_mesh(p, s)?;
+            }
+            if json {
+                return super::print_json(
+                    &serde_json::json!({"sensor": m.name, "out": out, "mesh": mesh, "hash": m.content_hash()}),
+                );
+            }
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+        SensorCommand::Render {
+            sensor,
+            out,
+            width,
+            height,
+        } => {
+            let m = super::load_sensor(&sensor)?;
+            anyhow::ensure!(
+                (64..=8192).contains(&width) && (64..=8192).contains(&height),
+                "--width and --height must be within 64..=8192"
+            );
+            proximity3d_render::figures::sensor(&m, width, height)
+                .save_png(&out)
+                .with_context(|| format!("rendering {}", m.name))?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,268 @@
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use proximity3d_geometry::{read_mesh, write_mesh, Similarity};
+use proximity3d_sensor::pose::read_poses_json;
+use proximity3d_sim::scan::object_key;
+use proximity3d_sim::{
+    GeometricPrior, PriorConfig, ResponseModel, ScanConfig, ScanSet, Scanner, Scene,
+};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Simulates the proximity fields of a mesh seen by a sensor: either `--views V`
+/// valid views found by the scanning loop (DESIGN §5), or the poses of
+/// `--poses POSES.json`. Writes a scans file (safetensors, or JSON by extension;
+/// docs/formats.md).
+#[derive(clap::Args)]
+pub struct Args {
+    /// The object mesh (.obj, .stl, .ply, .off).
+    #[arg(long)]
+    mesh: PathBuf,
+    /// hemisphere, palm, elbow, or a manifold file (.json or .toml).
+    #[arg(long, default_value = "hemisphere")]
+    sensor: String,
+    /// Sample this many valid views.
+    #[arg(long, conflicts_with = "poses", required_unless_present = "poses")]
+    views: Option<usize>,
+    /// Seed of the view sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Use these poses (sensor frame → object frame, metres; DESIGN §11).
+    #[arg(long)]
+    poses: Option<PathBuf>,
+    /// Longest side of the object after normalisation, in metres (DESIGN §2).
+    #[arg(long, default_value_t = 0.10, conflicts_with = "no_normalize")]
+    object_size: f64,
+    /// Keep the mesh exactly as given (its coordinates must be metres).
+    #[arg(long)]
+    no_normalize: bool,
+    /// The response model.
+    #[arg(long, default_value = "prior")]
+    response: String,
+    /// Rays per site (K).
+    #[arg(long, default_value_t = 512)]
+    k: usize,
+    /// d_max in metres.
+    #[arg(long, default_value_t = 0.03)]
+    d_max: f64,
+    /// Seed of the ray direction set.
+    #[arg(long, default_value_t = 0)]
+    direction_seed: u64,
+    /// The proximity band's lower edge (largest response of a valid view).
+    #[arg(long, default_value_t = 0.05)]
+    band_lo: f64,
+    /// The proximity band's upper edge.
+    #[arg(long, default_value_t = 0.8)]
+    band_hi: f64,
+    /// Smallest sensor-to-object clearance, in metres.
+    #[arg(long, default_value_t = 0.002)]
+    clearance: f64,
+    /// Output scans file (.safetensors, or .json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write the object mesh in the frame the poses refer to.
+    #[arg(long)]
+    save_mesh: Option<PathBuf>,
+    /// Also draw the scan set and three fields to a PNG.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    out: PathBuf,
+    mesh: PathBuf,
+    sensor: String,
+    sensor_hash: String,
+    channels: usize,
+    views: usize,
+    response_model: &'static str,
+    normalization: Option<Similarity>,
+    mean_active_channels: f64,
+    max_response: f32,
+    seconds: f64,
+    save_mesh: Option<PathBuf>,
+    png: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    if a.response != "prior" {
+        bail!(
+            "--response '{}' is not available (the geometric prior 'prior' is)",
+            a.response
+        );
+    }
+    anyhow::ensure!(
+        a.k > 0 && a.d_max > 0.0 && a.d_max.is_finite(),
+        "--k and --d-max must be positive"
+    );
+    anyhow::ensure!(
+        0.0 <= a.band_lo && a.band_lo < a.band_hi && a.band_hi <= 1.0,
+        "the band needs 0 ≤ lo < hi ≤ 1"
+    );
+    let t0 = Instant::now();
+    let sensor = super::load_sensor(&a.sensor)?;
+    let mut mesh = read_mesh(&a.mesh)?;
+    let normalization = if a.no_normalize {
+        None
+    } else {
+        anyhow::ensure!(
+            a.object_size > 0.0 && a.object_size.is_finite(),
+            "--object-size must be a positive length in metres"
+        );
+        Some(
+            mesh.normalize(a.object_size)
+                .with_context(|| format!("normalising {}", a.mesh.display()))?,
+        )
+    };
+    let key = object_key(&mesh);
+    let scene = Scene::new(mesh);
+    let prior = GeometricPrior::new(PriorConfig {
+        k: a.k,
+        d_max: a.d_max,
+        direction_seed: a.direction_seed,
+    });
+    let scan_cfg = ScanConfig {
+        band: [a.band_lo, a.band_hi],
+        clearance: a.clearance,
+        ..Default::default()
+    };
+    let (poses, fields) = match (&a.poses, a.views) {
+        (Some(p), _) => {
+            let poses = read_poses_json(p)?;
+            let pb = super::progress(poses.len() as u64, "fields");
+            let fields: Vec<Vec<f32>> = poses
+                .par_iter()
+                .map(|p| {
+                    let f = prior.respond_serial(&scene, &sensor, p);
+                    pb.inc(1);
+                    f
+                })
+                .collect();
+            pb.finish_and_clear();
+            (poses, fields)
+        }
+        (None, Some(v)) => {
+            anyhow::ensure!(v > 0, "--views must be at least 1");
+            let scanner = Scanner::new(&prior, &sensor, scan_cfg);
+            let pb = super::progress(v as u64, "views");
+            let views = scanner
+                .scan_with(&scene, a.seed, key, v, &|| pb.inc(1))
+                .with_context(|| format!("scanning {}", a.mesh.display()))?;
+            pb.finish_and_clear();
+            views.into_iter().map(|r| (r.pose, r.field)).unzip()
+        }
+        (None, None) => bail!("give --views V or --poses POSES.json"),
+    };
+    let mut metadata = HashMap::new();
+    metadata.insert("prior".into(), serde_json::to_string(&prior.config)?);
+    metadata.insert("object".into(), a.mesh.display().to_string());
+    metadata.insert("object_key".into(), format!("{key:016x}"));
+    metadata.insert(
+        "normalization".into(),
+        serde_json::to_string(&normalization)?,
+    );
+    match &a.poses {
+        Some(p) => {
+            metadata.insert("poses_from".into(), p.display().to_string());
+        }
+        None => {
+            metadata.insert("scan".into(), serde_json::to_string(&scan_cfg)?);
+            metadata.insert("seed".into(), a.seed.to_string());
+        }
+    }
+    let set = ScanSet {
+        sensor_name: sensor.name.clone(),
+        sensor_hash: sensor.content_hash(),
+        channels: sensor.len(),
+        response_model: prior.name().into(),
+        poses,
+        fields,
+        metadata,
+    };
+    if a.out.extension().and_then(|e| e.to_str()) == Some("json") {
+        set.write_json(&a.out)?;
+    } else {
+        set.write_safetensors(&a.out)?;
+    }
+    if let Some(p) = &a.save_mesh {
+        write_mesh(p, scene.mesh())?;
+    }
+    if let Some(p) = &a.png {
+        picture(&set, &sensor, scene.mesh()).save_png(p)?;
+    }
+    let active = set
+        .fields
+        .iter()
+        .map(|f| f.iter().filter(|&&g| g > 0.0).count())
+        .sum::<usize>() as f64
+        / set.views() as f64;
+    let summary = Summary {
+        out: a.out.clone(),
+        mesh: a.mesh.clone(),
+        sensor: sensor.name.clone(),
+        sensor_hash: set.sensor_hash.clone(),
+        channels: set.channels,
+        views: set.views(),
+        response_model: prior.name(),
+        normalization,
+        mean_active_channels: active,
+        max_response: set.fields.iter().flatten().fold(0.0f32, |x, &y| x.max(y)),
+        seconds: t0.elapsed().as_secs_f64(),
+        save_mesh: a.save_mesh.clone(),
+        png: a.png.clone(),
+    };
+    if a.json {
+        return super::print_json(&summary);
+    }
+    println!(
+        "wrote {} ({} views × {} channels of the {} sensor; {:.1} channels active per view) in {:.2} s",
+        a.out.display(),
+        summary.views,
+        summary.channels,
+        summary.sensor,
+        active,
+        summary.seconds
+    );
+    for p in [&a.save_mesh, &a.png].into_iter().flatten() {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// The scan set beside the three strongest views' fields.
+pub fn picture(
+    set: &ScanSet,
+    sensor: &proximity3d_sensor::SensingManifold,
+    mesh: &proximity3d_geometry::TriMesh,
+) -> proximity3d_render::Canvas {
+    use proximity3d_render::figures;
+    let mut order: Vec<usize> = (0..set.views()).collect();
+    let peak = |i: usize| set.fields[i].iter().fold(0.0f32, |a, &b| a.max(b));
+    order.sort_by(|&a, &b| peak(b).total_cmp(&peak(a)).then(a.cmp(&b)));
+    let vmax = peak(order[0]) as f64;
+    let mut panels = vec![figures::scan_set(
+        mesh,
+        sensor,
+        &set.poses,
+        &set.fields,
+        640,
+        520,
+    )];
+    for &i in order.iter().take(3) {
+        panels.push(figures::field(
+            sensor,
+            &set.fields[i],
+            vmax,
+            &format!("view {i}: max g = {:.3}", peak(i)),
+            640,
+            520,
+        ));
+    }
+    figures::grid(&panels, 2)
+}

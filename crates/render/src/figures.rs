@@ -1,0 +1,212 @@
+//! The figures: a sensing manifold, a proximity field on it, a scan set, meshes.
+
+use glam::DVec3;
+use proximity3d_geometry::TriMesh;
+use proximity3d_sensor::{Pose, SensingManifold};
+
+use crate::{category_colour, colour_map, Camera, Canvas, Rgb, BLACK, GREY, WHITE};
+
+/// The direction the figures look from (object or sensor frame): oblique, from
+/// above the sensing side.
+const VIEW_DIR: DVec3 = DVec3::new(0.9, -1.3, 1.1);
+
+fn bounds_ball(points: impl Iterator<Item = DVec3>) -> (DVec3, f64) {
+    let pts: Vec<DVec3> = points.collect();
+    let b = proximity3d_geometry::Aabb::from_points(&pts);
+    let c = b.center();
+    (c, pts.iter().map(|p| p.distance(c)).fold(1e-6, f64::max))
+}
+
+fn sensor_points(s: &SensingManifold) -> Vec<DVec3> {
+    s.sites
+        .iter()
+        .copied()
+        .chain(s.surface.iter().flat_map(|m| m.vertices.iter().copied()))
+        .collect()
+}
+
+/// The sensor: its surface, the graph, the sites and their frames (t¹ red,
+/// t² green, n blue).
+pub fn sensor(s: &SensingManifold, width: usize, height: usize) -> Canvas {
+    let mut cv = Canvas::new(width, height, WHITE);
+    let (c, r) = bounds_ball(sensor_points(s).into_iter());
+    let cam = Camera::framing(c, r, VIEW_DIR, DVec3::Z, width, height);
+    if let Some(m) = &s.surface {
+        cv.draw_mesh(&cam, m, &|_| GREY);
+    }
+    let spacing = mean_edge(s);
+    for &[a, b] in &s.edges {
+        cv.draw_line(
+            &cam,
+            s.sites[a as usize],
+            s.sites[b as usize],
+            [0.25, 0.25, 0.3],
+            1.0,
+        );
+    }
+    for (j, x) in s.sites.iter().enumerate() {
+        let f = s.frames[j];
+        let l = 0.45 * spacing;
+        cv.draw_line(&cam, *x, *x + f.x_axis * l, [0.85, 0.15, 0.1], 1.5);
+        cv.draw_line(&cam, *x, *x + f.y_axis * l, [0.1, 0.65, 0.15], 1.5);
+        cv.draw_line(&cam, *x, *x + f.z_axis * l, [0.1, 0.3, 0.9], 1.5);
+        cv.draw_dot(&cam, *x, 3.0, [0.95, 0.75, 0.1], Some(BLACK));
+    }
+    let title = format!("{}: {} sites, {} edges", s.name, s.len(), s.edges.len());
+    cv.text(10, 10, &title, BLACK, 2);
+    cv.text(10, height as i64 - 20, "t1 red, t2 green, n blue", BLACK, 1);
+    cv
+}
+
+fn mean_edge(s: &SensingManifold) -> f64 {
+    if s.edges.is_empty() {
+        return 0.01;
+    }
+    s.edges
+        .iter()
+        .map(|&[a, b]| s.sites[a as usize].distance(s.sites[b as usize]))
+        .sum::<f64>()
+        / s.edges.len() as f64
+}
+
+/// Interpolated site values on the surface's vertices (Gaussian weights over the
+/// site spacing); vertices far from every site (the back, the base) are `None`.
+fn surface_values(s: &SensingManifold, values: &[f32]) -> Vec<Option<f64>> {
+    let Some(m) = &s.surface else {
+        return Vec::new();
+    };
+    let h = mean_edge(s);
+    m.vertices
+        .iter()
+        .map(|v| {
+            let (mut num, mut den, mut near) = (0.0, 0.0, f64::INFINITY);
+            for (j, x) in s.sites.iter().enumerate() {
+                let d2 = v.distance_squared(*x);
+                near = near.min(d2);
+                let w = (-d2 / (0.5 * h * h)).exp();
+                num += w * values[j] as f64;
+                den += w;
+            }
+            (near.sqrt() < 0.8 * h && den > 0.0).then(|| num / den)
+        })
+        .collect()
+}
+
+/// One proximity field on the sensor: the surface coloured by response, the sites
+/// as dots, a colour bar from 0 to `vmax`.
+pub fn field(
+    s: &SensingManifold,
+    values: &[f32],
+    vmax: f64,
+    title: &str,
+    width: usize,
+    height: usize,
+) -> Canvas {
+    let mut cv = Canvas::new(width, height, WHITE);
+    let bar = 70usize;
+    let (c, r) = bounds_ball(sensor_points(s).into_iter());
+    let cam = Camera::framing(c, r, VIEW_DIR, DVec3::Z, width - bar, height);
+    let vmax = vmax.max(1e-6);
+    let sv = surface_values(s, values);
+    if let Some(m) = &s.surface {
+        cv.draw_mesh(&cam, m, &|i| {
+            sv.get(i)
+                .copied()
+                .flatten()
+                .map_or(GREY, |v| colour_map(v / vmax))
+        });
+    }
+    for (j, x) in s.sites.iter().enumerate() {
+        cv.draw_dot(
+            &cam,
+            *x,
+            3.5,
+            colour_map(values[j] as f64 / vmax),
+            Some(BLACK),
+        );
+    }
+    cv.text(10, 10, title, BLACK, 1);
+    cv.colour_bar(
+        (width - bar + 12) as i64,
+        40,
+        14,
+        height as i64 - 80,
+        0.0,
+        vmax,
+        "g",
+    );
+    cv
+}
+
+/// The object and the sensor poses around it: each pose's sites coloured by its
+/// response, and a line along its sensing axis.
+pub fn scan_set(
+    object: &TriMesh,
+    s: &SensingManifold,
+    poses: &[Pose],
+    fields: &[Vec<f32>],
+    width: usize,
+    height: usize,
+) -> Canvas {
+    let mut cv = Canvas::new(width, height, WHITE);
+    let mut pts: Vec<DVec3> = object.vertices.clone();
+    for p in poses {
+        pts.extend(s.sites.iter().map(|x| p.apply(*x)));
+    }
+    let (c, r) = bounds_ball(pts.into_iter());
+    let cam = Camera::framing(c, r, VIEW_DIR, DVec3::Z, width, height);
+    cv.draw_mesh(&cam, object, &|_| [0.85, 0.55, 0.35]);
+    let vmax = fields.iter().flatten().fold(1e-6f32, |a, &b| a.max(b)) as f64;
+    for (i, (p, f)) in poses.iter().zip(fields).enumerate() {
+        let col: Rgb = category_colour(i);
+        let axis_from = p.apply(DVec3::ZERO);
+        cv.draw_line(
+            &cam,
+            axis_from,
+            p.apply(DVec3::new(0.0, 0.0, 0.02)),
+            col,
+            1.0,
+        );
+        for (j, x) in s.sites.iter().enumerate() {
+            let g = f[j] as f64;
+            if g > 0.0 {
+                cv.draw_dot(&cam, p.apply(*x), 2.0, colour_map(g / vmax), None);
+            }
+        }
+    }
+    cv.text(
+        10,
+        10,
+        &format!(
+            "{} views of the {} sensor (axes; active sites by response)",
+            poses.len(),
+            s.name
+        ),
+        BLACK,
+        1,
+    );
+    cv
+}
+
+/// A shaded mesh on its own.
+pub fn mesh(m: &TriMesh, colour: Rgb, title: &str, width: usize, height: usize) -> Canvas {
+    let mut cv = Canvas::new(width, height, WHITE);
+    let (c, r) = bounds_ball(m.vertices.iter().copied());
+    let cam = Camera::framing(c, r, VIEW_DIR, DVec3::Z, width, height);
+    cv.draw_mesh(&cam, m, &|_| colour);
+    cv.text(10, 10, title, BLACK, 1);
+    cv
+}
+
+/// Panels side by side in rows of `cols`.
+pub fn grid(panels: &[Canvas], cols: usize) -> Canvas {
+    let cols = cols.max(1);
+    let w = panels.iter().map(|p| p.width).max().unwrap_or(1);
+    let h = panels.iter().map(|p| p.height).max().unwrap_or(1);
+    let rows = panels.len().div_ceil(cols);
+    let mut out = Canvas::new(w * cols, h * rows.max(1), WHITE);
+    for (i, p) in panels.iter().enumerate() {
+        out.blit(p, (i % cols) * w, (i / cols) * h);
+    }
+    out
+}
