@@ -153,3 +153,109 @@ fn help_explains_every_command() {
         serde_json::from_str(&run_ok(&["shapes", "list", "--json"])).unwrap();
     assert_eq!(v["families"].as_array().unwrap().len(), 15);
 }
+
+#[test]
+fn simulate_writes_scans_mesh_and_picture() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, _) = shapes(d.path());
+    let out = d.path().join("s.safetensors");
+    let gt = d.path().join("gt.ply");
+    let png = d.path().join("s.png");
+    let j = run_ok(&[
+        "simulate",
+        "--mesh",
+        &a,
+        "--views",
+        "6",
+        "--seed",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        "--save-mesh",
+        gt.to_str().unwrap(),
+        "--png",
+        png.to_str().unwrap(),
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&j).unwrap();
+    assert_eq!(v["views"], 6);
+    assert_eq!(v["channels"], 100);
+    assert!(v["max_response"].as_f64().unwrap() >= 0.05);
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    // The same poses, given as a file, give the same fields; the saved mesh is
+    // in the poses' frame, so --no-normalize on it agrees too.
+    let scans = proximity3d_sim::ScanSet::read(&out).unwrap();
+    let poses: Vec<_> = scans.poses.iter().map(|p| p.to_json()).collect();
+    let pj = d.path().join("poses.json");
+    std::fs::write(&pj, serde_json::to_string(&poses).unwrap()).unwrap();
+    let out2 = d.path().join("s2.json");
+    run_ok(&[
+        "simulate",
+        "--mesh",
+        gt.to_str().unwrap(),
+        "--no-normalize",
+        "--poses",
+        pj.to_str().unwrap(),
+        "--out",
+        out2.to_str().unwrap(),
+    ]);
+    let again = proximity3d_sim::ScanSet::read(&out2).unwrap();
+    for (x, y) in scans.fields.iter().zip(&again.fields) {
+        for (p, q) in x.iter().zip(y) {
+            assert!((p - q).abs() < 1e-3, "{p} vs {q}");
+        }
+    }
+    // Deterministic: the same seed gives the same file.
+    let out3 = d.path().join("s3.safetensors");
+    run_ok(&[
+        "simulate",
+        "--mesh",
+        &a,
+        "--views",
+        "6",
+        "--seed",
+        "2",
+        "--out",
+        out3.to_str().unwrap(),
+    ]);
+    assert!(
+        std::fs::read(&out).unwrap() == std::fs::read(&out3).unwrap(),
+        "same seed, same bytes"
+    );
+}
+
+#[test]
+fn sensor_commands() {
+    let d = tempfile::tempdir().unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&run_ok(&["sensor", "info", "palm", "--json"])).unwrap();
+    assert_eq!(v["channels"], 100);
+    assert_eq!(v["surface_watertight"], true);
+    let f = d.path().join("elbow.toml");
+    run_ok(&["sensor", "export", "elbow", "--out", f.to_str().unwrap()]);
+    let v2: serde_json::Value =
+        serde_json::from_str(&run_ok(&["sensor", "info", f.to_str().unwrap(), "--json"])).unwrap();
+    let v3: serde_json::Value =
+        serde_json::from_str(&run_ok(&["sensor", "info", "elbow", "--json"])).unwrap();
+    assert_eq!(v2["hash"], v3["hash"]);
+    let png = d.path().join("s.png");
+    run_ok(&[
+        "sensor",
+        "render",
+        f.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    let bad = d.path().join("bad.json");
+    std::fs::write(&bad, r#"{"name": "b", "sites": [[0,0,0],[0,0,0]], "normals": [[0,0,1],[0,0,1]], "warp": [[1,0,0],[1,0,0]]}"#).unwrap();
+    let out = bin()
+        .args(["sensor", "info", bad.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && e.contains("sites[1]") && e.contains("duplicates"),
+        "{e}"
+    );
+}

@@ -127,12 +127,8 @@ pub fn field(
     }
     cv.text(10, 10, title, BLACK, 1);
     cv.colour_bar(
-        (width - bar + 12) as i64,
-        40,
-        14,
-        height as i64 - 80,
-        0.0,
-        vmax,
+        [(width - bar + 12) as i64, 40, 14, height as i64 - 80],
+        (0.0, vmax),
         "g",
     );
     cv

@@ -273,7 +273,10 @@ impl Canvas {
     }
 
     /// A vertical colour bar from `lo` (bottom) to `hi` (top) with labels.
-    pub fn colour_bar(&mut self, x: i64, y: i64, w: i64, h: i64, lo: f64, hi: f64, label: &str) {
+    /// `rect` is (x, y, width, height) in pixels; `range` is (lo, hi).
+    pub fn colour_bar(&mut self, rect: [i64; 4], range: (f64, f64), label: &str) {
+        let [x, y, w, h] = rect;
+        let (lo, hi) = range;
         for yy in 0..h {
             let t = 1.0 - yy as f64 / (h - 1).max(1) as f64;
             self.fill_rect(x, y + yy, w, 1, colour_map(t));

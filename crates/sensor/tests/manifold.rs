@@ -145,7 +145,8 @@ fn normals_and_warp_are_orthonormalised_and_units_converted() {
 #[test]
 fn malformed_manifolds_are_rejected_by_element() {
     let rows = |r: [[f64; 3]; 3]| Some(vec![r; 3]);
-    let cases: Vec<(Box<dyn Fn(&mut ManifoldFile)>, &str, &str)> = vec![
+    type Edit<'a> = Box<dyn Fn(&mut ManifoldFile) + 'a>;
+    let cases: Vec<(Edit, &str, &str)> = vec![
         (
             Box::new(|f| f.sites[1][0] = f64::NAN),
             "sites[1]",

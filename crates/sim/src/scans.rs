@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use proximity3d_sensor::pose::PoseJson;
 use proximity3d_sensor::{Pose, SensingManifold};
-use safetensors::tensor::{Dtype, TensorView};
+use safetensors::tensor::Dtype;
 use serde::{Deserialize, Serialize};
 
 pub const FORMAT: &str = "proximity3d-scans";
@@ -170,19 +170,8 @@ impl ScanSet {
             .flat_map(|p| p.to_rows())
             .flat_map(|x| (x as f32).to_le_bytes())
             .collect();
-        let tensors = [
-            (
-                "fields",
-                TensorView::new(Dtype::F32, vec![v, self.channels], &fields)
-                    .map_err(|e| fmt(e.to_string()))?,
-            ),
-            (
-                "poses",
-                TensorView::new(Dtype::F32, vec![v, 3, 4], &poses)
-                    .map_err(|e| fmt(e.to_string()))?,
-            ),
-        ];
-        let mut meta = self.metadata.clone();
+        let mut meta: std::collections::BTreeMap<String, String> =
+            self.metadata.clone().into_iter().collect();
         meta.insert("format".into(), FORMAT.into());
         meta.insert("version".into(), VERSION.to_string());
         meta.insert("sensor_name".into(), self.sensor_name.clone());
@@ -190,7 +179,14 @@ impl ScanSet {
         meta.insert("channels".into(), self.channels.to_string());
         meta.insert("response_model".into(), self.response_model.clone());
         meta.insert("units".into(), "m".into());
-        let bytes = safetensors::serialize(tensors, Some(meta)).map_err(|e| fmt(e.to_string()))?;
+        let bytes = encode_safetensors(
+            &[
+                ("fields", vec![v, self.channels], &fields),
+                ("poses", vec![v, 3, 4], &poses),
+            ],
+            &meta,
+        )
+        .map_err(fmt)?;
         proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|source| ScansError::Io {
             path: path.into(),
             source,
@@ -413,4 +409,50 @@ impl ScanSet {
 
 fn short(h: &str) -> String {
     h.chars().take(12).collect()
+}
+
+/// Encodes f32 tensors as safetensors with the header's keys in sorted order.
+/// Written here because `safetensors::serialize` takes the metadata as a
+/// `HashMap`, whose order changes from run to run, and datasets need
+/// byte-identical files for the same seed. The result is checked by parsing it
+/// back with the crate.
+pub fn encode_safetensors(
+    tensors: &[(&str, Vec<usize>, &[u8])],
+    metadata: &std::collections::BTreeMap<String, String>,
+) -> Result<Vec<u8>, String> {
+    let mut header = serde_json::Map::new();
+    header.insert(
+        "__metadata__".into(),
+        serde_json::to_value(metadata).map_err(|e| e.to_string())?,
+    );
+    let mut sorted: Vec<&(&str, Vec<usize>, &[u8])> = tensors.iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    let mut offset = 0usize;
+    for (name, shape, data) in &sorted {
+        if shape.iter().product::<usize>() * 4 != data.len() {
+            return Err(format!(
+                "tensor '{name}': {} bytes for shape {shape:?}",
+                data.len()
+            ));
+        }
+        header.insert(
+            name.to_string(),
+            serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [offset, offset + data.len()]}),
+        );
+        offset += data.len();
+    }
+    // serde_json's Map keeps keys sorted (no preserve_order feature).
+    let mut h = serde_json::to_vec(&header).map_err(|e| e.to_string())?;
+    while h.len() % 8 != 0 {
+        h.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + h.len() + offset);
+    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
+    out.extend_from_slice(&h);
+    for (_, _, data) in &sorted {
+        out.extend_from_slice(data);
+    }
+    safetensors::SafeTensors::deserialize(&out)
+        .map_err(|e| format!("encoded an invalid safetensors file: {e}"))?;
+    Ok(out)
 }
