@@ -33,6 +33,12 @@ enum Command {
     Sensor(commands::sensor::SensorCommand),
     /// Simulate posed proximity fields of a mesh (valid views or given poses).
     Simulate(commands::simulate::Args),
+    /// Build, summarise and check training datasets.
+    #[command(subcommand)]
+    Dataset(commands::dataset::DatasetCommand),
+    /// Draw pictures of meshes and scans files.
+    #[command(subcommand)]
+    Render(commands::render::RenderCommand),
 }
 
 fn main() {
@@ -43,6 +49,8 @@ fn main() {
         Command::Shapes(c) => commands::shapes::run(c),
         Command::Sensor(c) => commands::sensor::run(c),
         Command::Simulate(a) => commands::simulate::run(a),
+        Command::Dataset(c) => commands::dataset::run(c),
+        Command::Render(c) => commands::render::run(c),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -259,3 +259,124 @@ fn sensor_commands() {
         "{e}"
     );
 }
+
+fn dir_bytes(d: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    for sub in [d.to_path_buf(), d.join("objects")] {
+        let Ok(rd) = std::fs::read_dir(&sub) else {
+            continue;
+        };
+        for e in rd {
+            let p = e.unwrap().path();
+            if p.is_file() {
+                out.push((
+                    p.strip_prefix(d).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                ));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+const DS: &[&str] = &[
+    "dataset",
+    "build",
+    "--procedural",
+    "6",
+    "--views",
+    "8",
+    "--resolution",
+    "32",
+    "--seed",
+    "4",
+];
+
+#[test]
+fn dataset_build_resumes_after_kill_and_shards_agree() {
+    let d = tempfile::tempdir().unwrap();
+    let full = d.path().join("full");
+    run_ok(&[DS, &["--out", full.to_str().unwrap()]].concat());
+    let want = dir_bytes(&full);
+    assert_eq!(
+        want.len(),
+        1 + 2 * 6,
+        "dataset.toml and two files per object"
+    );
+    // Killed with SIGKILL part-way, then run again: the same bytes.
+    let resumed = d.path().join("resumed");
+    let mut child = bin()
+        .args([DS, &["--out", resumed.to_str().unwrap()]].concat())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    while std::fs::read_dir(resumed.join("objects"))
+        .map(|r| r.count())
+        .unwrap_or(0)
+        < 3
+        && t.elapsed().as_secs() < 60
+    {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    run_ok(&[DS, &["--out", resumed.to_str().unwrap()]].concat());
+    assert!(
+        dir_bytes(&resumed) == want,
+        "a resumed build gives the same files"
+    );
+    // Two shards into one folder make the same dataset.
+    let sharded = d.path().join("sharded");
+    run_ok(&[DS, &["--out", sharded.to_str().unwrap(), "--shard", "1/2"]].concat());
+    run_ok(&[DS, &["--out", sharded.to_str().unwrap(), "--shard", "0/2"]].concat());
+    assert!(dir_bytes(&sharded) == want, "shards give the same files");
+    // Info and verify.
+    let v: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "dataset",
+        "info",
+        full.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(v["objects"], 6);
+    assert_eq!(v["built"], 6);
+    run_ok(&["dataset", "verify", full.to_str().unwrap()]);
+    // Other settings in the same folder are refused.
+    let out = bin()
+        .args([
+            "dataset",
+            "build",
+            "--procedural",
+            "6",
+            "--views",
+            "9",
+            "--resolution",
+            "32",
+            "--seed",
+            "4",
+            "--out",
+            full.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("other settings")
+    );
+    // A damaged object is named by verify.
+    let obj = std::fs::read_dir(full.join("objects"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().unwrap() == "safetensors")
+        .unwrap();
+    let bytes = std::fs::read(&obj).unwrap();
+    std::fs::write(&obj, &bytes[..bytes.len() / 2]).unwrap();
+    let out = bin()
+        .args(["dataset", "verify", full.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let stem = obj.file_stem().unwrap().to_str().unwrap();
+    assert_eq!(v["problems"][0]["id"], stem);
+}

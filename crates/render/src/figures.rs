@@ -105,7 +105,21 @@ pub fn field(
     let mut cv = Canvas::new(width, height, WHITE);
     let bar = 70usize;
     let (c, r) = bounds_ball(sensor_points(s).into_iter());
-    let cam = Camera::framing(c, r, VIEW_DIR, DVec3::Z, width - bar, height);
+    // Look at the strongest site, so that what the sensor felt faces the camera.
+    let jmax = (0..values.len())
+        .max_by(|&a, &b| values[a].total_cmp(&values[b]))
+        .unwrap_or(0);
+    let dir = if values.get(jmax).copied().unwrap_or(0.0) > 0.0 {
+        (s.normal(jmax) + 0.6 * VIEW_DIR.normalize()).normalize()
+    } else {
+        VIEW_DIR
+    };
+    let up = if dir.cross(DVec3::Z).length() > 0.2 {
+        DVec3::Z
+    } else {
+        DVec3::Y
+    };
+    let cam = Camera::framing(c, r, dir, up, width - bar, height);
     let vmax = vmax.max(1e-6);
     let sv = surface_values(s, values);
     if let Some(m) = &s.surface {

@@ -1,6 +1,7 @@
 //! Forward simulation (DESIGN §4–§6): the geometric prior response model, the
 //! valid-view scanner, scans files and datasets.
 
+pub mod dataset;
 pub mod prior;
 pub mod scan;
 pub mod scans;

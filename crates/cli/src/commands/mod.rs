@@ -1,5 +1,7 @@
+pub mod dataset;
 pub mod mesh;
 pub mod metrics;
+pub mod render;
 pub mod sensor;
 pub mod shapes;
 pub mod simulate;

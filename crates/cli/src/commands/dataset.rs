@@ -1,0 +1,424 @@
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use proximity3d_sim::dataset::{
+    build_object, verify_object, Augment, BuildSpec, DatasetManifest, Problem,
+};
+use proximity3d_sim::{PriorConfig, ScanConfig};
+use rayon::prelude::*;
+use serde::Serialize;
+
+#[derive(clap::Subcommand)]
+pub enum DatasetCommand {
+    /// Build a dataset: normalised, augmented objects with their valid views.
+    ///
+    /// Resumable: objects already built are kept (every file is written
+    /// atomically and is the same for the same seed), so an interrupted build can
+    /// simply be run again. `--shard i/n` builds every n-th object, for several
+    /// machines writing into one folder.
+    Build(BuildArgs),
+    /// Summarise a dataset: settings, splits, how much is built.
+    Info {
+        dir: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Check every object of a dataset and name what is missing or broken.
+    Verify {
+        dir: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(clap::Args)]
+pub struct BuildArgs {
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// A folder of meshes (searched recursively), optionally with its split:
+    /// DIR or DIR:SPLIT. Without a split, a folder named train, val or test goes
+    /// to that split and any other to train. Repeatable.
+    #[arg(long = "meshes", value_name = "DIR[:SPLIT]")]
+    meshes: Vec<String>,
+    /// Add this many procedural shapes (cycling through the families).
+    #[arg(long, default_value_t = 0)]
+    procedural: usize,
+    /// Share of the procedural shapes in the val split.
+    #[arg(long, default_value_t = 0.1)]
+    procedural_val: f64,
+    /// Share of the procedural shapes in the test split.
+    #[arg(long, default_value_t = 0.1)]
+    procedural_test: f64,
+    /// Marching-cubes resolution of the procedural shapes.
+    #[arg(long, default_value_t = 96)]
+    resolution: usize,
+    /// Valid views per object.
+    #[arg(long, default_value_t = 512)]
+    views: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// hemisphere, palm, elbow, or a manifold file.
+    #[arg(long, default_value = "hemisphere")]
+    sensor: String,
+    /// Smallest longest side of an object (m).
+    #[arg(long, default_value_t = 0.07)]
+    size_min: f64,
+    /// Largest longest side of an object (m).
+    #[arg(long, default_value_t = 0.12)]
+    size_max: f64,
+    /// Keep the source orientation (no random rotation).
+    #[arg(long)]
+    no_rotate: bool,
+    /// Rays per site (K).
+    #[arg(long, default_value_t = 512)]
+    k: usize,
+    /// d_max in metres.
+    #[arg(long, default_value_t = 0.03)]
+    d_max: f64,
+    /// Build only objects i, i + n, i + 2n, ... (as i/n).
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let (i, n) = s
+        .split_once('/')
+        .with_context(|| format!("--shard '{s}' must look like i/n"))?;
+    let (i, n): (usize, usize) = (
+        i.trim().parse().context("--shard i")?,
+        n.trim().parse().context("--shard n")?,
+    );
+    anyhow::ensure!(n > 0 && i < n, "--shard {i}/{n}: need 0 ≤ i < n");
+    Ok((i, n))
+}
+
+fn mesh_dir(spec: &str) -> (PathBuf, String) {
+    if let Some((d, s)) = spec.rsplit_once(':') {
+        if !s.is_empty() && !s.contains('/') && Path::new(d).is_dir() {
+            return (PathBuf::from(d), s.to_string());
+        }
+    }
+    let p = PathBuf::from(spec);
+    let name = p
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let split = if ["train", "val", "test"].contains(&name.as_str()) {
+        name
+    } else {
+        "train".into()
+    };
+    (p, split)
+}
+
+#[derive(Serialize)]
+struct BuildSummary {
+    out: PathBuf,
+    objects: usize,
+    in_shard: usize,
+    built: usize,
+    skipped_existing: usize,
+    failed: Vec<Problem>,
+    seconds: f64,
+}
+
+pub fn run(c: DatasetCommand) -> Result<()> {
+    match c {
+        DatasetCommand::Build(a) => build(a),
+        DatasetCommand::Info { dir, json } => info(&dir, json),
+        DatasetCommand::Verify { dir, json } => verify(&dir, json),
+    }
+}
+
+fn build(a: BuildArgs) -> Result<()> {
+    let t0 = Instant::now();
+    anyhow::ensure!(
+        !a.meshes.is_empty() || a.procedural > 0,
+        "give --meshes DIR and/or --procedural N"
+    );
+    anyhow::ensure!(a.views > 0, "--views must be at least 1");
+    anyhow::ensure!(
+        0.0 < a.size_min && a.size_min <= a.size_max,
+        "--size-min and --size-max must satisfy 0 < min ≤ max"
+    );
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&(a.procedural_val + a.procedural_test)),
+        "--procedural-val + --procedural-test must be within [0, 1]"
+    );
+    let (shard, shards) = a
+        .shard
+        .as_deref()
+        .map(parse_shard)
+        .transpose()?
+        .unwrap_or((0, 1));
+    let sensor = super::load_sensor(&a.sensor)?;
+    let spec = BuildSpec {
+        mesh_dirs: a.meshes.iter().map(|m| mesh_dir(m)).collect(),
+        procedural: a.procedural,
+        procedural_val: a.procedural_val,
+        procedural_test: a.procedural_test,
+        procedural_resolution: a.resolution,
+        seed: a.seed,
+        views: a.views,
+        prior: PriorConfig {
+            k: a.k,
+            d_max: a.d_max,
+            direction_seed: 0,
+        },
+        scan: ScanConfig::default(),
+        augment: Augment {
+            size_min: a.size_min,
+            size_max: a.size_max,
+            rotate: !a.no_rotate,
+        },
+    };
+    for (d, _) in &spec.mesh_dirs {
+        anyhow::ensure!(d.is_dir(), "--meshes {}: not a folder", d.display());
+    }
+    let plan = DatasetManifest::plan(&spec, &sensor)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    if a.out.join("dataset.toml").exists() {
+        let old = DatasetManifest::read(&a.out)?;
+        if old != plan {
+            bail!(
+                "{} holds a dataset planned with other settings or sources; build into a new folder (or delete it)",
+                a.out.join("dataset.toml").display()
+            );
+        }
+    } else {
+        plan.write(&a.out)?;
+    }
+    let mine: Vec<_> = plan
+        .objects
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i % shards == shard)
+        .map(|(_, o)| o)
+        .collect();
+    remove_stale_temporaries(&a.out, &mine);
+    let todo: Vec<_> = mine
+        .iter()
+        .filter(|o| !DatasetManifest::scans_path(&a.out, &o.id).exists())
+        .collect();
+    let skipped = mine.len() - todo.len();
+    let pb = super::progress(todo.len() as u64, "objects");
+    let mut failed = Vec::new();
+    // Objects one after another, each object's views in parallel.
+    for o in &todo {
+        pb.set_message(o.id.chars().take(24).collect::<String>());
+        if let Err(e) = build_object(&plan, &a.out, o, &sensor) {
+            pb.suspend(|| eprintln!("error: {e}"));
+            failed.push(Problem {
+                id: o.id.clone(),
+                reason: e.to_string(),
+            });
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let s = BuildSummary {
+        out: a.out.clone(),
+        objects: plan.objects.len(),
+        in_shard: mine.len(),
+        built: todo.len() - failed.len(),
+        skipped_existing: skipped,
+        failed,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    if a.json {
+        super::print_json(&s)?;
+    } else {
+        println!(
+            "{}: built {} objects, kept {} already built, {} failed ({} in this shard of {} planned) in {:.1} s",
+            a.out.display(),
+            s.built,
+            s.skipped_existing,
+            s.failed.len(),
+            s.in_shard,
+            s.objects,
+            s.seconds
+        );
+    }
+    if !s.failed.is_empty() {
+        bail!(
+            "{} objects failed; run the same command again to retry them",
+            s.failed.len()
+        );
+    }
+    Ok(())
+}
+
+/// Removes the temporary files an interrupted build of *this shard's* objects
+/// left behind (other shards may be writing theirs right now).
+fn remove_stale_temporaries(dir: &Path, mine: &[&proximity3d_sim::dataset::ObjectPlan]) {
+    let Ok(rd) = std::fs::read_dir(dir.join("objects")) else {
+        return;
+    };
+    let ids: std::collections::HashSet<&str> = mine.iter().map(|o| o.id.as_str()).collect();
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix('.') else {
+            continue;
+        };
+        let Some((target, _)) = rest.split_once(".tmp") else {
+            continue;
+        };
+        let id = target
+            .trim_end_matches(".safetensors")
+            .trim_end_matches(".ply");
+        if ids.contains(id) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Info {
+    dir: PathBuf,
+    sensor: String,
+    sensor_hash: String,
+    channels: usize,
+    response_model: String,
+    views_per_object: usize,
+    seed: u64,
+    prior: PriorConfig,
+    scan: ScanConfig,
+    augment: Augment,
+    sources: Vec<String>,
+    objects: usize,
+    built: usize,
+    splits: Vec<SplitInfo>,
+    bytes: u64,
+}
+
+#[derive(Serialize)]
+struct SplitInfo {
+    name: String,
+    objects: usize,
+    built: usize,
+}
+
+fn info(dir: &Path, json: bool) -> Result<()> {
+    let m = DatasetManifest::read(dir)?;
+    let built =
+        |o: &proximity3d_sim::dataset::ObjectPlan| DatasetManifest::scans_path(dir, &o.id).exists();
+    let mut bytes = 0;
+    for o in &m.objects {
+        for p in [
+            DatasetManifest::scans_path(dir, &o.id),
+            DatasetManifest::mesh_path(dir, &o.id),
+        ] {
+            bytes += std::fs::metadata(p).map(|x| x.len()).unwrap_or(0);
+        }
+    }
+    let splits = m
+        .split_counts()
+        .into_iter()
+        .map(|(name, n)| SplitInfo {
+            built: m.split(&name).into_iter().filter(|o| built(o)).count(),
+            name,
+            objects: n,
+        })
+        .collect::<Vec<_>>();
+    let i = Info {
+        dir: dir.into(),
+        sensor: m.sensor.clone(),
+        sensor_hash: m.sensor_hash.clone(),
+        channels: m.channels,
+        response_model: m.response_model.clone(),
+        views_per_object: m.views_per_object,
+        seed: m.seed,
+        prior: m.prior,
+        scan: m.scan,
+        augment: m.augment,
+        sources: m.sources.clone(),
+        objects: m.objects.len(),
+        built: m.objects.iter().filter(|o| built(o)).count(),
+        splits,
+        bytes,
+    };
+    if json {
+        return super::print_json(&i);
+    }
+    println!(
+        "{} ({} objects, {} built, {:.1} MB)",
+        dir.display(),
+        i.objects,
+        i.built,
+        i.bytes as f64 / 1e6
+    );
+    println!(
+        "  sensor {} ({} channels, {}), {} views per object, seed {}",
+        i.sensor,
+        i.channels,
+        &i.sensor_hash[..12],
+        i.views_per_object,
+        i.seed
+    );
+    println!(
+        "  prior: K = {}, d_max = {} m; band [{}, {}], clearance {} m",
+        i.prior.k, i.prior.d_max, i.scan.band[0], i.scan.band[1], i.scan.clearance
+    );
+    println!(
+        "  sizes {}–{} m, random rotation {}",
+        i.augment.size_min, i.augment.size_max, i.augment.rotate
+    );
+    for s in &i.sources {
+        println!("  source {s}");
+    }
+    for s in &i.splits {
+        println!(
+            "  split {:<6} {:>5} objects, {:>5} built",
+            s.name, s.objects, s.built
+        );
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct Verify {
+    dir: PathBuf,
+    objects: usize,
+    ok: usize,
+    problems: Vec<Problem>,
+}
+
+fn verify(dir: &Path, json: bool) -> Result<()> {
+    let m = DatasetManifest::read(dir)?;
+    let pb = super::progress(m.objects.len() as u64, "verify");
+    let problems: Vec<Problem> = m
+        .objects
+        .par_iter()
+        .filter_map(|o| {
+            let r = verify_object(&m, dir, o);
+            pb.inc(1);
+            r.err().map(|reason| Problem {
+                id: o.id.clone(),
+                reason,
+            })
+        })
+        .collect();
+    pb.finish_and_clear();
+    let v = Verify {
+        dir: dir.into(),
+        objects: m.objects.len(),
+        ok: m.objects.len() - problems.len(),
+        problems,
+    };
+    if json {
+        super::print_json(&v)?;
+    } else {
+        for p in &v.problems {
+            println!("{}: {}", p.id, p.reason);
+        }
+        println!("{}: {} of {} objects OK", dir.display(), v.ok, v.objects);
+    }
+    if !v.problems.is_empty() {
+        bail!("{} objects are missing or broken", v.problems.len());
+    }
+    Ok(())
+}

@@ -1,0 +1,90 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use proximity3d_render::figures;
+
+#[derive(clap::Subcommand)]
+pub enum RenderCommand {
+    /// A scans file: the sensor poses around the object and the strongest fields
+    /// (or one view's field with --view).
+    Scans {
+        /// The scans file (.safetensors or .json).
+        scans: PathBuf,
+        /// The object mesh in the frame of the poses (simulate --save-mesh, or a
+        /// dataset's objects/ID.ply).
+        #[arg(long)]
+        mesh: PathBuf,
+        /// hemisphere, palm, elbow, or a manifold file; must match the scans.
+        #[arg(long, default_value = "hemisphere")]
+        sensor: String,
+        /// Draw only this view's field.
+        #[arg(long)]
+        view: Option<usize>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// A shaded mesh.
+    Mesh {
+        mesh: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 800)]
+        width: usize,
+        #[arg(long, default_value_t = 640)]
+        height: usize,
+    },
+}
+
+pub fn run(c: RenderCommand) -> Result<()> {
+    match c {
+        RenderCommand::Scans {
+            scans,
+            mesh,
+            sensor,
+            view,
+            out,
+        } => {
+            let set = proximity3d_sim::ScanSet::read(&scans)?;
+            let sensor = super::load_sensor(&sensor)?;
+            set.check_sensor(&sensor)
+                .with_context(|| format!("drawing {}", scans.display()))?;
+            let m = proximity3d_geometry::read_mesh(&mesh)?;
+            let canvas = match view {
+                Some(i) => {
+                    let f = set.fields.get(i).with_context(|| {
+                        format!("--view {i}: the scans have {} views", set.views())
+                    })?;
+                    let vmax = f.iter().fold(1e-6f32, |a, &b| a.max(b)) as f64;
+                    figures::field(
+                        &sensor,
+                        f,
+                        vmax,
+                        &format!("{} view {i}", scans.display()),
+                        800,
+                        640,
+                    )
+                }
+                None => super::simulate::picture(&set, &sensor, &m),
+            };
+            canvas.save_png(&out)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+        RenderCommand::Mesh {
+            mesh,
+            out,
+            width,
+            height,
+        } => {
+            anyhow::ensure!(
+                (64..=8192).contains(&width) && (64..=8192).contains(&height),
+                "--width and --height must be within 64..=8192"
+            );
+            let m = proximity3d_geometry::read_mesh(&mesh)?;
+            let title = format!("{} ({} faces)", mesh.display(), m.faces.len());
+            figures::mesh(&m, [0.85, 0.55, 0.35], &title, width, height).save_png(&out)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+    }
+}
