@@ -42,6 +42,9 @@ enum Command {
     /// Draw pictures of meshes and scans files.
     #[command(subcommand)]
     Render(commands::render::RenderCommand),
+    /// The shape prior's tools (so far: the extraction oracle).
+    #[command(subcommand)]
+    Prior(commands::prior::PriorCommand),
 }
 
 fn main() {
@@ -63,6 +66,7 @@ fn main() {
         Command::Simulate(a) => commands::simulate::run(a),
         Command::Dataset(c) => commands::dataset::run(c),
         Command::Render(c) => commands::render::run(c),
+        Command::Prior(c) => commands::prior::run(c),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

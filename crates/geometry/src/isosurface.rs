@@ -285,6 +285,17 @@ pub fn extract_sparse(
     grid: &Grid,
     opts: &SparseOptions,
 ) -> (TriMesh, usize) {
+    extract_sparse_where(field, grid, opts, &|_| true)
+}
+
+/// [`extract_sparse`], refining only blocks whose box `keep` accepts (a decoder's
+/// support, say): everything outside counts as empty space.
+pub fn extract_sparse_where(
+    field: &dyn ScalarField,
+    grid: &Grid,
+    opts: &SparseOptions,
+    keep: &dyn Fn(&crate::aabb::Aabb) -> bool,
+) -> (TriMesh, usize) {
     let b = opts.block.max(1);
     let maxdim = *grid.dims.iter().max().unwrap_or(&1);
     let mut size = b;
@@ -294,7 +305,15 @@ pub fn extract_sparse(
     // Blocks as (lower cell corner, size), all starting from one root.
     let mut blocks: Vec<[usize; 3]> = vec![[0, 0, 0]];
     let mut evals = 0usize;
+    let block_box = |lo: &[usize; 3], size: usize| {
+        let hi = [0, 1, 2].map(|a| (lo[a] + size).min(grid.dims[a]));
+        crate::aabb::Aabb::new(
+            grid.point(lo[0], lo[1], lo[2]),
+            grid.point(hi[0], hi[1], hi[2]),
+        )
+    };
     loop {
+        blocks.retain(|lo| keep(&block_box(lo, size)));
         // Clip to the grid and test each block's centre.
         let centres: Vec<DVec3> = blocks
             .iter()

@@ -1,0 +1,13 @@
+//! The shape prior and, later, the reconstructor (DESIGN §7–§8).
+//!
+//! This part holds what the networks stand on and what needs no framework: the
+//! latent grid over the workspace (8³ cells), active cells and the inside /
+//! outside flood fill, the SDF training samples, and mesh extraction restricted
+//! to the latent's support, with the "oracle" (the true SDF through the same
+//! extraction) that bounds what any decoder can reach.
+
+pub mod extract;
+pub mod grid;
+pub mod samples;
+
+pub use grid::{CellState, LatentGrid};

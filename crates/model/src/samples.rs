@@ -1,0 +1,105 @@
+//! Training samples for the shape prior: dense surface samples with normals (the
+//! encoder's input and A*), and signed-distance samples near the surface and in
+//! the latent's support (the decoder's regression targets), truncated.
+
+use glam::DVec3;
+use proximity3d_geometry::{sample_surface, MeshBvh, TriMesh};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::grid::{CellState, LatentGrid};
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SampleConfig {
+    /// Surface samples (encoder input, active cells).
+    pub surface: usize,
+    /// Query points offset from the surface along a Gaussian of each σ (m).
+    pub near: usize,
+    pub sigmas: [f64; 2],
+    /// Query points uniform over the support cells.
+    pub uniform: usize,
+    /// Distances are clipped to ±`truncation` (m).
+    pub truncation: f64,
+}
+
+impl Default for SampleConfig {
+    fn default() -> Self {
+        SampleConfig {
+            surface: 8192,
+            near: 8192,
+            sigmas: [0.001, 0.005],
+            uniform: 4096,
+            truncation: 0.0175,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct PriorSamples {
+    pub surface_points: Vec<DVec3>,
+    pub surface_normals: Vec<DVec3>,
+    pub query_points: Vec<DVec3>,
+    /// Truncated signed distance at each query point (negative inside).
+    pub sdf: Vec<f64>,
+    pub active: Vec<bool>,
+    pub state: Vec<CellState>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SampleError {
+    #[error("the object does not fit the {0} m workspace (its bounding box reaches {1:.4} m from the centre)")]
+    OutsideWorkspace(f64, f64),
+}
+
+/// Samples one object (object frame, inside the workspace).
+pub fn prior_samples(
+    mesh: &TriMesh,
+    grid: &LatentGrid,
+    cfg: &SampleConfig,
+    seed: u64,
+) -> Result<PriorSamples, SampleError> {
+    if !grid.contains_all(&mesh.vertices) {
+        let b = mesh.bbox();
+        let reach = b.min.abs().max(b.max.abs()).max_element();
+        return Err(SampleError::OutsideWorkspace(grid.workspace, reach));
+    }
+    let s = sample_surface(mesh, cfg.surface.max(cfg.near), seed);
+    let active = grid.active_cells(&s.points);
+    let state = grid.classify(&active);
+    let support = grid.support(&active);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x05A3_D1E5);
+    let mut q = Vec::with_capacity(cfg.near + cfg.uniform);
+    for i in 0..cfg.near {
+        let sigma = cfg.sigmas[i % 2];
+        // Box–Muller for the normal offset.
+        let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+        let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        let k = i % s.points.len();
+        q.push(s.points[k] + s.normals[k] * (g * sigma));
+    }
+    let cells: Vec<usize> = (0..grid.cells()).filter(|&l| support[l]).collect();
+    for _ in 0..cfg.uniform {
+        let l = cells[rng.random_range(0..cells.len())];
+        let off = DVec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        q.push(grid.centre(l) + off * (0.5 * grid.cell_size()));
+    }
+    let bvh = MeshBvh::new(mesh.clone());
+    let sdf = bvh
+        .signed_distances(&q)
+        .into_iter()
+        .map(|d| d.clamp(-cfg.truncation, cfg.truncation))
+        .collect();
+    Ok(PriorSamples {
+        surface_points: s.points[..cfg.surface].to_vec(),
+        surface_normals: s.normals[..cfg.surface].to_vec(),
+        query_points: q,
+        sdf,
+        active,
+        state,
+    })
+}
