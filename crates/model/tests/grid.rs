@@ -38,8 +38,8 @@ fn flood_fill_finds_the_inside() {
     assert_eq!(state[centre], CellState::Inside);
     assert_eq!(state[0], CellState::Outside);
     assert!(state.iter().filter(|s| **s == CellState::Active).count() > 50);
-    for l in 0..512 {
-        if state[l] == CellState::Inside {
+    for (l, st) in state.iter().enumerate() {
+        if *st == CellState::Inside {
             assert!(g.centre(l).length() < 0.06);
         }
     }
