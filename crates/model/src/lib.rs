@@ -8,6 +8,7 @@
 
 pub mod extract;
 pub mod grid;
+pub mod prior;
 pub mod samples;
 
 pub use grid::{CellState, LatentGrid};

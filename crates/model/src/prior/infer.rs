@@ -1,0 +1,83 @@
+//! Decoding a latent into distances at arbitrary points, and into a mesh.
+
+use burn::prelude::*;
+use glam::DVec3;
+use proximity3d_geometry::isosurface::ScalarField;
+use proximity3d_geometry::TriMesh;
+
+use super::batch::QueryGeometry;
+use super::net::{BatchTensors, ShapeDecoder};
+use crate::extract::extract_in_support;
+use crate::grid::LatentGrid;
+
+/// One decoded object: its dense cell features, ready for queries.
+pub struct DecodedShape<'a> {
+    pub decoder: &'a ShapeDecoder,
+    /// [1, cells, F].
+    pub dense: Tensor<3>,
+    pub grid: LatentGrid,
+    pub support: Vec<bool>,
+    pub device: Device,
+}
+
+/// Queries per decoder call.
+const CHUNK: usize = 8192;
+
+impl DecodedShape<'_> {
+    pub fn distances(&self, points: &[DVec3]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(points.len());
+        for chunk in points.chunks(CHUNK) {
+            let q = QueryGeometry::new(&self.grid, chunk);
+            let n = chunk.len();
+            let t = BatchTensors::queries_only(&q, n, &self.device);
+            let d = self.decoder.query(self.dense.clone(), &t);
+            let v: Vec<f32> = d
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_default();
+            out.extend(v.into_iter().map(|x| x as f64));
+        }
+        out
+    }
+
+    /// Marching cubes on the decoded distance inside the latent's support.
+    pub fn mesh(&self, resolution: usize) -> TriMesh {
+        // The decoder's distance is learned, not exact: allow it to change up to
+        // twice as fast as a true distance in the skip test.
+        extract_in_support(self, &self.grid, &self.support, resolution, 2.0).0
+    }
+}
+
+impl ScalarField for DecodedShape<'_> {
+    fn eval(&self, points: &[DVec3], out: &mut [f64]) {
+        out.copy_from_slice(&self.distances(points));
+    }
+}
+
+impl BatchTensors {
+    /// Query tensors alone (one object), for decoding.
+    pub fn queries_only(q: &QueryGeometry, n: usize, device: &Device) -> QueryTensors {
+        QueryTensors {
+            corner: Tensor::<2, Int>::from_data(
+                TensorData::new(q.corner.clone(), [1, n * 8]),
+                device,
+            ),
+            corner_weight: Tensor::<3>::from_data(
+                TensorData::new(q.weight.clone(), [1, n, 8]),
+                device,
+            ),
+            corner_local: Tensor::<3>::from_data(
+                TensorData::new(q.local.clone(), [1, n * 8, 3]),
+                device,
+            ),
+        }
+    }
+}
+
+/// The query part of [`BatchTensors`].
+pub struct QueryTensors {
+    pub corner: Tensor<2, Int>,
+    pub corner_weight: Tensor<3>,
+    pub corner_local: Tensor<3>,
+}

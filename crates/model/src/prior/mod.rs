@@ -1,0 +1,14 @@
+//! The shape prior (DESIGN §7): an encoder from surface samples to a structured
+//! latent (32 features per active cell of the 8³ grid) and a decoder from that
+//! latent to a truncated signed distance, decoded from each query's 8
+//! neighbouring cells in their local coordinates and blended trilinearly.
+
+pub mod batch;
+pub mod infer;
+pub mod net;
+pub mod store;
+pub mod train;
+
+pub use batch::{PriorBatch, QueryGeometry};
+pub use infer::DecodedShape;
+pub use net::{BatchTensors, PriorNetConfig, ShapePrior};

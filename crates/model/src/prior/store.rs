@@ -1,0 +1,48 @@
+//! Saving and loading the prior's weights (safetensors, through burn-store).
+
+use std::path::Path;
+
+use burn::prelude::*;
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+
+use super::net::{PriorNetConfig, ShapePrior};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{path}: {reason}")]
+    Weights { path: String, reason: String },
+}
+
+pub fn save(model: &ShapePrior, path: &Path) -> Result<(), StoreError> {
+    let mut store = SafetensorsStore::from_file(path);
+    model
+        .save_into(&mut store)
+        .map_err(|e| StoreError::Weights {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })
+}
+
+/// Loads weights into a model of `config`; every tensor must be present.
+pub fn load(
+    config: PriorNetConfig,
+    path: &Path,
+    device: &Device,
+) -> Result<ShapePrior, StoreError> {
+    let err = |reason: String| StoreError::Weights {
+        path: path.display().to_string(),
+        reason,
+    };
+    if !path.exists() {
+        return Err(err("no such file".into()));
+    }
+    let mut model = config.init(device);
+    let mut store = SafetensorsStore::from_file(path);
+    let r = model
+        .load_from(&mut store)
+        .map_err(|e| err(e.to_string()))?;
+    if !r.missing.is_empty() {
+        return Err(err(format!("missing tensors: {:?}", r.missing)));
+    }
+    Ok(model)
+}

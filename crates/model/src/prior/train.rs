@@ -1,0 +1,93 @@
+//! Optimisation pieces shared by the prior's and the reconstructor's training:
+//! global gradient-norm clipping, the warm-up + cosine schedule, and a plain
+//! training loop on prepared batches.
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+
+use super::net::{BatchTensors, ShapePrior};
+
+struct SquaredNorm<'a> {
+    grads: &'a GradientsParams,
+    sum: f64,
+}
+
+impl ModuleVisitor for SquaredNorm<'_> {
+    fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(p.id) {
+            self.sum += g.powf_scalar(2.0).sum().into_scalar::<f32>() as f64;
+        }
+    }
+}
+
+struct Scale<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f64,
+}
+
+impl ModuleVisitor for Scale<'_> {
+    fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.remove::<D>(p.id) {
+            self.grads.register::<D>(p.id, g.mul_scalar(self.factor));
+        }
+    }
+}
+
+/// Clips the gradients of all parameters together to a global L2 norm of at most
+/// `max_norm` (burn's own clipping works per tensor). Returns the norm before.
+pub fn clip_global_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
+    let mut v = SquaredNorm { grads, sum: 0.0 };
+    module.visit(&mut v);
+    let norm = v.sum.sqrt();
+    if norm > max_norm && norm > 0.0 {
+        let mut s = Scale {
+            grads,
+            factor: max_norm / norm,
+        };
+        module.visit(&mut s);
+    }
+    norm
+}
+
+/// Linear warm-up over `warmup` steps, then cosine decay to `floor` · peak at `total`.
+pub fn learning_rate(step: usize, peak: f64, warmup: usize, total: usize, floor: f64) -> f64 {
+    if step < warmup {
+        return peak * (step + 1) as f64 / warmup as f64;
+    }
+    let t = ((step - warmup) as f64 / (total.saturating_sub(warmup)).max(1) as f64).min(1.0);
+    peak * (floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
+}
+
+/// Fits the prior to fixed batches for `steps` steps (the mean latent, no noise);
+/// returns the model and the loss of every step. For tests and small fits.
+pub fn fit(
+    mut model: ShapePrior,
+    batches: &[BatchTensors],
+    steps: usize,
+    peak_lr: f64,
+    kl_weight: f64,
+    device: &Device,
+) -> (ShapePrior, Vec<f32>) {
+    let mut opt = AdamWConfig::new().with_weight_decay(0.05).init();
+    let mut losses = Vec::with_capacity(steps);
+    for step in 0..steps {
+        let t = &batches[step % batches.len()];
+        let [b, a, _] = t.token_pos.dims();
+        let latent = model.encoder_latent_width();
+        let eps = Tensor::<3>::zeros([b, a, latent], device);
+        let loss = model.loss(t, eps, kl_weight);
+        losses.push(loss.total.clone().into_scalar::<f32>());
+        let mut grads = GradientsParams::from_grads(loss.total.backward(), &model);
+        clip_global_norm(&model, &mut grads, 1.0);
+        let lr = learning_rate(step, peak_lr, steps / 20 + 1, steps, 0.05);
+        model = opt.step(lr, model, grads);
+    }
+    (model, losses)
+}
+
+impl ShapePrior {
+    pub fn encoder_latent_width(&self) -> usize {
+        self.encoder.latent_width()
+    }
+}

@@ -1,0 +1,228 @@
+//! The shape prior's networks: shapes, a gradient check, a tiny overfit, and
+//! save → load reproducing the outputs.
+
+use burn::prelude::*;
+use proximity3d_geometry::metrics::{evaluate, MetricOptions};
+use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_model::prior::net::BatchTensors;
+use proximity3d_model::prior::train::{clip_global_norm, fit, learning_rate};
+use proximity3d_model::prior::{DecodedShape, PriorBatch, PriorNetConfig};
+use proximity3d_model::samples::{prior_samples, SampleConfig};
+use proximity3d_model::LatentGrid;
+
+fn tiny() -> PriorNetConfig {
+    PriorNetConfig::new()
+        .with_d_model(64)
+        .with_encoder_layers(1)
+        .with_decoder_layers(1)
+        .with_feature(32)
+        .with_query_hidden(64)
+        .with_point_hidden(32)
+}
+
+fn shape(f: Family, seed: u64) -> proximity3d_geometry::TriMesh {
+    let mut m = generate(
+        f,
+        seed,
+        &ProceduralOptions {
+            resolution: 48,
+            ..Default::default()
+        },
+    );
+    m.normalize(0.1).unwrap();
+    m
+}
+
+#[test]
+fn tensor_shapes() {
+    let device = Device::flex();
+    let g = LatentGrid::default();
+    let cfg = SampleConfig {
+        surface: 512,
+        near: 256,
+        uniform: 128,
+        ..Default::default()
+    };
+    let a = prior_samples(&shape(Family::Torus, 1), &g, &cfg, 1).unwrap();
+    let b = prior_samples(&shape(Family::Box, 2), &g, &cfg, 2).unwrap();
+    let batch = PriorBatch::new(&g, &[&a, &b], 4.0, 0.002);
+    let t = BatchTensors::new(&batch, &device);
+    let model = tiny().init(&device);
+    let (mu, logvar) = model.encoder.forward(&t);
+    assert_eq!(mu.dims(), [2, batch.tokens, 32]);
+    assert_eq!(logvar.dims(), mu.dims());
+    let dense = model.decoder.cell_features(mu, &t);
+    assert_eq!(dense.dims(), [2, 512, 32]);
+    let d = model.decoder.query(dense, &t);
+    assert_eq!(d.dims(), [2, 384]);
+    let v: Vec<f32> = d.into_data().try_into_vec::<f32>().unwrap();
+    assert!(v.iter().all(|x| x.abs() <= 0.0175 + 1e-6), "truncated");
+    // Trilinear weights sum to one.
+    for q in batch.query.weight.chunks(8) {
+        assert!((q.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn gradients_match_finite_differences() {
+    // d loss / d (the outside embedding) against central differences.
+    let device = Device::flex().autodiff();
+    let g = LatentGrid::default();
+    let cfg = SampleConfig {
+        surface: 256,
+        near: 128,
+        uniform: 64,
+        ..Default::default()
+    };
+    let s = prior_samples(&shape(Family::Sphere, 0), &g, &cfg, 5).unwrap();
+    let batch = PriorBatch::new(&g, &[&s], 4.0, 0.002);
+    let t = BatchTensors::new(&batch, &device);
+    let model = tiny().init(&device);
+    let zeros = || Tensor::<3>::zeros([1, batch.tokens, 32], &device);
+    let loss = model.loss(&t, zeros(), 0.0).total;
+    let grads = loss.backward();
+    let p = model.decoder.empty_outside_param();
+    let g_an: Vec<f32> = p
+        .val()
+        .grad(&grads)
+        .unwrap()
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    let base: Vec<f32> = p.val().into_data().try_into_vec::<f32>().unwrap();
+    let h = 1e-2f32;
+    for k in [0usize, 5, 17] {
+        let eval = |delta: f32| {
+            let mut v = base.clone();
+            v[k] += delta;
+            let m = model
+                .clone()
+                .with_empty_outside(Tensor::<1>::from_data(TensorData::new(v, [32]), &device));
+            m.loss(&t, zeros(), 0.0).total.into_scalar::<f32>()
+        };
+        let fd = (eval(h) - eval(-h)) / (2.0 * h);
+        assert!(
+            (fd - g_an[k]).abs() <= 2e-3 + 0.05 * fd.abs(),
+            "component {k}: analytic {} vs numeric {fd}",
+            g_an[k]
+        );
+    }
+}
+
+#[test]
+fn schedule_and_clipping() {
+    assert!((learning_rate(0, 1e-3, 10, 100, 0.0) - 1e-4).abs() < 1e-12);
+    assert!((learning_rate(9, 1e-3, 10, 100, 0.0) - 1e-3).abs() < 1e-12);
+    assert!(learning_rate(100, 1e-3, 10, 100, 0.05) <= 0.05e-3 + 1e-12);
+    let device = Device::flex().autodiff();
+    let g = LatentGrid::default();
+    let cfg = SampleConfig {
+        surface: 256,
+        near: 128,
+        uniform: 64,
+        ..Default::default()
+    };
+    let s = prior_samples(&shape(Family::Cone, 0), &g, &cfg, 5).unwrap();
+    let t = BatchTensors::new(&PriorBatch::new(&g, &[&s], 4.0, 0.002), &device);
+    let model = tiny().init(&device);
+    let loss = model
+        .loss(
+            &t,
+            Tensor::<3>::zeros([1, t.token_pos.dims()[1], 32], &device),
+            0.0,
+        )
+        .total;
+    let mut grads = burn::optim::GradientsParams::from_grads(loss.backward(), &model);
+    let before = clip_global_norm(&model, &mut grads, 1e-3);
+    let after = clip_global_norm(&model, &mut grads, f64::INFINITY);
+    assert!(
+        before > 1e-3 && (after - 1e-3).abs() < 1e-6,
+        "{before} → {after}"
+    );
+}
+
+#[test]
+fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
+    let device = Device::flex().autodiff();
+    let g = LatentGrid::default();
+    let gt = shape(Family::Capsule, 3);
+    let cfg = SampleConfig {
+        surface: 2048,
+        near: 2048,
+        uniform: 1024,
+        ..Default::default()
+    };
+    let batches: Vec<BatchTensors> = (0..4)
+        .map(|i| {
+            BatchTensors::new(
+                &PriorBatch::new(
+                    &g,
+                    &[&prior_samples(&gt, &g, &cfg, 10 + i).unwrap()],
+                    4.0,
+                    0.002,
+                ),
+                &device,
+            )
+        })
+        .collect();
+    let t0 = std::time::Instant::now();
+    let (model, losses) = fit(tiny().init(&device), &batches, 300, 3e-3, 1e-4, &device);
+    let first: f32 = losses[..10].iter().sum::<f32>() / 10.0;
+    let last: f32 = losses[losses.len() - 10..].iter().sum::<f32>() / 10.0;
+    assert!(last < first / 5.0, "loss {first} → {last}");
+    // Decode the shape and compare with the ground truth.
+    let s = prior_samples(&gt, &g, &cfg, 99).unwrap();
+    let b = PriorBatch::new(&g, &[&s], 0.0, 1.0);
+    let t = BatchTensors::new(&b, &device);
+    let (mu, _) = model.encoder.forward(&t);
+    let dense = model.decoder.cell_features(mu, &t);
+    let shape = DecodedShape {
+        decoder: &model.decoder,
+        dense,
+        grid: g,
+        support: g.support(&s.active),
+        device: device.clone(),
+    };
+    let mesh = shape.mesh(64);
+    let m = evaluate(
+        &mesh,
+        &gt,
+        &MetricOptions {
+            points: 2048,
+            emd_points: 256,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    eprintln!(
+        "overfit: loss {first} → {last}, CD-L2² {} in {:?}",
+        m.cd_l2,
+        t0.elapsed()
+    );
+    assert!(
+        m.cd_l2 < 0.01,
+        "CD-L2² {} after {:?}",
+        m.cd_l2,
+        t0.elapsed()
+    );
+    // Save → load reproduces the outputs exactly.
+    let dir = std::env::temp_dir().join(format!("p3d-prior-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("w.safetensors");
+    proximity3d_model::prior::store::save(&model, &path).unwrap();
+    let loaded = proximity3d_model::prior::store::load(tiny(), &path, &device).unwrap();
+    let a: Vec<f32> = model
+        .roundtrip(&t)
+        .1
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    let c: Vec<f32> = loaded
+        .roundtrip(&t)
+        .1
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    assert!(a == c, "identical outputs after reload");
+    let _ = std::fs::remove_dir_all(&dir);
+}
