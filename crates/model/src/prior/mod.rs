@@ -8,6 +8,7 @@ pub mod infer;
 pub mod net;
 pub mod store;
 pub mod train;
+pub mod trainer;
 
 pub use batch::{PriorBatch, QueryGeometry};
 pub use infer::DecodedShape;

@@ -1,0 +1,431 @@
+//! Training the shape prior: sample sets from meshes (randomly rotated and
+//! sized), batches drawn deterministically per step, AdamW with warm-up and
+//! cosine decay, global-norm clipping, validation, and checkpoints from which a
+//! killed run resumes exactly (the batches depend only on the seed and the step,
+//! and the model, optimizer state and history are restored bit for bit).
+
+use std::path::{Path, PathBuf};
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use glam::DVec3;
+use proximity3d_geometry::procedural::{generate, random_rotation, Family, ProceduralOptions};
+use proximity3d_geometry::{read_mesh, TriMesh};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::batch::PriorBatch;
+use super::net::{BatchTensors, PriorNetConfig, ShapePrior};
+use super::train::{clip_global_norm, learning_rate};
+use crate::grid::LatentGrid;
+use crate::samples::{prior_samples, PriorSamples, SampleConfig};
+
+/// Everything a prior training run is made of (`config.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrainPriorConfig {
+    pub net: PriorNetConfig,
+    pub grid: LatentGrid,
+    pub samples: SampleConfig,
+    pub train: TrainSettings,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct TrainSettings {
+    pub seed: u64,
+    pub steps: usize,
+    /// Objects per step.
+    pub batch: usize,
+    /// Surface points per object and step (of `samples.surface`).
+    pub points: usize,
+    /// Queries per object and step (of the object's near + uniform queries).
+    pub queries: usize,
+    pub lr: f64,
+    pub warmup: usize,
+    pub kl_weight: f64,
+    /// Near-surface weight w = 1 + near_weight · exp(−|d| / near_sigma).
+    pub near_weight: f64,
+    pub near_sigma: f64,
+    pub clip: f64,
+    pub weight_decay: f64,
+    /// Differently rotated and sized copies per training object.
+    pub variants: usize,
+    pub size_min: f64,
+    pub size_max: f64,
+    pub val_every: usize,
+    pub checkpoint_every: usize,
+    /// Procedural shapes added to the training objects, and held out for validation.
+    pub procedural: usize,
+    pub procedural_val: usize,
+    pub procedural_resolution: usize,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        TrainSettings {
+            seed: 0,
+            steps: 8000,
+            batch: 4,
+            points: 2048,
+            queries: 2048,
+            lr: 1e-3,
+            warmup: 300,
+            kl_weight: 1e-4,
+            near_weight: 4.0,
+            near_sigma: 0.002,
+            clip: 1.0,
+            weight_decay: 0.05,
+            variants: 2,
+            size_min: 0.07,
+            size_max: 0.12,
+            val_every: 250,
+            checkpoint_every: 250,
+            procedural: 300,
+            procedural_val: 15,
+            procedural_resolution: 80,
+        }
+    }
+}
+
+impl Default for TrainPriorConfig {
+    fn default() -> Self {
+        TrainPriorConfig {
+            net: PriorNetConfig::new(),
+            grid: LatentGrid::default(),
+            samples: SampleConfig {
+                surface: 4096,
+                near: 4096,
+                uniform: 2048,
+                ..Default::default()
+            },
+            train: TrainSettings::default(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Data(String),
+}
+
+fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::File {
+        path: path.into(),
+        reason: e.to_string(),
+    }
+}
+
+/// One mesh to learn from.
+#[derive(Debug, Clone)]
+pub struct Source {
+    pub name: String,
+    pub mesh: TriMesh,
+    /// Already normalised and augmented (dataset objects): use as is.
+    pub fixed: bool,
+}
+
+/// Meshes from files and folders (or a dataset's split), plus procedural shapes.
+pub fn load_sources(paths: &[PathBuf], split: &str) -> Result<Vec<Source>, TrainError> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.join("dataset.toml").exists() {
+            let m =
+                proximity3d_sim::dataset::DatasetManifest::read(p).map_err(|e| file_err(p, e))?;
+            for o in m.split(split) {
+                let f = proximity3d_sim::dataset::DatasetManifest::mesh_path(p, &o.id);
+                let mesh = read_mesh(&f).map_err(|e| file_err(&f, e))?;
+                out.push(Source {
+                    name: o.id.clone(),
+                    mesh,
+                    fixed: true,
+                });
+            }
+        } else if p.is_dir() {
+            for f in proximity3d_sim::dataset::mesh_files(p).map_err(|e| file_err(p, e))? {
+                let mesh = read_mesh(&f).map_err(|e| file_err(&f, e))?;
+                out.push(Source {
+                    name: f.display().to_string(),
+                    mesh,
+                    fixed: false,
+                });
+            }
+        } else {
+            let mesh = read_mesh(p).map_err(|e| file_err(p, e))?;
+            out.push(Source {
+                name: p.display().to_string(),
+                mesh,
+                fixed: false,
+            });
+        }
+    }
+    Ok(out)
+}
+
+pub fn procedural_sources(first: usize, count: usize, seed: u64, resolution: usize) -> Vec<Source> {
+    (first..first + count)
+        .into_par_iter()
+        .map(|i| {
+            let f = Family::for_index(i as u64);
+            let s = seed.wrapping_mul(7_919).wrapping_add(i as u64);
+            let mesh = generate(
+                f,
+                s,
+                &ProceduralOptions {
+                    resolution,
+                    size: 0.1,
+                    rotate: true,
+                },
+            );
+            Source {
+                name: format!("procedural:{}:{s}", f.name()),
+                mesh,
+                fixed: false,
+            }
+        })
+        .collect()
+}
+
+/// Sample sets of every source: `variants` random rotations and sizes each
+/// (fixed sources once), deterministic in (seed, name, variant).
+pub fn sample_sets(
+    sources: &[Source],
+    cfg: &TrainPriorConfig,
+    variants: usize,
+) -> Result<Vec<PriorSamples>, TrainError> {
+    let t = &cfg.train;
+    let jobs: Vec<(usize, usize)> = sources
+        .iter()
+        .enumerate()
+        .flat_map(|(i, s)| (0..if s.fixed { 1 } else { variants.max(1) }).map(move |v| (i, v)))
+        .collect();
+    jobs.par_iter()
+        .map(|&(i, v)| {
+            let s = &sources[i];
+            let key = fnv(&format!("{}:{}:{v}", t.seed, s.name));
+            let mut m = s.mesh.clone();
+            if !s.fixed {
+                let mut r = ChaCha8Rng::seed_from_u64(key);
+                let size = r.random_range(t.size_min..=t.size_max);
+                m.transform_affine(random_rotation(&mut r), DVec3::ZERO);
+                m.normalize(size)
+                    .map_err(|e| TrainError::Data(format!("{}: {e}", s.name)))?;
+            }
+            prior_samples(&m, &cfg.grid, &cfg.samples, key)
+                .map_err(|e| TrainError::Data(format!("{}: {e}", s.name)))
+        })
+        .collect()
+}
+
+fn fnv(s: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in s.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// A subset of a sample set: `points` surface points and `queries` queries.
+fn subset(s: &PriorSamples, points: usize, queries: usize, rng: &mut ChaCha8Rng) -> PriorSamples {
+    let pick = |n: usize, k: usize, rng: &mut ChaCha8Rng| -> Vec<usize> {
+        rand::seq::index::sample(rng, n, k.min(n)).into_vec()
+    };
+    let pi = pick(s.surface_points.len(), points, rng);
+    let qi = pick(s.query_points.len(), queries, rng);
+    PriorSamples {
+        surface_points: pi.iter().map(|&i| s.surface_points[i]).collect(),
+        surface_normals: pi.iter().map(|&i| s.surface_normals[i]).collect(),
+        query_points: qi.iter().map(|&i| s.query_points[i]).collect(),
+        sdf: qi.iter().map(|&i| s.sdf[i]).collect(),
+        active: s.active.clone(),
+        state: s.state.clone(),
+    }
+}
+
+/// The batch of step `step`: objects and subsets drawn from (seed, step) only.
+pub fn step_batch(
+    sets: &[PriorSamples],
+    cfg: &TrainPriorConfig,
+    step: usize,
+) -> (PriorBatch, Vec<f32>) {
+    let t = &cfg.train;
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(t.seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let chosen: Vec<PriorSamples> = (0..t.batch)
+        .map(|_| {
+            let i = rng.random_range(0..sets.len());
+            subset(&sets[i], t.points, t.queries, &mut rng)
+        })
+        .collect();
+    let refs: Vec<&PriorSamples> = chosen.iter().collect();
+    let b = PriorBatch::new(&cfg.grid, &refs, t.near_weight as f32, t.near_sigma as f32);
+    // Reparameterisation noise, from the same stream.
+    let n = b.batch * b.tokens * cfg.net.latent;
+    let eps = (0..n)
+        .map(|_| {
+            let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+        })
+        .collect();
+    (b, eps)
+}
+
+/// What a run has recorded so far (`state.json` in the checkpoint).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct History {
+    /// The next step to run.
+    pub step: usize,
+    /// (step, total, sdf, kl, lr, grad norm) per step.
+    pub train: Vec<(usize, f32, f32, f32, f64, f64)>,
+    /// (step, validation sdf loss).
+    pub val: Vec<(usize, f32)>,
+}
+
+/// Progress reports during training.
+pub trait Monitor {
+    /// After each step; return false to stop (as a kill would, but cleanly).
+    fn step(&mut self, _h: &History) -> bool {
+        true
+    }
+    fn message(&mut self, _m: &str) {}
+}
+
+impl Monitor for () {}
+
+/// Validation loss (weighted L1 in units of τ, mean latent) on fixed batches.
+pub fn validate(model: &ShapePrior, val: &[BatchTensors]) -> f32 {
+    if val.is_empty() {
+        return f32::NAN;
+    }
+    let mut s = 0.0;
+    for t in val {
+        let [b, a, _] = t.token_pos.dims();
+        let eps = Tensor::<3>::zeros([b, a, model.encoder_latent_width()], &t.token_pos.device());
+        s += model.loss(t, eps, 0.0).sdf.into_scalar::<f32>();
+    }
+    s / val.len() as f32
+}
+
+/// Runs (or resumes) training in `out`. Returns the model and its history.
+pub fn train_prior(
+    cfg: &TrainPriorConfig,
+    train_sets: &[PriorSamples],
+    val_sets: &[PriorSamples],
+    out: &Path,
+    monitor: &mut dyn Monitor,
+) -> Result<(ShapePrior, History), TrainError> {
+    let device = Device::flex().autodiff();
+    let t = cfg.train;
+    if train_sets.is_empty() {
+        return Err(TrainError::Data("no training objects".into()));
+    }
+    std::fs::create_dir_all(out).map_err(|e| file_err(out, e))?;
+    let ckpt = out.join("checkpoint");
+    // Seeded initialisation: the same config gives the same run.
+    device.seed(t.seed);
+    let mut model = cfg.net.init(&device);
+    let mut opt = AdamWConfig::new()
+        .with_weight_decay(t.weight_decay as f32)
+        .init();
+    let mut hist = History::default();
+    if ckpt.join("state.json").exists() {
+        let text =
+            std::fs::read_to_string(ckpt.join("state.json")).map_err(|e| file_err(&ckpt, e))?;
+        hist = serde_json::from_str(&text).map_err(|e| file_err(&ckpt.join("state.json"), e))?;
+        let mut store = BurnpackStore::from_file(ckpt.join("model.bpk"));
+        model
+            .load_from(&mut store)
+            .map_err(|e| file_err(&ckpt.join("model.bpk"), e))?;
+        let rec = burn::optim::OptimizerRecord::load(ckpt.join("optimizer.bpk"))
+            .map_err(|e| file_err(&ckpt.join("optimizer.bpk"), format!("{e:?}")))?;
+        opt = opt.load_record(rec);
+        monitor.message(&format!("resuming at step {}", hist.step));
+    }
+    let val: Vec<BatchTensors> = val_sets
+        .chunks(t.batch.max(1))
+        .map(|c| {
+            let refs: Vec<&PriorSamples> = c.iter().collect();
+            BatchTensors::new(
+                &PriorBatch::new(&cfg.grid, &refs, t.near_weight as f32, t.near_sigma as f32),
+                &device,
+            )
+        })
+        .collect();
+    while hist.step < t.steps {
+        let step = hist.step;
+        let (b, eps) = step_batch(train_sets, cfg, step);
+        let bt = BatchTensors::new(&b, &device);
+        let eps = Tensor::<3>::from_data(
+            TensorData::new(eps, [b.batch, b.tokens, cfg.net.latent]),
+            &device,
+        );
+        let loss = model.loss(&bt, eps, t.kl_weight);
+        let (total, sdf, kl) = (
+            loss.total.clone().into_scalar::<f32>(),
+            loss.sdf.clone().into_scalar::<f32>(),
+            loss.kl.clone().into_scalar::<f32>(),
+        );
+        if !total.is_finite() {
+            return Err(TrainError::Data(format!(
+                "step {step}: the loss is not finite ({total})"
+            )));
+        }
+        let mut grads = GradientsParams::from_grads(loss.total.backward(), &model);
+        let gnorm = clip_global_norm(&model, &mut grads, t.clip);
+        let lr = learning_rate(step, t.lr, t.warmup, t.steps, 0.05);
+        model = opt.step(lr, model, grads);
+        hist.train.push((step, total, sdf, kl, lr, gnorm));
+        hist.step = step + 1;
+        if (hist.step % t.val_every.max(1) == 0 || hist.step == t.steps) && !val.is_empty() {
+            let v = validate(&model.valid_copy(), &val);
+            hist.val.push((hist.step, v));
+        }
+        if hist.step % t.checkpoint_every.max(1) == 0 || hist.step == t.steps {
+            save_checkpoint(&model, &opt, &hist, &ckpt)?;
+        }
+        if !monitor.step(&hist) {
+            break;
+        }
+    }
+    Ok((model, hist))
+}
+
+/// Writes model, optimizer state and history into `dir` atomically (a new
+/// folder, then a rename).
+fn save_checkpoint(
+    model: &ShapePrior,
+    opt: &burn::optim::ModuleOptimizer,
+    hist: &History,
+    dir: &Path,
+) -> Result<(), TrainError> {
+    let tmp = dir.with_extension("tmp");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| file_err(&tmp, e))?;
+    let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
+    model.save_into(&mut store).map_err(|e| file_err(&tmp, e))?;
+    opt.to_record()
+        .save(tmp.join("optimizer.bpk"))
+        .map_err(|e| file_err(&tmp, format!("{e:?}")))?;
+    let s = serde_json::to_string(hist).map_err(|e| file_err(&tmp, e))?;
+    std::fs::write(tmp.join("state.json"), s).map_err(|e| file_err(&tmp, e))?;
+    let old = dir.with_extension("old");
+    let _ = std::fs::remove_dir_all(&old);
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(|e| file_err(dir, e))?;
+    }
+    std::fs::rename(&tmp, dir).map_err(|e| file_err(dir, e))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
+
+impl ShapePrior {
+    /// The model without its autodiff graph, for evaluation.
+    pub fn valid_copy(&self) -> ShapePrior {
+        self.clone()
+    }
+}
