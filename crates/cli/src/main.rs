@@ -42,9 +42,12 @@ enum Command {
     /// Draw pictures of meshes and scans files.
     #[command(subcommand)]
     Render(commands::render::RenderCommand),
-    /// The shape prior's tools (so far: the extraction oracle).
+    /// The shape prior: round-trip, encode and decode meshes; the extraction oracle.
     #[command(subcommand)]
     Prior(commands::prior::PriorCommand),
+    /// Train the networks.
+    #[command(subcommand)]
+    Train(commands::train::TrainCommand),
 }
 
 fn main() {
@@ -67,6 +70,7 @@ fn main() {
         Command::Dataset(c) => commands::dataset::run(c),
         Command::Render(c) => commands::render::run(c),
         Command::Prior(c) => commands::prior::run(c),
+        Command::Train(c) => commands::train::run(c),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

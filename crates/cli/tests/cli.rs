@@ -380,3 +380,102 @@ fn dataset_build_resumes_after_kill_and_shards_agree() {
     let stem = obj.file_stem().unwrap().to_str().unwrap();
     assert_eq!(v["problems"][0]["id"], stem);
 }
+
+#[test]
+fn train_prior_then_roundtrip_encode_and_decode() {
+    let d = tempfile::tempdir().unwrap();
+    let ds = d.path().join("ds");
+    run_ok(&[
+        "dataset",
+        "build",
+        "--procedural",
+        "4",
+        "--views",
+        "2",
+        "--resolution",
+        "32",
+        "--out",
+        ds.to_str().unwrap(),
+    ]);
+    let run = d.path().join("run");
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_prior.toml");
+    let j: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "train",
+        "prior",
+        "--data",
+        ds.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--config",
+        cfg,
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(j["steps"], 12);
+    for f in [
+        "model.toml",
+        "weights.safetensors",
+        "loss.png",
+        "config.toml",
+        "checkpoint/state.json",
+    ] {
+        assert!(run.join(f).exists(), "{f}");
+    }
+    // Running it again finds the finished checkpoint and does nothing new.
+    run_ok(&[
+        "train",
+        "prior",
+        "--data",
+        ds.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--config",
+        cfg,
+    ]);
+    let mesh = std::fs::read_dir(ds.join("objects"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().unwrap() == "ply")
+        .unwrap();
+    let out = d.path().join("rt.ply");
+    let v: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "prior",
+        "roundtrip",
+        "--mesh",
+        mesh.to_str().unwrap(),
+        "--model",
+        run.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--resolution",
+        "32",
+        "--json",
+    ]))
+    .unwrap();
+    assert!(v["faces"].as_u64().unwrap() > 0);
+    let z = d.path().join("z.safetensors");
+    run_ok(&[
+        "prior",
+        "encode",
+        "--mesh",
+        mesh.to_str().unwrap(),
+        "--model",
+        run.to_str().unwrap(),
+        "--out",
+        z.to_str().unwrap(),
+    ]);
+    let dec = d.path().join("dec.ply");
+    run_ok(&[
+        "prior",
+        "decode",
+        "--latent",
+        z.to_str().unwrap(),
+        "--model",
+        run.to_str().unwrap(),
+        "--out",
+        dec.to_str().unwrap(),
+        "--resolution",
+        "32",
+    ]);
+    assert!(std::fs::metadata(dec).unwrap().len() > 0);
+}

@@ -220,3 +220,83 @@ pub fn grid(panels: &[Canvas], cols: usize) -> Canvas {
     }
     out
 }
+
+/// Loss curves on a log scale: each series is (label, points (x, y)); y ≤ 0 is skipped.
+pub fn loss_curve(
+    series: &[(&str, Vec<(f64, f64)>)],
+    title: &str,
+    width: usize,
+    height: usize,
+) -> Canvas {
+    let mut cv = Canvas::new(width, height, WHITE);
+    let (l, r, t, b) = (70i64, 20i64, 40i64, 40i64);
+    let pts = || {
+        series
+            .iter()
+            .flat_map(|(_, v)| v.iter())
+            .filter(|p| p.1 > 0.0 && p.1.is_finite())
+    };
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for p in pts() {
+        x0 = x0.min(p.0);
+        x1 = x1.max(p.0);
+        y0 = y0.min(p.1.log10());
+        y1 = y1.max(p.1.log10());
+    }
+    cv.text(l, 12, title, BLACK, 1);
+    if !x0.is_finite() {
+        return cv;
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    let (y0, y1) = (y0.floor(), y1.ceil().max(y0.floor() + 1.0));
+    let (pw, ph) = (width as i64 - l - r, height as i64 - t - b);
+    let px = |x: f64| l + ((x - x0) / (x1 - x0) * pw as f64) as i64;
+    let py = |y: f64| t + ph - ((y.log10() - y0) / (y1 - y0) * ph as f64) as i64;
+    cv.fill_rect(l, t + ph, pw, 1, BLACK);
+    cv.fill_rect(l, t, 1, ph, BLACK);
+    let mut e = y0;
+    while e <= y1 + 1e-9 {
+        let y = t + ph - ((e - y0) / (y1 - y0) * ph as f64) as i64;
+        cv.fill_rect(l - 4, y, 4, 1, BLACK);
+        cv.fill_rect(l + 1, y, pw - 1, 1, [0.9, 0.9, 0.9]);
+        cv.text(6, y - 4, &format!("1e{}", e as i64), BLACK, 1);
+        e += 1.0;
+    }
+    for k in 0..=4 {
+        let x = x0 + (x1 - x0) * k as f64 / 4.0;
+        cv.fill_rect(px(x), t + ph, 1, 4, BLACK);
+        cv.text(
+            px(x) - 12,
+            t + ph + 8,
+            &format!("{}", x.round() as i64),
+            BLACK,
+            1,
+        );
+    }
+    for (i, (name, v)) in series.iter().enumerate() {
+        let c = category_colour(i);
+        let mut last: Option<(i64, i64)> = None;
+        for p in v.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()) {
+            let q = (px(p.0), py(p.1));
+            if let Some(a) = last {
+                let n = (a.0 - q.0).abs().max((a.1 - q.1).abs()).max(1);
+                for s in 0..=n {
+                    let x = a.0 + (q.0 - a.0) * s / n;
+                    let y = a.1 + (q.1 - a.1) * s / n;
+                    cv.fill_rect(x, y, 2, 2, c);
+                }
+            }
+            last = Some(q);
+        }
+        cv.fill_rect(width as i64 - 160, t + 10 + 14 * i as i64, 12, 3, c);
+        cv.text(width as i64 - 144, t + 6 + 14 * i as i64, name, BLACK, 1);
+    }
+    cv
+}

@@ -6,6 +6,7 @@ pub mod render;
 pub mod sensor;
 pub mod shapes;
 pub mod simulate;
+pub mod train;
 
 /// Prints one JSON object on stdout (the `--json` contract).
 pub fn print_json(v: &impl serde::Serialize) -> anyhow::Result<()> {
@@ -34,4 +35,32 @@ pub fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
     );
     pb.set_message(what.to_string());
     pb
+}
+
+/// The bundled model of `kind` (`prior`, ...): `models/KIND` in the working
+/// folder, beside the executable (or its ancestors), or in the source tree.
+pub fn bundled_model(kind: &str) -> anyhow::Result<std::path::PathBuf> {
+    let rel = std::path::Path::new("models").join(kind);
+    let mut tried = vec![rel.clone()];
+    if rel.join("model.toml").exists() {
+        return Ok(rel);
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        for dir in exe.ancestors().skip(1) {
+            let p = dir.join(&rel);
+            if p.join("model.toml").exists() {
+                return Ok(p);
+            }
+            tried.push(p);
+        }
+    }
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(&rel);
+    if src.join("model.toml").exists() {
+        return Ok(src);
+    }
+    anyhow::bail!(
+        "no bundled {kind} model found (looked for models/{kind}/model.toml); pass --model DIR"
+    )
 }

@@ -10,6 +10,47 @@ use serde::Serialize;
 
 #[derive(clap::Subcommand)]
 pub enum PriorCommand {
+    /// Encode a mesh with the prior and decode it again; OUT is in MESH's own
+    /// frame and units.
+    Roundtrip {
+        #[arg(long)]
+        mesh: PathBuf,
+        /// A prior (model.toml + weights.safetensors); default: the bundled one.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Voxels per workspace side of the extraction (128, or 64 for speed).
+        #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+        resolution: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Encode a mesh (normalised to the model's object size) to a latent file.
+    Encode {
+        #[arg(long)]
+        mesh: PathBuf,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Output latent (.safetensors: cells, features, state).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Decode a latent file to a mesh (in the object frame, metres).
+    Decode {
+        #[arg(long)]
+        latent: PathBuf,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+        resolution: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// The extraction oracle: each mesh's true signed distance through the prior's
     /// mesh extraction (support of the 8³ latent, sparse marching cubes). It is
     /// the best any decoder can do at that resolution; printed with the sampling
@@ -49,8 +90,102 @@ struct Summary {
     rows: Vec<Row>,
 }
 
+fn load_prior(model: Option<PathBuf>) -> Result<proximity3d_model::prior::Prior> {
+    let dir = match model {
+        Some(d) => d,
+        None => super::bundled_model("prior")?,
+    };
+    Ok(proximity3d_model::prior::Prior::load(&dir)?)
+}
+
 pub fn run(c: PriorCommand) -> Result<()> {
     match c {
+        PriorCommand::Roundtrip {
+            mesh,
+            model,
+            out,
+            resolution,
+            json,
+        } => {
+            anyhow::ensure!(
+                (16..=512).contains(&resolution),
+                "--resolution must be within 16..=512"
+            );
+            let prior = load_prior(model)?;
+            let m = read_mesh(&mesh)?;
+            let t = std::time::Instant::now();
+            let r = prior
+                .roundtrip(&m, resolution)
+                .with_context(|| format!("round-tripping {}", mesh.display()))?;
+            let secs = t.elapsed().as_secs_f64();
+            proximity3d_geometry::write_mesh(&out, &r)?;
+            let rep = r.report();
+            if json {
+                return super::print_json(
+                    &serde_json::json!({"mesh": mesh, "out": out, "faces": rep.faces, "watertight": rep.watertight, "seconds": secs}),
+                );
+            }
+            println!(
+                "wrote {} ({} faces, watertight {}) in {:.2} s",
+                out.display(),
+                rep.faces,
+                rep.watertight,
+                secs
+            );
+            Ok(())
+        }
+        PriorCommand::Encode {
+            mesh,
+            model,
+            out,
+            json,
+        } => {
+            let prior = load_prior(model)?;
+            let mut m = read_mesh(&mesh)?;
+            m.normalize(prior.file.object_size)?;
+            let z = prior.encode(&m)?;
+            z.save(&out)?;
+            if json {
+                return super::print_json(
+                    &serde_json::json!({"mesh": mesh, "out": out, "active_cells": z.cells.len(), "width": z.width}),
+                );
+            }
+            println!(
+                "wrote {} ({} active cells × {} features)",
+                out.display(),
+                z.cells.len(),
+                z.width
+            );
+            Ok(())
+        }
+        PriorCommand::Decode {
+            latent,
+            model,
+            out,
+            resolution,
+            json,
+        } => {
+            anyhow::ensure!(
+                (16..=512).contains(&resolution),
+                "--resolution must be within 16..=512"
+            );
+            let prior = load_prior(model)?;
+            let z = proximity3d_model::prior::Latent::load(&latent)?;
+            anyhow::ensure!(
+                z.grid == prior.file.grid && z.width == prior.file.net.latent,
+                "{}: the latent's grid or width does not match the model",
+                latent.display()
+            );
+            let m = prior.decode(&z, resolution);
+            proximity3d_geometry::write_mesh(&out, &m)?;
+            if json {
+                return super::print_json(
+                    &serde_json::json!({"latent": latent, "out": out, "faces": m.faces.len()}),
+                );
+            }
+            println!("wrote {} ({} faces)", out.display(), m.faces.len());
+            Ok(())
+        }
         PriorCommand::Oracle {
             meshes,
             resolution,

@@ -5,6 +5,7 @@
 
 pub mod batch;
 pub mod infer;
+pub mod model;
 pub mod net;
 pub mod store;
 pub mod train;
@@ -12,4 +13,5 @@ pub mod trainer;
 
 pub use batch::{PriorBatch, QueryGeometry};
 pub use infer::DecodedShape;
+pub use model::{Latent, Prior, PriorModelFile, Provenance};
 pub use net::{BatchTensors, PriorNetConfig, ShapePrior};

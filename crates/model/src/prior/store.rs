@@ -13,14 +13,19 @@ pub enum StoreError {
     Weights { path: String, reason: String },
 }
 
+/// Writes the weights atomically (a temporary file, then a rename over `path`).
 pub fn save(model: &ShapePrior, path: &Path) -> Result<(), StoreError> {
-    let mut store = SafetensorsStore::from_file(path);
+    let err = |e: String| StoreError::Weights {
+        path: path.display().to_string(),
+        reason: e,
+    };
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    let mut store = SafetensorsStore::from_file(&tmp);
     model
         .save_into(&mut store)
-        .map_err(|e| StoreError::Weights {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })
+        .map_err(|e| err(e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
 }
 
 /// Loads weights into a model of `config`; every tensor must be present.

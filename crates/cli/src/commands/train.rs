@@ -1,0 +1,244 @@
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use proximity3d_model::prior::trainer::{
+    load_sources, procedural_sources, sample_sets, train_prior, History, Monitor, TrainPriorConfig,
+};
+use proximity3d_model::prior::{Prior, PriorModelFile, Provenance};
+use serde::Serialize;
+
+#[derive(clap::Subcommand)]
+pub enum TrainCommand {
+    /// Train the shape prior (encoder and decoder of the 8³ structured latent).
+    ///
+    /// Data: datasets (their train split; val split for validation), mesh files or
+    /// folders (randomly rotated and sized), and procedural shapes. Settings come
+    /// from --config (TOML, the fields of `config.toml` in a run folder; missing
+    /// ones take their defaults) and the flags. A run killed at any point resumes
+    /// exactly from its last checkpoint when the same command is run again.
+    Prior(PriorArgs),
+}
+
+#[derive(clap::Args)]
+pub struct PriorArgs {
+    /// Datasets, mesh files or folders of meshes.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
+    /// Validation data (default: the val split of the datasets given).
+    #[arg(long)]
+    val: Vec<PathBuf>,
+    /// The run folder: config.toml, checkpoint/, model.toml, weights.safetensors, loss.png.
+    #[arg(long)]
+    out: PathBuf,
+    /// A TOML config file.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override the number of steps.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Override the number of procedural training shapes.
+    #[arg(long)]
+    procedural: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    json: bool,
+}
+
+struct Bar {
+    pb: indicatif::ProgressBar,
+    start: Instant,
+    first: usize,
+    batch: usize,
+}
+
+impl Monitor for Bar {
+    fn step(&mut self, h: &History) -> bool {
+        if let Some(&(_, total, sdf, kl, lr, _)) = h.train.last() {
+            let done = (h.step - self.first) as f64;
+            let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
+            let val = h
+                .val
+                .last()
+                .map_or(String::new(), |v| format!(" val {:.4}", v.1));
+            self.pb.set_message(format!(
+                "loss {total:.4} (sdf {sdf:.4}, kl {kl:.3}) lr {lr:.1e} {rate:.1} samples/s{val}"
+            ));
+        }
+        self.pb.set_position(h.step as u64);
+        true
+    }
+    fn message(&mut self, m: &str) {
+        self.pb.suspend(|| eprintln!("{m}"));
+    }
+}
+
+#[derive(Serialize)]
+struct Summary {
+    out: PathBuf,
+    steps: usize,
+    train_objects: usize,
+    val_objects: usize,
+    final_train_loss: f32,
+    final_val_loss: f32,
+    seconds: f64,
+}
+
+pub fn run(c: TrainCommand) -> Result<()> {
+    match c {
+        TrainCommand::Prior(a) => prior(a),
+    }
+}
+
+fn prior(a: PriorArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let mut cfg: TrainPriorConfig = match &a.config {
+        Some(p) => toml::from_str(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        )
+        .with_context(|| format!("parsing {}", p.display()))?,
+        None => TrainPriorConfig::default(),
+    };
+    if let Some(s) = a.steps {
+        cfg.train.steps = s;
+    }
+    if let Some(p) = a.procedural {
+        cfg.train.procedural = p;
+    }
+    if let Some(s) = a.seed {
+        cfg.train.seed = s;
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let cfg_path = a.out.join("config.toml");
+    if a.out.join("checkpoint").exists() && cfg_path.exists() {
+        let old: TrainPriorConfig = toml::from_str(&std::fs::read_to_string(&cfg_path)?)
+            .with_context(|| format!("parsing {}", cfg_path.display()))?;
+        anyhow::ensure!(
+            old == cfg,
+            "{} holds a run with other settings; use a new --out folder to start over",
+            a.out.display()
+        );
+    }
+    proximity3d_geometry::io::atomic_write(&cfg_path, toml::to_string(&cfg)?.as_bytes())?;
+    eprintln!("preparing samples …");
+    let t = cfg.train;
+    let mut train_src = load_sources(&a.data, "train")?;
+    train_src.extend(procedural_sources(
+        0,
+        t.procedural,
+        t.seed,
+        t.procedural_resolution,
+    ));
+    let val_paths: Vec<PathBuf> = if a.val.is_empty() {
+        a.data
+            .iter()
+            .filter(|p| p.join("dataset.toml").exists())
+            .cloned()
+            .collect()
+    } else {
+        a.val.clone()
+    };
+    let mut val_src = load_sources(&val_paths, "val")?;
+    if a.val.is_empty() {
+        val_src.retain(|s| s.fixed); // from datasets only
+    }
+    val_src.extend(procedural_sources(
+        t.procedural,
+        t.procedural_val,
+        t.seed,
+        t.procedural_resolution,
+    ));
+    let train_sets = sample_sets(&train_src, &cfg, t.variants)?;
+    let val_sets = sample_sets(&val_src, &cfg, 1)?;
+    eprintln!(
+        "{} training sample sets from {} objects, {} for validation",
+        train_sets.len(),
+        train_src.len(),
+        val_sets.len()
+    );
+    let pb = super::progress(t.steps as u64, "");
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("[{bar:30}] {pos}/{len} ETA {eta} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let first = std::fs::read_to_string(a.out.join("checkpoint/state.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str::<History>(&s).ok())
+        .map_or(0, |h| h.step);
+    let mut bar = Bar {
+        pb,
+        start: Instant::now(),
+        first,
+        batch: t.batch,
+    };
+    let (model, hist) = train_prior(&cfg, &train_sets, &val_sets, &a.out, &mut bar)?;
+    bar.pb.finish_and_clear();
+    let last_train = hist.train.iter().rev().take(50).map(|x| x.2).sum::<f32>()
+        / hist.train.len().clamp(1, 50) as f32;
+    let last_val = hist.val.last().map_or(f32::NAN, |v| v.1);
+    let file = PriorModelFile {
+        kind: proximity3d_model::prior::model::KIND.into(),
+        version: 1,
+        net: cfg.net.clone(),
+        grid: cfg.grid,
+        samples: cfg.samples,
+        object_size: 0.10,
+        weights_sha256: String::new(),
+        training: Provenance {
+            command: std::env::args().collect::<Vec<_>>().join(" "),
+            data: a.data.iter().map(|p| p.display().to_string()).collect(),
+            train_objects: train_src.len(),
+            val_objects: val_src.len(),
+            steps: hist.step,
+            seed: t.seed,
+            final_train_loss: last_train,
+            final_val_loss: last_val,
+            seconds: t0.elapsed().as_secs_f64(),
+            machine: format!("{} threads", rayon::current_num_threads()),
+        },
+    };
+    Prior::save(&model, file, &a.out)?;
+    let curve = vec![
+        (
+            "train (sdf, /tau)",
+            hist.train
+                .iter()
+                .map(|x| (x.0 as f64, x.2 as f64))
+                .collect(),
+        ),
+        (
+            "val (sdf, /tau)",
+            hist.val.iter().map(|x| (x.0 as f64, x.1 as f64)).collect(),
+        ),
+    ];
+    proximity3d_render::figures::loss_curve(
+        &curve,
+        "shape prior: weighted L1 of the truncated SDF",
+        900,
+        500,
+    )
+    .save_png(&a.out.join("loss.png"))?;
+    let s = Summary {
+        out: a.out.clone(),
+        steps: hist.step,
+        train_objects: train_src.len(),
+        val_objects: val_src.len(),
+        final_train_loss: last_train,
+        final_val_loss: last_val,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    if a.json {
+        return super::print_json(&s);
+    }
+    println!(
+        "trained the prior for {} steps in {:.0} s: train {:.4}, val {:.4}; wrote {}",
+        s.steps,
+        s.seconds,
+        s.final_train_loss,
+        s.final_val_loss,
+        a.out.display()
+    );
+    Ok(())
+}

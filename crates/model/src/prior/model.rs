@@ -1,0 +1,305 @@
+//! A trained prior on disk (`model.toml` + `weights.safetensors`, DESIGN §6),
+//! and what it does: encode a mesh to its latent, decode a latent to a mesh.
+
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use glam::DVec3;
+use proximity3d_geometry::TriMesh;
+use serde::{Deserialize, Serialize};
+
+use super::batch::PriorBatch;
+use super::infer::DecodedShape;
+use super::net::{BatchTensors, PriorNetConfig, ShapePrior};
+use crate::grid::{CellState, LatentGrid};
+use crate::samples::{prior_samples, PriorSamples, SampleConfig};
+
+pub const KIND: &str = "shape_prior";
+
+/// `model.toml` of a prior.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct PriorModelFile {
+    pub kind: String,
+    pub version: u32,
+    pub net: PriorNetConfig,
+    pub grid: LatentGrid,
+    pub samples: SampleConfig,
+    /// Meshes are normalised to this longest side (m) before encoding.
+    pub object_size: f64,
+    /// SHA-256 of the weights file.
+    pub weights_sha256: String,
+    pub training: Provenance,
+}
+
+/// How a model was made.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Provenance {
+    pub command: String,
+    pub data: Vec<String>,
+    pub train_objects: usize,
+    pub val_objects: usize,
+    pub steps: usize,
+    pub seed: u64,
+    pub final_train_loss: f32,
+    pub final_val_loss: f32,
+    pub seconds: f64,
+    pub machine: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Input(String),
+}
+
+fn ferr(path: &Path, e: impl std::fmt::Display) -> ModelError {
+    ModelError::File {
+        path: path.into(),
+        reason: e.to_string(),
+    }
+}
+
+/// A structured latent: 32 features per active cell, and every cell's state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Latent {
+    pub grid: LatentGrid,
+    pub cells: Vec<usize>,
+    /// [cells.len() × width], row-major.
+    pub features: Vec<f32>,
+    pub width: usize,
+    pub state: Vec<CellState>,
+}
+
+/// A loaded prior, ready to encode and decode on the CPU.
+pub struct Prior {
+    pub file: PriorModelFile,
+    pub model: ShapePrior,
+    pub device: Device,
+}
+
+impl Prior {
+    pub fn load(dir: &Path) -> Result<Prior, ModelError> {
+        let mt = dir.join("model.toml");
+        let text = std::fs::read_to_string(&mt).map_err(|e| ferr(&mt, e))?;
+        let file: PriorModelFile = toml::from_str(&text).map_err(|e| ferr(&mt, e))?;
+        if file.kind != KIND {
+            return Err(ferr(
+                &mt,
+                format!("kind is '{}', not a shape prior", file.kind),
+            ));
+        }
+        let device = Device::flex();
+        let model = super::store::load(file.net.clone(), &dir.join("weights.safetensors"), &device)
+            .map_err(|e| ferr(dir, e))?;
+        Ok(Prior {
+            file,
+            model,
+            device,
+        })
+    }
+
+    /// Writes `model.toml` and `weights.safetensors` into `dir`.
+    pub fn save(
+        model: &ShapePrior,
+        mut file: PriorModelFile,
+        dir: &Path,
+    ) -> Result<(), ModelError> {
+        std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e))?;
+        let w = dir.join("weights.safetensors");
+        super::store::save(model, &w).map_err(|e| ferr(&w, e))?;
+        let bytes = std::fs::read(&w).map_err(|e| ferr(&w, e))?;
+        use sha2::Digest;
+        file.weights_sha256 = sha2::Sha256::digest(&bytes)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        let text = toml::to_string(&file).map_err(|e| ferr(dir, e))?;
+        proximity3d_geometry::io::atomic_write(&dir.join("model.toml"), text.as_bytes())
+            .map_err(|e| ferr(dir, e))
+    }
+
+    /// The latent of a mesh already in the object frame (inside the workspace).
+    pub fn encode(&self, mesh: &TriMesh) -> Result<Latent, ModelError> {
+        let cfg = SampleConfig {
+            near: 0,
+            uniform: 0,
+            ..self.file.samples
+        };
+        let s = prior_samples(mesh, &self.file.grid, &cfg, 0)
+            .map_err(|e| ModelError::Input(e.to_string()))?;
+        let b = PriorBatch::new(&self.file.grid, &[&with_dummy_query(s.clone())], 0.0, 1.0);
+        let t = BatchTensors::new(&b, &self.device);
+        let (mu, _) = self.model.encoder.forward(&t);
+        let v: Vec<f32> = mu
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .map_err(|e| ModelError::Input(format!("{e:?}")))?;
+        let width = self.file.net.latent;
+        let cells = b.active_cells[0].clone();
+        Ok(Latent {
+            grid: self.file.grid,
+            features: v[..cells.len() * width].to_vec(),
+            cells,
+            width,
+            state: s.state,
+        })
+    }
+
+    /// The decoder's dense cell features for a latent, and its support.
+    pub fn decoded<'a>(&'a self, z: &Latent) -> DecodedShape<'a> {
+        let g = self.file.grid;
+        let mut active = vec![false; g.cells()];
+        for &c in &z.cells {
+            active[c] = true;
+        }
+        // A batch carrying only the latent's layout (one placeholder point and query).
+        let s = with_dummy_query(PriorSamples {
+            surface_points: vec![g.centre(z.cells.first().copied().unwrap_or(0))],
+            surface_normals: vec![DVec3::Z],
+            query_points: vec![],
+            sdf: vec![],
+            active: active.clone(),
+            state: z.state.clone(),
+        });
+        let b = PriorBatch::new(&g, &[&s], 0.0, 1.0);
+        let t = BatchTensors::new(&b, &self.device);
+        let a = b.tokens;
+        let mut feats = vec![0.0f32; a * z.width];
+        feats[..z.features.len()].copy_from_slice(&z.features);
+        let zt = Tensor::<3>::from_data(TensorData::new(feats, [1, a, z.width]), &self.device);
+        let dense = self.model.decoder.cell_features(zt, &t);
+        DecodedShape {
+            decoder: &self.model.decoder,
+            dense,
+            grid: g,
+            support: g.support(&active),
+            device: self.device.clone(),
+        }
+    }
+
+    pub fn decode(&self, z: &Latent, resolution: usize) -> TriMesh {
+        self.decoded(z).mesh(resolution)
+    }
+
+    /// Encode then decode a mesh in its own frame and units: normalised to the
+    /// model's object size, round-tripped, and mapped back.
+    pub fn roundtrip(&self, mesh: &TriMesh, resolution: usize) -> Result<TriMesh, ModelError> {
+        let mut m = mesh.clone();
+        let t = m
+            .normalize(self.file.object_size)
+            .map_err(|e| ModelError::Input(e.to_string()))?;
+        let z = self.encode(&m)?;
+        let mut out = self.decode(&z, resolution);
+        out.transform(&t.inverse());
+        Ok(out)
+    }
+}
+
+fn with_dummy_query(mut s: PriorSamples) -> PriorSamples {
+    if s.query_points.is_empty() {
+        s.query_points.push(DVec3::ZERO);
+        s.sdf.push(0.0);
+    }
+    s
+}
+
+impl Latent {
+    /// Writes the latent as safetensors: `cells` [A], `features` [A, width],
+    /// `state` [cells] (0 active, 1 outside, 2 inside), all F32.
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        let cells: Vec<u8> = self
+            .cells
+            .iter()
+            .flat_map(|&c| (c as f32).to_le_bytes())
+            .collect();
+        let feats: Vec<u8> = self.features.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let st: Vec<u8> = self
+            .state
+            .iter()
+            .flat_map(|s| {
+                (match s {
+                    CellState::Active => 0.0f32,
+                    CellState::Outside => 1.0,
+                    CellState::Inside => 2.0,
+                })
+                .to_le_bytes()
+            })
+            .collect();
+        let mut meta = std::collections::BTreeMap::new();
+        meta.insert("format".to_string(), "proximity3d-latent".to_string());
+        meta.insert(
+            "grid".to_string(),
+            serde_json::to_string(&self.grid).unwrap_or_default(),
+        );
+        let a = self.cells.len();
+        let bytes = proximity3d_sim::scans::encode_safetensors(
+            &[
+                ("cells", vec![a], &cells),
+                ("features", vec![a, self.width], &feats),
+                ("state", vec![self.state.len()], &st),
+            ],
+            &meta,
+        )
+        .map_err(|e| ferr(path, e))?;
+        proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|e| ferr(path, e))
+    }
+
+    pub fn load(path: &Path) -> Result<Latent, ModelError> {
+        let bytes = std::fs::read(path).map_err(|e| ferr(path, e))?;
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ferr(path, e))?;
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| ferr(path, e))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        if meta.get("format").map(String::as_str) != Some("proximity3d-latent") {
+            return Err(ferr(path, "not a proximity3d latent file"));
+        }
+        let grid: LatentGrid =
+            serde_json::from_str(meta.get("grid").map(String::as_str).unwrap_or(""))
+                .map_err(|e| ferr(path, e))?;
+        let get = |n: &str| -> Result<(Vec<f32>, Vec<usize>), ModelError> {
+            let t = st
+                .tensor(n)
+                .map_err(|_| ferr(path, format!("tensor '{n}' is missing")))?;
+            Ok((
+                t.data()
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+                t.shape().to_vec(),
+            ))
+        };
+        let (cells, _) = get("cells")?;
+        let (features, fshape) = get("features")?;
+        let (state, _) = get("state")?;
+        let width = fshape.get(1).copied().unwrap_or(0);
+        let cells: Vec<usize> = cells.into_iter().map(|c| c as usize).collect();
+        if cells.iter().any(|&c| c >= grid.cells())
+            || state.len() != grid.cells()
+            || features.len() != cells.len() * width
+        {
+            return Err(ferr(path, "inconsistent sizes"));
+        }
+        let state = state
+            .into_iter()
+            .map(|s| {
+                if s == 0.0 {
+                    CellState::Active
+                } else if s == 1.0 {
+                    CellState::Outside
+                } else {
+                    CellState::Inside
+                }
+            })
+            .collect();
+        Ok(Latent {
+            grid,
+            cells,
+            features,
+            width,
+            state,
+        })
+    }
+}
