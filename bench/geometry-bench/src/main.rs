@@ -223,18 +223,7 @@ fn rays(a: &Args, mesh: TriMesh) -> Result<()> {
     write_f32(&a.out.join("ray_origins.f32"), &o)?;
     write_f32(&a.out.join("ray_dirs.f32"), &dd)?;
     write_f32(&a.out.join("ray_dist_ours.f32"), &dist)?;
-    let mut mf = Vec::new();
-    for v in &mesh.vertices {
-        mf.extend_from_slice(&v.as_vec3().to_array());
-    }
-    write_f32(&a.out.join("mesh_vertices.f32"), &mf)?;
-    let idx: Vec<u8> = mesh
-        .faces
-        .iter()
-        .flatten()
-        .flat_map(|i| i.to_le_bytes())
-        .collect();
-    std::fs::write(a.out.join("mesh_faces.u32"), idx)?;
+    write_mesh_arrays(&a.out, &mesh)?;
     let n = a.rays as f64;
     let j = serde_json::json!({
         "faces": faces, "rays": a.rays, "threads": a.threads, "tmax": a.tmax, "hits": hits,
@@ -384,18 +373,7 @@ fn prior(a: &Args, mesh: TriMesh) -> Result<()> {
         poses.iter().flat_map(|p| p.to_rows()),
     )?;
     write_f32(&a.out.join("prior_fields.f32"), &fields.concat())?;
-    let mut mf = Vec::new();
-    for v in &mesh.vertices {
-        mf.extend_from_slice(&v.as_vec3().to_array());
-    }
-    write_f32(&a.out.join("mesh_vertices.f32"), &mf)?;
-    let idx: Vec<u8> = mesh
-        .faces
-        .iter()
-        .flatten()
-        .flat_map(|i| i.to_le_bytes())
-        .collect();
-    std::fs::write(a.out.join("mesh_faces.u32"), idx)?;
+    write_mesh_arrays(&a.out, &mesh)?;
     let active = fields
         .iter()
         .map(|f| f.iter().filter(|&&g| g > 0.0).count())
@@ -408,5 +386,22 @@ fn prior(a: &Args, mesh: TriMesh) -> Result<()> {
             "total_s": secs, "per_view_ms": secs / poses.len() as f64 * 1e3, "mean_active_sites": active,
         })
     );
+    Ok(())
+}
+
+/// The mesh as raw f32 vertices and u32 faces, for the Python peers.
+fn write_mesh_arrays(out: &std::path::Path, mesh: &TriMesh) -> Result<()> {
+    let mut mf = Vec::with_capacity(mesh.vertices.len() * 3);
+    for v in &mesh.vertices {
+        mf.extend_from_slice(&v.as_vec3().to_array());
+    }
+    write_f32(&out.join("mesh_vertices.f32"), &mf)?;
+    let idx: Vec<u8> = mesh
+        .faces
+        .iter()
+        .flatten()
+        .flat_map(|i| i.to_le_bytes())
+        .collect();
+    std::fs::write(out.join("mesh_faces.u32"), idx)?;
     Ok(())
 }
