@@ -7,6 +7,8 @@
 //!   geometry-bench prior --mesh M.obj --points 64 (views) --out DIR   (for bench/prior_vs_open3d.py)
 //!   geometry-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
 //!
+//!   geometry-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR]
+//!
 //! Each prints one JSON object on stdout.
 
 use std::io::Write;
@@ -31,6 +33,7 @@ struct Args {
     seed: u64,
     out: PathBuf,
     repeats: usize,
+    model: PathBuf,
 }
 
 fn parse_args() -> Result<Args> {
@@ -49,6 +52,7 @@ fn parse_args() -> Result<Args> {
         seed: 0,
         out: PathBuf::from("bench/out"),
         repeats: 5,
+        model: PathBuf::from("models/prior"),
     };
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -62,6 +66,7 @@ fn parse_args() -> Result<Args> {
             "--seed" => a.seed = v.parse()?,
             "--out" => a.out = v.into(),
             "--repeats" => a.repeats = v.parse()?,
+            "--model" => a.model = v.into(),
             _ => bail!("unknown option {k}"),
         }
     }
@@ -85,6 +90,7 @@ fn main() -> Result<()> {
         "emd" => emd(&a, mesh),
         "scan" => scan(&a, mesh),
         "prior" => prior(&a, mesh),
+        "decode" => decode(&a, mesh),
         c => bail!("unknown benchmark {c}"),
     }
 }
@@ -403,5 +409,52 @@ fn write_mesh_arrays(out: &std::path::Path, mesh: &TriMesh) -> Result<()> {
         .flat_map(|i| i.to_le_bytes())
         .collect();
     std::fs::write(out.join("mesh_faces.u32"), idx)?;
+    Ok(())
+}
+
+/// Latency of decoding one latent to a mesh with the shape prior (issue 4's
+/// target: 0.5 s at 128³, 0.2 s at 64³ on 2 cores), split into the decoder's
+/// transformer (latent → cell features) and the extraction (queries + marching).
+fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
+    use proximity3d_model::prior::Prior;
+    let prior = Prior::load(&a.model)?;
+    let z = prior.encode(&mesh)?;
+    let res = if a.points == 4096 { 128 } else { a.points };
+    let mut cells = Vec::new();
+    let mut extract = Vec::new();
+    let mut total = Vec::new();
+    let mut evals = 0;
+    let mut faces = 0;
+    for _ in 0..a.repeats.max(1) {
+        let t0 = Instant::now();
+        let d = prior.decoded(&z);
+        let t1 = Instant::now();
+        let (m, n) = d.mesh_counted(res);
+        let t2 = Instant::now();
+        cells.push((t1 - t0).as_secs_f64());
+        extract.push((t2 - t1).as_secs_f64());
+        total.push((t2 - t0).as_secs_f64());
+        evals = n;
+        faces = m.faces.len();
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "decode",
+            "mesh": a.mesh,
+            "resolution": res,
+            "threads": a.threads,
+            "active_cells": z.cells.len(),
+            "queries": evals,
+            "faces": faces,
+            "cell_features_s": median(&mut cells),
+            "extraction_s": median(&mut extract),
+            "total_s": median(&mut total),
+        })
+    );
     Ok(())
 }

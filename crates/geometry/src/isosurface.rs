@@ -191,7 +191,6 @@ struct BlockMesh {
 /// Marching cubes over the cells `[lo, lo + n)` of `grid`, from values at its
 /// `(n + 1)³` lattice points (x fastest).
 fn march_block(grid: &Grid, lo: [usize; 3], n: [usize; 3], vals: &[f64]) -> BlockMesh {
-    let tab = table();
     let (sx, sy) = (n[0] + 1, n[1] + 1);
     let at = |i: usize, j: usize, k: usize| vals[i + sx * (j + sy * k)];
     let mut out = BlockMesh {
@@ -202,39 +201,57 @@ fn march_block(grid: &Grid, lo: [usize; 3], n: [usize; 3], vals: &[f64]) -> Bloc
     for k in 0..n[2] {
         for j in 0..n[1] {
             for i in 0..n[0] {
-                let mut case = 0usize;
                 let mut cv = [0.0; 8];
                 for (c, v) in cv.iter_mut().enumerate() {
                     *v = at(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1));
-                    if *v < 0.0 {
-                        case |= 1 << c;
-                    }
                 }
-                if case == 0 || case == 255 {
-                    continue;
-                }
-                let (gi, gj, gk) = (lo[0] + i, lo[1] + j, lo[2] + k);
-                let mut key_of = |e: u8| -> u64 {
-                    let (a, b) = edge_corners(e as usize);
-                    let pa = (gi + (a & 1), gj + ((a >> 1) & 1), gk + ((a >> 2) & 1));
-                    let key = grid.lattice_id(pa.0, pa.1, pa.2) * 3 + (e as u64 / 4);
-                    if seen.insert(key, ()).is_none() {
-                        let (va, vb) = (cv[a], cv[b]);
-                        // Keep vertices strictly inside the edge so no triangle collapses.
-                        let t = (va / (va - vb)).clamp(1e-4, 1.0 - 1e-4);
-                        let p0 = grid.point(pa.0, pa.1, pa.2);
-                        let p1 = p0 + (corner_pos(b) - corner_pos(a)) * grid.cell;
-                        out.verts.push((key, p0 + (p1 - p0) * t));
-                    }
-                    key
-                };
-                for t in &tab[case] {
-                    out.tris.push([key_of(t[0]), key_of(t[1]), key_of(t[2])]);
-                }
+                march_voxel(
+                    grid,
+                    [lo[0] + i, lo[1] + j, lo[2] + k],
+                    &cv,
+                    &mut seen,
+                    &mut out,
+                );
             }
         }
     }
     out
+}
+
+/// The triangles of one voxel (lower corner `g`, corner values `cv`) into `out`.
+fn march_voxel(
+    grid: &Grid,
+    g: [usize; 3],
+    cv: &[f64; 8],
+    seen: &mut HashMap<u64, ()>,
+    out: &mut BlockMesh,
+) {
+    let mut case = 0usize;
+    for (c, v) in cv.iter().enumerate() {
+        if *v < 0.0 {
+            case |= 1 << c;
+        }
+    }
+    if case == 0 || case == 255 {
+        return;
+    }
+    let mut key_of = |e: u8| -> u64 {
+        let (a, b) = edge_corners(e as usize);
+        let pa = (g[0] + (a & 1), g[1] + ((a >> 1) & 1), g[2] + ((a >> 2) & 1));
+        let key = grid.lattice_id(pa.0, pa.1, pa.2) * 3 + (e as u64 / 4);
+        if seen.insert(key, ()).is_none() {
+            let (va, vb) = (cv[a], cv[b]);
+            // Keep vertices strictly inside the edge so no triangle collapses.
+            let t = (va / (va - vb)).clamp(1e-4, 1.0 - 1e-4);
+            let p0 = grid.point(pa.0, pa.1, pa.2);
+            let p1 = p0 + (corner_pos(b) - corner_pos(a)) * grid.cell;
+            out.verts.push((key, p0 + (p1 - p0) * t));
+        }
+        key
+    };
+    for t in &table()[case] {
+        out.tris.push([key_of(t[0]), key_of(t[1]), key_of(t[2])]);
+    }
 }
 
 /// Welds block meshes in block order (deterministic whatever the thread count).
@@ -385,6 +402,189 @@ pub fn extract_sparse_where(
                 dims[bi],
                 &vals[offsets[bi]..offsets[bi + 1]],
             )
+        })
+        .collect();
+    (weld(meshes), evals)
+}
+
+/// Options of [`extract_refined`].
+#[derive(Debug, Clone, Copy)]
+pub struct RefineOptions {
+    /// Halvings from the coarsest lattice to the finest (3: 16³ → 128³).
+    pub levels: u32,
+    /// A bound on |∇f|: a voxel is refined when its corners change sign or one of
+    /// them lies within L × the voxel's half-diagonal of zero. 1 for a true distance.
+    pub lipschitz: f64,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            levels: 3,
+            lipschitz: 1.0,
+        }
+    }
+}
+
+/// Coarse-to-fine extraction by voxel refinement (as in Occupancy Networks'
+/// MISE): the lattice is evaluated at `grid`'s resolution / 2^levels, and each
+/// voxel that may hold the surface is split in eight, reusing the values already
+/// known, down to the finest lattice. There, voxels across a face with a sign
+/// change from a kept voxel are added until the surface closes, so a field
+/// steeper than `lipschitz` still gives a watertight mesh (open only where it
+/// meets the grid's border). Refinement starts only from voxels whose box `keep`
+/// accepts; the closing step follows the surface wherever it goes. Returns the
+/// mesh and the number of field evaluations (each lattice point once).
+pub fn extract_refined(
+    field: &dyn ScalarField,
+    grid: &Grid,
+    opts: &RefineOptions,
+    keep: &dyn Fn(&crate::aabb::Aabb) -> bool,
+) -> (TriMesh, usize) {
+    let dims = grid.dims;
+    // The coarse stride must divide every side.
+    let mut levels = opts.levels;
+    while levels > 0 && dims.iter().any(|d| d % (1 << levels) != 0) {
+        levels -= 1;
+    }
+    let (sx, sy) = (dims[0] + 1, dims[1] + 1);
+    let pid = |p: [usize; 3]| p[0] + sx * (p[1] + sy * p[2]);
+    let vid = |v: [usize; 3]| v[0] + dims[0] * (v[1] + dims[1] * v[2]);
+    // Lattice values (NaN: not evaluated yet) and the set of voxels at the finest level.
+    let mut vals = vec![f64::NAN; sx * sy * (dims[2] + 1)];
+    let mut evals = 0usize;
+    let corners = |v: [usize; 3], s: usize| {
+        (0..8).map(move |c| {
+            [
+                v[0] + (c & 1) * s,
+                v[1] + ((c >> 1) & 1) * s,
+                v[2] + ((c >> 2) & 1) * s,
+            ]
+        })
+    };
+    let voxel_box = |v: [usize; 3], s: usize| {
+        crate::aabb::Aabb::new(
+            grid.point(v[0], v[1], v[2]),
+            grid.point(v[0] + s, v[1] + s, v[2] + s),
+        )
+    };
+    // Evaluates the unknown corners of `voxels` (stride s) in one batch.
+    let mut fill = |voxels: &[[usize; 3]], s: usize, vals: &mut [f64]| {
+        let mut ids = Vec::new();
+        for &v in voxels {
+            for p in corners(v, s) {
+                let i = pid(p);
+                if vals[i].is_nan() {
+                    vals[i] = f64::INFINITY; // queued
+                    ids.push(p);
+                }
+            }
+        }
+        let pts: Vec<DVec3> = ids.iter().map(|p| grid.point(p[0], p[1], p[2])).collect();
+        let mut out = vec![0.0; pts.len()];
+        field.eval(&pts, &mut out);
+        evals += pts.len();
+        for (p, v) in ids.iter().zip(out) {
+            // A non-finite value counts as far outside.
+            vals[pid(*p)] = if v.is_finite() { v } else { f64::MAX };
+        }
+    };
+    let s0 = 1usize << levels;
+    let mut active: Vec<[usize; 3]> = Vec::new();
+    for k in (0..dims[2]).step_by(s0) {
+        for j in (0..dims[1]).step_by(s0) {
+            for i in (0..dims[0]).step_by(s0) {
+                if keep(&voxel_box([i, j, k], s0)) {
+                    active.push([i, j, k]);
+                }
+            }
+        }
+    }
+    let mut s = s0;
+    loop {
+        fill(&active, s, &mut vals);
+        if s == 1 {
+            break;
+        }
+        let thresh = opts.lipschitz * 0.5 * 3f64.sqrt() * (s as f64) * grid.cell * 1.05;
+        let half = s / 2;
+        active = active
+            .iter()
+            .filter(|&&v| {
+                let cv: Vec<f64> = corners(v, s).map(|p| vals[pid(p)]).collect();
+                let neg = cv.iter().any(|x| *x < 0.0);
+                let pos = cv.iter().any(|x| *x >= 0.0);
+                (neg && pos) || cv.iter().any(|x| x.abs() <= thresh)
+            })
+            .flat_map(|&v| corners(v, half).collect::<Vec<_>>())
+            .filter(|&c| keep(&voxel_box(c, half)))
+            .collect();
+        s = half;
+    }
+    // Close the surface at the finest level.
+    let mut member = vec![false; dims[0] * dims[1] * dims[2]];
+    for &v in &active {
+        member[vid(v)] = true;
+    }
+    let mut frontier = active.clone();
+    while !frontier.is_empty() {
+        let mut added = Vec::new();
+        for &v in &frontier {
+            let cv: Vec<f64> = corners(v, 1).map(|p| vals[pid(p)]).collect();
+            for axis in 0..3 {
+                for side in 0..2usize {
+                    // The face's four corners have bit `axis` equal to `side`.
+                    let face = (0..8).filter(|c| (c >> axis) & 1 == side);
+                    let (mut neg, mut pos) = (false, false);
+                    for c in face {
+                        if cv[c] < 0.0 {
+                            neg = true;
+                        } else {
+                            pos = true;
+                        }
+                    }
+                    if !(neg && pos) {
+                        continue;
+                    }
+                    let mut n = v;
+                    if side == 1 {
+                        n[axis] += 1;
+                        if n[axis] >= dims[axis] {
+                            continue;
+                        }
+                    } else if n[axis] == 0 {
+                        continue;
+                    } else {
+                        n[axis] -= 1;
+                    }
+                    if !member[vid(n)] {
+                        member[vid(n)] = true;
+                        added.push(n);
+                    }
+                }
+            }
+        }
+        fill(&added, 1, &mut vals);
+        active.extend_from_slice(&added);
+        frontier = added;
+    }
+    active.sort_unstable_by_key(|v| (v[2], v[1], v[0]));
+    let meshes: Vec<BlockMesh> = active
+        .par_chunks(4096)
+        .map(|chunk| {
+            let mut out = BlockMesh {
+                tris: Vec::new(),
+                verts: Vec::new(),
+            };
+            let mut seen = HashMap::new();
+            for &v in chunk {
+                let mut cv = [0.0; 8];
+                for (c, p) in corners(v, 1).enumerate() {
+                    cv[c] = vals[pid(p)];
+                }
+                march_voxel(grid, v, &cv, &mut seen, &mut out);
+            }
+            out
         })
         .collect();
     (weld(meshes), evals)

@@ -3,7 +3,8 @@
 mod common;
 
 use proximity3d_geometry::isosurface::{
-    extract_dense, extract_sparse, marching_cubes, Grid, SparseOptions,
+    extract_dense, extract_refined, extract_sparse, marching_cubes, Grid, RefineOptions,
+    SparseOptions,
 };
 use proximity3d_geometry::procedural::{generate, generate_nth, Family, ProceduralOptions};
 use proximity3d_geometry::sdf::Sdf;
@@ -101,6 +102,73 @@ fn sparse_and_dense_extraction_agree() {
     let b = extract_dense(&f, &g);
     assert_eq!(a.faces.len(), b.faces.len());
     assert!((a.signed_volume() - b.signed_volume()).abs() < 1e-12);
+}
+
+#[test]
+fn refined_extraction_matches_dense_on_distance_fields() {
+    // With a true distance (L = 1) refinement finds every voxel the surface
+    // crosses, so the mesh is the dense one, from a fraction of the evaluations.
+    let shapes = [
+        Sdf::Torus {
+            big: 0.5,
+            small: 0.15,
+        },
+        // A 1.5-voxel wall: thin features must survive the coarse levels.
+        Sdf::Cuboid {
+            h: DVec3::new(0.6, 0.02, 0.5),
+        },
+        Sdf::Ring {
+            outer: 0.7,
+            inner: 0.64,
+            h: 0.3,
+        },
+    ];
+    for sdf in shapes {
+        let g = Grid::cube(DVec3::ZERO, 1.0, 64);
+        let f = |p: DVec3| sdf.eval(p);
+        let (a, evals) = extract_refined(&f, &g, &RefineOptions::default(), &|_| true);
+        let b = extract_dense(&f, &g);
+        assert_eq!(a.faces.len(), b.faces.len(), "{sdf:?}");
+        assert!(
+            (a.signed_volume() - b.signed_volume()).abs() < 1e-9,
+            "{sdf:?}"
+        );
+        let (r, rb) = (a.report(), b.report());
+        assert!(
+            r.watertight && r.components == rb.components,
+            "{sdf:?}: {r:?}"
+        );
+        assert!(evals < 65usize.pow(3) / 2, "{sdf:?}: {evals} evaluations");
+    }
+}
+
+#[test]
+fn refined_extraction_closes_a_steeper_field() {
+    // The field is 6× steeper than the bound claims: the refinement test misses
+    // voxels, and the closing step must bring them back.
+    let f = |p: DVec3| 6.0 * (p.length() - 0.5);
+    let g = Grid::cube(DVec3::ZERO, 1.0, 64);
+    let (a, _) = extract_refined(&f, &g, &RefineOptions::default(), &|_| true);
+    let b = extract_dense(&f, &g);
+    assert!(a.report().watertight);
+    assert_eq!(a.faces.len(), b.faces.len());
+    // Refinement starts only inside `keep`, and the closing step follows the
+    // surface out of it: a sphere half inside still comes out whole.
+    let (h, _) = extract_refined(
+        &|p: DVec3| p.length() - 0.5,
+        &g,
+        &RefineOptions::default(),
+        &|b| b.max.x <= 1e-9,
+    );
+    assert!(h.report().watertight);
+    let full = extract_dense(&|p: DVec3| p.length() - 0.5, &g);
+    assert_eq!(h.faces.len(), full.faces.len());
+    // Far from the surface in the region left out, nothing is evaluated.
+    let far = |p: DVec3| {
+        assert!(p.x < 0.2 || (p.length() - 0.5).abs() < 0.2, "evaluated {p}");
+        p.length() - 0.5
+    };
+    extract_refined(&far, &g, &RefineOptions::default(), &|b| b.max.x <= 1e-9);
 }
 
 #[test]

@@ -3,7 +3,7 @@
 //! 128³ by default (1.1 mm voxels over 0.14 m) or 64³.
 
 use glam::DVec3;
-use proximity3d_geometry::isosurface::{extract_sparse_where, Grid, ScalarField, SparseOptions};
+use proximity3d_geometry::isosurface::{extract_refined, Grid, RefineOptions, ScalarField};
 use proximity3d_geometry::{Aabb, MeshBvh, TriMesh};
 
 use crate::grid::LatentGrid;
@@ -22,27 +22,38 @@ pub fn extract_in_support(
 ) -> (TriMesh, usize) {
     let g = Grid::cube(DVec3::ZERO, 0.5 * grid.workspace, resolution);
     let cs = grid.cell_size();
-    let cells: Vec<Aabb> = (0..grid.cells())
-        .filter(|&l| support[l])
-        .map(|l| {
-            let c = grid.centre(l);
-            Aabb::new(c - DVec3::splat(0.5 * cs), c + DVec3::splat(0.5 * cs))
-        })
-        .collect();
-    let keep = |b: &Aabb| {
-        cells
-            .iter()
-            .any(|c| c.min.cmple(b.max).all() && c.max.cmpge(b.min).all())
+    let lo = -0.5 * grid.workspace;
+    let n = grid.res;
+    // A box is kept when any support cell it touches (closed boxes) is in the support.
+    let span = |a: f64, b: f64| {
+        let i0 = (((a - lo) / cs).floor() as i64 - 1).clamp(0, n as i64 - 1) as usize;
+        let i1 = (((b - lo) / cs).floor() as i64 + 1).clamp(0, n as i64 - 1) as usize;
+        (i0, i1)
     };
-    extract_sparse_where(
-        field,
-        &g,
-        &SparseOptions {
-            block: 8,
-            lipschitz,
-        },
-        &keep,
-    )
+    let keep = |b: &Aabb| {
+        let (x0, x1) = span(b.min.x, b.max.x);
+        let (y0, y1) = span(b.min.y, b.max.y);
+        let (z0, z1) = span(b.min.z, b.max.z);
+        (z0..=z1).any(|k| {
+            (y0..=y1).any(|j| {
+                (x0..=x1).any(|i| {
+                    let l = grid.index(i, j, k);
+                    support[l] && {
+                        let c = grid.centre(l);
+                        let h = DVec3::splat(0.5 * cs);
+                        (c - h).cmple(b.max).all() && (c + h).cmpge(b.min).all()
+                    }
+                })
+            })
+        })
+    };
+    // The coarsest lattice has two points per latent cell side (16³ for 8³ cells).
+    let base = 2 * n;
+    let mut levels = 0;
+    while base << (levels + 1) <= resolution {
+        levels += 1;
+    }
+    extract_refined(field, &g, &RefineOptions { levels, lipschitz }, &keep)
 }
 
 /// The oracle: the true signed distance of `mesh` through the same extraction

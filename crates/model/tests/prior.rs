@@ -4,6 +4,7 @@
 use burn::prelude::*;
 use proximity3d_geometry::metrics::{evaluate, MetricOptions};
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::DVec3;
 use proximity3d_model::prior::net::BatchTensors;
 use proximity3d_model::prior::train::{clip_global_norm, fit, learning_rate};
 use proximity3d_model::prior::{DecodedShape, PriorBatch, PriorNetConfig};
@@ -176,13 +177,27 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
     let t = BatchTensors::new(&b, &device);
     let (mu, _) = model.encoder.forward(&t);
     let dense = model.decoder.cell_features(mu, &t);
-    let shape = DecodedShape {
-        decoder: &model.decoder,
+    let shape = DecodedShape::new(
+        &model.decoder,
         dense,
-        grid: g,
-        support: g.support(&s.active),
-        device: device.clone(),
-    };
+        g,
+        g.support(&s.active),
+        device.clone(),
+    );
+    // The fused host path computes the same function as burn's tensor ops.
+    let pts: Vec<DVec3> = (0..3000)
+        .map(|i| {
+            let t = i as f64 * 0.618_034;
+            DVec3::new(t.fract(), (3.0 * t).fract(), (7.0 * t).fract()) * 0.14 - DVec3::splat(0.07)
+        })
+        .collect();
+    let (fast, slow) = (shape.distances(&pts), shape.distances_reference(&pts));
+    let worst = fast
+        .iter()
+        .zip(&slow)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-6, "fused and burn decoders differ by {worst} m");
     let mesh = shape.mesh(64);
     let m = evaluate(
         &mesh,

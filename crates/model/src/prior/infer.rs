@@ -6,6 +6,7 @@ use proximity3d_geometry::isosurface::ScalarField;
 use proximity3d_geometry::TriMesh;
 
 use super::batch::QueryGeometry;
+use super::fast::QueryMlp;
 use super::net::{BatchTensors, ShapeDecoder};
 use crate::extract::extract_in_support;
 use crate::grid::LatentGrid;
@@ -15,6 +16,10 @@ pub struct DecodedShape<'a> {
     pub decoder: &'a ShapeDecoder,
     /// [1, cells, F].
     pub dense: Tensor<3>,
+    /// The cell half of the first query layer, [1, cells, H] (computed once).
+    pub hidden: Tensor<3>,
+    /// The same query MLP on the host, fused (what `distances` runs).
+    pub mlp: QueryMlp,
     pub grid: LatentGrid,
     pub support: Vec<bool>,
     pub device: Device,
@@ -23,14 +28,41 @@ pub struct DecodedShape<'a> {
 /// Queries per decoder call.
 const CHUNK: usize = 8192;
 
-impl DecodedShape<'_> {
+impl<'a> DecodedShape<'a> {
+    /// A decoded object from its dense cell features [1, cells, F] and support.
+    pub fn new(
+        decoder: &'a ShapeDecoder,
+        dense: Tensor<3>,
+        grid: LatentGrid,
+        support: Vec<bool>,
+        device: Device,
+    ) -> Self {
+        let hidden = decoder.cell_hidden(dense.clone());
+        DecodedShape {
+            decoder,
+            mlp: QueryMlp::new(decoder, hidden.clone()),
+            hidden,
+            dense,
+            grid,
+            support,
+            device,
+        }
+    }
+
+    /// The decoded truncated signed distance at `points`.
     pub fn distances(&self, points: &[DVec3]) -> Vec<f64> {
+        self.mlp.distances(&self.grid, points)
+    }
+
+    /// [`Self::distances`] through burn's tensor ops (the reference the fused
+    /// path is tested against).
+    pub fn distances_reference(&self, points: &[DVec3]) -> Vec<f64> {
         let mut out = Vec::with_capacity(points.len());
         for chunk in points.chunks(CHUNK) {
             let q = QueryGeometry::new(&self.grid, chunk);
             let n = chunk.len();
             let t = BatchTensors::queries_only(&q, n, &self.device);
-            let d = self.decoder.query(self.dense.clone(), &t);
+            let d = self.decoder.query_from_cells(self.hidden.clone(), &t);
             let v: Vec<f32> = d
                 .into_data()
                 .convert::<f32>()
@@ -43,9 +75,15 @@ impl DecodedShape<'_> {
 
     /// Marching cubes on the decoded distance inside the latent's support.
     pub fn mesh(&self, resolution: usize) -> TriMesh {
+        self.mesh_counted(resolution).0
+    }
+
+    /// [`Self::mesh`] and the number of decoder queries it took.
+    pub fn mesh_counted(&self, resolution: usize) -> (TriMesh, usize) {
         // The decoder's distance is learned, not exact: allow it to change up to
-        // twice as fast as a true distance in the skip test.
-        extract_in_support(self, &self.grid, &self.support, resolution, 2.0).0
+        // 1.5× as fast as a true distance in the refinement test (the closing
+        // step keeps the mesh watertight where it changes faster).
+        extract_in_support(self, &self.grid, &self.support, resolution, 1.5)
     }
 }
 

@@ -4,6 +4,7 @@
 //! neighbouring cells in their local coordinates and blended trilinearly.
 
 pub mod batch;
+pub mod fast;
 pub mod infer;
 pub mod model;
 pub mod net;

@@ -171,13 +171,13 @@ impl Prior {
         feats[..z.features.len()].copy_from_slice(&z.features);
         let zt = Tensor::<3>::from_data(TensorData::new(feats, [1, a, z.width]), &self.device);
         let dense = self.model.decoder.cell_features(zt, &t);
-        DecodedShape {
-            decoder: &self.model.decoder,
+        DecodedShape::new(
+            &self.model.decoder,
             dense,
-            grid: g,
-            support: g.support(&active),
-            device: self.device.clone(),
-        }
+            g,
+            g.support(&active),
+            self.device.clone(),
+        )
     }
 
     pub fn decode(&self, z: &Latent, resolution: usize) -> TriMesh {

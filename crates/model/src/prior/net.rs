@@ -211,13 +211,39 @@ impl ShapeDecoder {
 
     /// The truncated signed distance at the batch's queries: [B, Q].
     pub fn query(&self, dense: Tensor<3>, t: &impl QueryInputs) -> Tensor<2> {
+        self.query_from_cells(self.cell_hidden(dense), t)
+    }
+
+    /// The cell-feature half of the first query layer, once per cell:
+    /// [B, cells, F] → [B, cells, H]. The first layer acts on [feature, local], so
+    /// W·[g; l] = W_g·g + W_l·l, and W_g·g needs no repeating for the 8 corners
+    /// of every query.
+    pub fn cell_hidden(&self, dense: Tensor<3>) -> Tensor<3> {
+        let f = dense.dims()[2];
+        let [_, h] = self.query1.weight.dims();
+        let wf = self.query1.weight.val().slice([0..f, 0..h]);
+        burn::tensor::module::linear(dense, wf, None)
+    }
+
+    /// The distances from the per-cell first-layer terms of [`Self::cell_hidden`].
+    pub fn query_from_cells(&self, cell_hidden: Tensor<3>, t: &impl QueryInputs) -> Tensor<2> {
         let (corner, corner_weight, corner_local) = t.query_inputs();
         let [b, q8] = corner.dims();
-        let f = dense.dims()[2];
-        let idx = corner.unsqueeze_dim::<3>(2).repeat_dim(2, f);
-        let g = dense.gather(1, idx);
+        let [q_in, h] = self.query1.weight.dims();
+        let f = q_in - 3 - 6 * self.fourier;
+        // One row select over the flattened batch (much faster than a gather of
+        // the same rows on flex): row b · cells + corner.
+        let cells = cell_hidden.dims()[1];
+        let offset = Tensor::<1, Int>::arange(0..b as i64, &corner.device())
+            .mul_scalar(cells as i64)
+            .unsqueeze_dim::<2>(1);
+        let rows = (corner + offset).reshape([b * q8]);
+        let g = cell_hidden
+            .reshape([b * cells, h])
+            .select(0, rows)
+            .reshape([b, q8, h]);
         let local = corner_local;
-        let mut parts = vec![g, local.clone()];
+        let mut parts = vec![local.clone()];
         for k in 0..self.fourier {
             let s = local
                 .clone()
@@ -225,7 +251,10 @@ impl ShapeDecoder {
             parts.push(s.clone().sin());
             parts.push(s.cos());
         }
-        let x = relu(self.query1.forward(Tensor::cat(parts, 2)));
+        let wl = self.query1.weight.val().slice([f..q_in, 0..h]);
+        let bias = self.query1.bias.as_ref().map(|b| b.val());
+        let l = burn::tensor::module::linear(Tensor::cat(parts, 2), wl, bias);
+        let x = relu(g + l);
         let x = relu(self.query2.forward(x));
         let raw = self.query3.forward(x).reshape([b, q8 / 8, 8]);
         let s = tanh(raw).mul_scalar(self.truncation);
@@ -236,9 +265,42 @@ impl ShapeDecoder {
         self.truncation
     }
 
+    /// The query MLP's weights, the first layer's local-coordinate half only.
+    pub fn query_weights(&self) -> QueryWeights {
+        let [q_in, h] = self.query1.weight.dims();
+        let f = q_in - 3 - 6 * self.fourier;
+        let device = self.query1.weight.device();
+        let bias = |b: &Option<Param<Tensor<1>>>, n: usize| {
+            b.as_ref()
+                .map_or_else(|| Tensor::zeros([n], &device), |b| b.val())
+        };
+        QueryWeights {
+            w1: self.query1.weight.val().slice([f..q_in, 0..h]),
+            b1: bias(&self.query1.bias, h),
+            w2: self.query2.weight.val(),
+            b2: bias(&self.query2.bias, h),
+            w3: self.query3.weight.val(),
+            b3: bias(&self.query3.bias, 1),
+            fourier: self.fourier,
+            truncation: self.truncation,
+        }
+    }
+
     pub fn empty_outside_param(&self) -> &Param<Tensor<1>> {
         &self.empty_outside
     }
+}
+
+/// The query MLP's parameters (see [`ShapeDecoder::query_weights`]).
+pub struct QueryWeights {
+    pub w1: Tensor<2>,
+    pub b1: Tensor<1>,
+    pub w2: Tensor<2>,
+    pub b2: Tensor<1>,
+    pub w3: Tensor<2>,
+    pub b3: Tensor<1>,
+    pub fourier: usize,
+    pub truncation: f64,
 }
 
 /// Whatever carries query geometry as tensors (a training batch, or queries alone).
