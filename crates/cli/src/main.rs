@@ -48,6 +48,8 @@ enum Command {
     /// Train the networks.
     #[command(subcommand)]
     Train(commands::train::TrainCommand),
+    /// Reconstruct a mesh from posed proximity fields with a trained reconstructor.
+    Reconstruct(commands::recon::ReconstructArgs),
 }
 
 fn main() {
@@ -71,6 +73,7 @@ fn main() {
         Command::Render(c) => commands::render::run(c),
         Command::Prior(c) => commands::prior::run(c),
         Command::Train(c) => commands::train::run(c),
+        Command::Reconstruct(a) => commands::recon::reconstruct(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -478,4 +478,74 @@ fn train_prior_then_roundtrip_encode_and_decode() {
         "32",
     ]);
     assert!(std::fs::metadata(dec).unwrap().len() > 0);
+
+    // The reconstructor against this prior, then reconstruction from scans.
+    let rec = d.path().join("recon");
+    let rcfg = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_recon.toml");
+    let j: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "train",
+        "recon",
+        "--data",
+        ds.to_str().unwrap(),
+        "--prior",
+        run.to_str().unwrap(),
+        "--config",
+        rcfg,
+        "--out",
+        rec.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(j["steps"], 6);
+    for f in [
+        "model.toml",
+        "weights.safetensors",
+        "sensor.json",
+        "loss.png",
+        "checkpoint/state.json",
+    ] {
+        assert!(rec.join(f).exists(), "{f}");
+    }
+    let scans = mesh.with_extension("safetensors");
+    let out = d.path().join("rec.ply");
+    let args = |prior: &str, views: &str| {
+        bin()
+            .args([
+                "reconstruct",
+                "--scans",
+                scans.to_str().unwrap(),
+                "--model",
+                rec.to_str().unwrap(),
+                "--prior",
+                prior,
+                "--views",
+                views,
+                "--out",
+                out.to_str().unwrap(),
+                "--resolution",
+                "32",
+                "--json",
+            ])
+            .output()
+            .unwrap()
+    };
+    let o = args(run.to_str().unwrap(), "2");
+    let err = String::from_utf8_lossy(&o.stderr);
+    if o.status.success() {
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["views"], 2);
+        assert!(std::fs::metadata(&out).unwrap().len() > 0);
+    } else {
+        // Six steps may leave every cell empty: that must be said, not panicked.
+        assert!(err.contains("no occupied cell"), "{err}");
+    }
+    let o = args(run.to_str().unwrap(), "9");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--views 9"));
+    let other = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/prior");
+    let o = args(other, "2");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("predicts latents of the prior"), "{err}");
+    assert!(!err.contains("panicked"));
 }

@@ -9,6 +9,7 @@
 pub mod extract;
 pub mod grid;
 pub mod prior;
+pub mod recon;
 pub mod samples;
 
 pub use grid::{CellState, LatentGrid};

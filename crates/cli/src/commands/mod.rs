@@ -2,6 +2,7 @@ pub mod dataset;
 pub mod mesh;
 pub mod metrics;
 pub mod prior;
+pub mod recon;
 pub mod render;
 pub mod sensor;
 pub mod shapes;

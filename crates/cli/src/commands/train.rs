@@ -18,6 +18,13 @@ pub enum TrainCommand {
     /// ones take their defaults) and the flags. A run killed at any point resumes
     /// exactly from its last checkpoint when the same command is run again.
     Prior(PriorArgs),
+    /// Train the reconstructor (DESIGN §8) on a dataset against a frozen prior.
+    ///
+    /// Each step draws objects, a random V-subset of their views and field noise
+    /// from (seed, step); a run killed at any point resumes exactly when the same
+    /// command is run again. `best/` keeps the weights with the lowest validation
+    /// loss, and the model folder is written from them at the end.
+    Recon(super::recon::ReconArgs),
 }
 
 #[derive(clap::Args)]
@@ -88,6 +95,7 @@ struct Summary {
 pub fn run(c: TrainCommand) -> Result<()> {
     match c {
         TrainCommand::Prior(a) => prior(a),
+        TrainCommand::Recon(a) => super::recon::train(a),
     }
 }
 

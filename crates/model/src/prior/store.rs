@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use burn::module::Module;
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 
@@ -14,7 +15,7 @@ pub enum StoreError {
 }
 
 /// Writes the weights atomically (a temporary file, then a rename over `path`).
-pub fn save(model: &ShapePrior, path: &Path) -> Result<(), StoreError> {
+pub fn save<M: Module>(model: &M, path: &Path) -> Result<(), StoreError> {
     let err = |e: String| StoreError::Weights {
         path: path.display().to_string(),
         reason: e,
@@ -34,6 +35,11 @@ pub fn load(
     path: &Path,
     device: &Device,
 ) -> Result<ShapePrior, StoreError> {
+    load_into(config.init(device), path)
+}
+
+/// Loads weights into `model`; every tensor must be present.
+pub fn load_into<M: Module>(mut model: M, path: &Path) -> Result<M, StoreError> {
     let err = |reason: String| StoreError::Weights {
         path: path.display().to_string(),
         reason,
@@ -41,7 +47,6 @@ pub fn load(
     if !path.exists() {
         return Err(err("no such file".into()));
     }
-    let mut model = config.init(device);
     let mut store = SafetensorsStore::from_file(path);
     let r = model
         .load_from(&mut store)

@@ -91,3 +91,51 @@ impl ShapePrior {
         self.encoder.latent_width()
     }
 }
+
+/// Writes model, optimizer state and history into `dir` atomically (a new
+/// folder, then a rename): a kill at any moment leaves the old or the new one.
+pub fn save_checkpoint<M: Module, H: serde::Serialize>(
+    model: &M,
+    opt: &burn::optim::ModuleOptimizer,
+    hist: &H,
+    dir: &std::path::Path,
+) -> Result<(), String> {
+    use burn::store::{BurnpackStore, ModuleSnapshot};
+    let tmp = dir.with_extension("tmp");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| e.to_string())?;
+    let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
+    model.save_into(&mut store).map_err(|e| e.to_string())?;
+    opt.to_record()
+        .save(tmp.join("optimizer.bpk"))
+        .map_err(|e| format!("{e:?}"))?;
+    let s = serde_json::to_string(hist).map_err(|e| e.to_string())?;
+    std::fs::write(tmp.join("state.json"), s).map_err(|e| e.to_string())?;
+    let old = dir.with_extension("old");
+    let _ = std::fs::remove_dir_all(&old);
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(|e| e.to_string())?;
+    }
+    std::fs::rename(&tmp, dir).map_err(|e| e.to_string())?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
+
+/// Restores what [`save_checkpoint`] wrote into a fresh model and optimizer.
+pub fn load_checkpoint<M: Module, H: serde::de::DeserializeOwned>(
+    mut model: M,
+    opt: burn::optim::ModuleOptimizer,
+    dir: &std::path::Path,
+) -> Result<(M, burn::optim::ModuleOptimizer, H), String> {
+    use burn::store::{BurnpackStore, ModuleSnapshot};
+    let state = dir.join("state.json");
+    let text = std::fs::read_to_string(&state).map_err(|e| format!("{}: {e}", state.display()))?;
+    let hist = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", state.display()))?;
+    let mut store = BurnpackStore::from_file(dir.join("model.bpk"));
+    model
+        .load_from(&mut store)
+        .map_err(|e| format!("model.bpk: {e}"))?;
+    let rec = burn::optim::OptimizerRecord::load(dir.join("optimizer.bpk"))
+        .map_err(|e| format!("optimizer.bpk: {e:?}"))?;
+    Ok((model, opt.load_record(rec), hist))
+}

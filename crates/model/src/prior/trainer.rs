@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
-use burn::store::{BurnpackStore, ModuleSnapshot};
 use glam::DVec3;
 use proximity3d_geometry::procedural::{generate, random_rotation, Family, ProceduralOptions};
 use proximity3d_geometry::{read_mesh, TriMesh};
@@ -19,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use super::batch::PriorBatch;
 use super::net::{BatchTensors, PriorNetConfig, ShapePrior};
-use super::train::{clip_global_norm, learning_rate};
+use super::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
 use crate::grid::LatentGrid;
 use crate::samples::{prior_samples, PriorSamples, SampleConfig};
 
@@ -334,16 +333,7 @@ pub fn train_prior(
         .init();
     let mut hist = History::default();
     if ckpt.join("state.json").exists() {
-        let text =
-            std::fs::read_to_string(ckpt.join("state.json")).map_err(|e| file_err(&ckpt, e))?;
-        hist = serde_json::from_str(&text).map_err(|e| file_err(&ckpt.join("state.json"), e))?;
-        let mut store = BurnpackStore::from_file(ckpt.join("model.bpk"));
-        model
-            .load_from(&mut store)
-            .map_err(|e| file_err(&ckpt.join("model.bpk"), e))?;
-        let rec = burn::optim::OptimizerRecord::load(ckpt.join("optimizer.bpk"))
-            .map_err(|e| file_err(&ckpt.join("optimizer.bpk"), format!("{e:?}")))?;
-        opt = opt.load_record(rec);
+        (model, opt, hist) = load_checkpoint(model, opt, &ckpt).map_err(|e| file_err(&ckpt, e))?;
         monitor.message(&format!("resuming at step {}", hist.step));
     }
     let val: Vec<BatchTensors> = val_sets
@@ -386,41 +376,13 @@ pub fn train_prior(
             hist.val.push((hist.step, v));
         }
         if hist.step % t.checkpoint_every.max(1) == 0 || hist.step == t.steps {
-            save_checkpoint(&model, &opt, &hist, &ckpt)?;
+            save_checkpoint(&model, &opt, &hist, &ckpt).map_err(|e| file_err(&ckpt, e))?;
         }
         if !monitor.step(&hist) {
             break;
         }
     }
     Ok((model, hist))
-}
-
-/// Writes model, optimizer state and history into `dir` atomically (a new
-/// folder, then a rename).
-fn save_checkpoint(
-    model: &ShapePrior,
-    opt: &burn::optim::ModuleOptimizer,
-    hist: &History,
-    dir: &Path,
-) -> Result<(), TrainError> {
-    let tmp = dir.with_extension("tmp");
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| file_err(&tmp, e))?;
-    let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
-    model.save_into(&mut store).map_err(|e| file_err(&tmp, e))?;
-    opt.to_record()
-        .save(tmp.join("optimizer.bpk"))
-        .map_err(|e| file_err(&tmp, format!("{e:?}")))?;
-    let s = serde_json::to_string(hist).map_err(|e| file_err(&tmp, e))?;
-    std::fs::write(tmp.join("state.json"), s).map_err(|e| file_err(&tmp, e))?;
-    let old = dir.with_extension("old");
-    let _ = std::fs::remove_dir_all(&old);
-    if dir.exists() {
-        std::fs::rename(dir, &old).map_err(|e| file_err(dir, e))?;
-    }
-    std::fs::rename(&tmp, dir).map_err(|e| file_err(dir, e))?;
-    let _ = std::fs::remove_dir_all(&old);
-    Ok(())
 }
 
 impl ShapePrior {

@@ -1,0 +1,367 @@
+//! `train recon` and `reconstruct`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use proximity3d_model::prior::{Prior, Provenance};
+use proximity3d_model::recon::model::{ReconModelFile, SensorRecord, KIND};
+use proximity3d_model::recon::trainer::{
+    dataset_sensor, final_net, frozen_prior, load_objects, train_recon, ReconHistory, ReconMonitor,
+    TrainReconConfig,
+};
+use proximity3d_model::recon::Reconstructor;
+use proximity3d_sim::scans::ScanSet;
+use serde::Serialize;
+
+#[derive(clap::Args)]
+pub struct ReconArgs {
+    /// A dataset (`dataset build`): its train split trains, its val split validates.
+    #[arg(long)]
+    data: PathBuf,
+    /// The frozen shape prior whose latent the network predicts (default: bundled).
+    #[arg(long)]
+    prior: Option<PathBuf>,
+    /// `cpu` (small, for two CPU cores), `paper` (d = 384, DESIGN §8) or a TOML
+    /// file with the fields of a run's config.toml.
+    #[arg(long, default_value = "cpu")]
+    config: String,
+    /// Override the local aggregation: msa, gat or full.
+    #[arg(long)]
+    aggregation: Option<String>,
+    /// The run folder: config.toml, checkpoint/, best/, model.toml,
+    /// weights.safetensors, sensor.json, loss.png.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    steps: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    json: bool,
+}
+
+struct Bar {
+    pb: indicatif::ProgressBar,
+    start: Instant,
+    first: usize,
+    batch: usize,
+}
+
+impl ReconMonitor for Bar {
+    fn step(&mut self, h: &ReconHistory) -> bool {
+        if let Some(r) = h.train.last() {
+            let (step, total, occ, feat, cd, lr, v) = (
+                r.step,
+                r.total,
+                r.occupancy,
+                r.feature,
+                r.chamfer,
+                r.lr,
+                r.views,
+            );
+            let done = (h.step - self.first) as f64;
+            let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
+            let val = h
+                .val
+                .last()
+                .map_or(String::new(), |v| format!(" val {:.4}", v.1));
+            let msg = format!(
+                "loss {total:.4} (iou {occ:.3}, feat {feat:.3}, cd {cd:.4}) V {v} lr {lr:.1e} {rate:.1} samples/s{val}"
+            );
+            if self.pb.is_hidden() && (step + 1) % 50 == 0 {
+                eprintln!("step {}: {msg}", step + 1);
+            }
+            self.pb.set_message(msg);
+        }
+        self.pb.set_position(h.step as u64);
+        true
+    }
+    fn message(&mut self, m: &str) {
+        self.pb.suspend(|| eprintln!("{m}"));
+    }
+}
+
+#[derive(Serialize)]
+struct TrainSummary {
+    out: PathBuf,
+    steps: usize,
+    best_step: Option<usize>,
+    best_val_loss: Option<f32>,
+    train_objects: usize,
+    val_objects: usize,
+    seconds: f64,
+}
+
+fn prior_dir(p: &Option<PathBuf>) -> Result<PathBuf> {
+    match p {
+        Some(p) => Ok(p.clone()),
+        None => super::bundled_model("prior"),
+    }
+}
+
+pub fn train(a: ReconArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let mut cfg = match a.config.as_str() {
+        "cpu" => TrainReconConfig::cpu(),
+        "paper" => TrainReconConfig::paper(),
+        f => toml::from_str(
+            &std::fs::read_to_string(f).with_context(|| format!("reading config {f}"))?,
+        )
+        .with_context(|| format!("parsing config {f}"))?,
+    };
+    if let Some(s) = a.steps {
+        cfg.train.steps = s;
+    }
+    if let Some(s) = a.seed {
+        cfg.train.seed = s;
+    }
+    if let Some(g) = &a.aggregation {
+        cfg.net.aggregation = proximity3d_model::recon::Aggregation::parse(g)
+            .with_context(|| format!("--aggregation {g}: expected msa, gat or full"))?;
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let cfg_path = a.out.join("config.toml");
+    if a.out.join("checkpoint").exists() && cfg_path.exists() {
+        let old: TrainReconConfig = toml::from_str(&std::fs::read_to_string(&cfg_path)?)
+            .with_context(|| format!("parsing {}", cfg_path.display()))?;
+        anyhow::ensure!(
+            old == cfg,
+            "{} holds a run with other settings; use a new --out folder to start over",
+            a.out.display()
+        );
+    }
+    proximity3d_geometry::io::atomic_write(&cfg_path, toml::to_string(&cfg)?.as_bytes())?;
+    let pdir = prior_dir(&a.prior)?;
+    let prior = Prior::load(&pdir)?;
+    let (manifest, sensor) = dataset_sensor(&a.data)?;
+    eprintln!("encoding the dataset's objects with the prior …");
+    let train_objs = load_objects(&a.data, "train", &prior, cfg.train.surface_points)?;
+    let val_objs = load_objects(&a.data, "val", &prior, cfg.train.surface_points)?;
+    if train_objs.is_empty() {
+        bail!("{}: the dataset has no train split", a.data.display());
+    }
+    eprintln!(
+        "{} training and {} validation objects, {} views each, sensor {} ({} channels)",
+        train_objs.len(),
+        val_objs.len(),
+        manifest.views_per_object,
+        sensor.name,
+        sensor.len()
+    );
+    let frozen = frozen_prior(&pdir, &prior)?;
+    let pb = super::progress(cfg.train.steps as u64, "");
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("[{bar:30}] {pos}/{len} ETA {eta} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let first = std::fs::read_to_string(a.out.join("checkpoint/state.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str::<ReconHistory>(&s).ok())
+        .map_or(0, |h| h.step);
+    let mut bar = Bar {
+        pb,
+        start: Instant::now(),
+        first,
+        batch: cfg.train.batch,
+    };
+    let grid = prior.file.grid;
+    let (net, hist) = train_recon(
+        &cfg,
+        &train_objs,
+        &val_objs,
+        &sensor,
+        &frozen,
+        &grid,
+        &a.out,
+        &mut bar,
+    )?;
+    bar.pb.finish_and_clear();
+    // The model folder holds the best weights (the last ones without validation).
+    let final_net = final_net(&cfg, &a.out, &net)?;
+    let last_train = hist
+        .train
+        .iter()
+        .rev()
+        .take(50)
+        .map(|x| x.total)
+        .sum::<f32>()
+        / hist.train.len().clamp(1, 50) as f32;
+    let file = ReconModelFile {
+        kind: KIND.into(),
+        version: 1,
+        net: cfg.net.clone(),
+        grid,
+        sensor: SensorRecord {
+            name: sensor.name.clone(),
+            hash: sensor.content_hash(),
+            channels: sensor.len(),
+        },
+        prior_sha256: prior.file.weights_sha256.clone(),
+        weights_sha256: String::new(),
+        training: Provenance {
+            command: std::env::args().collect::<Vec<_>>().join(" "),
+            data: vec![a.data.display().to_string()],
+            train_objects: train_objs.len(),
+            val_objects: val_objs.len(),
+            steps: hist.step,
+            seed: cfg.train.seed,
+            final_train_loss: last_train,
+            final_val_loss: hist.best.map_or(f32::NAN, |b| b.1),
+            seconds: t0.elapsed().as_secs_f64(),
+            machine: format!("{} threads", rayon::current_num_threads()),
+        },
+    };
+    Reconstructor::save(&final_net, file, &sensor, &a.out)?;
+    let curve = vec![
+        (
+            "train (total)",
+            hist.train
+                .iter()
+                .map(|x| (x.step as f64, x.total as f64))
+                .collect(),
+        ),
+        (
+            "val (total)",
+            hist.val.iter().map(|x| (x.0 as f64, x.1 as f64)).collect(),
+        ),
+    ];
+    proximity3d_render::figures::loss_curve(
+        &curve,
+        "reconstructor: SoftIoU + feature L2 + 0.1 Chamfer-L1",
+        900,
+        500,
+    )
+    .save_png(&a.out.join("loss.png"))?;
+    let s = TrainSummary {
+        out: a.out.clone(),
+        steps: hist.step,
+        best_step: hist.best.map(|b| b.0),
+        best_val_loss: hist.best.map(|b| b.1),
+        train_objects: train_objs.len(),
+        val_objects: val_objs.len(),
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    if a.json {
+        return super::print_json(&s);
+    }
+    println!(
+        "trained the reconstructor for {} steps in {:.0} s (best val {:.4} at step {}); wrote {}",
+        s.steps,
+        s.seconds,
+        s.best_val_loss.unwrap_or(f32::NAN),
+        s.best_step.unwrap_or(0),
+        a.out.display()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ReconstructArgs {
+    /// Scans: safetensors from `simulate`, or JSON (fields, or raw capacitance
+    /// with a baseline).
+    #[arg(long)]
+    scans: PathBuf,
+    /// A reconstructor; default: the bundled one for the scans' sensor.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The shape prior the model targets; default: the bundled one.
+    #[arg(long)]
+    prior: Option<PathBuf>,
+    /// Use the first V views (default: all).
+    #[arg(long)]
+    views: Option<usize>,
+    /// Output mesh (.ply, .obj or .glb), in the scans' object frame (metres).
+    #[arg(long)]
+    out: PathBuf,
+    /// A picture of the reconstruction.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Voxels per workspace side of the extraction (128, or 64 for speed).
+    #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+    resolution: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct ReconstructSummary {
+    out: PathBuf,
+    views: usize,
+    active_cells: usize,
+    vertices: usize,
+    faces: usize,
+    watertight: bool,
+    seconds: f64,
+}
+
+pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let scans = ScanSet::read(&a.scans)?;
+    let mdir = match &a.model {
+        Some(p) => p.clone(),
+        None => {
+            super::bundled_model(&format!("recon-{}", scans.sensor_name)).with_context(|| {
+                format!(
+                    "the scans come from sensor '{}', and no bundled model is made for it",
+                    scans.sensor_name
+                )
+            })?
+        }
+    };
+    let model = Reconstructor::load(&mdir)?;
+    let prior = Prior::load(&prior_dir(&a.prior)?)?;
+    let v = a.views.unwrap_or(scans.fields.len());
+    if v == 0 || v > scans.fields.len() {
+        bail!(
+            "--views {v}: {} holds {} views",
+            a.scans.display(),
+            scans.fields.len()
+        );
+    }
+    let views: Vec<usize> = (0..v).collect();
+    let (mesh, p) = model
+        .reconstruct(&scans, &views, &prior, a.resolution)
+        .with_context(|| format!("{} with the model in {}", a.scans.display(), mdir.display()))?;
+    if mesh.faces.is_empty() {
+        bail!(
+            "the model found no occupied cell in {} ({} views): nothing to mesh",
+            a.scans.display(),
+            v
+        );
+    }
+    proximity3d_geometry::write_mesh(&a.out, &mesh)?;
+    if let Some(png) = &a.png {
+        proximity3d_render::figures::mesh(
+            &mesh,
+            [0.35, 0.55, 0.85],
+            &format!("reconstruction from {v} views"),
+            800,
+            800,
+        )
+        .save_png(png)?;
+    }
+    let r = mesh.report();
+    let s = ReconstructSummary {
+        out: a.out.clone(),
+        views: v,
+        active_cells: p.latent.cells.len(),
+        vertices: r.vertices,
+        faces: r.faces,
+        watertight: r.watertight,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    if a.json {
+        return super::print_json(&s);
+    }
+    println!(
+        "reconstructed {} from {} views ({} cells, {} faces) in {:.2} s",
+        a.out.display(),
+        v,
+        s.active_cells,
+        s.faces,
+        s.seconds
+    );
+    Ok(())
+}

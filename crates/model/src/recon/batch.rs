@@ -1,0 +1,170 @@
+//! Training objects for the reconstructor and the batches drawn from them: a
+//! random V-subset of each object's views, field noise, and the targets from the
+//! frozen shape prior (its latent of the ground truth).
+
+use glam::DVec3;
+use proximity3d_sensor::{rho, Pose};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::grid::LatentGrid;
+use crate::prior::{Latent, PriorBatch};
+use crate::samples::PriorSamples;
+
+/// One object to learn from: its scans and its targets.
+#[derive(Debug, Clone)]
+pub struct ReconObject {
+    pub name: String,
+    /// [views][N] proximity fields.
+    pub fields: Vec<Vec<f32>>,
+    pub poses: Vec<Pose>,
+    /// The prior's latent of the ground truth (A*, f*, cell states).
+    pub target: Latent,
+    /// Ground-truth surface samples for the decoder term.
+    pub surface: Vec<DVec3>,
+}
+
+/// Noise on the fields (DESIGN §8: gain, offset, per-channel noise, dropped channels).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct FieldNoise {
+    /// Gain drawn from [1 − gain, 1 + gain] per view.
+    pub gain: f64,
+    /// Offset drawn from N(0, offset²) per view.
+    pub offset: f64,
+    /// Per-channel Gaussian noise (standard deviation).
+    pub noise: f64,
+    /// Probability that a channel reads zero.
+    pub drop: f64,
+}
+
+impl Default for FieldNoise {
+    fn default() -> Self {
+        FieldNoise {
+            gain: 0.1,
+            offset: 0.01,
+            noise: 0.01,
+            drop: 0.02,
+        }
+    }
+}
+
+/// ξ_i = [b_i / scale, ρ(R̄_i)].
+pub fn pose_input(p: &Pose, scale: f64) -> [f32; 9] {
+    let b = p.translation / scale;
+    let r = rho(&p.rotation);
+    [b.x, b.y, b.z, r[0], r[1], r[2], r[3], r[4], r[5]].map(|v| v as f32)
+}
+
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A batch on the host.
+pub struct ReconBatch {
+    pub batch: usize,
+    pub views: usize,
+    pub channels: usize,
+    /// [B, V, N].
+    pub fields: Vec<f32>,
+    /// [B, V, 9].
+    pub xi: Vec<f32>,
+    /// [B, cells]: s*.
+    pub occupancy: Vec<f32>,
+    /// [B, cells, L]: f* on A*, 0 elsewhere.
+    pub features: Vec<f32>,
+    /// [B, cells]: 1 on A*.
+    pub feature_mask: Vec<f32>,
+    /// The frozen decoder's inputs: the true structure, surface points as queries.
+    pub prior: PriorBatch,
+    /// [B · A]: the flattened cell row (b · cells + ℓ) of each latent token.
+    pub token_rows: Vec<i64>,
+}
+
+/// Builds a batch from objects and the views chosen for each (`noise` with its
+/// random stream when augmenting).
+pub fn make_batch(
+    objects: &[&ReconObject],
+    views: &[Vec<usize>],
+    grid: &LatentGrid,
+    scale: f64,
+    queries: usize,
+    mut noise: Option<(&FieldNoise, &mut ChaCha8Rng)>,
+) -> ReconBatch {
+    let b = objects.len();
+    let v = views.first().map_or(0, Vec::len);
+    let n = objects.first().map_or(0, |o| o.fields[0].len());
+    let cells = grid.cells();
+    let width = objects.first().map_or(0, |o| o.target.width);
+    let mut fields = Vec::with_capacity(b * v * n);
+    let mut xi = Vec::with_capacity(b * v * 9);
+    let mut occupancy = vec![0.0; b * cells];
+    let mut features = vec![0.0; b * cells * width];
+    let mut samples = Vec::with_capacity(b);
+    for (i, (o, vs)) in objects.iter().zip(views).enumerate() {
+        for &k in vs {
+            let f = &o.fields[k];
+            match noise.as_mut() {
+                Some((nz, rng)) => {
+                    let gain = 1.0 + nz.gain * (2.0 * rng.random::<f64>() - 1.0);
+                    let off = nz.offset * normal(rng);
+                    for &c in f {
+                        let x = if rng.random::<f64>() < nz.drop {
+                            0.0
+                        } else {
+                            (c as f64 * gain + off + nz.noise * normal(rng)).max(0.0)
+                        };
+                        fields.push(x as f32);
+                    }
+                }
+                None => fields.extend_from_slice(f),
+            }
+            xi.extend_from_slice(&pose_input(&o.poses[k], scale));
+        }
+        for (t, &c) in o.target.cells.iter().enumerate() {
+            occupancy[i * cells + c] = 1.0;
+            features[(i * cells + c) * width..(i * cells + c + 1) * width]
+                .copy_from_slice(&o.target.features[t * width..(t + 1) * width]);
+        }
+        let mut active = vec![false; cells];
+        for &c in &o.target.cells {
+            active[c] = true;
+        }
+        let q: Vec<DVec3> = o.surface.iter().copied().take(queries).collect();
+        samples.push(PriorSamples {
+            // The decoder term needs no encoder input: one placeholder point.
+            surface_points: vec![DVec3::ZERO],
+            surface_normals: vec![DVec3::Z],
+            sdf: vec![0.0; q.len()],
+            query_points: q,
+            active,
+            state: o.target.state.clone(),
+        });
+    }
+    let refs: Vec<&PriorSamples> = samples.iter().collect();
+    let prior = PriorBatch::new(grid, &refs, 0.0, 1.0);
+    let mut token_rows = Vec::with_capacity(b * prior.tokens);
+    for (i, cells_i) in prior.active_cells.iter().enumerate() {
+        for t in 0..prior.tokens {
+            token_rows.push((i * cells + cells_i.get(t).copied().unwrap_or(0)) as i64);
+        }
+    }
+    ReconBatch {
+        batch: b,
+        views: v,
+        channels: n,
+        fields,
+        xi,
+        feature_mask: occupancy.clone(),
+        occupancy,
+        features,
+        prior,
+        token_rows,
+    }
+}
+
+/// `count` distinct views of `total`, drawn from `rng`.
+pub fn pick_views(total: usize, count: usize, rng: &mut impl Rng) -> Vec<usize> {
+    rand::seq::index::sample(rng, total, count.min(total)).into_vec()
+}

@@ -1,0 +1,134 @@
+//! The reconstructor's loss (DESIGN §8.6): SoftIoU on the occupancy, L2 on the
+//! features of the true active cells, and a one-way Chamfer-L1 through the frozen
+//! decoder (its distance at ground-truth surface points), weighted (1, 1, 0.1).
+
+use burn::prelude::*;
+use burn::tensor::activation::sigmoid;
+use serde::{Deserialize, Serialize};
+
+use super::batch::ReconBatch;
+use super::net::{ReconNet, ReconOutput, SensorInputs, SensorTerms};
+use crate::prior::net::{BatchTensors, ShapeDecoder};
+
+/// λ_o, λ_f, λ_D.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct LossWeights {
+    pub occupancy: f64,
+    pub feature: f64,
+    pub chamfer: f64,
+}
+
+impl Default for LossWeights {
+    fn default() -> Self {
+        LossWeights {
+            occupancy: 1.0,
+            feature: 1.0,
+            chamfer: 0.1,
+        }
+    }
+}
+
+/// A batch on a device.
+pub struct ReconTensors {
+    pub fields: Tensor<3>,
+    pub xi: Tensor<3>,
+    pub occupancy: Tensor<2>,
+    pub features: Tensor<3>,
+    pub feature_mask: Tensor<2>,
+    pub prior: BatchTensors,
+    pub token_rows: Tensor<1, Int>,
+    pub tokens: usize,
+}
+
+impl ReconTensors {
+    pub fn new(b: &ReconBatch, device: &Device) -> Self {
+        let cells = b.occupancy.len() / b.batch.max(1);
+        let width = b.features.len() / (b.batch * cells).max(1);
+        let t3 = |v: &[f32], s: [usize; 3]| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), s), device)
+        };
+        let t2 = |v: &[f32], s: [usize; 2]| {
+            Tensor::<2>::from_data(TensorData::new(v.to_vec(), s), device)
+        };
+        ReconTensors {
+            fields: t3(&b.fields, [b.batch, b.views, b.channels]),
+            xi: t3(&b.xi, [b.batch, b.views, 9]),
+            occupancy: t2(&b.occupancy, [b.batch, cells]),
+            features: t3(&b.features, [b.batch, cells, width]),
+            feature_mask: t2(&b.feature_mask, [b.batch, cells]),
+            prior: BatchTensors::new(&b.prior, device),
+            token_rows: Tensor::from_data(
+                TensorData::new(b.token_rows.clone(), [b.token_rows.len()]),
+                device,
+            ),
+            tokens: b.prior.tokens,
+        }
+    }
+}
+
+/// The loss terms of one batch.
+pub struct ReconLoss {
+    pub total: Tensor<1>,
+    pub occupancy: Tensor<1>,
+    pub feature: Tensor<1>,
+    pub chamfer: Tensor<1>,
+}
+
+/// 1 − Σ ŝ s* / Σ (ŝ + s* − ŝ s*), averaged over the batch.
+pub fn soft_iou(prob: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
+    let inter = (prob.clone() * target.clone()).sum_dim(1);
+    let union = (prob.clone() + target.clone() - prob * target).sum_dim(1);
+    (inter / union.add_scalar(1e-6))
+        .neg()
+        .add_scalar(1.0)
+        .mean()
+}
+
+impl ReconNet {
+    /// The loss of a batch. `decoder` is the frozen prior's decoder (its
+    /// parameters get no updates: only the reconstructor's are optimised).
+    pub fn loss(
+        &self,
+        t: &ReconTensors,
+        sensor: &SensorInputs,
+        terms: &SensorTerms,
+        decoder: &ShapeDecoder,
+        w: &LossWeights,
+    ) -> (ReconLoss, ReconOutput) {
+        let out = self.forward(t.fields.clone(), t.xi.clone(), sensor, terms);
+        let occupancy = soft_iou(sigmoid(out.occupancy.clone()), t.occupancy.clone());
+        // mean over ℓ ∈ A* of ‖f̂_ℓ − f*_ℓ‖²
+        let diff = (out.features.clone() - t.features.clone())
+            .powf_scalar(2.0)
+            .sum_dim(2);
+        let [b, cells, width] = out.features.dims();
+        let mask = t.feature_mask.clone();
+        let feature = (diff.reshape([b, cells]) * mask.clone())
+            .sum()
+            .div(mask.sum().add_scalar(1e-6));
+        // D(ẑ) on the true structure with the predicted features, at surface points:
+        // |SDF| there is the distance from the ground truth to the decoded surface.
+        let z = out
+            .features
+            .clone()
+            .reshape([b * cells, width])
+            .select(0, t.token_rows.clone())
+            .reshape([b, t.tokens, width]);
+        let dense = decoder.cell_features(z, &t.prior);
+        let sdf = decoder.query(dense, &t.prior);
+        // In units of half the object size (0.05 m), near TouchSDF's scale.
+        let chamfer = sdf.abs().mean().div_scalar(0.05);
+        let total = occupancy.clone().mul_scalar(w.occupancy)
+            + feature.clone().mul_scalar(w.feature)
+            + chamfer.clone().mul_scalar(w.chamfer);
+        (
+            ReconLoss {
+                total,
+                occupancy,
+                feature,
+                chamfer,
+            },
+            out,
+        )
+    }
+}

@@ -1,0 +1,13 @@
+//! The reconstructor (DESIGN §8): posed proximity fields → the sparse latent ẑ of
+//! the frozen shape prior → a mesh.
+
+pub mod batch;
+pub mod loss;
+pub mod model;
+pub mod net;
+pub mod trainer;
+
+pub use batch::{make_batch, FieldNoise, ReconBatch, ReconObject};
+pub use loss::{LossWeights, ReconLoss, ReconTensors};
+pub use model::{Prediction, ReconModelFile, Reconstructor};
+pub use net::{Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs, SensorTerms};

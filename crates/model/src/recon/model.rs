@@ -1,0 +1,214 @@
+//! A trained reconstructor on disk (`model.toml`, `weights.safetensors` and the
+//! sensor it was trained for, `sensor.json`), and reconstruction: scans → ẑ →
+//! the frozen prior's decoder → a mesh.
+
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use burn::tensor::activation::sigmoid;
+use proximity3d_geometry::TriMesh;
+use proximity3d_sensor::SensingManifold;
+use proximity3d_sim::scans::ScanSet;
+use serde::{Deserialize, Serialize};
+
+use super::batch::pose_input;
+use super::net::{ReconNet, ReconNetConfig, SensorInputs};
+use crate::grid::LatentGrid;
+use crate::prior::{Latent, Prior, Provenance};
+
+pub const KIND: &str = "reconstructor";
+
+/// The sensor a model was trained for.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SensorRecord {
+    pub name: String,
+    pub hash: String,
+    pub channels: usize,
+}
+
+/// `model.toml` of a reconstructor.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ReconModelFile {
+    pub kind: String,
+    pub version: u32,
+    pub net: ReconNetConfig,
+    pub grid: LatentGrid,
+    pub sensor: SensorRecord,
+    /// SHA-256 of the weights of the shape prior whose latent it predicts.
+    pub prior_sha256: String,
+    pub weights_sha256: String,
+    pub training: Provenance,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReconError {
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Mismatch(String),
+}
+
+fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconError {
+    ReconError::File {
+        path: path.into(),
+        reason: e.to_string(),
+    }
+}
+
+/// A loaded reconstructor.
+pub struct Reconstructor {
+    pub file: ReconModelFile,
+    pub net: ReconNet,
+    pub sensor: SensingManifold,
+    inputs: SensorInputs,
+    device: Device,
+}
+
+/// The per-cell prediction of one scan set.
+pub struct Prediction {
+    /// ŝ_ℓ per cell.
+    pub occupancy: Vec<f32>,
+    /// ẑ: the cells with ŝ > 0.5 and their features.
+    pub latent: Latent,
+}
+
+impl Reconstructor {
+    pub fn load(dir: &Path) -> Result<Reconstructor, ReconError> {
+        let mt = dir.join("model.toml");
+        let text = std::fs::read_to_string(&mt).map_err(|e| ferr(&mt, e))?;
+        let file: ReconModelFile = toml::from_str(&text).map_err(|e| ferr(&mt, e))?;
+        if file.kind != KIND {
+            return Err(ferr(
+                &mt,
+                format!("kind is '{}', not a reconstructor", file.kind),
+            ));
+        }
+        let sp = dir.join("sensor.json");
+        let (sensor, _) = SensingManifold::read(&sp).map_err(|e| ferr(&sp, e))?;
+        if sensor.content_hash() != file.sensor.hash {
+            return Err(ferr(
+                &sp,
+                "the sensor file does not match the hash in model.toml",
+            ));
+        }
+        let device = Device::flex();
+        let net = crate::prior::store::load_into(
+            file.net.init(&device),
+            &dir.join("weights.safetensors"),
+        )
+        .map_err(|e| ferr(dir, e))?;
+        let inputs = SensorInputs::new(&sensor, file.net.position_scale, &device);
+        Ok(Reconstructor {
+            file,
+            net,
+            sensor,
+            inputs,
+            device,
+        })
+    }
+
+    /// Writes `model.toml`, `weights.safetensors` and `sensor.json` into `dir`.
+    pub fn save(
+        net: &ReconNet,
+        mut file: ReconModelFile,
+        sensor: &SensingManifold,
+        dir: &Path,
+    ) -> Result<(), ReconError> {
+        std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e))?;
+        let w = dir.join("weights.safetensors");
+        crate::prior::store::save(net, &w).map_err(|e| ferr(&w, e))?;
+        file.weights_sha256 = sha256_file(&w)?;
+        sensor
+            .write(&dir.join("sensor.json"))
+            .map_err(|e| ferr(dir, e))?;
+        let text = toml::to_string(&file).map_err(|e| ferr(dir, e))?;
+        proximity3d_geometry::io::atomic_write(&dir.join("model.toml"), text.as_bytes())
+            .map_err(|e| ferr(dir, e))
+    }
+
+    /// Refuses scans from another sensor and a prior this model was not trained for.
+    pub fn check(&self, scans: &ScanSet, prior: &Prior) -> Result<(), ReconError> {
+        scans
+            .check_sensor(&self.sensor)
+            .map_err(|e| ReconError::Mismatch(format!("the model's sensor: {e}")))?;
+        if prior.file.weights_sha256 != self.file.prior_sha256 {
+            return Err(ReconError::Mismatch(format!(
+                "the model predicts latents of the prior with weights {}…, not {}…",
+                &self.file.prior_sha256[..12.min(self.file.prior_sha256.len())],
+                &prior.file.weights_sha256[..12.min(prior.file.weights_sha256.len())]
+            )));
+        }
+        Ok(())
+    }
+
+    /// ẑ from the given views of a scan set (already checked).
+    pub fn predict(&self, scans: &ScanSet, views: &[usize]) -> Prediction {
+        let (v, n) = (views.len(), scans.channels);
+        let mut fields = Vec::with_capacity(v * n);
+        let mut xi = Vec::with_capacity(v * 9);
+        for &k in views {
+            fields.extend_from_slice(&scans.fields[k]);
+            xi.extend_from_slice(&pose_input(&scans.poses[k], self.file.net.position_scale));
+        }
+        let f = Tensor::<3>::from_data(TensorData::new(fields, [1, v, n]), &self.device);
+        let x = Tensor::<3>::from_data(TensorData::new(xi, [1, v, 9]), &self.device);
+        let terms = self.net.sensor_terms(&self.inputs);
+        let out = self.net.forward(f, x, &self.inputs, &terms);
+        let host = |t: Tensor<3>| -> Vec<f32> {
+            t.into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_default()
+        };
+        let occ = host(sigmoid(out.occupancy).unsqueeze_dim::<3>(2));
+        let feats = host(out.features);
+        let width = self.file.net.latent;
+        let cells: Vec<usize> = (0..occ.len()).filter(|&l| occ[l] > 0.5).collect();
+        let features = cells
+            .iter()
+            .flat_map(|&l| feats[l * width..(l + 1) * width].iter().copied())
+            .collect();
+        let g = self.file.grid;
+        let mut active = vec![false; g.cells()];
+        for &c in &cells {
+            active[c] = true;
+        }
+        Prediction {
+            occupancy: occ,
+            latent: Latent {
+                grid: g,
+                cells,
+                features,
+                width,
+                state: g.classify(&active),
+            },
+        }
+    }
+
+    /// The mesh from the given views, in the scans' object frame (metres).
+    pub fn reconstruct(
+        &self,
+        scans: &ScanSet,
+        views: &[usize],
+        prior: &Prior,
+        resolution: usize,
+    ) -> Result<(TriMesh, Prediction), ReconError> {
+        self.check(scans, prior)?;
+        let p = self.predict(scans, views);
+        let mesh = if p.latent.cells.is_empty() {
+            TriMesh::default()
+        } else {
+            prior.decode(&p.latent, resolution)
+        };
+        Ok((mesh, p))
+    }
+}
+
+pub fn sha256_file(path: &Path) -> Result<String, ReconError> {
+    use sha2::Digest;
+    let bytes = std::fs::read(path).map_err(|e| ferr(path, e))?;
+    Ok(sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}

@@ -1,0 +1,450 @@
+//! The reconstructor of DESIGN §8: channel features, Manifold Sensing Attention
+//! over the textile graph, learned-query view pooling, a fusion transformer with
+//! shape and register tokens, and 512 cell queries that give the occupancy and the
+//! 32 latent features of every cell.
+
+use burn::module::{Module, Param};
+use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::transformer::{
+    TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput,
+};
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::prelude::*;
+use burn::tensor::activation::{relu, softmax};
+use proximity3d_sensor::{rho, SensingManifold};
+
+/// How channels exchange information within a view (the ablation switch, §8.8).
+#[derive(Config, Debug, PartialEq, Copy)]
+pub enum Aggregation {
+    /// Manifold Sensing Attention: graph neighbourhood + relative-pose embedding m_jk.
+    Msa,
+    /// Graph attention over the same neighbourhood, without m_jk.
+    Gat,
+    /// Plain self-attention across all channels, no graph.
+    Full,
+}
+
+impl Aggregation {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Aggregation::Msa => "msa",
+            Aggregation::Gat => "gat",
+            Aggregation::Full => "full",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Aggregation> {
+        match s {
+            "msa" => Some(Aggregation::Msa),
+            "gat" => Some(Aggregation::Gat),
+            "full" => Some(Aggregation::Full),
+            _ => None,
+        }
+    }
+}
+
+/// Sizes of the reconstructor.
+#[derive(Config, Debug, PartialEq)]
+pub struct ReconNetConfig {
+    /// d, the token width everywhere (384 in the paper).
+    #[config(default = 384)]
+    pub d_model: usize,
+    #[config(default = 6)]
+    pub heads: usize,
+    #[config(default = 2)]
+    pub msa_layers: usize,
+    #[config(default = 6)]
+    pub fusion_layers: usize,
+    #[config(default = 4)]
+    pub cell_layers: usize,
+    #[config(default = 8)]
+    pub shape_tokens: usize,
+    #[config(default = 4)]
+    pub register_tokens: usize,
+    /// Cells of the latent grid (8³).
+    #[config(default = 512)]
+    pub cells: usize,
+    /// Features per cell (32, the shape prior's latent width).
+    #[config(default = 32)]
+    pub latent: usize,
+    /// Fourier bands of γ(ξ_i).
+    #[config(default = 6)]
+    pub fourier: usize,
+    /// Positions are divided by this (m) to be of order one.
+    #[config(default = 0.05)]
+    pub position_scale: f64,
+    #[config(default = "Aggregation::Msa")]
+    pub aggregation: Aggregation,
+}
+
+impl ReconNetConfig {
+    /// The paper's size (d = 384).
+    pub fn paper() -> Self {
+        ReconNetConfig::new()
+    }
+
+    /// A size that trains on two CPU cores in about an hour.
+    pub fn cpu() -> Self {
+        ReconNetConfig::new()
+            .with_d_model(64)
+            .with_heads(4)
+            .with_fusion_layers(4)
+            .with_cell_layers(2)
+    }
+}
+
+/// A 2-layer MLP, ψ(x) = W₂ relu(W₁ x).
+#[derive(Module, Debug)]
+pub struct Mlp2 {
+    a: Linear,
+    b: Linear,
+}
+
+impl Mlp2 {
+    fn new(i: usize, h: usize, o: usize, device: &Device) -> Self {
+        Mlp2 {
+            a: LinearConfig::new(i, h).init(device),
+            b: LinearConfig::new(h, o).init(device),
+        }
+    }
+
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        self.b.forward(relu(self.a.forward(x)))
+    }
+}
+
+/// One layer of channel attention within each view (MSA, GAT or full).
+#[derive(Module, Debug)]
+pub struct ChannelAttention {
+    norm: LayerNorm,
+    wq: Linear,
+    wk: Linear,
+    wv: Linear,
+    /// ψ_m (MSA only).
+    psi_m: Option<Mlp2>,
+}
+
+/// The sensor's side of the network, on a device: built once per sensor.
+#[derive(Clone, Debug)]
+pub struct SensorInputs {
+    /// χ_j = [x_j / scale, ρ(R_j)]: [N, 9].
+    pub chi: Tensor<2>,
+    /// N(j) (j itself first) flattened: [N · K], padded with j.
+    pub neighbours: Tensor<1, Int>,
+    /// Padding of N(j): [1, N, K] (true = not a neighbour).
+    pub pad: Tensor<3, Bool>,
+    /// δ_jk = [R_jᵀ(x_k − x_j) / scale, ρ(R_jᵀ R_k)]: [N, K, 9].
+    pub delta: Tensor<3>,
+}
+
+impl SensorInputs {
+    /// From a manifold: positions divided by `scale` (m).
+    pub fn new(m: &SensingManifold, scale: f64, device: &Device) -> Self {
+        let n = m.len();
+        let nb = m.neighbours();
+        let k = 1 + nb.iter().map(Vec::len).max().unwrap_or(0);
+        let mut idx = Vec::with_capacity(n * k);
+        let mut pad = Vec::with_capacity(n * k);
+        let mut delta = Vec::with_capacity(n * k * 9);
+        for (j, nbj) in nb.iter().enumerate() {
+            let rj = m.frames[j];
+            let list: Vec<usize> = std::iter::once(j)
+                .chain(nbj.iter().map(|&x| x as usize))
+                .collect();
+            for slot in 0..k {
+                let kk = list.get(slot).copied();
+                let other = kk.unwrap_or(j);
+                idx.push(other as i64);
+                pad.push(kk.is_none());
+                let x = rj.transpose() * (m.sites[other] - m.sites[j]) / scale;
+                let r = rho(&(rj.transpose() * m.frames[other]));
+                delta.extend([x.x, x.y, x.z, r[0], r[1], r[2], r[3], r[4], r[5]].map(|v| v as f32));
+            }
+        }
+        let chi: Vec<f32> = (0..n)
+            .flat_map(|j| {
+                let mut c = m.chi(j);
+                for v in &mut c[..3] {
+                    *v /= scale;
+                }
+                c.map(|v| v as f32)
+            })
+            .collect();
+        SensorInputs {
+            chi: Tensor::from_data(TensorData::new(chi, [n, 9]), device),
+            neighbours: Tensor::from_data(TensorData::new(idx, [n * k]), device),
+            pad: Tensor::from_data(TensorData::new(pad, [1, n, k]), device),
+            delta: Tensor::from_data(TensorData::new(delta, [n, k, 9]), device),
+        }
+    }
+}
+
+/// The sensor-only terms of the network, computed once per batch (not per view).
+#[derive(Clone, Debug)]
+pub struct SensorTerms {
+    /// ψ_g(χ_j): [N, d].
+    pub g: Tensor<2>,
+    /// s_j = ψ_s(χ_j): [N, d].
+    pub s: Tensor<2>,
+    /// m_jk = ψ_m(δ_jk) per attention layer: [N, K, d] (MSA only).
+    pub m: Vec<Option<Tensor<3>>>,
+}
+
+impl ChannelAttention {
+    /// h [BV, N, d] → h + attention. `m` is m_jk [N, K, d] for MSA.
+    fn forward(
+        &self,
+        h: Tensor<3>,
+        sensor: &SensorInputs,
+        m: Option<&Tensor<3>>,
+        full: bool,
+    ) -> Tensor<3> {
+        let [bv, n, d] = h.dims();
+        let x = self.norm.forward(h.clone());
+        let (q, k, v) = (
+            self.wq.forward(x.clone()),
+            self.wk.forward(x.clone()),
+            self.wv.forward(x),
+        );
+        let scale = 1.0 / (d as f64).sqrt();
+        if full {
+            let a = softmax(q.matmul(k.swap_dims(1, 2)).mul_scalar(scale), 2);
+            return h + a.matmul(v);
+        }
+        let kk = sensor.pad.dims()[2];
+        let gather = |t: Tensor<3>| {
+            t.select(1, sensor.neighbours.clone())
+                .reshape([bv, n, kk, d])
+        };
+        let (mut kn, mut vn) = (gather(k), gather(v));
+        if let Some(m) = m {
+            let m4 = m.clone().unsqueeze_dim::<4>(0);
+            kn = kn + m4.clone();
+            vn = vn + m4;
+        }
+        // a_ijk = softmax_k((W_Q h_ij)ᵀ(W_K h_ik + m_jk) / √d)
+        let scores = (q.unsqueeze_dim::<4>(2) * kn)
+            .sum_dim(3)
+            .mul_scalar(scale)
+            .reshape([bv, n, kk]);
+        let scores = scores.mask_fill(sensor.pad.clone().expand([bv, n, kk]), -1.0e9);
+        let a = softmax(scores, 2).unsqueeze_dim::<4>(3);
+        // h_ij ← h_ij + Σ_k a_ijk (W_V h_ik + m_jk)
+        h + (a * vn).sum_dim(2).reshape([bv, n, d])
+    }
+}
+
+/// Pre-norm cross-attention block: the cell queries read the shape tokens S.
+#[derive(Module, Debug)]
+pub struct CrossBlock {
+    norm1: LayerNorm,
+    attn: MultiHeadAttention,
+    norm2: LayerNorm,
+    ff: Mlp2,
+}
+
+impl CrossBlock {
+    fn forward(&self, x: Tensor<3>, s: Tensor<3>) -> Tensor<3> {
+        let y = self.norm1.forward(x.clone());
+        let x = x + self.attn.forward(MhaInput::new(y, s.clone(), s)).context;
+        let y = self.norm2.forward(x.clone());
+        x + self.ff.forward(y)
+    }
+}
+
+/// The network.
+#[derive(Module, Debug)]
+pub struct ReconNet {
+    /// ψ_c: the channel response.
+    psi_c: Mlp2,
+    /// ψ_g: the channel's site and frame.
+    psi_g: Mlp2,
+    channel: Vec<ChannelAttention>,
+    /// ψ_s: the site embedding for pooling.
+    psi_s: Mlp2,
+    pool_in: Linear,
+    pool_query: Param<Tensor<3>>,
+    pool: MultiHeadAttention,
+    /// ψ_T: view token from [u_i, γ(ξ_i)].
+    psi_t: Mlp2,
+    tokens: Param<Tensor<3>>,
+    fusion: TransformerEncoder,
+    cell_queries: Param<Tensor<3>>,
+    cell: Vec<CrossBlock>,
+    cell_norm: LayerNorm,
+    /// ψ_cell: occupancy logit and 32 features.
+    psi_cell: Linear,
+    shape_tokens: usize,
+    fourier: usize,
+    /// Aggregation::Full (MSA and GAT differ by ψ_m alone).
+    full: bool,
+}
+
+/// What the network says per cell.
+pub struct ReconOutput {
+    /// Occupancy logits [B, cells] (ŝ = sigmoid).
+    pub occupancy: Tensor<2>,
+    /// f̂: [B, cells, latent].
+    pub features: Tensor<3>,
+}
+
+fn mha(d: usize, heads: usize, device: &Device) -> MultiHeadAttention {
+    MultiHeadAttentionConfig::new(d, heads)
+        .with_dropout(0.0)
+        .init(device)
+}
+
+fn param(shape: [usize; 3], device: &Device) -> Param<Tensor<3>> {
+    Param::from_tensor(Tensor::random(
+        shape,
+        burn::tensor::Distribution::Normal(0.0, 0.02),
+        device,
+    ))
+}
+
+/// Width of γ(ξ): ξ itself and a sine and cosine per band.
+pub fn fourier_width(bands: usize) -> usize {
+    9 * (1 + 2 * bands)
+}
+
+impl ReconNetConfig {
+    pub fn init(&self, device: &Device) -> ReconNet {
+        let d = self.d_model;
+        let ln = || LayerNormConfig::new(d).init(device);
+        ReconNet {
+            psi_c: Mlp2::new(1, d, d, device),
+            psi_g: Mlp2::new(9, d, d, device),
+            channel: (0..self.msa_layers)
+                .map(|_| ChannelAttention {
+                    norm: ln(),
+                    wq: LinearConfig::new(d, d).init(device),
+                    wk: LinearConfig::new(d, d).init(device),
+                    wv: LinearConfig::new(d, d).init(device),
+                    psi_m: (self.aggregation == Aggregation::Msa)
+                        .then(|| Mlp2::new(9, d, d, device)),
+                })
+                .collect(),
+            psi_s: Mlp2::new(9, d, d, device),
+            pool_in: LinearConfig::new(2 * d, d).init(device),
+            pool_query: param([1, 1, d], device),
+            pool: mha(d, self.heads, device),
+            psi_t: Mlp2::new(d + fourier_width(self.fourier), d, d, device),
+            tokens: param([1, self.shape_tokens + self.register_tokens, d], device),
+            fusion: TransformerEncoderConfig::new(d, 4 * d, self.heads, self.fusion_layers)
+                .with_dropout(0.0)
+                .with_norm_first(true)
+                .init(device),
+            cell_queries: param([1, self.cells, d], device),
+            cell: (0..self.cell_layers)
+                .map(|_| CrossBlock {
+                    norm1: ln(),
+                    attn: mha(d, self.heads, device),
+                    norm2: ln(),
+                    ff: Mlp2::new(d, 4 * d, d, device),
+                })
+                .collect(),
+            cell_norm: ln(),
+            psi_cell: LinearConfig::new(d, 1 + self.latent).init(device),
+            shape_tokens: self.shape_tokens,
+            fourier: self.fourier,
+            full: self.aggregation == Aggregation::Full,
+        }
+    }
+}
+
+impl ReconNet {
+    pub fn aggregation(&self) -> Aggregation {
+        if self.full {
+            Aggregation::Full
+        } else if self.channel.iter().any(|c| c.psi_m.is_some()) {
+            Aggregation::Msa
+        } else {
+            Aggregation::Gat
+        }
+    }
+
+    /// The sensor-only terms ψ_g(χ), ψ_s(χ) and m_jk: once per batch.
+    pub fn sensor_terms(&self, s: &SensorInputs) -> SensorTerms {
+        SensorTerms {
+            g: self.psi_g.forward(s.chi.clone()),
+            s: self.psi_s.forward(s.chi.clone()),
+            m: self
+                .channel
+                .iter()
+                .map(|c| c.psi_m.as_ref().map(|p| p.forward(s.delta.clone())))
+                .collect(),
+        }
+    }
+
+    /// The channel features h_ij [B·V, N, d] after the first `layers` attention
+    /// layers (h_ij = ψ_c(C_ij) + ψ_g(χ_j) before any).
+    pub fn channels(
+        &self,
+        fields: Tensor<3>,
+        sensor: &SensorInputs,
+        terms: &SensorTerms,
+        layers: usize,
+    ) -> Tensor<3> {
+        let [b, v, n] = fields.dims();
+        let c = fields.reshape([b * v, n, 1]);
+        let mut h = self.psi_c.forward(c) + terms.g.clone().unsqueeze_dim::<3>(0);
+        for (layer, m) in self.channel.iter().zip(&terms.m).take(layers) {
+            h = layer.forward(h, sensor, m.as_ref(), self.full);
+        }
+        h
+    }
+
+    /// γ(ξ) for ξ [B, V, 9].
+    fn gamma(&self, xi: Tensor<3>) -> Tensor<3> {
+        let mut parts = vec![xi.clone()];
+        for k in 0..self.fourier {
+            let s = xi
+                .clone()
+                .mul_scalar(std::f64::consts::PI * (1u32 << k) as f64);
+            parts.push(s.clone().sin());
+            parts.push(s.cos());
+        }
+        Tensor::cat(parts, 2)
+    }
+
+    /// Fields C [B, V, N] and view poses ξ_i = [b_i / scale, ρ(R̄_i)] [B, V, 9] →
+    /// per-cell occupancy and features.
+    pub fn forward(
+        &self,
+        fields: Tensor<3>,
+        xi: Tensor<3>,
+        sensor: &SensorInputs,
+        terms: &SensorTerms,
+    ) -> ReconOutput {
+        let [b, v, n] = fields.dims();
+        let d = terms.g.dims()[1];
+        let h = self.channels(fields, sensor, terms, self.channel.len());
+        // u_i = Φ({[h_ij, s_j]}_j): one learned query attends over the channels.
+        let s = terms.s.clone().unsqueeze_dim::<3>(0).expand([b * v, n, d]);
+        let kv = self.pool_in.forward(Tensor::cat(vec![h, s], 2));
+        let q = self.pool_query.val().expand([b * v, 1, d]);
+        let u = self
+            .pool
+            .forward(MhaInput::new(q, kv.clone(), kv))
+            .context
+            .reshape([b, v, d]);
+        // ũ_i = ψ_T([u_i, γ(ξ_i)]), after the shape and register tokens.
+        let views = self.psi_t.forward(Tensor::cat(vec![u, self.gamma(xi)], 2));
+        let lead = self.tokens.val().dims()[1];
+        let tok = Tensor::cat(vec![self.tokens.val().expand([b, lead, d]), views], 1);
+        let out = self.fusion.forward(TransformerEncoderInput::new(tok));
+        let shape = out.slice([0..b, 0..self.shape_tokens, 0..d]);
+        // 512 cell queries cross-attend to S.
+        let cells = self.cell_queries.val().dims()[1];
+        let mut x = self.cell_queries.val().expand([b, cells, d]);
+        for blk in &self.cell {
+            x = blk.forward(x, shape.clone());
+        }
+        let y = self.psi_cell.forward(self.cell_norm.forward(x));
+        let latent = y.dims()[2] - 1;
+        ReconOutput {
+            occupancy: y.clone().slice([0..b, 0..cells, 0..1]).reshape([b, cells]),
+            features: y.slice([0..b, 0..cells, 1..1 + latent]),
+        }
+    }
+}

@@ -1,0 +1,431 @@
+//! Training the reconstructor against the frozen shape prior: objects from a
+//! dataset (scans + ground truth, targets from the prior's encoder), a fresh
+//! random V-subset of each object's views and field noise per sample, AdamW with
+//! warm-up and cosine decay, global-norm clipping, a validation loss, and
+//! checkpoints of the last and the best step that resume exactly after a kill.
+
+use std::path::{Path, PathBuf};
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use proximity3d_geometry::{read_mesh, sample_surface};
+use proximity3d_sensor::SensingManifold;
+use proximity3d_sim::dataset::DatasetManifest;
+use proximity3d_sim::scans::ScanSet;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::batch::{make_batch, pick_views, FieldNoise, ReconObject};
+use super::loss::{LossWeights, ReconTensors};
+use super::net::{ReconNet, ReconNetConfig, SensorInputs};
+use crate::prior::net::ShapePrior;
+use crate::prior::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
+use crate::prior::Prior;
+
+/// Everything a reconstructor training run is made of (`config.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrainReconConfig {
+    pub net: ReconNetConfig,
+    pub train: ReconSettings,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct ReconSettings {
+    pub seed: u64,
+    pub steps: usize,
+    /// Objects per step.
+    pub batch: usize,
+    /// V per sample is drawn from [views_min, views_max] each step.
+    pub views_min: usize,
+    pub views_max: usize,
+    /// V of the validation batches.
+    pub val_views: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub clip: f64,
+    pub warmup: usize,
+    pub weights: LossWeights,
+    /// Ground-truth surface points per object for the decoder term.
+    pub surface_points: usize,
+    pub noise: FieldNoise,
+    pub val_every: usize,
+    pub checkpoint_every: usize,
+}
+
+impl TrainReconConfig {
+    /// The paper's network and schedule (DESIGN §8.7).
+    pub fn paper() -> Self {
+        TrainReconConfig {
+            net: ReconNetConfig::paper(),
+            train: ReconSettings {
+                seed: 0,
+                steps: 100_000,
+                batch: 8,
+                views_min: 64,
+                views_max: 64,
+                val_views: 64,
+                lr: 1e-4,
+                weight_decay: 0.05,
+                clip: 1.0,
+                warmup: 2000,
+                weights: LossWeights::default(),
+                surface_points: 512,
+                noise: FieldNoise::default(),
+                val_every: 500,
+                checkpoint_every: 250,
+            },
+        }
+    }
+
+    /// The small network with a schedule for two CPU cores: views drawn from
+    /// 16–96 per step so one model serves the whole V sweep.
+    pub fn cpu() -> Self {
+        let p = Self::paper();
+        TrainReconConfig {
+            net: ReconNetConfig::cpu(),
+            train: ReconSettings {
+                steps: 4000,
+                batch: 8,
+                views_min: 16,
+                views_max: 96,
+                lr: 5e-4,
+                warmup: 200,
+                val_every: 200,
+                checkpoint_every: 100,
+                ..p.train
+            },
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReconTrainError {
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Data(String),
+}
+
+fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconTrainError {
+    ReconTrainError::File {
+        path: path.into(),
+        reason: e.to_string(),
+    }
+}
+
+/// The dataset's sensor, checked against the hash the dataset recorded.
+pub fn dataset_sensor(dir: &Path) -> Result<(DatasetManifest, SensingManifold), ReconTrainError> {
+    let m = DatasetManifest::read(dir).map_err(|e| ferr(dir, e))?;
+    let (sensor, _) = SensingManifold::load(&m.sensor).map_err(|e| ferr(dir, e))?;
+    if sensor.content_hash() != m.sensor_hash {
+        return Err(ferr(
+            dir,
+            format!(
+                "the dataset was built with sensor {} ({}), but '{}' now hashes to {}",
+                m.sensor,
+                &m.sensor_hash[..12.min(m.sensor_hash.len())],
+                m.sensor,
+                sensor.short_hash()
+            ),
+        ));
+    }
+    Ok((m, sensor))
+}
+
+/// The objects of one split, with their targets from `prior`'s encoder.
+pub fn load_objects(
+    dir: &Path,
+    split: &str,
+    prior: &Prior,
+    surface_points: usize,
+) -> Result<Vec<ReconObject>, ReconTrainError> {
+    let m = DatasetManifest::read(dir).map_err(|e| ferr(dir, e))?;
+    let plans = m.split(split);
+    // Scans and meshes in parallel; encoding after (the prior runs one at a time).
+    let loaded: Vec<(String, ScanSet, proximity3d_geometry::TriMesh)> = plans
+        .par_iter()
+        .map(|o| {
+            let sp = DatasetManifest::scans_path(dir, &o.id);
+            let scans = ScanSet::read(&sp).map_err(|e| ferr(&sp, e))?;
+            if scans.channels != m.channels {
+                return Err(ferr(
+                    &sp,
+                    format!(
+                        "{} channels, the dataset has {}",
+                        scans.channels, m.channels
+                    ),
+                ));
+            }
+            let mp = DatasetManifest::mesh_path(dir, &o.id);
+            let mesh = read_mesh(&mp).map_err(|e| ferr(&mp, e))?;
+            Ok((o.id.clone(), scans, mesh))
+        })
+        .collect::<Result<_, _>>()?;
+    loaded
+        .into_iter()
+        .enumerate()
+        .map(|(i, (name, scans, mesh))| {
+            let target = prior
+                .encode(&mesh)
+                .map_err(|e| ReconTrainError::Data(format!("{name}: {e}")))?;
+            let s = sample_surface(&mesh, surface_points.max(1), 1_000 + i as u64);
+            Ok(ReconObject {
+                name,
+                fields: scans.fields,
+                poses: scans.poses,
+                target,
+                surface: s.points,
+            })
+        })
+        .collect()
+}
+
+/// The history of a run (`state.json` in the checkpoint).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct ReconHistory {
+    /// The next step to run.
+    pub step: usize,
+    pub train: Vec<ReconStep>,
+    /// (step, total, occupancy, feature, chamfer) on the validation batches.
+    pub val: Vec<(usize, f32, f32, f32, f32)>,
+    /// The step and validation loss of the best checkpoint.
+    pub best: Option<(usize, f32)>,
+}
+
+/// One training step's record.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct ReconStep {
+    pub step: usize,
+    pub total: f32,
+    pub occupancy: f32,
+    pub feature: f32,
+    pub chamfer: f32,
+    pub lr: f64,
+    /// The global gradient norm before clipping.
+    pub grad_norm: f64,
+    /// V of this step.
+    pub views: usize,
+}
+
+/// Progress reports during training.
+pub trait ReconMonitor {
+    /// After each step; return false to stop cleanly.
+    fn step(&mut self, _h: &ReconHistory) -> bool {
+        true
+    }
+    fn message(&mut self, _m: &str) {}
+}
+
+impl ReconMonitor for () {}
+
+/// The views and noise of step `step`: drawn from (seed, step) only.
+fn step_inputs(
+    objects: &[ReconObject],
+    cfg: &TrainReconConfig,
+    step: usize,
+) -> (Vec<usize>, Vec<Vec<usize>>, ChaCha8Rng) {
+    let t = &cfg.train;
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(t.seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let v = rng.random_range(t.views_min.max(1)..=t.views_max.max(t.views_min.max(1)));
+    let which: Vec<usize> = (0..t.batch.max(1))
+        .map(|_| rng.random_range(0..objects.len()))
+        .collect();
+    let views = which
+        .iter()
+        .map(|&i| pick_views(objects[i].fields.len(), v, &mut rng))
+        .collect();
+    (which, views, rng)
+}
+
+/// Fixed validation batches (views seeded per object, no noise).
+pub fn validation_batches(
+    objects: &[ReconObject],
+    cfg: &TrainReconConfig,
+    grid: &crate::LatentGrid,
+    device: &Device,
+) -> Vec<ReconTensors> {
+    let t = &cfg.train;
+    objects
+        .chunks(t.batch.max(1))
+        .enumerate()
+        .map(|(c, chunk)| {
+            let mut rng = ChaCha8Rng::seed_from_u64(t.seed.wrapping_add(0xfeed + c as u64));
+            let views: Vec<Vec<usize>> = chunk
+                .iter()
+                .map(|o| pick_views(o.fields.len(), t.val_views, &mut rng))
+                .collect();
+            let refs: Vec<&ReconObject> = chunk.iter().collect();
+            let b = make_batch(
+                &refs,
+                &views,
+                grid,
+                cfg.net.position_scale,
+                t.surface_points,
+                None,
+            );
+            ReconTensors::new(&b, device)
+        })
+        .collect()
+}
+
+/// Mean loss terms (total, occupancy, feature, chamfer) over validation batches.
+pub fn validate(
+    net: &ReconNet,
+    batches: &[ReconTensors],
+    sensor: &SensorInputs,
+    prior: &ShapePrior,
+    w: &LossWeights,
+) -> (f32, f32, f32, f32) {
+    if batches.is_empty() {
+        return (f32::NAN, f32::NAN, f32::NAN, f32::NAN);
+    }
+    let terms = net.sensor_terms(sensor);
+    let mut s = [0f32; 4];
+    for b in batches {
+        let (l, _) = net.loss(b, sensor, &terms, &prior.decoder, w);
+        for (acc, t) in s
+            .iter_mut()
+            .zip([l.total, l.occupancy, l.feature, l.chamfer])
+        {
+            *acc += t.into_scalar::<f32>();
+        }
+    }
+    let n = batches.len() as f32;
+    (s[0] / n, s[1] / n, s[2] / n, s[3] / n)
+}
+
+/// Runs (or resumes) training in `out`: `checkpoint/` (the last step, for
+/// resuming) and `best/` (the weights with the lowest validation loss).
+/// `prior` is the frozen shape prior on the training device.
+#[allow(clippy::too_many_arguments)]
+pub fn train_recon(
+    cfg: &TrainReconConfig,
+    train: &[ReconObject],
+    val: &[ReconObject],
+    sensor: &SensingManifold,
+    prior: &ShapePrior,
+    grid: &crate::LatentGrid,
+    out: &Path,
+    monitor: &mut dyn ReconMonitor,
+) -> Result<(ReconNet, ReconHistory), ReconTrainError> {
+    let t = cfg.train;
+    if train.is_empty() {
+        return Err(ReconTrainError::Data("no training objects".into()));
+    }
+    if let Some(o) = train
+        .iter()
+        .chain(val)
+        .find(|o| o.fields.first().map(Vec::len) != Some(sensor.len()))
+    {
+        return Err(ReconTrainError::Data(format!(
+            "{}: its fields do not have the sensor's {} channels",
+            o.name,
+            sensor.len()
+        )));
+    }
+    let device = Device::flex().autodiff();
+    std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
+    let ckpt = out.join("checkpoint");
+    device.seed(t.seed);
+    let mut net = cfg.net.init(&device);
+    let mut opt = AdamWConfig::new()
+        .with_weight_decay(t.weight_decay as f32)
+        .init();
+    let mut hist = ReconHistory::default();
+    if ckpt.join("state.json").exists() {
+        (net, opt, hist) = load_checkpoint(net, opt, &ckpt).map_err(|e| ferr(&ckpt, e))?;
+        monitor.message(&format!("resuming at step {}", hist.step));
+    }
+    let prior = prior.clone().no_grad();
+    let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
+    let val_batches = validation_batches(val, cfg, grid, &device);
+    while hist.step < t.steps {
+        let step = hist.step;
+        let (which, views, mut rng) = step_inputs(train, cfg, step);
+        let refs: Vec<&ReconObject> = which.iter().map(|&i| &train[i]).collect();
+        let b = make_batch(
+            &refs,
+            &views,
+            grid,
+            cfg.net.position_scale,
+            t.surface_points,
+            Some((&t.noise, &mut rng)),
+        );
+        let bt = ReconTensors::new(&b, &device);
+        // ψ_g, ψ_s and m_jk once per batch: they depend on the sensor alone.
+        let terms = net.sensor_terms(&inputs);
+        let (loss, _) = net.loss(&bt, &inputs, &terms, &prior.decoder, &t.weights);
+        let vals = [&loss.total, &loss.occupancy, &loss.feature, &loss.chamfer]
+            .map(|x| x.clone().into_scalar::<f32>());
+        if !vals[0].is_finite() {
+            return Err(ReconTrainError::Data(format!(
+                "step {step}: the loss is not finite ({})",
+                vals[0]
+            )));
+        }
+        let mut grads = GradientsParams::from_grads(loss.total.backward(), &net);
+        let gnorm = clip_global_norm(&net, &mut grads, t.clip);
+        let lr = learning_rate(step, t.lr, t.warmup, t.steps, 0.05);
+        net = opt.step(lr, net, grads);
+        hist.train.push(ReconStep {
+            step,
+            total: vals[0],
+            occupancy: vals[1],
+            feature: vals[2],
+            chamfer: vals[3],
+            lr,
+            grad_norm: gnorm,
+            views: b.views,
+        });
+        hist.step = step + 1;
+        let last = hist.step == t.steps;
+        if (hist.step % t.val_every.max(1) == 0 || last) && !val_batches.is_empty() {
+            let v = validate(&net, &val_batches, &inputs, &prior, &t.weights);
+            hist.val.push((hist.step, v.0, v.1, v.2, v.3));
+            if hist.best.is_none_or(|(_, b)| v.0 < b) {
+                hist.best = Some((hist.step, v.0));
+                let dir = out.join("best");
+                std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
+                crate::prior::store::save(&net, &dir.join("weights.safetensors"))
+                    .map_err(|e| ferr(&dir, e))?;
+            }
+        }
+        if hist.step % t.checkpoint_every.max(1) == 0 || last {
+            save_checkpoint(&net, &opt, &hist, &ckpt).map_err(|e| ferr(&ckpt, e))?;
+        }
+        if !monitor.step(&hist) {
+            break;
+        }
+    }
+    Ok((net, hist))
+}
+
+/// The frozen prior on the training device, from its folder.
+pub fn frozen_prior(dir: &Path, prior: &Prior) -> Result<ShapePrior, ReconTrainError> {
+    let w = dir.join("weights.safetensors");
+    crate::prior::store::load(prior.file.net.clone(), &w, &Device::flex().autodiff())
+        .map_err(|e| ferr(&w, e))
+}
+
+/// The weights to ship from a finished run: `best/` when validation ran, else
+/// the last step's, on the CPU device.
+pub fn final_net(
+    cfg: &TrainReconConfig,
+    out: &Path,
+    last: &ReconNet,
+) -> Result<ReconNet, ReconTrainError> {
+    let best = out.join("best/weights.safetensors");
+    if best.exists() {
+        return crate::prior::store::load_into(cfg.net.init(&Device::flex()), &best)
+            .map_err(|e| ferr(&best, e));
+    }
+    let tmp = out.join("last.safetensors");
+    crate::prior::store::save(last, &tmp).map_err(|e| ferr(&tmp, e))?;
+    let net = crate::prior::store::load_into(cfg.net.init(&Device::flex()), &tmp)
+        .map_err(|e| ferr(&tmp, e))?;
+    let _ = std::fs::remove_file(&tmp);
+    Ok(net)
+}

@@ -1,0 +1,106 @@
+//! Small fixtures for the reconstructor's tests: a tiny prior on disk, simulated
+//! objects, a tiny training config.
+#![allow(dead_code)]
+
+use std::path::Path;
+
+use burn::prelude::*;
+use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::sample_surface;
+use proximity3d_model::prior::model::KIND;
+use proximity3d_model::prior::{Prior, PriorModelFile, PriorNetConfig, Provenance};
+use proximity3d_model::recon::trainer::{ReconSettings, TrainReconConfig};
+use proximity3d_model::recon::{FieldNoise, LossWeights, ReconNetConfig, ReconObject};
+use proximity3d_model::LatentGrid;
+use proximity3d_sensor::SensingManifold;
+use proximity3d_sim::prior::{GeometricPrior, PriorConfig, Scene};
+use proximity3d_sim::scan::{object_key, ScanConfig, Scanner};
+
+pub fn sensor() -> SensingManifold {
+    SensingManifold::load("hemisphere").unwrap().0
+}
+
+/// A tiny, untrained shape prior saved in `dir` (its decoder is still a fixed,
+/// differentiable function, which is all the reconstructor's loss needs).
+pub fn tiny_prior(dir: &Path) -> Prior {
+    let net = PriorNetConfig::new()
+        .with_d_model(32)
+        .with_encoder_layers(1)
+        .with_decoder_layers(1)
+        .with_feature(16)
+        .with_query_hidden(32)
+        .with_point_hidden(16);
+    let device = Device::flex();
+    device.seed(11);
+    let model = net.init(&device);
+    let file = PriorModelFile {
+        kind: KIND.into(),
+        version: 1,
+        net,
+        grid: LatentGrid::default(),
+        samples: Default::default(),
+        object_size: 0.1,
+        weights_sha256: String::new(),
+        training: Provenance::default(),
+    };
+    Prior::save(&model, file, dir).unwrap();
+    Prior::load(dir).unwrap()
+}
+
+/// Procedural objects with `views` simulated valid views each.
+pub fn objects(prior: &Prior, families: &[Family], views: usize) -> Vec<ReconObject> {
+    let s = sensor();
+    let gp = GeometricPrior::new(PriorConfig::default());
+    let scanner = Scanner::new(&gp, &s, ScanConfig::default());
+    families
+        .iter()
+        .enumerate()
+        .map(|(i, &f)| {
+            let mesh = generate(
+                f,
+                i as u64,
+                &ProceduralOptions {
+                    resolution: 40,
+                    ..Default::default()
+                },
+            );
+            let key = object_key(&mesh);
+            let scene = Scene::new(mesh.clone());
+            let v = scanner.scan(&scene, 0, key, views).unwrap();
+            ReconObject {
+                name: f.name().into(),
+                fields: v.iter().map(|x| x.field.clone()).collect(),
+                poses: v.iter().map(|x| x.pose).collect(),
+                target: prior.encode(&mesh).unwrap(),
+                surface: sample_surface(&mesh, 256, 3).points,
+            }
+        })
+        .collect()
+}
+
+pub fn tiny_config(steps: usize) -> TrainReconConfig {
+    TrainReconConfig {
+        net: ReconNetConfig::new()
+            .with_d_model(32)
+            .with_heads(2)
+            .with_fusion_layers(2)
+            .with_cell_layers(1),
+        train: ReconSettings {
+            seed: 3,
+            steps,
+            batch: 2,
+            views_min: 12,
+            views_max: 16,
+            val_views: 16,
+            lr: 3e-3,
+            weight_decay: 0.0,
+            clip: 1.0,
+            warmup: 10,
+            weights: LossWeights::default(),
+            surface_points: 256,
+            noise: FieldNoise::default(),
+            val_every: 1_000_000,
+            checkpoint_every: 1_000_000,
+        },
+    }
+}

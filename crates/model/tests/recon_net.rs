@@ -1,0 +1,159 @@
+//! The reconstructor's network: shapes, locality of MSA, invariance to the order
+//! of the views, and the sensor-only terms.
+
+use burn::prelude::*;
+use proximity3d_model::recon::{Aggregation, ReconNetConfig, SensorInputs};
+use proximity3d_sensor::SensingManifold;
+
+fn tiny(agg: Aggregation) -> ReconNetConfig {
+    ReconNetConfig::new()
+        .with_d_model(32)
+        .with_heads(2)
+        .with_fusion_layers(2)
+        .with_cell_layers(1)
+        .with_aggregation(agg)
+}
+
+fn sensor() -> SensingManifold {
+    SensingManifold::load("hemisphere").unwrap().0
+}
+
+fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+fn inputs(b: usize, v: usize, n: usize, seed: u64, device: &Device) -> (Tensor<3>, Tensor<3>) {
+    device.seed(seed);
+    let f = Tensor::<3>::random(
+        [b, v, n],
+        burn::tensor::Distribution::Uniform(0.0, 0.8),
+        device,
+    );
+    let xi = Tensor::<3>::random(
+        [b, v, 9],
+        burn::tensor::Distribution::Uniform(-1.0, 1.0),
+        device,
+    );
+    (f, xi)
+}
+
+#[test]
+fn output_shapes_for_every_aggregation() {
+    let device = Device::flex();
+    let m = sensor();
+    let s = SensorInputs::new(&m, 0.05, &device);
+    for agg in [Aggregation::Msa, Aggregation::Gat, Aggregation::Full] {
+        device.seed(1);
+        let net = tiny(agg).init(&device);
+        assert_eq!(net.aggregation(), agg);
+        let terms = net.sensor_terms(&s);
+        let (f, xi) = inputs(2, 5, m.len(), 2, &device);
+        let out = net.forward(f, xi, &s, &terms);
+        assert_eq!(out.occupancy.dims(), [2, 512]);
+        assert_eq!(out.features.dims(), [2, 512, 32]);
+        assert!(host(out.features).iter().all(|x| x.is_finite()));
+    }
+}
+
+#[test]
+fn relative_pose_terms_belong_to_the_sensor_not_the_views() {
+    let device = Device::flex();
+    let m = sensor();
+    let s = SensorInputs::new(&m, 0.05, &device);
+    let net = tiny(Aggregation::Msa).init(&device);
+    let terms = net.sensor_terms(&s);
+    // m_jk: one [N, K, d] tensor per layer, no batch or view axis, computed once
+    // and reused by batches of any size and view count.
+    let k = s.pad.dims()[2];
+    assert_eq!(k, 9, "8-neighbourhood plus the site itself");
+    for mk in &terms.m {
+        assert_eq!(mk.as_ref().unwrap().dims(), [m.len(), k, 32]);
+    }
+    for (b, v) in [(1, 3), (2, 7)] {
+        let (f, xi) = inputs(b, v, m.len(), 3, &device);
+        assert_eq!(net.forward(f, xi, &s, &terms).occupancy.dims(), [b, 512]);
+    }
+    // GAT and full attention have no m_jk at all.
+    let gat = tiny(Aggregation::Gat).init(&device);
+    assert!(gat.sensor_terms(&s).m.iter().all(Option::is_none));
+}
+
+#[test]
+fn msa_is_local_to_the_graph_neighbourhood() {
+    let device = Device::flex();
+    let m = sensor();
+    let s = SensorInputs::new(&m, 0.05, &device);
+    let nb = m.neighbours();
+    for agg in [Aggregation::Msa, Aggregation::Gat] {
+        let net = tiny(agg).init(&device);
+        let terms = net.sensor_terms(&s);
+        let (f, _) = inputs(1, 1, m.len(), 4, &device);
+        let base = host(net.channels(f.clone(), &s, &terms, 1));
+        let j = 44;
+        let d = 32;
+        let far = (0..m.len())
+            .find(|&k| k != j && !nb[j].contains(&(k as u32)))
+            .unwrap();
+        let near = nb[j][0] as usize;
+        let poke = |k: usize| {
+            let mut v = host(f.clone());
+            v[k] += 0.5;
+            let t = Tensor::<3>::from_data(TensorData::new(v, [1, 1, m.len()]), &device);
+            host(net.channels(t, &s, &terms, 1))
+        };
+        let hf = poke(far);
+        assert_eq!(
+            &hf[j * d..(j + 1) * d],
+            &base[j * d..(j + 1) * d],
+            "{agg:?}: a non-neighbour changed h_j"
+        );
+        let hn = poke(near);
+        assert_ne!(
+            &hn[j * d..(j + 1) * d],
+            &base[j * d..(j + 1) * d],
+            "{agg:?}: a neighbour did not"
+        );
+    }
+    // Full attention is not local.
+    let net = tiny(Aggregation::Full).init(&device);
+    let terms = net.sensor_terms(&s);
+    let (f, _) = inputs(1, 1, m.len(), 4, &device);
+    let base = host(net.channels(f.clone(), &s, &terms, 1));
+    let mut v = host(f);
+    v[99] += 0.5;
+    let t = Tensor::<3>::from_data(TensorData::new(v, [1, 1, m.len()]), &device);
+    assert_ne!(&host(net.channels(t, &s, &terms, 1))[..32], &base[..32]);
+}
+
+#[test]
+fn the_output_does_not_depend_on_the_order_of_the_views() {
+    let device = Device::flex();
+    let m = sensor();
+    let s = SensorInputs::new(&m, 0.05, &device);
+    let net = tiny(Aggregation::Msa).init(&device);
+    let terms = net.sensor_terms(&s);
+    let v = 6;
+    let (f, xi) = inputs(1, v, m.len(), 5, &device);
+    let a = net.forward(f.clone(), xi.clone(), &s, &terms);
+    let perm: Vec<i64> = vec![3, 0, 5, 1, 4, 2];
+    let idx = Tensor::<1, Int>::from_data(TensorData::new(perm, [v]), &device);
+    let b = net.forward(f.select(1, idx.clone()), xi.select(1, idx), &s, &terms);
+    let worst = host(a.features)
+        .iter()
+        .zip(host(b.features))
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-4,
+        "permuting the views changed the features by {worst}"
+    );
+    let wo = host(a.occupancy)
+        .iter()
+        .zip(host(b.occupancy))
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(wo < 1e-4, "and the occupancy by {wo}");
+}

@@ -1,0 +1,72 @@
+//! Exact resume of a reconstructor training run (alone in its binary: the
+//! backend's seed is process-wide).
+
+mod common;
+
+use proximity3d_geometry::procedural::Family;
+use proximity3d_model::recon::trainer::{frozen_prior, train_recon, ReconHistory, ReconMonitor};
+
+struct StopAt(usize);
+
+impl ReconMonitor for StopAt {
+    fn step(&mut self, h: &ReconHistory) -> bool {
+        h.step < self.0
+    }
+}
+
+#[test]
+fn training_resumes_exactly_from_a_checkpoint() {
+    let dir = std::env::temp_dir().join(format!("p3d-recon-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let prior = common::tiny_prior(&dir.join("prior"));
+    let objs = common::objects(&prior, &[Family::Box, Family::Cone, Family::Torus], 16);
+    let sensor = common::sensor();
+    let frozen = frozen_prior(&dir.join("prior"), &prior).unwrap();
+    let mut cfg = common::tiny_config(8);
+    cfg.train.checkpoint_every = 4;
+    cfg.train.val_every = 4;
+    let (train, val) = objs.split_at(2);
+    let run = |out: &str, stop: &mut dyn ReconMonitor| {
+        train_recon(
+            &cfg,
+            train,
+            val,
+            &sensor,
+            &frozen,
+            &prior.file.grid,
+            &dir.join(out),
+            stop,
+        )
+        .unwrap()
+        .1
+    };
+    let whole = run("a", &mut ());
+    // Stopped after step 6: the checkpoint holds step 4; the rerun goes on from it.
+    let partial = run("b", &mut StopAt(6));
+    assert_eq!(partial.step, 6);
+    let resumed = run("b", &mut ());
+    assert_eq!(whole.train.len(), 8);
+    assert_eq!(
+        resumed.train, whole.train,
+        "the loss history differs after resuming"
+    );
+    assert_eq!(resumed.val, whole.val);
+    assert_eq!(resumed.best, whole.best);
+    // The best weights are the same tensors (the file's header order may differ).
+    let wa = std::fs::read(dir.join("a/best/weights.safetensors")).unwrap();
+    let wb = std::fs::read(dir.join("b/best/weights.safetensors")).unwrap();
+    let (ta, tb) = (
+        safetensors::SafeTensors::deserialize(&wa).unwrap(),
+        safetensors::SafeTensors::deserialize(&wb).unwrap(),
+    );
+    let mut names = ta.names();
+    names.sort();
+    assert!(!names.is_empty());
+    for n in names {
+        assert!(
+            ta.tensor(n).unwrap().data() == tb.tensor(n).unwrap().data(),
+            "{n} differs"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

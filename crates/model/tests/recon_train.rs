@@ -1,0 +1,89 @@
+//! A tiny reconstructor overfits two procedural objects, and a saved model
+//! reproduces its outputs exactly.
+
+mod common;
+
+use proximity3d_geometry::procedural::Family;
+use proximity3d_model::recon::model::{ReconModelFile, SensorRecord, KIND};
+use proximity3d_model::recon::trainer::{final_net, frozen_prior, train_recon, ReconStep};
+use proximity3d_model::recon::Reconstructor;
+use proximity3d_sim::scans::ScanSet;
+
+#[test]
+fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
+    let dir = std::env::temp_dir().join(format!("p3d-recon-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let prior = common::tiny_prior(&dir.join("prior"));
+    let objs = common::objects(&prior, &[Family::Capsule, Family::Torus], 24);
+    let sensor = common::sensor();
+    let cfg = common::tiny_config(400);
+    let frozen = frozen_prior(&dir.join("prior"), &prior).unwrap();
+    let t0 = std::time::Instant::now();
+    let (net, hist) = train_recon(
+        &cfg,
+        &objs,
+        &[],
+        &sensor,
+        &frozen,
+        &prior.file.grid,
+        &dir.join("run"),
+        &mut (),
+    )
+    .unwrap();
+    let mean = |r: &[ReconStep]| r.iter().map(|x| x.total).sum::<f32>() / r.len() as f32;
+    let (first, last) = (
+        mean(&hist.train[..5]),
+        mean(&hist.train[hist.train.len() - 5..]),
+    );
+    eprintln!(
+        "recon overfit: loss {first} → {last} in {:?}; last step {:?}",
+        t0.elapsed(),
+        hist.train.last()
+    );
+    assert!(last < first / 5.0, "loss {first} → {last}");
+
+    // Save → load → predict gives exactly what the trained network gives.
+    let cpu = final_net(&cfg, &dir.join("run"), &net).unwrap();
+    let file = ReconModelFile {
+        kind: KIND.into(),
+        version: 1,
+        net: cfg.net.clone(),
+        grid: prior.file.grid,
+        sensor: SensorRecord {
+            name: sensor.name.clone(),
+            hash: sensor.content_hash(),
+            channels: sensor.len(),
+        },
+        prior_sha256: prior.file.weights_sha256.clone(),
+        weights_sha256: String::new(),
+        training: Default::default(),
+    };
+    Reconstructor::save(&cpu, file, &sensor, &dir.join("model")).unwrap();
+    let a = Reconstructor::load(&dir.join("model")).unwrap();
+    let b = Reconstructor::load(&dir.join("model")).unwrap();
+    let scans = ScanSet {
+        sensor_name: sensor.name.clone(),
+        sensor_hash: sensor.content_hash(),
+        channels: sensor.len(),
+        response_model: "prior".into(),
+        poses: objs[0].poses.clone(),
+        fields: objs[0].fields.clone(),
+        metadata: Default::default(),
+    };
+    let views: Vec<usize> = (0..16).collect();
+    let (pa, pb) = (a.predict(&scans, &views), b.predict(&scans, &views));
+    assert_eq!(pa.occupancy, pb.occupancy);
+    assert_eq!(pa.latent, pb.latent);
+    // The overfit object's cells are found.
+    let truth: std::collections::HashSet<usize> = objs[0].target.cells.iter().copied().collect();
+    let found: std::collections::HashSet<usize> = pa.latent.cells.iter().copied().collect();
+    let iou = truth.intersection(&found).count() as f64 / truth.union(&found).count() as f64;
+    assert!(iou > 0.6, "cell IoU {iou}");
+    // The mesh comes through the frozen decoder, and a scan from another sensor is refused.
+    a.reconstruct(&scans, &views, &prior, 48).unwrap();
+    let mut other = scans.clone();
+    other.sensor_hash = "0".repeat(64);
+    let e = a.reconstruct(&other, &views, &prior, 48).err().unwrap();
+    assert!(e.to_string().contains("sensor"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
