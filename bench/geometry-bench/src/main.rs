@@ -7,6 +7,7 @@
 //!   geometry-bench prior --mesh M.obj --points 64 (views) --out DIR   (for bench/prior_vs_open3d.py)
 //!   geometry-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
 //!
+//!   geometry-bench recon-step --mesh cpu|paper --points 8064 (B·1000 + V) --repeats 5
 //!   geometry-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR]
 //!
 //! Each prints one JSON object on stdout.
@@ -81,6 +82,9 @@ fn main() -> Result<()> {
     std::fs::create_dir_all(&a.out)?;
     if a.cmd == "metrics" {
         return metrics(&a);
+    }
+    if a.cmd == "recon-step" {
+        return recon_step(&a);
     }
     let mut mesh = read_mesh(&a.mesh)?;
     // The object at the pipeline's scale: longest side 0.10 m (DESIGN §2).
@@ -454,6 +458,98 @@ fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
             "cell_features_s": median(&mut cells),
             "extraction_s": median(&mut extract),
             "total_s": median(&mut total),
+        })
+    );
+    Ok(())
+}
+
+/// One training step of the reconstructor (forward, backward, global clipping,
+/// AdamW) on random inputs, split into phases; `bench/recon_step_torch.py` runs
+/// the same architecture, batch and loss in PyTorch. The loss is SoftIoU on the
+/// occupancy plus L2 on the active cells' features (the decoder term belongs to
+/// the prior and is left out of both).
+/// Args: --mesh cpu|paper (the config), --points B·1000 + V (e.g. 8064), --repeats.
+fn recon_step(a: &Args) -> Result<()> {
+    use burn::optim::{AdamWConfig, GradientsParams};
+    use burn::prelude::*;
+    use burn::tensor::activation::sigmoid;
+    use proximity3d_model::prior::train::clip_global_norm;
+    use proximity3d_model::recon::loss::soft_iou;
+    use proximity3d_model::recon::{ReconNetConfig, SensorInputs};
+    let config = a.mesh.to_string_lossy().to_string();
+    let cfg = match config.as_str() {
+        "paper" => ReconNetConfig::paper(),
+        _ => ReconNetConfig::cpu(),
+    };
+    let (b, v) = (a.points / 1000, a.points % 1000);
+    let device = Device::flex().autodiff();
+    device.seed(a.seed);
+    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")?.0;
+    let n = sensor.len();
+    let inputs = SensorInputs::new(&sensor, cfg.position_scale, &device);
+    let mut net = cfg.init(&device);
+    let mut opt = AdamWConfig::new().with_weight_decay(0.05).init();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let mut uni = |k: usize, lo: f32, hi: f32| -> Vec<f32> {
+        (0..k).map(|_| rng.random_range(lo..hi)).collect()
+    };
+    let fields = uni(b * v * n, 0.0, 0.8);
+    let xi = uni(b * v * 9, -1.0, 1.0);
+    let occ: Vec<f32> = uni(b * 512, 0.0, 1.0)
+        .into_iter()
+        .map(|x| if x < 0.15 { 1.0 } else { 0.0 })
+        .collect();
+    let feat = uni(b * 512 * 32, -1.0, 1.0);
+    let t3 =
+        |x: &[f32], s: [usize; 3]| Tensor::<3>::from_data(TensorData::new(x.to_vec(), s), &device);
+    let f = t3(&fields, [b, v, n]);
+    let x = t3(&xi, [b, v, 9]);
+    let target_f = t3(&feat, [b, 512, 32]);
+    let target_o = Tensor::<2>::from_data(TensorData::new(occ, [b, 512]), &device);
+    let (mut fw, mut bw, mut st, mut tot) = (vec![], vec![], vec![], vec![]);
+    for _ in 0..a.repeats.max(1) + 2 {
+        let t0 = Instant::now();
+        let terms = net.sensor_terms(&inputs);
+        let out = net.forward(f.clone(), x.clone(), &inputs, &terms);
+        let iou = soft_iou(sigmoid(out.occupancy), target_o.clone());
+        let d = (out.features - target_f.clone())
+            .powf_scalar(2.0)
+            .sum_dim(2)
+            .reshape([b, 512]);
+        let fl = (d * target_o.clone()).sum().div(target_o.clone().sum());
+        let loss = iou + fl;
+        let _ = loss.clone().into_scalar::<f32>();
+        let t1 = Instant::now();
+        let mut grads = GradientsParams::from_grads(loss.backward(), &net);
+        let t2 = Instant::now();
+        clip_global_norm(&net, &mut grads, 1.0);
+        net = opt.step(1e-4, net, grads);
+        let t3 = Instant::now();
+        fw.push((t1 - t0).as_secs_f64());
+        bw.push((t2 - t1).as_secs_f64());
+        st.push((t3 - t2).as_secs_f64());
+        tot.push((t3 - t0).as_secs_f64());
+    }
+    let median = |v: &mut Vec<f64>| {
+        let mut w = v[2..].to_vec();
+        w.sort_by(f64::total_cmp);
+        w[w.len() / 2]
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "recon_step",
+            "framework": "burn 0.22.1 flex",
+            "config": config,
+            "batch": b,
+            "views": v,
+            "channels": n,
+            "parameters": net.num_params(),
+            "threads": a.threads,
+            "forward_s": median(&mut fw),
+            "backward_s": median(&mut bw),
+            "clip_and_step_s": median(&mut st),
+            "step_s": median(&mut tot),
         })
     );
     Ok(())

@@ -51,6 +51,28 @@ pub enum PriorCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Round-trip quality: each mesh (normalised to the model's object size)
+    /// encoded and decoded, against itself, beside the oracle at the same
+    /// resolution and the sampling floor (DESIGN §9). Writes roundtrip.csv,
+    /// summary.json and gallery.png (originals above their round-trips) to --out.
+    Eval {
+        /// Mesh files or folders of meshes.
+        meshes: Vec<PathBuf>,
+        /// Also this many held-out procedural shapes (seeds the training never drew).
+        #[arg(long, default_value_t = 0)]
+        procedural: usize,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+        resolution: usize,
+        /// Objects in the gallery, spread from the best to the worst round-trip.
+        #[arg(long, default_value_t = 24)]
+        gallery: usize,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// The extraction oracle: each mesh's true signed distance through the prior's
     /// mesh extraction (support of the 8³ latent, sparse marching cubes). It is
     /// the best any decoder can do at that resolution; printed with the sampling
@@ -68,6 +90,72 @@ pub enum PriorCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// One object of `prior eval`.
+#[derive(Serialize)]
+struct EvalRow {
+    name: String,
+    roundtrip: Metrics,
+    oracle: Metrics,
+    floor: Metrics,
+    /// Connected components of the round-trip and of the oracle (a part lost
+    /// shows as fewer components in the round-trip).
+    components: usize,
+    oracle_components: usize,
+    watertight: bool,
+    active_cells: usize,
+    decode_seconds: f64,
+}
+
+#[derive(Serialize)]
+struct EvalSet {
+    set: String,
+    objects: usize,
+    mean_cd_l2: f64,
+    median_cd_l2: f64,
+    mean_oracle_cd_l2: f64,
+    median_oracle_cd_l2: f64,
+    mean_floor_cd_l2: f64,
+    mean_emd: f64,
+    mean_oracle_emd: f64,
+    mean_floor_emd: f64,
+    mean_surface_error: f64,
+    mean_oracle_surface_error: f64,
+    mean_floor_surface_error: f64,
+    fewer_parts_than_oracle: Vec<String>,
+    median_decode_seconds: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+fn eval_set(set: &str, rows: &[&EvalRow]) -> EvalSet {
+    let n = rows.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&EvalRow) -> f64| rows.iter().map(|r| f(r)).sum::<f64>() / n;
+    EvalSet {
+        set: set.into(),
+        objects: rows.len(),
+        mean_cd_l2: mean(&|r| r.roundtrip.cd_l2),
+        median_cd_l2: median(rows.iter().map(|r| r.roundtrip.cd_l2).collect()),
+        mean_oracle_cd_l2: mean(&|r| r.oracle.cd_l2),
+        median_oracle_cd_l2: median(rows.iter().map(|r| r.oracle.cd_l2).collect()),
+        mean_floor_cd_l2: mean(&|r| r.floor.cd_l2),
+        mean_emd: mean(&|r| r.roundtrip.emd),
+        mean_oracle_emd: mean(&|r| r.oracle.emd),
+        mean_floor_emd: mean(&|r| r.floor.emd),
+        mean_surface_error: mean(&|r| r.roundtrip.surface_error),
+        mean_oracle_surface_error: mean(&|r| r.oracle.surface_error),
+        mean_floor_surface_error: mean(&|r| r.floor.surface_error),
+        fewer_parts_than_oracle: rows
+            .iter()
+            .filter(|r| r.components < r.oracle_components)
+            .map(|r| r.name.clone())
+            .collect(),
+        median_decode_seconds: median(rows.iter().map(|r| r.decode_seconds).collect()),
+    }
 }
 
 #[derive(Serialize)]
@@ -186,6 +274,15 @@ pub fn run(c: PriorCommand) -> Result<()> {
             println!("wrote {} ({} faces)", out.display(), m.faces.len());
             Ok(())
         }
+        PriorCommand::Eval {
+            meshes,
+            procedural,
+            model,
+            resolution,
+            gallery,
+            out,
+            json,
+        } => prior_eval(meshes, procedural, model, resolution, gallery, out, json),
         PriorCommand::Oracle {
             meshes,
             resolution,
@@ -258,4 +355,200 @@ pub fn run(c: PriorCommand) -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn prior_eval(
+    meshes: Vec<PathBuf>,
+    procedural: usize,
+    model: Option<PathBuf>,
+    resolution: usize,
+    gallery: usize,
+    out: PathBuf,
+    json: bool,
+) -> Result<()> {
+    use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+    anyhow::ensure!(
+        (16..=512).contains(&resolution),
+        "--resolution must be within 16..=512"
+    );
+    let prior = load_prior(model)?;
+    let size = prior.file.object_size;
+    let mut objects: Vec<(String, String, proximity3d_geometry::TriMesh)> = Vec::new();
+    for m in &meshes {
+        let files = if m.is_dir() {
+            proximity3d_sim::dataset::mesh_files(m)?
+        } else {
+            vec![m.clone()]
+        };
+        for f in files {
+            let name = f
+                .file_stem()
+                .map_or_else(|| f.display().to_string(), |s| s.to_string_lossy().into());
+            objects.push(("meshes".into(), name, read_mesh(&f)?));
+        }
+    }
+    // Held out: the training draws procedural seeds from a small range at seed 0.
+    for i in 0..procedural {
+        let f = Family::for_index(i as u64);
+        let seed = 1_000_003 + i as u64;
+        let mesh = generate(
+            f,
+            seed,
+            &ProceduralOptions {
+                resolution: 96,
+                size,
+                rotate: true,
+            },
+        );
+        objects.push(("procedural".into(), format!("{}_{seed}", f.name()), mesh));
+    }
+    anyhow::ensure!(!objects.is_empty(), "no meshes to evaluate");
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let grid = prior.file.grid;
+    let opts = MetricOptions::default();
+    let pb = super::progress(objects.len() as u64, "round-trip");
+    let mut rows = Vec::new();
+    let mut pictures = Vec::new();
+    for (set, name, mesh) in &objects {
+        let mut gt = mesh.clone();
+        gt.normalize(size)
+            .with_context(|| format!("normalising {name}"))?;
+        let z = prior
+            .encode(&gt)
+            .with_context(|| format!("encoding {name}"))?;
+        let t = std::time::Instant::now();
+        let rt = prior.decode(&z, resolution);
+        let decode_seconds = t.elapsed().as_secs_f64();
+        let o = oracle(&gt, &grid, resolution);
+        let (rr, orep) = (rt.report(), o.report());
+        let row = EvalRow {
+            name: name.clone(),
+            roundtrip: evaluate(&rt, &gt, &opts).with_context(|| format!("{name}: round-trip"))?,
+            oracle: evaluate(&o, &gt, &opts).with_context(|| format!("{name}: oracle"))?,
+            floor: sampling_floor(&gt, &opts)?,
+            components: rr.components,
+            oracle_components: orep.components,
+            watertight: rr.watertight,
+            active_cells: z.cells.len(),
+            decode_seconds,
+        };
+        rows.push((set.clone(), row));
+        pictures.push((gt, rt));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let mut csv = String::from(
+        "set,name,cd_l2,oracle_cd_l2,floor_cd_l2,emd,oracle_emd,floor_emd,surface_error,oracle_surface_error,components,oracle_components,watertight,active_cells,decode_s\n",
+    );
+    for (set, r) in &rows {
+        csv += &format!(
+            "{set},{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.6},{:.6},{},{},{},{},{:.3}\n",
+            r.name,
+            r.roundtrip.cd_l2,
+            r.oracle.cd_l2,
+            r.floor.cd_l2,
+            r.roundtrip.emd,
+            r.oracle.emd,
+            r.floor.emd,
+            r.roundtrip.surface_error,
+            r.oracle.surface_error,
+            r.components,
+            r.oracle_components,
+            r.watertight,
+            r.active_cells,
+            r.decode_seconds
+        );
+    }
+    proximity3d_geometry::io::atomic_write(&out.join("roundtrip.csv"), csv.as_bytes())?;
+    let mut sets = Vec::new();
+    for set in ["meshes", "procedural"] {
+        let rs: Vec<&EvalRow> = rows
+            .iter()
+            .filter(|(s, _)| s == set)
+            .map(|(_, r)| r)
+            .collect();
+        if !rs.is_empty() {
+            sets.push(eval_set(set, &rs));
+        }
+    }
+    // Gallery: objects spread from the best to the worst CD-L2², each original
+    // (grey) above its round-trip (orange).
+    let mut order: Vec<usize> = (0..rows.len()).collect();
+    order.sort_by(|&a, &b| {
+        rows[a]
+            .1
+            .roundtrip
+            .cd_l2
+            .total_cmp(&rows[b].1.roundtrip.cd_l2)
+    });
+    let k = gallery.min(order.len());
+    let pick: Vec<usize> = (0..k)
+        .map(|i| {
+            order[if k > 1 {
+                i * (order.len() - 1) / (k - 1)
+            } else {
+                0
+            }]
+        })
+        .collect();
+    let cols = 8.min(k.max(1));
+    let mut panels = Vec::new();
+    for chunk in pick.chunks(cols) {
+        for &i in chunk {
+            panels.push(proximity3d_render::figures::mesh(
+                &pictures[i].0,
+                [0.7, 0.7, 0.72],
+                &rows[i].1.name.chars().take(24).collect::<String>(),
+                220,
+                220,
+            ));
+        }
+        for _ in chunk.len()..cols {
+            panels.push(proximity3d_render::Canvas::new(220, 220, [1.0, 1.0, 1.0]));
+        }
+        for &i in chunk {
+            let r = &rows[i].1;
+            panels.push(proximity3d_render::figures::mesh(
+                &pictures[i].1,
+                [0.9, 0.55, 0.3],
+                &format!("CD {:.4} (oracle {:.4})", r.roundtrip.cd_l2, r.oracle.cd_l2),
+                220,
+                220,
+            ));
+        }
+        for _ in chunk.len()..cols {
+            panels.push(proximity3d_render::Canvas::new(220, 220, [1.0, 1.0, 1.0]));
+        }
+    }
+    proximity3d_render::figures::grid(&panels, cols).save_png(&out.join("gallery.png"))?;
+    let summary = serde_json::json!({
+        "resolution": resolution,
+        "object_size": size,
+        "points": opts.points,
+        "emd_points": opts.emd_points,
+        "sets": sets,
+        "rows": rows.iter().map(|(s, r)| serde_json::json!({"set": s, "row": r})).collect::<Vec<_>>(),
+    });
+    proximity3d_geometry::io::atomic_write(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    if json {
+        return super::print_json(
+            &serde_json::json!({"resolution": resolution, "sets": sets, "out": out}),
+        );
+    }
+    for s in &sets {
+        println!(
+            "{} ({} objects) at {}³: CD-L2² mean {:.5} median {:.5} (oracle {:.5} / {:.5}, floor {:.5}); EMD {:.4} (oracle {:.4}, floor {:.4}); surface error {:.5} (oracle {:.5}, floor {:.5}); fewer parts than the oracle: {:?}; decode {:.2} s median",
+            s.set, s.objects, resolution, s.mean_cd_l2, s.median_cd_l2, s.mean_oracle_cd_l2, s.median_oracle_cd_l2,
+            s.mean_floor_cd_l2, s.mean_emd, s.mean_oracle_emd, s.mean_floor_emd, s.mean_surface_error,
+            s.mean_oracle_surface_error, s.mean_floor_surface_error, s.fewer_parts_than_oracle, s.median_decode_seconds
+        );
+    }
+    println!(
+        "wrote {}/roundtrip.csv, summary.json, gallery.png",
+        out.display()
+    );
+    Ok(())
 }

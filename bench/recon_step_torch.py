@@ -1,0 +1,160 @@
+#!/usr/bin/env python3
+"""One training step of the reconstructor (DESIGN §8): proximity3d on burn 0.22
+`flex` against a PyTorch reference of the same architecture, batch, inputs and
+loss, both on the CPU at the same thread count, in one run.
+
+    python3 bench/recon_step_torch.py [--config cpu|paper] [--batch 8] [--views 64] [--threads 2]
+
+The loss is SoftIoU on the occupancy + L2 on the features of the active cells
+(the decoder term runs through the frozen prior and is left out of both). The
+step is forward, backward, global-norm clipping at 1.0 and AdamW.
+Run `cargo build --release -p geometry-bench` first.
+"""
+import argparse, json, math, os, subprocess, sys, time
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--config", default="cpu")
+ap.add_argument("--batch", type=int, default=8)
+ap.add_argument("--views", type=int, default=64)
+ap.add_argument("--threads", type=int, default=2)
+ap.add_argument("--repeats", type=int, default=5)
+args = ap.parse_args()
+os.environ["OMP_NUM_THREADS"] = str(args.threads)
+import torch  # noqa: E402
+import torch.nn as nn  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+
+torch.set_num_threads(args.threads)
+CFG = {
+    "cpu": dict(d=64, heads=4, msa=2, fusion=4, cell=2),
+    "paper": dict(d=384, heads=6, msa=2, fusion=6, cell=4),
+}[args.config]
+N, K, CELLS, LATENT, BANDS, LEAD, SHAPE = 100, 9, 512, 32, 6, 12, 8
+
+
+def mlp(i, h, o):
+    return nn.Sequential(nn.Linear(i, h), nn.ReLU(), nn.Linear(h, o))
+
+
+def hemisphere_graph():
+    """The hemisphere preset's 10 × 10 grid with 8-neighbourhoods (self first)."""
+    nb, pad = [], []
+    for a in range(10):
+        for b in range(10):
+            j = 10 * a + b
+            lst = [j] + [10 * (a + da) + (b + db) for da in (-1, 0, 1) for db in (-1, 0, 1)
+                         if (da or db) and 0 <= a + da < 10 and 0 <= b + db < 10]
+            pad.append([False] * len(lst) + [True] * (K - len(lst)))
+            nb.append(lst + [j] * (K - len(lst)))
+    return torch.tensor(nb), torch.tensor(pad)
+
+
+class ChannelAttention(nn.Module):
+    def __init__(s, d):
+        super().__init__()
+        s.norm, s.wq, s.wk, s.wv, s.psi_m = nn.LayerNorm(d), nn.Linear(d, d), nn.Linear(d, d), nn.Linear(d, d), mlp(9, d, d)
+
+    def forward(s, h, nb, pad, m):
+        bv, n, d = h.shape
+        x = s.norm(h)
+        q, k, v = s.wq(x), s.wk(x), s.wv(x)
+        kn = k[:, nb.reshape(-1)].reshape(bv, n, K, d) + m
+        vn = v[:, nb.reshape(-1)].reshape(bv, n, K, d) + m
+        sc = (q.unsqueeze(2) * kn).sum(-1) / math.sqrt(d)
+        a = torch.softmax(sc.masked_fill(pad, -1e9), -1)
+        return h + (a.unsqueeze(-1) * vn).sum(2)
+
+
+class CrossBlock(nn.Module):
+    def __init__(s, d, heads):
+        super().__init__()
+        s.n1, s.attn, s.n2, s.ff = nn.LayerNorm(d), nn.MultiheadAttention(d, heads, batch_first=True), nn.LayerNorm(d), mlp(d, 4 * d, d)
+
+    def forward(s, x, S):
+        y = s.n1(x)
+        x = x + s.attn(y, S, S, need_weights=False)[0]
+        return x + s.ff(s.n2(x))
+
+
+class ReconNet(nn.Module):
+    def __init__(s, d, heads, msa, fusion, cell):
+        super().__init__()
+        s.psi_c, s.psi_g, s.psi_s = mlp(1, d, d), mlp(9, d, d), mlp(9, d, d)
+        s.channel = nn.ModuleList([ChannelAttention(d) for _ in range(msa)])
+        s.pool_in = nn.Linear(2 * d, d)
+        s.pool_query = nn.Parameter(torch.randn(1, 1, d) * 0.02)
+        s.pool = nn.MultiheadAttention(d, heads, batch_first=True)
+        s.psi_t = mlp(d + 9 * (1 + 2 * BANDS), d, d)
+        s.tokens = nn.Parameter(torch.randn(1, LEAD, d) * 0.02)
+        layer = nn.TransformerEncoderLayer(d, heads, 4 * d, dropout=0.0, activation="gelu", batch_first=True, norm_first=True)
+        s.fusion = nn.TransformerEncoder(layer, fusion, enable_nested_tensor=False)
+        s.cell_queries = nn.Parameter(torch.randn(1, CELLS, d) * 0.02)
+        s.cell = nn.ModuleList([CrossBlock(d, heads) for _ in range(cell)])
+        s.cell_norm, s.psi_cell = nn.LayerNorm(d), nn.Linear(d, 1 + LATENT)
+
+    def forward(s, fields, xi, chi, delta, nb, pad):
+        b, v, n = fields.shape
+        g, sj = s.psi_g(chi), s.psi_s(chi)
+        ms = [c.psi_m(delta) for c in s.channel]  # m_jk once per batch
+        h = s.psi_c(fields.reshape(b * v, n, 1)) + g
+        for c, m in zip(s.channel, ms):
+            h = c(h, nb, pad, m)
+        kv = s.pool_in(torch.cat([h, sj.expand(b * v, n, -1)], -1))
+        u = s.pool(s.pool_query.expand(b * v, 1, -1), kv, kv, need_weights=False)[0].reshape(b, v, -1)
+        parts = [xi] + [f(xi * math.pi * 2 ** k) for k in range(BANDS) for f in (torch.sin, torch.cos)]
+        views = s.psi_t(torch.cat([u] + [torch.cat(parts, -1)], -1))
+        out = s.fusion(torch.cat([s.tokens.expand(b, -1, -1), views], 1))
+        S = out[:, :SHAPE]
+        x = s.cell_queries.expand(b, -1, -1)
+        for blk in s.cell:
+            x = blk(x, S)
+        y = s.psi_cell(s.cell_norm(x))
+        return y[..., 0], y[..., 1:]
+
+
+def torch_step_time():
+    torch.manual_seed(0)
+    b, v = args.batch, args.views
+    net = ReconNet(**CFG)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-4, weight_decay=0.05)
+    nb, pad = hemisphere_graph()
+    chi, delta = torch.randn(N, 9), torch.randn(N, K, 9)
+    fields, xi = torch.rand(b, v, N) * 0.8, torch.rand(b, v, 9) * 2 - 1
+    occ = (torch.rand(b, CELLS) < 0.15).float()
+    feat = torch.rand(b, CELLS, LATENT) * 2 - 1
+    times = {"forward_s": [], "backward_s": [], "clip_and_step_s": [], "step_s": []}
+    for i in range(args.repeats + 2):
+        t0 = time.perf_counter()
+        logit, f = net(fields, xi, chi, delta, nb, pad)
+        p = torch.sigmoid(logit)
+        iou = (1 - (p * occ).sum(1) / ((p + occ - p * occ).sum(1) + 1e-6)).mean()
+        loss = iou + (((f - feat) ** 2).sum(-1) * occ).sum() / occ.sum()
+        loss.item()
+        t1 = time.perf_counter()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        t2 = time.perf_counter()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+        opt.step()
+        t3 = time.perf_counter()
+        if i >= 2:
+            for k, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t3 - t0)):
+                times[k].append(dt)
+    med = {k: sorted(x)[len(x) // 2] for k, x in times.items()}
+    med["parameters"] = sum(p.numel() for p in net.parameters())
+    return med
+
+
+ours = json.loads(subprocess.run(
+    ["target/release/geometry-bench", "recon-step", "--mesh", args.config,
+     "--points", str(args.batch * 1000 + args.views), "--threads", str(args.threads),
+     "--repeats", str(args.repeats)], check=True, capture_output=True, text=True).stdout)
+ref = torch_step_time()
+summary = dict(config=args.config, batch=args.batch, views=args.views, threads=args.threads,
+               torch=torch.__version__, parameters=ours["parameters"], torch_parameters=ref["parameters"],
+               ours={k: ours[k] for k in ("forward_s", "backward_s", "clip_and_step_s", "step_s")},
+               pytorch={k: ref[k] for k in ("forward_s", "backward_s", "clip_and_step_s", "step_s")})
+summary["ratio_step"] = ours["step_s"] / ref["step_s"]
+summary["ratio_forward"] = ours["forward_s"] / ref["forward_s"]
+summary["ratio_backward"] = ours["backward_s"] / ref["backward_s"]
+print(json.dumps(summary))
