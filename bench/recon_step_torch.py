@@ -18,6 +18,8 @@ ap.add_argument("--batch", type=int, default=8)
 ap.add_argument("--views", type=int, default=64)
 ap.add_argument("--threads", type=int, default=2)
 ap.add_argument("--repeats", type=int, default=5)
+ap.add_argument("--torch-attention", default="both", choices=["gather", "dense", "both"],
+                help="PyTorch's neighbourhood attention: gathered neighbours, dense masked N×N, or both (the faster counts)")
 args = ap.parse_args()
 os.environ["OMP_NUM_THREADS"] = str(args.threads)
 import torch  # noqa: E402
@@ -58,6 +60,12 @@ class ChannelAttention(nn.Module):
         bv, n, d = h.shape
         x = s.norm(h)
         q, k, v = s.wq(x), s.wk(x), s.wv(x)
+        if DENSE:
+            # The same formula over all N × N pairs, non-neighbours masked.
+            M = torch.einsum("jck,jkd->jcd", PLACE, m)
+            sc = (q @ k.transpose(1, 2) + torch.einsum("bjd,jcd->bjc", q, M)) / math.sqrt(d) + BIAS
+            a = torch.softmax(sc, -1)
+            return h + a @ v + torch.einsum("bjc,jcd->bjd", a, M)
         kn = k[:, nb.reshape(-1)].reshape(bv, n, K, d) + m
         vn = v[:, nb.reshape(-1)].reshape(bv, n, K, d) + m
         sc = (q.unsqueeze(2) * kn).sum(-1) / math.sqrt(d)
@@ -112,12 +120,29 @@ class ReconNet(nn.Module):
         return y[..., 0], y[..., 1:]
 
 
+DENSE = False
+PLACE = BIAS = None
+
+
+def dense_terms(nb, pad):
+    place = torch.zeros(N, N, K)
+    bias = torch.full((N, N), -1e9)
+    for j in range(N):
+        for slot in range(K):
+            if not pad[j, slot]:
+                place[j, nb[j, slot], slot] = 1.0
+                bias[j, nb[j, slot]] = 0.0
+    return place, bias
+
+
 def torch_step_time():
+    global PLACE, BIAS
     torch.manual_seed(0)
     b, v = args.batch, args.views
     net = ReconNet(**CFG)
     opt = torch.optim.AdamW(net.parameters(), lr=1e-4, weight_decay=0.05)
     nb, pad = hemisphere_graph()
+    PLACE, BIAS = dense_terms(nb, pad)
     chi, delta = torch.randn(N, 9), torch.randn(N, K, 9)
     fields, xi = torch.rand(b, v, N) * 0.8, torch.rand(b, v, 9) * 2 - 1
     occ = (torch.rand(b, CELLS) < 0.15).float()
@@ -149,9 +174,16 @@ ours = json.loads(subprocess.run(
     ["target/release/geometry-bench", "recon-step", "--mesh", args.config,
      "--points", str(args.batch * 1000 + args.views), "--threads", str(args.threads),
      "--repeats", str(args.repeats)], check=True, capture_output=True, text=True).stdout)
-ref = torch_step_time()
+refs = {}
+for mode in (["gather", "dense"] if args.torch_attention == "both" else [args.torch_attention]):
+    DENSE = mode == "dense"
+    refs[mode] = torch_step_time()
+    print(json.dumps({"pytorch_" + mode: refs[mode]}), file=sys.stderr)
+best = min(refs, key=lambda k: refs[k]["step_s"])
+ref = refs[best]
 summary = dict(config=args.config, batch=args.batch, views=args.views, threads=args.threads,
                torch=torch.__version__, parameters=ours["parameters"], torch_parameters=ref["parameters"],
+               torch_attention=best, torch_step_s={k: r["step_s"] for k, r in refs.items()},
                ours={k: ours[k] for k in ("forward_s", "backward_s", "clip_and_step_s", "step_s")},
                pytorch={k: ref[k] for k in ("forward_s", "backward_s", "clip_and_step_s", "step_s")})
 summary["ratio_step"] = ours["step_s"] / ref["step_s"]

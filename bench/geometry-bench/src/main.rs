@@ -8,6 +8,7 @@
 //!   geometry-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
 //!
 //!   geometry-bench recon-step --mesh cpu|paper --points 8064 (B·1000 + V) --repeats 5
+//!   geometry-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
 //!   geometry-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR]
 //!
 //! Each prints one JSON object on stdout.
@@ -95,6 +96,7 @@ fn main() -> Result<()> {
         "scan" => scan(&a, mesh),
         "prior" => prior(&a, mesh),
         "decode" => decode(&a, mesh),
+        "recon-latency" => recon_latency(&a, mesh),
         c => bail!("unknown benchmark {c}"),
     }
 }
@@ -550,6 +552,78 @@ fn recon_step(a: &Args) -> Result<()> {
             "backward_s": median(&mut bw),
             "clip_and_step_s": median(&mut st),
             "step_s": median(&mut tot),
+        })
+    );
+    Ok(())
+}
+
+/// Reconstruction latency, V scans → mesh, with the `paper` network (d = 384) on
+/// the CPU: the network's forward pass (its time does not depend on the weights)
+/// plus decoding the object's latent through the frozen prior at 128³ and 64³
+/// (the prior's own encoding of the mesh stands in for ẑ, so the decode works on
+/// a realistic surface). Args: --mesh M, --points V, --repeats, --model PRIOR.
+fn recon_latency(a: &Args, mesh: TriMesh) -> Result<()> {
+    use burn::prelude::*;
+    use proximity3d_model::prior::Prior;
+    use proximity3d_model::recon::{ReconNetConfig, SensorInputs};
+    let prior = Prior::load(&a.model)?;
+    let z = prior.encode(&mesh)?;
+    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")?.0;
+    let scene = proximity3d_sim::prior::Scene::new(mesh.clone());
+    let gp = proximity3d_sim::prior::GeometricPrior::new(Default::default());
+    let scanner = proximity3d_sim::scan::Scanner::new(&gp, &sensor, Default::default());
+    let v = a.points.clamp(1, 512);
+    let views = scanner.scan(&scene, 0, 1, v)?;
+    let device = Device::flex();
+    device.seed(0);
+    let cfg = ReconNetConfig::paper();
+    let net = cfg.init(&device);
+    let inputs = SensorInputs::new(&sensor, cfg.position_scale, &device);
+    let n = sensor.len();
+    let fields: Vec<f32> = views.iter().flat_map(|x| x.field.clone()).collect();
+    let xi: Vec<f32> = views
+        .iter()
+        .flat_map(|x| proximity3d_model::recon::batch::pose_input(&x.pose, cfg.position_scale))
+        .collect();
+    let mut net_s = Vec::new();
+    let mut d128 = Vec::new();
+    let mut d64 = Vec::new();
+    for _ in 0..a.repeats.max(1) + 1 {
+        let t0 = Instant::now();
+        let f = Tensor::<3>::from_data(TensorData::new(fields.clone(), [1, v, n]), &device);
+        let x = Tensor::<3>::from_data(TensorData::new(xi.clone(), [1, v, 9]), &device);
+        let terms = net.sensor_terms(&inputs);
+        let out = net.forward(f, x, &inputs, &terms);
+        let _ = out.features.into_data();
+        let t1 = Instant::now();
+        let _ = prior.decode(&z, 128);
+        let t2 = Instant::now();
+        let _ = prior.decode(&z, 64);
+        let t3 = Instant::now();
+        net_s.push((t1 - t0).as_secs_f64());
+        d128.push((t2 - t1).as_secs_f64());
+        d64.push((t3 - t2).as_secs_f64());
+    }
+    let median = |v: &mut Vec<f64>| {
+        let mut w = v[1..].to_vec();
+        w.sort_by(f64::total_cmp);
+        w[w.len() / 2]
+    };
+    let (ns, a128, a64) = (median(&mut net_s), median(&mut d128), median(&mut d64));
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "recon_latency",
+            "mesh": a.mesh,
+            "views": v,
+            "threads": a.threads,
+            "config": "paper",
+            "parameters": net.num_params(),
+            "network_s": ns,
+            "decode_128_s": a128,
+            "decode_64_s": a64,
+            "total_128_s": ns + a128,
+            "total_64_s": ns + a64,
         })
     );
     Ok(())

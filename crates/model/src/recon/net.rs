@@ -135,6 +135,10 @@ pub struct SensorInputs {
     pub pad: Tensor<3, Bool>,
     /// δ_jk = [R_jᵀ(x_k − x_j) / scale, ρ(R_jᵀ R_k)]: [N, K, 9].
     pub delta: Tensor<3>,
+    /// Places slot k of N(j) at column n(j, k): [N, N, K] one-hot (padding: 0).
+    pub place: Tensor<3>,
+    /// 0 on the neighbourhood (and the site itself), −10⁹ elsewhere: [1, N, N].
+    pub bias: Tensor<3>,
 }
 
 impl SensorInputs {
@@ -144,6 +148,8 @@ impl SensorInputs {
         let nb = m.neighbours();
         let k = 1 + nb.iter().map(Vec::len).max().unwrap_or(0);
         let mut idx = Vec::with_capacity(n * k);
+        let mut place = vec![0f32; n * n * k];
+        let mut bias = vec![-1.0e9f32; n * n];
         let mut pad = Vec::with_capacity(n * k);
         let mut delta = Vec::with_capacity(n * k * 9);
         for (j, nbj) in nb.iter().enumerate() {
@@ -156,6 +162,10 @@ impl SensorInputs {
                 let other = kk.unwrap_or(j);
                 idx.push(other as i64);
                 pad.push(kk.is_none());
+                if kk.is_some() {
+                    place[(j * n + other) * k + slot] = 1.0;
+                    bias[j * n + other] = 0.0;
+                }
                 let x = rj.transpose() * (m.sites[other] - m.sites[j]) / scale;
                 let r = rho(&(rj.transpose() * m.frames[other]));
                 delta.extend([x.x, x.y, x.z, r[0], r[1], r[2], r[3], r[4], r[5]].map(|v| v as f32));
@@ -175,6 +185,8 @@ impl SensorInputs {
             neighbours: Tensor::from_data(TensorData::new(idx, [n * k]), device),
             pad: Tensor::from_data(TensorData::new(pad, [1, n, k]), device),
             delta: Tensor::from_data(TensorData::new(delta, [n, k, 9]), device),
+            place: Tensor::from_data(TensorData::new(place, [n, n, k]), device),
+            bias: Tensor::from_data(TensorData::new(bias, [1, n, n]), device),
         }
     }
 }
@@ -192,6 +204,12 @@ pub struct SensorTerms {
 
 impl ChannelAttention {
     /// h [BV, N, d] → h + attention. `m` is m_jk [N, K, d] for MSA.
+    ///
+    /// Computed densely over the N × N channel pairs with matrix products: the
+    /// scores q_j·k_k' for all pairs, m_jk placed at the neighbours' columns, and
+    /// the non-neighbours masked out before the softmax (their weight is exactly
+    /// zero). This is the formula of DESIGN §8.2, but without materialising the
+    /// [BV, N, K, d] gathers, which made the layer memory-bound (4–5× slower).
     fn forward(
         &self,
         h: Tensor<3>,
@@ -207,30 +225,27 @@ impl ChannelAttention {
             self.wv.forward(x),
         );
         let scale = 1.0 / (d as f64).sqrt();
-        if full {
-            let a = softmax(q.matmul(k.swap_dims(1, 2)).mul_scalar(scale), 2);
-            return h + a.matmul(v);
+        // (W_Q h_ij)ᵀ(W_K h_ik): [BV, N, N]
+        let mut scores = q.clone().matmul(k.swap_dims(1, 2));
+        // m_jk on the dense pairs: M [N, N, d] (zero off the neighbourhood).
+        let dense_m = m.map(|m| sensor.place.clone().matmul(m.clone()));
+        if let Some(mm) = &dense_m {
+            // (W_Q h_ij)ᵀ m_jk, one product per site j.
+            let qm = q.swap_dims(0, 1).matmul(mm.clone().swap_dims(1, 2));
+            scores = scores + qm.swap_dims(0, 1);
         }
-        let kk = sensor.pad.dims()[2];
-        let gather = |t: Tensor<3>| {
-            t.select(1, sensor.neighbours.clone())
-                .reshape([bv, n, kk, d])
-        };
-        let (mut kn, mut vn) = (gather(k), gather(v));
-        if let Some(m) = m {
-            let m4 = m.clone().unsqueeze_dim::<4>(0);
-            kn = kn + m4.clone();
-            vn = vn + m4;
+        let mut scores = scores.mul_scalar(scale);
+        if !full {
+            scores = scores + sensor.bias.clone();
         }
-        // a_ijk = softmax_k((W_Q h_ij)ᵀ(W_K h_ik + m_jk) / √d)
-        let scores = (q.unsqueeze_dim::<4>(2) * kn)
-            .sum_dim(3)
-            .mul_scalar(scale)
-            .reshape([bv, n, kk]);
-        let scores = scores.mask_fill(sensor.pad.clone().expand([bv, n, kk]), -1.0e9);
-        let a = softmax(scores, 2).unsqueeze_dim::<4>(3);
-        // h_ij ← h_ij + Σ_k a_ijk (W_V h_ik + m_jk)
-        h + (a * vn).sum_dim(2).reshape([bv, n, d])
+        let a = softmax(scores, 2);
+        // Σ_k a_ijk (W_V h_ik + m_jk)
+        let mut out = a.clone().matmul(v);
+        if let Some(mm) = dense_m {
+            out = out + a.swap_dims(0, 1).matmul(mm).swap_dims(0, 1);
+        }
+        debug_assert_eq!(out.dims(), [bv, n, d]);
+        h + out
     }
 }
 
