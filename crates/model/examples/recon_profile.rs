@@ -1,3 +1,6 @@
+//! Where the reconstructor's training step spends its time: forward and backward
+//! of the channel stage by layer count, then of the whole network (cpu config,
+//! B = 8, V = 64).  `cargo run --release -p proximity3d-model --example recon_profile`
 use burn::prelude::*;
 use proximity3d_model::recon::{ReconNetConfig, SensorInputs};
 use std::time::Instant;

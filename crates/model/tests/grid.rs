@@ -99,3 +99,48 @@ fn the_oracle_is_closed_and_close_at_128() {
         assert!(m.cd_l2 < tol, "{res}: CD-L2² {}", m.cd_l2);
     }
 }
+
+#[test]
+fn extraction_of_analytic_fields_is_watertight_with_the_right_volume() {
+    use proximity3d_geometry::sdf::Sdf;
+    use proximity3d_model::extract::extract_in_support;
+    let g = LatentGrid::default();
+    let cases = [
+        (
+            Sdf::Sphere { r: 0.045 },
+            4.0 / 3.0 * std::f64::consts::PI * 0.045f64.powi(3),
+        ),
+        (
+            Sdf::Torus {
+                big: 0.04,
+                small: 0.012,
+            },
+            2.0 * std::f64::consts::PI.powi(2) * 0.04 * 0.012f64.powi(2),
+        ),
+    ];
+    for (sdf, vol) in cases {
+        let f = |p: DVec3| sdf.eval(p);
+        let (m, _) = extract_sparse(
+            &f,
+            &Grid::cube(DVec3::ZERO, 0.07, 96),
+            &SparseOptions::default(),
+        );
+        let support = g.support(&g.active_cells(&sample_surface(&m, 20_000, 0).points));
+        for (res, tol) in [(64, 0.03), (128, 0.01)] {
+            let (mesh, evals) = extract_in_support(&f, &g, &support, res, 1.0);
+            let r = mesh.report();
+            assert!(r.watertight && r.components == 1, "{sdf:?} at {res}: {r:?}");
+            let err = (r.signed_volume - vol).abs() / vol;
+            assert!(
+                err < tol,
+                "{sdf:?} at {res}: volume off by {:.2} %",
+                100.0 * err
+            );
+            // Only near the surface: a small share of the (res + 1)³ lattice.
+            assert!(
+                evals < (res + 1).pow(3) / 5,
+                "{sdf:?} at {res}: {evals} evaluations"
+            );
+        }
+    }
+}
