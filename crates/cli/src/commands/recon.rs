@@ -69,8 +69,9 @@ impl ReconMonitor for Bar {
             let msg = format!(
                 "loss {total:.4} (iou {occ:.3}, feat {feat:.3}, cd {cd:.4}) V {v} lr {lr:.1e} {rate:.1} samples/s{val}"
             );
+            // Without a terminal (nohup, CI logs) the bar is hidden: log lines instead.
             if self.pb.is_hidden() && (step + 1) % 50 == 0 {
-                eprintln!("step {}: {msg}", step + 1);
+                eprintln!("step {}/{}: {msg}", step + 1, self.pb.length().unwrap_or(0));
             }
             self.pb.set_message(msg);
         }

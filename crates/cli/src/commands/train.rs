@@ -69,9 +69,14 @@ impl Monitor for Bar {
                 .val
                 .last()
                 .map_or(String::new(), |v| format!(" val {:.4}", v.1));
-            self.pb.set_message(format!(
+            let msg = format!(
                 "loss {total:.4} (sdf {sdf:.4}, kl {kl:.3}) lr {lr:.1e} {rate:.1} samples/s{val}"
-            ));
+            );
+            // Without a terminal (nohup, CI logs) the bar is hidden: log lines instead.
+            if self.pb.is_hidden() && h.step % 100 == 0 {
+                eprintln!("step {}/{}: {msg}", h.step, self.pb.length().unwrap_or(0));
+            }
+            self.pb.set_message(msg);
         }
         self.pb.set_position(h.step as u64);
         true
