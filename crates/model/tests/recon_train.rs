@@ -55,6 +55,7 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
             channels: sensor.len(),
         },
         prior_sha256: prior.file.weights_sha256.clone(),
+        feature_scale: proximity3d_model::recon::FeatureScale::of(&objs),
         weights_sha256: String::new(),
         training: Default::default(),
     };

@@ -200,6 +200,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
             channels: sensor.len(),
         },
         prior_sha256: prior.file.weights_sha256.clone(),
+        feature_scale: proximity3d_model::recon::FeatureScale::of(&train_objs),
         weights_sha256: String::new(),
         training: Provenance {
             command: std::env::args().collect::<Vec<_>>().join(" "),

@@ -49,6 +49,49 @@ impl Default for FieldNoise {
     }
 }
 
+/// Per-channel mean and standard deviation of the target latents: the network
+/// predicts standardised features f̃ = (f − μ) / σ.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct FeatureScale {
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
+}
+
+impl FeatureScale {
+    /// From the active cells' target features of `objects` (σ at least 1e-3).
+    pub fn of(objects: &[ReconObject]) -> FeatureScale {
+        let w = objects.first().map_or(0, |o| o.target.width);
+        let mut sum = vec![0f64; w];
+        let mut sq = vec![0f64; w];
+        let mut n = 0usize;
+        for o in objects {
+            for row in o.target.features.chunks(w.max(1)) {
+                for (c, &x) in row.iter().enumerate() {
+                    sum[c] += x as f64;
+                    sq[c] += (x as f64) * (x as f64);
+                }
+                n += 1;
+            }
+        }
+        let n = n.max(1) as f64;
+        FeatureScale {
+            mean: sum.iter().map(|s| (s / n) as f32).collect(),
+            std: sum
+                .iter()
+                .zip(&sq)
+                .map(|(s, q)| ((q / n - (s / n).powi(2)).max(0.0).sqrt().max(1e-3)) as f32)
+                .collect(),
+        }
+    }
+
+    pub fn identity(width: usize) -> FeatureScale {
+        FeatureScale {
+            mean: vec![0.0; width],
+            std: vec![1.0; width],
+        }
+    }
+}
+
 /// ξ_i = [b_i / scale, ρ(R̄_i)].
 pub fn pose_input(p: &Pose, scale: f64) -> [f32; 9] {
     let b = p.translation / scale;
@@ -72,8 +115,10 @@ pub struct ReconBatch {
     pub xi: Vec<f32>,
     /// [B, cells]: s*.
     pub occupancy: Vec<f32>,
-    /// [B, cells, L]: f* on A*, 0 elsewhere.
+    /// [B, cells, L]: f* on A*, standardised, 0 elsewhere.
     pub features: Vec<f32>,
+    /// The standardisation (to map predictions back for the decoder).
+    pub scale: FeatureScale,
     /// [B, cells]: 1 on A*.
     pub feature_mask: Vec<f32>,
     /// The frozen decoder's inputs: the true structure, surface points as queries.
@@ -90,6 +135,7 @@ pub fn make_batch(
     grid: &LatentGrid,
     scale: f64,
     queries: usize,
+    feature_scale: &FeatureScale,
     mut noise: Option<(&FieldNoise, &mut ChaCha8Rng)>,
 ) -> ReconBatch {
     let b = objects.len();
@@ -124,8 +170,11 @@ pub fn make_batch(
         }
         for (t, &c) in o.target.cells.iter().enumerate() {
             occupancy[i * cells + c] = 1.0;
-            features[(i * cells + c) * width..(i * cells + c + 1) * width]
-                .copy_from_slice(&o.target.features[t * width..(t + 1) * width]);
+            let src = &o.target.features[t * width..(t + 1) * width];
+            let dst = &mut features[(i * cells + c) * width..(i * cells + c + 1) * width];
+            for (k, (d, x)) in dst.iter_mut().zip(src).enumerate() {
+                *d = (x - feature_scale.mean[k]) / feature_scale.std[k];
+            }
         }
         let mut active = vec![false; cells];
         for &c in &o.target.cells {
@@ -159,6 +208,7 @@ pub fn make_batch(
         feature_mask: occupancy.clone(),
         occupancy,
         features,
+        scale: feature_scale.clone(),
         prior,
         token_rows,
     }

@@ -35,6 +35,9 @@ pub struct ReconTensors {
     pub occupancy: Tensor<2>,
     pub features: Tensor<3>,
     pub feature_mask: Tensor<2>,
+    /// μ and σ of the standardisation, [1, 1, L].
+    pub feature_mean: Tensor<3>,
+    pub feature_std: Tensor<3>,
     pub prior: BatchTensors,
     pub token_rows: Tensor<1, Int>,
     pub tokens: usize,
@@ -56,6 +59,8 @@ impl ReconTensors {
             occupancy: t2(&b.occupancy, [b.batch, cells]),
             features: t3(&b.features, [b.batch, cells, width]),
             feature_mask: t2(&b.feature_mask, [b.batch, cells]),
+            feature_mean: t3(&b.scale.mean, [1, 1, width]),
+            feature_std: t3(&b.scale.std, [1, 1, width]),
             prior: BatchTensors::new(&b.prior, device),
             token_rows: Tensor::from_data(
                 TensorData::new(b.token_rows.clone(), [b.token_rows.len()]),
@@ -97,10 +102,11 @@ impl ReconNet {
     ) -> (ReconLoss, ReconOutput) {
         let out = self.forward(t.fields.clone(), t.xi.clone(), sensor, terms);
         let occupancy = soft_iou(sigmoid(out.occupancy.clone()), t.occupancy.clone());
-        // mean over ℓ ∈ A* of ‖f̂_ℓ − f*_ℓ‖²
+        // mean over ℓ ∈ A* of ‖f̂_ℓ − f*_ℓ‖², in standardised units and averaged
+        // over the channels (docs/recon.md: the plain sum drowned the SoftIoU).
         let diff = (out.features.clone() - t.features.clone())
             .powf_scalar(2.0)
-            .sum_dim(2);
+            .mean_dim(2);
         let [b, cells, width] = out.features.dims();
         let mask = t.feature_mask.clone();
         let feature = (diff.reshape([b, cells]) * mask.clone())
@@ -108,9 +114,7 @@ impl ReconNet {
             .div(mask.sum().add_scalar(1e-6));
         // D(ẑ) on the true structure with the predicted features, at surface points:
         // |SDF| there is the distance from the ground truth to the decoded surface.
-        let z = out
-            .features
-            .clone()
+        let z = (out.features.clone() * t.feature_std.clone() + t.feature_mean.clone())
             .reshape([b * cells, width])
             .select(0, t.token_rows.clone())
             .reshape([b, t.tokens, width]);

@@ -7,7 +7,7 @@ pub mod model;
 pub mod net;
 pub mod trainer;
 
-pub use batch::{make_batch, FieldNoise, ReconBatch, ReconObject};
+pub use batch::{make_batch, FeatureScale, FieldNoise, ReconBatch, ReconObject};
 pub use loss::{LossWeights, ReconLoss, ReconTensors};
 pub use model::{Prediction, ReconModelFile, Reconstructor};
 pub use net::{Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs, SensorTerms};

@@ -11,7 +11,7 @@ use proximity3d_sensor::SensingManifold;
 use proximity3d_sim::scans::ScanSet;
 use serde::{Deserialize, Serialize};
 
-use super::batch::pose_input;
+use super::batch::{pose_input, FeatureScale};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::grid::LatentGrid;
 use crate::prior::{Latent, Prior, Provenance};
@@ -36,6 +36,8 @@ pub struct ReconModelFile {
     pub sensor: SensorRecord,
     /// SHA-256 of the weights of the shape prior whose latent it predicts.
     pub prior_sha256: String,
+    /// The network predicts (f − mean) / std per latent channel.
+    pub feature_scale: FeatureScale,
     pub weights_sha256: String,
     pub training: Provenance,
 }
@@ -81,6 +83,20 @@ impl Reconstructor {
             return Err(ferr(
                 &mt,
                 format!("kind is '{}', not a reconstructor", file.kind),
+            ));
+        }
+        let fs = &file.feature_scale;
+        if fs.mean.len() != file.net.latent
+            || fs.std.len() != file.net.latent
+            || fs.std.iter().any(|s| !(s.is_finite() && *s > 0.0))
+            || fs.mean.iter().any(|m| !m.is_finite())
+        {
+            return Err(ferr(
+                &mt,
+                format!(
+                    "feature_scale needs {} finite means and positive standard deviations",
+                    file.net.latent
+                ),
             ));
         }
         let sp = dir.join("sensor.json");
@@ -164,9 +180,15 @@ impl Reconstructor {
         let feats = host(out.features);
         let width = self.file.net.latent;
         let cells: Vec<usize> = (0..occ.len()).filter(|&l| occ[l] > 0.5).collect();
+        let fs = &self.file.feature_scale;
         let features = cells
             .iter()
-            .flat_map(|&l| feats[l * width..(l + 1) * width].iter().copied())
+            .flat_map(|&l| {
+                feats[l * width..(l + 1) * width]
+                    .iter()
+                    .enumerate()
+                    .map(|(c, x)| x * fs.std[c] + fs.mean[c])
+            })
             .collect();
         let g = self.file.grid;
         let mut active = vec![false; g.cells()];

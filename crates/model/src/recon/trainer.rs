@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::batch::{make_batch, pick_views, FieldNoise, ReconObject};
+use super::batch::{make_batch, pick_views, FeatureScale, FieldNoise, ReconObject};
 use super::loss::{LossWeights, ReconTensors};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::prior::net::ShapePrior;
@@ -245,6 +245,7 @@ pub fn validation_batches(
     objects: &[ReconObject],
     cfg: &TrainReconConfig,
     grid: &crate::LatentGrid,
+    scale: &FeatureScale,
     device: &Device,
 ) -> Vec<ReconTensors> {
     let t = &cfg.train;
@@ -264,6 +265,7 @@ pub fn validation_batches(
                 grid,
                 cfg.net.position_scale,
                 t.surface_points,
+                scale,
                 None,
             );
             ReconTensors::new(&b, device)
@@ -341,7 +343,9 @@ pub fn train_recon(
     }
     let prior = prior.clone().no_grad();
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
-    let val_batches = validation_batches(val, cfg, grid, &device);
+    // Targets are standardised by the training objects' statistics (the same on resume).
+    let scale = FeatureScale::of(train);
+    let val_batches = validation_batches(val, cfg, grid, &scale, &device);
     while hist.step < t.steps {
         let step = hist.step;
         let (which, views, mut rng) = step_inputs(train, cfg, step);
@@ -352,6 +356,7 @@ pub fn train_recon(
             grid,
             cfg.net.position_scale,
             t.surface_points,
+            &scale,
             Some((&t.noise, &mut rng)),
         );
         let bt = ReconTensors::new(&b, &device);
