@@ -2,6 +2,7 @@
 //! valid-view scanner, scans files and datasets.
 
 pub mod dataset;
+pub mod hull;
 pub mod prior;
 pub mod scan;
 pub mod scans;

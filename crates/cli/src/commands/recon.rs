@@ -283,6 +283,15 @@ pub struct ReconstructArgs {
     /// Voxels per workspace side of the extraction (128, or 64 for speed).
     #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
     resolution: usize,
+    /// Instead of a network: `hull`, the proximity hull (free-space carving: a zero
+    /// response frees the half-ball of radius d_max over its site, the sensor body
+    /// is free; what stays is meshed). Needs the sensor (`--sensor`, default:
+    /// the scans' sensor name).
+    #[arg(long)]
+    baseline: Option<String>,
+    /// The sensor for `--baseline` (a preset or a manifold file).
+    #[arg(long)]
+    sensor: Option<String>,
     #[arg(long)]
     json: bool,
 }
@@ -301,6 +310,10 @@ struct ReconstructSummary {
 pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let t0 = Instant::now();
     let scans = ScanSet::read(&a.scans)?;
+    if let Some(b) = &a.baseline {
+        anyhow::ensure!(b == "hull", "--baseline {b}: the only baseline is `hull`");
+        return hull(&a, &scans, t0);
+    }
     let mdir = match &a.model {
         Some(p) => p.clone(),
         None => {
@@ -362,6 +375,70 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
         a.out.display(),
         v,
         s.active_cells,
+        s.faces,
+        s.seconds
+    );
+    Ok(())
+}
+
+fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
+    use proximity3d_sim::hull::{proximity_hull, HullOptions};
+    let sensor = super::load_sensor(a.sensor.as_deref().unwrap_or(&scans.sensor_name))?;
+    scans.check_sensor(&sensor)?;
+    let v = a.views.unwrap_or(scans.fields.len());
+    if v == 0 || v > scans.fields.len() {
+        bail!(
+            "--views {v}: {} holds {} views",
+            a.scans.display(),
+            scans.fields.len()
+        );
+    }
+    let d_max = scans
+        .metadata
+        .get("prior")
+        .and_then(|s| serde_json::from_str::<proximity3d_sim::PriorConfig>(s).ok())
+        .map_or(0.03, |p| p.d_max);
+    let mesh = proximity_hull(
+        &sensor,
+        &scans.poses[..v],
+        &scans.fields[..v],
+        &HullOptions {
+            resolution: a.resolution,
+            d_max,
+            ..Default::default()
+        },
+    );
+    if mesh.faces.is_empty() {
+        bail!("the views carved the whole workspace: nothing is left to mesh");
+    }
+    proximity3d_geometry::write_mesh(&a.out, &mesh)?;
+    if let Some(png) = &a.png {
+        proximity3d_render::figures::mesh(
+            &mesh,
+            [0.55, 0.65, 0.45],
+            &format!("proximity hull of {v} views"),
+            800,
+            800,
+        )
+        .save_png(png)?;
+    }
+    let r = mesh.report();
+    let s = ReconstructSummary {
+        out: a.out.clone(),
+        views: v,
+        active_cells: 0,
+        vertices: r.vertices,
+        faces: r.faces,
+        watertight: r.watertight,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    if a.json {
+        return super::print_json(&s);
+    }
+    println!(
+        "proximity hull {} from {} views ({} faces) in {:.2} s",
+        a.out.display(),
+        v,
         s.faces,
         s.seconds
     );
