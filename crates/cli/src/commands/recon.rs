@@ -70,7 +70,7 @@ impl ReconMonitor for Bar {
                 "loss {total:.4} (iou {occ:.3}, feat {feat:.3}, cd {cd:.4}) V {v} lr {lr:.1e} {rate:.1} samples/s{val}"
             );
             // Without a terminal (nohup, CI logs) the bar is hidden: log lines instead.
-            if self.pb.is_hidden() && (step + 1) % 50 == 0 {
+            if self.pb.is_hidden() && (step + 1).is_multiple_of(50) {
                 eprintln!("step {}/{}: {msg}", step + 1, self.pb.length().unwrap_or(0));
             }
             self.pb.set_message(msg);

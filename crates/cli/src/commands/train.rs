@@ -73,7 +73,7 @@ impl Monitor for Bar {
                 "loss {total:.4} (sdf {sdf:.4}, kl {kl:.3}) lr {lr:.1e} {rate:.1} samples/s{val}"
             );
             // Without a terminal (nohup, CI logs) the bar is hidden: log lines instead.
-            if self.pb.is_hidden() && h.step % 100 == 0 {
+            if self.pb.is_hidden() && h.step.is_multiple_of(100) {
                 eprintln!("step {}/{}: {msg}", h.step, self.pb.length().unwrap_or(0));
             }
             self.pb.set_message(msg);
