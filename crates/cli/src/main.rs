@@ -50,6 +50,9 @@ enum Command {
     Train(commands::train::TrainCommand),
     /// Reconstruct a mesh from posed proximity fields with a trained reconstructor.
     Reconstruct(commands::recon::ReconstructArgs),
+    /// Evaluate reconstructors (and the proximity hull) on a dataset split: the
+    /// paper's table, per-object metrics, galleries and a report.
+    Eval(commands::eval::Args),
 }
 
 fn main() {
@@ -74,6 +77,7 @@ fn main() {
         Command::Prior(c) => commands::prior::run(c),
         Command::Train(c) => commands::train::run(c),
         Command::Reconstruct(a) => commands::recon::reconstruct(a),
+        Command::Eval(a) => commands::eval::run_cmd(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

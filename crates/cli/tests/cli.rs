@@ -548,4 +548,52 @@ fn train_prior_then_roundtrip_encode_and_decode() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("predicts latents of the prior"), "{err}");
     assert!(!err.contains("panicked"));
+    // The evaluation harness on the same tiny model, with the hull; a rerun reuses
+    // every result.
+    let report = d.path().join("eval");
+    let eval = || -> serde_json::Value {
+        serde_json::from_str(&run_ok(&[
+            "eval",
+            "--model",
+            rec.to_str().unwrap(),
+            "--prior",
+            run.to_str().unwrap(),
+            "--baseline",
+            "hull",
+            "--data",
+            ds.to_str().unwrap(),
+            "--split",
+            "train",
+            "--views",
+            "1,2",
+            "--limit",
+            "2",
+            "--resolution",
+            "32",
+            "--hull-resolution",
+            "32",
+            "--points",
+            "512",
+            "--emd-points",
+            "128",
+            "--out",
+            report.to_str().unwrap(),
+            "--json",
+        ]))
+        .unwrap()
+    };
+    let first = eval();
+    assert_eq!(first["objects"], 2);
+    assert_eq!(first["computed"], 8, "{first}");
+    assert_eq!(first["rows"].as_array().unwrap().len(), 4);
+    for f in ["report.md", "table.md", "results.csv", "summary.json"] {
+        assert!(report.join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(report.join("results.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 9);
+    assert!(csv.contains("hull,2,"));
+    let again = eval();
+    assert_eq!(again["reused"], 8);
+    assert_eq!(again["computed"], 0);
+    assert_eq!(again["rows"], first["rows"]);
 }

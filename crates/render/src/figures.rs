@@ -300,3 +300,40 @@ pub fn loss_curve(
     }
     cv
 }
+
+/// One column of a comparison gallery: the ground truth above a result, each
+/// with a caption.
+pub struct GalleryPair<'a> {
+    pub truth: &'a TriMesh,
+    pub result: &'a TriMesh,
+    pub truth_caption: String,
+    pub result_caption: String,
+}
+
+/// Rows of up to `cols` pairs, each truth (grey) drawn above its result
+/// (`colour`), panels `size` pixels square.
+pub fn gallery(pairs: &[GalleryPair], cols: usize, size: usize, colour: Rgb) -> Canvas {
+    let cols = cols.clamp(1, pairs.len().max(1));
+    let mut panels = Vec::new();
+    for chunk in pairs.chunks(cols) {
+        for p in chunk {
+            panels.push(mesh(
+                p.truth,
+                [0.7, 0.7, 0.72],
+                &p.truth_caption,
+                size,
+                size,
+            ));
+        }
+        for _ in chunk.len()..cols {
+            panels.push(Canvas::new(size, size, WHITE));
+        }
+        for p in chunk {
+            panels.push(mesh(p.result, colour, &p.result_caption, size, size));
+        }
+        for _ in chunk.len()..cols {
+            panels.push(Canvas::new(size, size, WHITE));
+        }
+    }
+    grid(&panels, cols)
+}

@@ -28,6 +28,10 @@ pub struct HullOptions {
     /// The half-balls are shrunk by this (m) and start this far above the
     /// tangent plane: the K rays sample the hemisphere, they do not cover it.
     pub margin: f64,
+    /// Keep only the uncarved components that some response points at (a vertex
+    /// within d_max in front of a site that felt something); corners of the
+    /// workspace no view reached are dropped. If none qualifies, the largest stays.
+    pub supported_only: bool,
 }
 
 impl Default for HullOptions {
@@ -38,6 +42,7 @@ impl Default for HullOptions {
             d_max: 0.03,
             zero: 0.0,
             margin: 0.001,
+            supported_only: true,
         }
     }
 }
@@ -170,5 +175,61 @@ pub fn proximity_hull(
         })
         .collect();
     let values: Vec<f64> = slabs.concat();
-    marching_cubes(&grid, &values)
+    let mut mesh = marching_cubes(&grid, &values);
+    if opts.supported_only {
+        let felt: Vec<(DVec3, DVec3)> = poses
+            .iter()
+            .zip(fields)
+            .flat_map(|(pose, field)| {
+                field
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, g)| **g > opts.zero)
+                    .map(|(j, _)| {
+                        (
+                            pose.apply(sensor.sites[j]),
+                            pose.apply_vector(sensor.normal(j)),
+                        )
+                    })
+            })
+            .collect();
+        keep_supported(&mut mesh, &felt, opts.d_max);
+    }
+    mesh
+}
+
+/// Drops the components no felt site (position, normal) points at.
+fn keep_supported(mesh: &mut TriMesh, felt: &[(DVec3, DVec3)], d_max: f64) {
+    let (labels, n) = mesh.components();
+    if n <= 1 {
+        return;
+    }
+    let mut verts: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for (f, &l) in mesh.faces.iter().zip(&labels) {
+        verts[l as usize].push(f[0]);
+    }
+    let keep: Vec<bool> = verts
+        .par_iter()
+        .map(|vs| {
+            vs.iter().any(|&v| {
+                let p = mesh.vertices[v as usize];
+                felt.iter().any(|(x, nrm)| {
+                    let d = p - *x;
+                    d.length_squared() <= d_max * d_max && d.dot(*nrm) >= 0.0
+                })
+            })
+        })
+        .collect();
+    if !keep.iter().any(|k| *k) {
+        proximity3d_geometry::procedural::keep_largest_component(mesh);
+        return;
+    }
+    mesh.faces = mesh
+        .faces
+        .iter()
+        .zip(&labels)
+        .filter(|(_, &l)| keep[l as usize])
+        .map(|(f, _)| *f)
+        .collect();
+    mesh.remove_unreferenced_vertices();
 }

@@ -491,36 +491,23 @@ fn prior_eval(
             }]
         })
         .collect();
-    let cols = 8.min(k.max(1));
-    let mut panels = Vec::new();
-    for chunk in pick.chunks(cols) {
-        for &i in chunk {
-            panels.push(proximity3d_render::figures::mesh(
-                &pictures[i].0,
-                [0.7, 0.7, 0.72],
-                &rows[i].1.name.chars().take(24).collect::<String>(),
-                220,
-                220,
-            ));
-        }
-        for _ in chunk.len()..cols {
-            panels.push(proximity3d_render::Canvas::new(220, 220, [1.0, 1.0, 1.0]));
-        }
-        for &i in chunk {
+    let pairs: Vec<proximity3d_render::figures::GalleryPair> = pick
+        .iter()
+        .map(|&i| {
             let r = &rows[i].1;
-            panels.push(proximity3d_render::figures::mesh(
-                &pictures[i].1,
-                [0.9, 0.55, 0.3],
-                &format!("CD {:.4} (oracle {:.4})", r.roundtrip.cd_l2, r.oracle.cd_l2),
-                220,
-                220,
-            ));
-        }
-        for _ in chunk.len()..cols {
-            panels.push(proximity3d_render::Canvas::new(220, 220, [1.0, 1.0, 1.0]));
-        }
-    }
-    proximity3d_render::figures::grid(&panels, cols).save_png(&out.join("gallery.png"))?;
+            proximity3d_render::figures::GalleryPair {
+                truth: &pictures[i].0,
+                result: &pictures[i].1,
+                truth_caption: r.name.chars().take(24).collect(),
+                result_caption: format!(
+                    "CD {:.4} (oracle {:.4})",
+                    r.roundtrip.cd_l2, r.oracle.cd_l2
+                ),
+            }
+        })
+        .collect();
+    proximity3d_render::figures::gallery(&pairs, 8, 220, [0.9, 0.55, 0.3])
+        .save_png(&out.join("gallery.png"))?;
     let summary = serde_json::json!({
         "resolution": resolution,
         "object_size": size,

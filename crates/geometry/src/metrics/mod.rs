@@ -42,7 +42,7 @@ impl Default for MetricOptions {
 }
 
 /// The figures of DESIGN §9, in the ground truth's [-1, 1] normalisation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Metrics {
     /// Chamfer-L2²: mean squared nearest-neighbour distance, both directions summed.
     pub cd_l2: f64,

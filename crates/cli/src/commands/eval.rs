@@ -1,0 +1,168 @@
+//! `eval`: the evaluation harness of DESIGN §9 on a dataset split.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use proximity3d_eval::{gallery, run, write_report, EvalSpec, Method};
+use proximity3d_geometry::metrics::MetricOptions;
+use proximity3d_model::prior::Prior;
+use proximity3d_model::recon::Reconstructor;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Reconstructors to compare (repeatable: one table row per model and V; a
+    /// model is named by its aggregation, msa, gat or full). Default: the bundled
+    /// model for the dataset's sensor, unless only --baseline is asked for.
+    #[arg(long)]
+    model: Vec<PathBuf>,
+    /// Also evaluate a classical baseline: `hull` (the proximity hull).
+    #[arg(long)]
+    baseline: Option<String>,
+    /// The dataset (`dataset build`).
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// View counts V, comma separated.
+    #[arg(long, default_value = "8,16,32,64,96,128", value_delimiter = ',')]
+    views: Vec<usize>,
+    /// The report folder: report.md, table.md, results.csv, summary.json,
+    /// gallery PNGs, and results/ (the cache a rerun reuses).
+    #[arg(long)]
+    out: PathBuf,
+    /// The frozen shape prior (default: the bundled one).
+    #[arg(long)]
+    prior: Option<PathBuf>,
+    /// Decoder extraction resolution.
+    #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+    resolution: usize,
+    /// Lattice resolution of the proximity hull.
+    #[arg(long, default_value_t = 96)]
+    hull_resolution: usize,
+    /// Only the first N objects of the split.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Seed of the V-subsets and of the metric sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 4096)]
+    points: usize,
+    #[arg(long, default_value_t = 2048)]
+    emd_points: usize,
+    /// Objects per gallery (spread from the best to the worst).
+    #[arg(long, default_value_t = 12)]
+    gallery: usize,
+    /// Keep every reconstructed mesh (PLY) under results/.
+    #[arg(long)]
+    keep_meshes: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run_cmd(a: Args) -> Result<()> {
+    let prior_dir = match &a.prior {
+        Some(p) => p.clone(),
+        None => super::bundled_model("prior")?,
+    };
+    let prior = Prior::load(&prior_dir)?;
+    let mut methods = Vec::new();
+    let mut paths = a.model.clone();
+    if paths.is_empty() && a.baseline.is_none() {
+        let m = proximity3d_sim::dataset::DatasetManifest::read(&a.data)?;
+        paths.push(super::bundled_model(&format!("recon-{}", m.sensor))?);
+    }
+    for p in &paths {
+        let model = Reconstructor::load(p)
+            .with_context(|| format!("loading the model in {}", p.display()))?;
+        let base = model.file.net.aggregation.name().to_string();
+        let mut name = base.clone();
+        let mut k = 2;
+        while methods.iter().any(|m: &Method| m.name() == name) {
+            name = format!("{base}-{k}");
+            k += 1;
+        }
+        methods.push(Method::Model { name, model });
+    }
+    if let Some(b) = &a.baseline {
+        anyhow::ensure!(b == "hull", "--baseline {b}: the only baseline is `hull`");
+        methods.push(Method::Hull);
+    }
+    let spec = EvalSpec {
+        data: a.data.clone(),
+        split: a.split.clone(),
+        views: a.views.clone(),
+        resolution: a.resolution,
+        hull_resolution: a.hull_resolution,
+        limit: a.limit,
+        seed: a.seed,
+        metrics: MetricOptions {
+            points: a.points,
+            emd_points: a.emd_points,
+            seed: a.seed,
+            ..Default::default()
+        },
+        keep_meshes: a.keep_meshes,
+    };
+    let total = proximity3d_sim::dataset::DatasetManifest::read(&a.data)?
+        .split(&a.split)
+        .len()
+        .min(a.limit.unwrap_or(usize::MAX))
+        * a.views.len()
+        * methods.len();
+    let pb = super::progress(total as u64, "eval");
+    let reused = std::sync::atomic::AtomicUsize::new(0);
+    let report = run(&spec, &methods, &prior, &a.out, &|r, cached| {
+        if cached {
+            reused.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+        pb.set_message(format!("{} V={}", r.method, r.views));
+        pb.inc(1);
+    })?;
+    pb.finish_and_clear();
+    // Galleries: each method at V = 64 (or the V closest to it).
+    let v = *a
+        .views
+        .iter()
+        .min_by_key(|v| (**v as i64 - 64).abs())
+        .unwrap_or(&64);
+    let mut galleries = Vec::new();
+    for m in &methods {
+        let name = format!("gallery_{}_v{v}.png", m.name());
+        gallery(
+            &report,
+            &spec,
+            &methods,
+            &prior,
+            m.name(),
+            v,
+            a.gallery,
+            &a.out.join(&name),
+        )?;
+        if a.out.join(&name).exists() {
+            galleries.push(name);
+        }
+    }
+    write_report(&report, &spec, &galleries, &a.out)?;
+    let reused = reused.into_inner();
+    if a.json {
+        return super::print_json(&serde_json::json!({
+            "out": a.out,
+            "split": report.split,
+            "objects": report.objects.len(),
+            "rows": report.rows,
+            "floor": report.floor,
+            "reused": reused,
+            "computed": report.results.len() - reused,
+        }));
+    }
+    print!("{}", proximity3d_eval::table_markdown(&report));
+    println!(
+        "{} objects of the {} split; {} results computed, {} reused; wrote {}/report.md",
+        report.objects.len(),
+        report.split,
+        report.results.len() - reused,
+        reused,
+        a.out.display()
+    );
+    Ok(())
+}
