@@ -35,7 +35,10 @@ fn ferr(path: &Path, e: impl std::fmt::Display) -> EvalError {
 /// A way to reconstruct.
 pub enum Method {
     /// A trained reconstructor (its name: its aggregation, `msa`, `gat` or `full`).
-    Model { name: String, model: Reconstructor },
+    Model {
+        name: String,
+        model: Box<Reconstructor>,
+    },
     /// The proximity hull.
     Hull,
 }

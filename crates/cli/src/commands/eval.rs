@@ -81,7 +81,10 @@ pub fn run_cmd(a: Args) -> Result<()> {
             name = format!("{base}-{k}");
             k += 1;
         }
-        methods.push(Method::Model { name, model });
+        methods.push(Method::Model {
+            name,
+            model: Box::new(model),
+        });
     }
     if let Some(b) = &a.baseline {
         anyhow::ensure!(b == "hull", "--baseline {b}: the only baseline is `hull`");
