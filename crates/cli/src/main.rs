@@ -53,6 +53,10 @@ enum Command {
     /// Evaluate reconstructors (and the proximity hull) on a dataset split: the
     /// paper's table, per-object metrics, galleries and a report.
     Eval(commands::eval::Args),
+    /// The whole pipeline on one object: simulate 64 views, reconstruct with the
+    /// bundled models, compare with the ground truth and the proximity hull, and
+    /// draw it (out/demo by default).
+    Demo(commands::demo::Args),
 }
 
 fn main() {
@@ -78,6 +82,7 @@ fn main() {
         Command::Train(c) => commands::train::run(c),
         Command::Reconstruct(a) => commands::recon::reconstruct(a),
         Command::Eval(a) => commands::eval::run_cmd(a),
+        Command::Demo(a) => commands::demo::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

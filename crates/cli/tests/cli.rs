@@ -597,3 +597,37 @@ fn train_prior_then_roundtrip_encode_and_decode() {
     assert_eq!(again["computed"], 0);
     assert_eq!(again["rows"], first["rows"]);
 }
+
+#[test]
+fn demo_runs_end_to_end_in_a_small_setting() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("demo");
+    let v: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "demo",
+        "--views",
+        "8",
+        "--resolution",
+        "32",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(v["views"], 8);
+    assert!(v["hull"]["cd_l2"].as_f64().unwrap() > 0.0);
+    // With a bundled reconstructor the network's figures are there; without one
+    // the demo says so.
+    assert!(v["reconstruction"].is_object() || v["reconstruction_note"].is_string());
+    for f in [
+        "scans.safetensors",
+        "object.ply",
+        "hull.ply",
+        "object.png",
+        "views.png",
+        "fields.png",
+        "compare.png",
+        "metrics.json",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+}

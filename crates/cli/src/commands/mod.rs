@@ -1,4 +1,5 @@
 pub mod dataset;
+pub mod demo;
 pub mod eval;
 pub mod mesh;
 pub mod metrics;

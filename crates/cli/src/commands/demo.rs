@@ -1,0 +1,263 @@
+//! `demo`: the whole pipeline on one object with the bundled models.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use proximity3d_geometry::metrics::{evaluate, MetricOptions, Metrics};
+use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
+use proximity3d_model::prior::Prior;
+use proximity3d_model::recon::Reconstructor;
+use proximity3d_render::figures;
+use proximity3d_sim::hull::{proximity_hull, HullOptions};
+use proximity3d_sim::scan::{object_key, ScanConfig, Scanner};
+use proximity3d_sim::{GeometricPrior, PriorConfig, ScanSet, Scene};
+use serde::Serialize;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// An object to scan (normalised to 0.10 m); default: a procedural shape.
+    #[arg(long)]
+    mesh: Option<PathBuf>,
+    /// The procedural family when no --mesh is given (`shapes list`).
+    #[arg(long, default_value = "branched")]
+    family: String,
+    #[arg(long, default_value_t = 3)]
+    seed: u64,
+    /// Views to simulate and reconstruct from.
+    #[arg(long, default_value_t = 64)]
+    views: usize,
+    /// A reconstructor (default: the bundled hemisphere model).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The shape prior (default: the bundled one).
+    #[arg(long)]
+    prior: Option<PathBuf>,
+    /// Decoder extraction resolution.
+    #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+    resolution: usize,
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    object: String,
+    views: usize,
+    out: PathBuf,
+    files: Vec<PathBuf>,
+    reconstruction: Option<Metrics>,
+    hull: Metrics,
+    reconstruction_note: Option<String>,
+    seconds: f64,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let t0 = Instant::now();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let sensor = super::load_sensor("hemisphere")?;
+    let (name, mut mesh) = match &a.mesh {
+        Some(p) => (p.display().to_string(), read_mesh(p)?),
+        None => {
+            let f = Family::ALL
+                .iter()
+                .copied()
+                .find(|f| f.name() == a.family)
+                .with_context(|| format!("--family {}: see `shapes list`", a.family))?;
+            let m = generate(
+                f,
+                a.seed,
+                &ProceduralOptions {
+                    resolution: 96,
+                    size: 0.1,
+                    rotate: true,
+                },
+            );
+            (format!("procedural {} (seed {})", f.name(), a.seed), m)
+        }
+    };
+    mesh.normalize(0.10)
+        .with_context(|| format!("normalising {name}"))?;
+    // Simulate the views.
+    let prior_cfg = PriorConfig::default();
+    let gp = GeometricPrior::new(prior_cfg);
+    let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
+    let scene = Scene::new(mesh.clone());
+    let views = scanner
+        .scan(&scene, a.seed, object_key(&mesh), a.views.max(1))
+        .with_context(|| format!("scanning {name}"))?;
+    let mut metadata = std::collections::HashMap::new();
+    metadata.insert("prior".to_string(), serde_json::to_string(&prior_cfg)?);
+    metadata.insert("object".to_string(), name.clone());
+    let scans = ScanSet {
+        sensor_name: sensor.name.clone(),
+        sensor_hash: sensor.content_hash(),
+        channels: sensor.len(),
+        response_model: "prior".into(),
+        poses: views.iter().map(|v| v.pose).collect(),
+        fields: views.iter().map(|v| v.field.clone()).collect(),
+        metadata,
+    };
+    let p = |f: &str| a.out.join(f);
+    let mut files = Vec::new();
+    scans.write_safetensors(&p("scans.safetensors"))?;
+    write_mesh(p("object.ply"), &mesh)?;
+    files.extend([p("scans.safetensors"), p("object.ply")]);
+    let opts = MetricOptions::default();
+    // The network, if a model is there.
+    let prior_dir = match &a.prior {
+        Some(d) => Some(d.clone()),
+        None => super::bundled_model("prior").ok(),
+    };
+    let model_dir = match &a.model {
+        Some(d) => Some(d.clone()),
+        None => super::bundled_model("recon-hemisphere").ok(),
+    };
+    let all: Vec<usize> = (0..scans.fields.len()).collect();
+    let (recon, note): (Option<TriMesh>, Option<String>) = match (model_dir, prior_dir) {
+        (Some(md), Some(pd)) => {
+            let model = Reconstructor::load(&md)?;
+            let prior = Prior::load(&pd)?;
+            let (m, _) = model.reconstruct(&scans, &all, &prior, a.resolution)?;
+            if m.faces.is_empty() {
+                (None, Some("the model found no occupied cell".into()))
+            } else {
+                (Some(m), None)
+            }
+        }
+        _ => (
+            None,
+            Some("no bundled reconstructor or prior found: showing the proximity hull only".into()),
+        ),
+    };
+    let recon_metrics = match &recon {
+        Some(m) => {
+            write_mesh(p("reconstruction.ply"), m)?;
+            write_mesh(p("reconstruction.glb"), m)?;
+            files.extend([p("reconstruction.ply"), p("reconstruction.glb")]);
+            Some(evaluate(m, &mesh, &opts)?)
+        }
+        None => None,
+    };
+    // The classical baseline from the same views.
+    let hull = proximity_hull(
+        &sensor,
+        &scans.poses,
+        &scans.fields,
+        &HullOptions {
+            resolution: 80,
+            d_max: prior_cfg.d_max,
+            ..Default::default()
+        },
+    );
+    write_mesh(p("hull.ply"), &hull)?;
+    files.push(p("hull.ply"));
+    let hull_metrics = evaluate(&hull, &mesh, &opts)?;
+    // Pictures.
+    figures::mesh(&mesh, [0.7, 0.7, 0.72], &name, 700, 700).save_png(&p("object.png"))?;
+    figures::scan_set(&mesh, &sensor, &scans.poses, &scans.fields, 900, 900)
+        .save_png(&p("views.png"))?;
+    let strongest: Vec<usize> = {
+        let mut idx: Vec<usize> = (0..scans.fields.len()).collect();
+        idx.sort_by(|&x, &y| {
+            let m = |k: usize| scans.fields[k].iter().copied().fold(0.0f32, f32::max);
+            m(y).total_cmp(&m(x))
+        });
+        idx.into_iter()
+            .step_by((scans.fields.len() / 4).max(1))
+            .take(4)
+            .collect()
+    };
+    // One colour scale for the four panels: the strongest response shown.
+    let vmax = strongest
+        .iter()
+        .flat_map(|&k| scans.fields[k].iter().copied())
+        .fold(0.05f32, f32::max) as f64;
+    let panels: Vec<_> = strongest
+        .iter()
+        .map(|&k| {
+            figures::field(
+                &sensor,
+                &scans.fields[k],
+                vmax,
+                &format!("view {k}"),
+                420,
+                360,
+            )
+        })
+        .collect();
+    figures::grid(&panels, 4).save_png(&p("fields.png"))?;
+    let caption = |m: &Metrics| {
+        format!(
+            "CD {:.4} EMD {:.3} SE {:.4}",
+            m.cd_l2, m.emd, m.surface_error
+        )
+    };
+    let mut pairs = Vec::new();
+    if let (Some(r), Some(m)) = (&recon, &recon_metrics) {
+        pairs.push(figures::GalleryPair {
+            truth: &mesh,
+            result: r,
+            truth_caption: "ground truth".into(),
+            result_caption: format!("network: {}", caption(m)),
+        });
+    }
+    pairs.push(figures::GalleryPair {
+        truth: &mesh,
+        result: &hull,
+        truth_caption: "ground truth".into(),
+        result_caption: format!("hull: {}", caption(&hull_metrics)),
+    });
+    figures::gallery(&pairs, 2, 450, [0.35, 0.55, 0.85]).save_png(&p("compare.png"))?;
+    files.extend([
+        p("object.png"),
+        p("views.png"),
+        p("fields.png"),
+        p("compare.png"),
+    ]);
+    let s = Summary {
+        object: name,
+        views: scans.fields.len(),
+        out: a.out.clone(),
+        files,
+        reconstruction: recon_metrics,
+        hull: hull_metrics,
+        reconstruction_note: note,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    proximity3d_geometry::io::atomic_write(
+        &p("metrics.json"),
+        serde_json::to_string_pretty(&s)?.as_bytes(),
+    )?;
+    if a.json {
+        return super::print_json(&s);
+    }
+    println!(
+        "{} seen in {} simulated views by the hemisphere sensor:",
+        s.object, s.views
+    );
+    if let Some(m) = &s.reconstruction {
+        println!(
+            "  network reconstruction  CD-L2² {:.4}  EMD {:.4}  surface error {:.4}",
+            m.cd_l2, m.emd, m.surface_error
+        );
+    }
+    if let Some(n) = &s.reconstruction_note {
+        println!("  ({n})");
+    }
+    let h = &s.hull;
+    println!(
+        "  proximity hull          CD-L2² {:.4}  EMD {:.4}  surface error {:.4}",
+        h.cd_l2, h.emd, h.surface_error
+    );
+    println!("  (TouchSDF [-1, 1] units; docs/metrics.md)");
+    for f in &s.files {
+        println!("  {}", f.display());
+    }
+    println!("  {}", a.out.join("metrics.json").display());
+    println!("done in {:.1} s", s.seconds);
+    Ok(())
+}
