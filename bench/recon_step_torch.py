@@ -73,6 +73,28 @@ class ChannelAttention(nn.Module):
         return h + (a.unsqueeze(-1) * vn).sum(2)
 
 
+class QueryPool(nn.Module):
+    """Learned-query attention pooling, folded as in proximity3d (same function and parameters)."""
+
+    def __init__(s, d_in, d, heads):
+        super().__init__()
+        s.input, s.key, s.value, s.output = nn.Linear(d_in, d), nn.Linear(d, d, bias=False), nn.Linear(d, d), nn.Linear(d, d)
+        s.query = nn.Parameter(torch.randn(heads, d // heads))
+        s.heads = heads
+
+    def forward(s, hs):
+        bv, n, din = hs.shape
+        d = s.input.out_features
+        h, dh = s.heads, d // s.heads
+        kq = (s.key.weight.T.reshape(d, h, dh) * s.query.unsqueeze(0)).sum(-1)
+        a = torch.softmax(hs @ (s.input.weight.T @ kq) / math.sqrt(dh), 1)
+        pooled = a.transpose(1, 2) @ hs
+        w_eff = (s.input.weight.T @ s.value.weight.T).reshape(din, h, dh).transpose(0, 1)
+        b_eff = s.input.bias @ s.value.weight.T + s.value.bias
+        v = (pooled.transpose(0, 1) @ w_eff).transpose(0, 1).reshape(bv, d) + b_eff
+        return s.output(v)
+
+
 class CrossBlock(nn.Module):
     def __init__(s, d, heads):
         super().__init__()
@@ -89,9 +111,7 @@ class ReconNet(nn.Module):
         super().__init__()
         s.psi_c, s.psi_g, s.psi_s = mlp(1, d, d), mlp(9, d, d), mlp(9, d, d)
         s.channel = nn.ModuleList([ChannelAttention(d) for _ in range(msa)])
-        s.pool_in = nn.Linear(2 * d, d)
-        s.pool_query = nn.Parameter(torch.randn(1, 1, d) * 0.02)
-        s.pool = nn.MultiheadAttention(d, heads, batch_first=True)
+        s.pool = QueryPool(2 * d, d, heads)
         s.psi_t = mlp(d + 9 * (1 + 2 * BANDS), d, d)
         s.tokens = nn.Parameter(torch.randn(1, LEAD, d) * 0.02)
         layer = nn.TransformerEncoderLayer(d, heads, 4 * d, dropout=0.0, activation="gelu", batch_first=True, norm_first=True)
@@ -107,8 +127,7 @@ class ReconNet(nn.Module):
         h = s.psi_c(fields.reshape(b * v, n, 1)) + g
         for c, m in zip(s.channel, ms):
             h = c(h, nb, pad, m)
-        kv = s.pool_in(torch.cat([h, sj.expand(b * v, n, -1)], -1))
-        u = s.pool(s.pool_query.expand(b * v, 1, -1), kv, kv, need_weights=False)[0].reshape(b, v, -1)
+        u = s.pool(torch.cat([h, sj.expand(b * v, n, -1)], -1)).reshape(b, v, -1)
         parts = [xi] + [f(xi * math.pi * 2 ** k) for k in range(BANDS) for f in (torch.sin, torch.cos)]
         views = s.psi_t(torch.cat([u] + [torch.cat(parts, -1)], -1))
         out = s.fusion(torch.cat([s.tokens.expand(b, -1, -1), views], 1))

@@ -157,3 +157,26 @@ fn the_output_does_not_depend_on_the_order_of_the_views() {
         .fold(0.0f32, f32::max);
     assert!(wo < 1e-4, "and the occupancy by {wo}");
 }
+
+#[test]
+fn folded_view_pooling_is_attention_with_a_learned_query() {
+    let device = Device::flex();
+    let net = tiny(Aggregation::Msa).init(&device);
+    device.seed(9);
+    let hs = Tensor::<3>::random(
+        [5, 100, 64],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        &device,
+    );
+    let a = host(net.pool.forward(hs.clone()));
+    let b = host(net.pool.forward_unfolded(hs));
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-4,
+        "folded and unfolded pooling differ by {worst}"
+    );
+}

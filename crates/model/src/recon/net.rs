@@ -249,6 +249,102 @@ impl ChannelAttention {
     }
 }
 
+/// Φ: learned-query attention pooling over a view's channels (multi-head).
+///
+/// u = W_o · concat_h Σ_j a_hj W_v^h x_j + b,  a_hj = softmax_j(q_h · W_k^h x_j / √d_h),
+/// x_j = W_in [h_j; s_j] + b_in. With one query per head the products fold: the
+/// scores are [h_j; s_j] · (W_in W_k^h q_h) and the values W_v^h W_in applied to
+/// the pooled [h; s], so no projected [B·V, N, d] tensor is ever formed (the same
+/// function as a multi-head attention layer with a learned query, at a fraction of
+/// its cost; the key's bias would shift every score of a head alike, so it has none).
+#[derive(Module, Debug)]
+pub struct QueryPool {
+    input: Linear,
+    /// q_h, one learned query per head: [heads, d_h].
+    query: Param<Tensor<2>>,
+    key: Linear,
+    value: Linear,
+    output: Linear,
+    heads: usize,
+}
+
+impl QueryPool {
+    fn new(d_in: usize, d: usize, heads: usize, device: &Device) -> Self {
+        QueryPool {
+            input: LinearConfig::new(d_in, d).init(device),
+            query: Param::from_tensor(Tensor::random(
+                [heads, d / heads],
+                burn::tensor::Distribution::Normal(0.0, 1.0),
+                device,
+            )),
+            key: LinearConfig::new(d, d).with_bias(false).init(device),
+            value: LinearConfig::new(d, d).init(device),
+            output: LinearConfig::new(d, d).init(device),
+            heads,
+        }
+    }
+
+    /// [B·V, N, d_in] → [B·V, d].
+    pub fn forward(&self, hs: Tensor<3>) -> Tensor<2> {
+        let [bv, _, d_in] = hs.dims();
+        let [_, d] = self.input.weight.dims();
+        let (heads, dh) = (self.heads, d / self.heads);
+        // W_k^h q_h per head: [d, heads]; then through W_in: [d_in, heads].
+        let wk = self.key.weight.val().reshape([d, heads, dh]);
+        let kq = (wk * self.query.val().unsqueeze_dim::<3>(0))
+            .sum_dim(2)
+            .reshape([d, heads]);
+        let k_eff = self.input.weight.val().matmul(kq);
+        let scores = hs
+            .clone()
+            .matmul(k_eff.unsqueeze_dim::<3>(0))
+            .div_scalar((dh as f64).sqrt());
+        let a = softmax(scores, 1); // [BV, N, heads]
+        let pooled = a.swap_dims(1, 2).matmul(hs); // [BV, heads, d_in]
+                                                   // W_v^h W_in per head: [heads, d_in, d_h], and the folded bias.
+        let w_eff = self
+            .input
+            .weight
+            .val()
+            .matmul(self.value.weight.val())
+            .reshape([d_in, heads, dh])
+            .swap_dims(0, 1);
+        let mut b_eff = self
+            .input
+            .bias
+            .as_ref()
+            .map(|b| {
+                b.val()
+                    .unsqueeze_dim::<2>(0)
+                    .matmul(self.value.weight.val())
+                    .reshape([d])
+            })
+            .unwrap_or_else(|| Tensor::zeros([d], &self.query.val().device()));
+        if let Some(bv_) = &self.value.bias {
+            b_eff = b_eff + bv_.val();
+        }
+        let v = pooled.swap_dims(0, 1).matmul(w_eff); // [heads, BV, d_h]
+        let v = v.swap_dims(0, 1).reshape([bv, d]) + b_eff.unsqueeze_dim::<2>(0);
+        self.output.forward(v)
+    }
+
+    /// The same function computed the long way (projected keys and values for
+    /// every channel), to test the folded form against.
+    pub fn forward_unfolded(&self, hs: Tensor<3>) -> Tensor<2> {
+        let [bv, n, _] = hs.dims();
+        let [_, d] = self.input.weight.dims();
+        let (heads, dh) = (self.heads, d / self.heads);
+        let x = self.input.forward(hs);
+        let k = self.key.forward(x.clone()).reshape([bv, n, heads, dh]);
+        let v = self.value.forward(x).reshape([bv, n, heads, dh]);
+        let q = self.query.val().unsqueeze_dims::<4>(&[0, 1]);
+        let scores = (k * q).sum_dim(3).div_scalar((dh as f64).sqrt()); // [BV, N, heads, 1]
+        let a = softmax(scores, 1);
+        let u = (a * v).sum_dim(1).reshape([bv, d]);
+        self.output.forward(u)
+    }
+}
+
 /// Pre-norm cross-attention block: the cell queries read the shape tokens S.
 #[derive(Module, Debug)]
 pub struct CrossBlock {
@@ -277,9 +373,8 @@ pub struct ReconNet {
     channel: Vec<ChannelAttention>,
     /// ψ_s: the site embedding for pooling.
     psi_s: Mlp2,
-    pool_in: Linear,
-    pool_query: Param<Tensor<3>>,
-    pool: MultiHeadAttention,
+    /// Φ, the view pooling.
+    pub pool: QueryPool,
     /// ψ_T: view token from [u_i, γ(ξ_i)].
     psi_t: Mlp2,
     tokens: Param<Tensor<3>>,
@@ -340,9 +435,7 @@ impl ReconNetConfig {
                 })
                 .collect(),
             psi_s: Mlp2::new(9, d, d, device),
-            pool_in: LinearConfig::new(2 * d, d).init(device),
-            pool_query: param([1, 1, d], device),
-            pool: mha(d, self.heads, device),
+            pool: QueryPool::new(2 * d, d, self.heads, device),
             psi_t: Mlp2::new(d + fourier_width(self.fourier), d, d, device),
             tokens: param([1, self.shape_tokens + self.register_tokens, d], device),
             fusion: TransformerEncoderConfig::new(d, 4 * d, self.heads, self.fusion_layers)
@@ -436,12 +529,9 @@ impl ReconNet {
         let h = self.channels(fields, sensor, terms, self.channel.len());
         // u_i = Φ({[h_ij, s_j]}_j): one learned query attends over the channels.
         let s = terms.s.clone().unsqueeze_dim::<3>(0).expand([b * v, n, d]);
-        let kv = self.pool_in.forward(Tensor::cat(vec![h, s], 2));
-        let q = self.pool_query.val().expand([b * v, 1, d]);
         let u = self
             .pool
-            .forward(MhaInput::new(q, kv.clone(), kv))
-            .context
+            .forward(Tensor::cat(vec![h, s], 2))
             .reshape([b, v, d]);
         // ũ_i = ψ_T([u_i, γ(ξ_i)]), after the shape and register tokens.
         let views = self.psi_t.forward(Tensor::cat(vec![u, self.gamma(xi)], 2));
