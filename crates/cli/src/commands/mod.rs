@@ -67,3 +67,16 @@ pub fn bundled_model(kind: &str) -> anyhow::Result<std::path::PathBuf> {
         "no bundled {kind} model found (looked for models/{kind}/model.toml); pass --model DIR"
     )
 }
+
+type Curve = (&'static str, Vec<(f64, f64)>);
+
+/// The training and validation losses over the steps, as a PNG.
+pub fn save_loss_curve(
+    path: &std::path::Path,
+    title: &str,
+    train: Curve,
+    val: Curve,
+) -> anyhow::Result<()> {
+    proximity3d_render::figures::loss_curve(&[train, val], title, 900, 500).save_png(path)?;
+    Ok(())
+}

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::{Prior, Provenance};
 use proximity3d_model::recon::model::{ReconModelFile, SensorRecord, KIND};
 use proximity3d_model::recon::trainer::{
@@ -216,7 +217,9 @@ pub fn train(a: ReconArgs) -> Result<()> {
         },
     };
     Reconstructor::save(&final_net, file, &sensor, &a.out)?;
-    let curve = vec![
+    super::save_loss_curve(
+        &a.out.join("loss.png"),
+        "reconstructor: SoftIoU + feature L2 + 0.1 Chamfer-L1",
         (
             "train (total)",
             hist.train
@@ -228,14 +231,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
             "val (total)",
             hist.val.iter().map(|x| (x.0 as f64, x.1 as f64)).collect(),
         ),
-    ];
-    proximity3d_render::figures::loss_curve(
-        &curve,
-        "reconstructor: SoftIoU + feature L2 + 0.1 Chamfer-L1",
-        900,
-        500,
-    )
-    .save_png(&a.out.join("loss.png"))?;
+    )?;
     let s = TrainSummary {
         out: a.out.clone(),
         steps: hist.step,
@@ -327,14 +323,7 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
     };
     let model = Reconstructor::load(&mdir)?;
     let prior = Prior::load(&prior_dir(&a.prior)?)?;
-    let v = a.views.unwrap_or(scans.fields.len());
-    if v == 0 || v > scans.fields.len() {
-        bail!(
-            "--views {v}: {} holds {} views",
-            a.scans.display(),
-            scans.fields.len()
-        );
-    }
+    let v = view_count(&a, &scans)?;
     let views: Vec<usize> = (0..v).collect();
     let (mesh, p) = model
         .reconstruct(&scans, &views, &prior, a.resolution)
@@ -346,22 +335,48 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
             v
         );
     }
-    proximity3d_geometry::write_mesh(&a.out, &mesh)?;
+    finish(
+        &a,
+        &mesh,
+        v,
+        p.latent.cells.len(),
+        &format!("reconstruction from {v} views"),
+        t0,
+    )
+}
+
+/// `--views`, checked against the scans.
+fn view_count(a: &ReconstructArgs, scans: &ScanSet) -> Result<usize> {
+    let v = a.views.unwrap_or(scans.fields.len());
+    if v == 0 || v > scans.fields.len() {
+        bail!(
+            "--views {v}: {} holds {} views",
+            a.scans.display(),
+            scans.fields.len()
+        );
+    }
+    Ok(v)
+}
+
+/// Writes the mesh and the picture, prints the summary.
+fn finish(
+    a: &ReconstructArgs,
+    mesh: &TriMesh,
+    v: usize,
+    active_cells: usize,
+    title: &str,
+    t0: Instant,
+) -> Result<()> {
+    proximity3d_geometry::write_mesh(&a.out, mesh)?;
     if let Some(png) = &a.png {
-        proximity3d_render::figures::mesh(
-            &mesh,
-            [0.35, 0.55, 0.85],
-            &format!("reconstruction from {v} views"),
-            800,
-            800,
-        )
-        .save_png(png)?;
+        proximity3d_render::figures::mesh(mesh, [0.35, 0.55, 0.85], title, 800, 800)
+            .save_png(png)?;
     }
     let r = mesh.report();
     let s = ReconstructSummary {
         out: a.out.clone(),
         views: v,
-        active_cells: p.latent.cells.len(),
+        active_cells,
         vertices: r.vertices,
         faces: r.faces,
         watertight: r.watertight,
@@ -371,11 +386,11 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
         return super::print_json(&s);
     }
     println!(
-        "reconstructed {} from {} views ({} cells, {} faces) in {:.2} s",
+        "{}: {} ({} faces, watertight {}) in {:.2} s",
+        title,
         a.out.display(),
-        v,
-        s.active_cells,
         s.faces,
+        s.watertight,
         s.seconds
     );
     Ok(())
@@ -385,14 +400,7 @@ fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
     use proximity3d_sim::hull::{proximity_hull, HullOptions};
     let sensor = super::load_sensor(a.sensor.as_deref().unwrap_or(&scans.sensor_name))?;
     scans.check_sensor(&sensor)?;
-    let v = a.views.unwrap_or(scans.fields.len());
-    if v == 0 || v > scans.fields.len() {
-        bail!(
-            "--views {v}: {} holds {} views",
-            a.scans.display(),
-            scans.fields.len()
-        );
-    }
+    let v = view_count(a, scans)?;
     let d_max = scans
         .metadata
         .get("prior")
@@ -411,36 +419,5 @@ fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
     if mesh.faces.is_empty() {
         bail!("the views carved the whole workspace: nothing is left to mesh");
     }
-    proximity3d_geometry::write_mesh(&a.out, &mesh)?;
-    if let Some(png) = &a.png {
-        proximity3d_render::figures::mesh(
-            &mesh,
-            [0.55, 0.65, 0.45],
-            &format!("proximity hull of {v} views"),
-            800,
-            800,
-        )
-        .save_png(png)?;
-    }
-    let r = mesh.report();
-    let s = ReconstructSummary {
-        out: a.out.clone(),
-        views: v,
-        active_cells: 0,
-        vertices: r.vertices,
-        faces: r.faces,
-        watertight: r.watertight,
-        seconds: t0.elapsed().as_secs_f64(),
-    };
-    if a.json {
-        return super::print_json(&s);
-    }
-    println!(
-        "proximity hull {} from {} views ({} faces) in {:.2} s",
-        a.out.display(),
-        v,
-        s.faces,
-        s.seconds
-    );
-    Ok(())
+    finish(a, &mesh, v, 0, &format!("proximity hull of {v} views"), t0)
 }

@@ -213,7 +213,9 @@ fn prior(a: PriorArgs) -> Result<()> {
         },
     };
     Prior::save(&model, file, &a.out)?;
-    let curve = vec![
+    super::save_loss_curve(
+        &a.out.join("loss.png"),
+        "shape prior: weighted L1 of the truncated SDF",
         (
             "train (sdf, /tau)",
             hist.train
@@ -225,14 +227,7 @@ fn prior(a: PriorArgs) -> Result<()> {
             "val (sdf, /tau)",
             hist.val.iter().map(|x| (x.0 as f64, x.1 as f64)).collect(),
         ),
-    ];
-    proximity3d_render::figures::loss_curve(
-        &curve,
-        "shape prior: weighted L1 of the truncated SDF",
-        900,
-        500,
-    )
-    .save_png(&a.out.join("loss.png"))?;
+    )?;
     let s = Summary {
         out: a.out.clone(),
         steps: hist.step,
