@@ -272,13 +272,11 @@ pub fn loss_curve(
     for k in 0..=4 {
         let x = x0 + (x1 - x0) * k as f64 / 4.0;
         cv.fill_rect(px(x), t + ph, 1, 4, BLACK);
-        cv.text(
-            px(x) - 12,
-            t + ph + 8,
-            &format!("{}", x.round() as i64),
-            BLACK,
-            1,
-        );
+        // Centred under the tick, kept inside the picture (8 px a character).
+        let label = format!("{}", x.round() as i64);
+        let w = 8 * label.len() as i64;
+        let at = (px(x) - w / 2).clamp(0, width as i64 - w - 2);
+        cv.text(at, t + ph + 8, &label, BLACK, 1);
     }
     for (i, (name, v)) in series.iter().enumerate() {
         let c = category_colour(i);
