@@ -103,6 +103,9 @@ struct EvalRow {
     /// shows as fewer components in the round-trip).
     components: usize,
     oracle_components: usize,
+    /// Parts of the oracle (components with at least 1 % of its area) that the
+    /// round-trip misses: under half of their faces within 2 mm of it.
+    lost_parts: usize,
     watertight: bool,
     active_cells: usize,
     decode_seconds: f64,
@@ -124,7 +127,41 @@ struct EvalSet {
     mean_oracle_surface_error: f64,
     mean_floor_surface_error: f64,
     fewer_parts_than_oracle: Vec<String>,
+    /// Objects that miss a part the oracle keeps (see `EvalRow::lost_parts`).
+    lost_parts: Vec<String>,
     median_decode_seconds: f64,
+}
+
+/// The oracle's significant components that `rt` does not cover (`tol` in metres).
+fn lost_parts(
+    oracle: &proximity3d_geometry::TriMesh,
+    rt: &proximity3d_geometry::TriMesh,
+    tol: f64,
+) -> usize {
+    let (labels, n) = oracle.components();
+    let total = oracle.area().max(1e-30);
+    let mut faces: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (f, &l) in labels.iter().enumerate() {
+        faces[l as usize].push(f);
+    }
+    let bvh = (!rt.faces.is_empty()).then(|| proximity3d_geometry::MeshBvh::new(rt.clone()));
+    faces
+        .iter()
+        .filter(|fs| fs.iter().map(|&f| oracle.face_area(f)).sum::<f64>() >= 0.01 * total)
+        .filter(|fs| {
+            let Some(b) = &bvh else { return true };
+            let step = (fs.len() / 400).max(1);
+            let probe: Vec<usize> = fs.iter().copied().step_by(step).collect();
+            let near = probe
+                .iter()
+                .filter(|&&f| {
+                    let [a, bb, c] = oracle.faces[f].map(|v| oracle.vertices[v as usize]);
+                    b.closest_point_within((a + bb + c) / 3.0, tol).is_some()
+                })
+                .count();
+            2 * near < probe.len()
+        })
+        .count()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -152,6 +189,11 @@ fn eval_set(set: &str, rows: &[&EvalRow]) -> EvalSet {
         fewer_parts_than_oracle: rows
             .iter()
             .filter(|r| r.components < r.oracle_components)
+            .map(|r| r.name.clone())
+            .collect(),
+        lost_parts: rows
+            .iter()
+            .filter(|r| r.lost_parts > 0)
             .map(|r| r.name.clone())
             .collect(),
         median_decode_seconds: median(rows.iter().map(|r| r.decode_seconds).collect()),
@@ -428,6 +470,7 @@ fn prior_eval(
             floor: sampling_floor(&gt, &opts)?,
             components: rr.components,
             oracle_components: orep.components,
+            lost_parts: lost_parts(&o, &rt, 0.002 * size / 0.1),
             watertight: rr.watertight,
             active_cells: z.cells.len(),
             decode_seconds,
@@ -438,11 +481,11 @@ fn prior_eval(
     }
     pb.finish_and_clear();
     let mut csv = String::from(
-        "set,name,cd_l2,oracle_cd_l2,floor_cd_l2,emd,oracle_emd,floor_emd,surface_error,oracle_surface_error,components,oracle_components,watertight,active_cells,decode_s\n",
+        "set,name,cd_l2,oracle_cd_l2,floor_cd_l2,emd,oracle_emd,floor_emd,surface_error,oracle_surface_error,components,oracle_components,lost_parts,watertight,active_cells,decode_s\n",
     );
     for (set, r) in &rows {
         csv += &format!(
-            "{set},{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.6},{:.6},{},{},{},{},{:.3}\n",
+            "{set},{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.6},{:.6},{},{},{},{},{},{:.3}\n",
             r.name,
             r.roundtrip.cd_l2,
             r.oracle.cd_l2,
@@ -454,6 +497,7 @@ fn prior_eval(
             r.oracle.surface_error,
             r.components,
             r.oracle_components,
+            r.lost_parts,
             r.watertight,
             r.active_cells,
             r.decode_seconds
@@ -527,10 +571,10 @@ fn prior_eval(
     }
     for s in &sets {
         println!(
-            "{} ({} objects) at {}³: CD-L2² mean {:.5} median {:.5} (oracle {:.5} / {:.5}, floor {:.5}); EMD {:.4} (oracle {:.4}, floor {:.4}); surface error {:.5} (oracle {:.5}, floor {:.5}); fewer parts than the oracle: {:?}; decode {:.2} s median",
+            "{} ({} objects) at {}³: CD-L2² mean {:.5} median {:.5} (oracle {:.5} / {:.5}, floor {:.5}); EMD {:.4} (oracle {:.4}, floor {:.4}); surface error {:.5} (oracle {:.5}, floor {:.5}); parts the oracle keeps but the round-trip misses: {:?}; decode {:.2} s median",
             s.set, s.objects, resolution, s.mean_cd_l2, s.median_cd_l2, s.mean_oracle_cd_l2, s.median_oracle_cd_l2,
             s.mean_floor_cd_l2, s.mean_emd, s.mean_oracle_emd, s.mean_floor_emd, s.mean_surface_error,
-            s.mean_oracle_surface_error, s.mean_floor_surface_error, s.fewer_parts_than_oracle, s.median_decode_seconds
+            s.mean_oracle_surface_error, s.mean_floor_surface_error, s.lost_parts, s.median_decode_seconds
         );
     }
     println!(
