@@ -479,6 +479,32 @@ fn train_prior_then_roundtrip_encode_and_decode() {
     ]);
     assert!(std::fs::metadata(dec).unwrap().len() > 0);
 
+    // Round-trip quality against the oracle and the floor, with a gallery.
+    let pe = d.path().join("prior-eval");
+    let v: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "prior",
+        "eval",
+        mesh.to_str().unwrap(),
+        "--procedural",
+        "1",
+        "--model",
+        run.to_str().unwrap(),
+        "--resolution",
+        "32",
+        "--gallery",
+        "2",
+        "--out",
+        pe.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
+    let sets = v["sets"].as_array().unwrap();
+    assert_eq!(sets.len(), 2);
+    assert_eq!(sets[0]["objects"], 1);
+    assert!(sets[0]["mean_oracle_cd_l2"].as_f64().unwrap() > 0.0);
+    for f in ["roundtrip.csv", "summary.json", "gallery.png"] {
+        assert!(pe.join(f).exists(), "{f}");
+    }
     // The reconstructor against this prior, then reconstruction from scans.
     let rec = d.path().join("recon");
     let rcfg = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_recon.toml");
