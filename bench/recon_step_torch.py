@@ -117,6 +117,11 @@ class ReconNet(nn.Module):
         layer = nn.TransformerEncoderLayer(d, heads, 4 * d, dropout=0.0, activation="gelu", batch_first=True, norm_first=True)
         s.fusion = nn.TransformerEncoder(layer, fusion, enable_nested_tensor=False)
         s.cell_queries = nn.Parameter(torch.randn(1, CELLS, d) * 0.02)
+        s.cell_pos = nn.Linear(24, d)  # the cell centres' sinusoidal encoding (4 bands × 3 axes × sin/cos)
+        c = torch.stack(torch.meshgrid(*[torch.arange(8)] * 3, indexing="ij"), -1).reshape(-1, 3)[:, [2, 1, 0]]
+        x = (c.float() + 0.5) / 8
+        s.register_buffer("pe", torch.stack([f(math.pi * 2 ** b * x) for b in range(4) for f in (torch.sin, torch.cos)], -1)
+                          .permute(0, 1, 2).reshape(CELLS, -1).unsqueeze(0))
         s.cell = nn.ModuleList([CrossBlock(d, heads) for _ in range(cell)])
         s.cell_norm, s.psi_cell = nn.LayerNorm(d), nn.Linear(d, 1 + LATENT)
 
@@ -132,7 +137,7 @@ class ReconNet(nn.Module):
         views = s.psi_t(torch.cat([u] + [torch.cat(parts, -1)], -1))
         out = s.fusion(torch.cat([s.tokens.expand(b, -1, -1), views], 1))
         S = out[:, :SHAPE]
-        x = s.cell_queries.expand(b, -1, -1)
+        x = (s.cell_queries + s.cell_pos(s.pe)).expand(b, -1, -1)
         for blk in s.cell:
             x = blk(x, S)
         y = s.psi_cell(s.cell_norm(x))

@@ -13,6 +13,9 @@ use burn::prelude::*;
 use burn::tensor::activation::{relu, softmax};
 use proximity3d_sensor::{rho, SensingManifold};
 
+use crate::grid::LatentGrid;
+use crate::prior::batch::{cell_position, POS_DIM};
+
 /// How channels exchange information within a view (the ablation switch, §8.8).
 #[derive(Config, Debug, PartialEq, Copy)]
 pub enum Aggregation {
@@ -380,6 +383,9 @@ pub struct ReconNet {
     tokens: Param<Tensor<3>>,
     fusion: TransformerEncoder,
     cell_queries: Param<Tensor<3>>,
+    /// The cell centre's sinusoidal encoding, added to its learned query so that
+    /// the 512 queries differ from the first step.
+    cell_pos: Linear,
     cell: Vec<CrossBlock>,
     cell_norm: LayerNorm,
     /// ψ_cell: occupancy logit and 32 features.
@@ -410,6 +416,39 @@ fn param(shape: [usize; 3], device: &Device) -> Param<Tensor<3>> {
         burn::tensor::Distribution::Normal(0.0, 0.02),
         device,
     ))
+}
+
+/// ψ_cell with its occupancy bias at the log-odds of a typical occupancy (about 15 %
+/// of the cells are active), so that SoftIoU starts from a sensible prior instead of
+/// ŝ = 0.5 everywhere.
+fn occupancy_head(d: usize, latent: usize, device: &Device) -> Linear {
+    let mut lin = LinearConfig::new(d, 1 + latent).init(device);
+    if let Some(b) = &lin.bias {
+        let mut v: Vec<f32> = b
+            .val()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_else(|_| vec![0.0; 1 + latent]);
+        v[0] = (0.15f32 / 0.85).ln();
+        lin.bias = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(v, [1 + latent]),
+            device,
+        )));
+    }
+    lin
+}
+
+/// The 3D sinusoidal encodings of the cells of the cube grid with `cells` cells:
+/// [1, cells, POS_DIM].
+fn cell_positions(cells: usize, device: &Device) -> Tensor<3> {
+    let res = (cells as f64).cbrt().round() as usize;
+    let g = LatentGrid {
+        res,
+        ..LatentGrid::default()
+    };
+    let v: Vec<f32> = (0..cells).flat_map(|l| cell_position(&g, l)).collect();
+    Tensor::from_data(TensorData::new(v, [1, cells, POS_DIM]), device)
 }
 
 /// Width of γ(ξ): ξ itself and a sine and cosine per band.
@@ -443,6 +482,7 @@ impl ReconNetConfig {
                 .with_norm_first(true)
                 .init(device),
             cell_queries: param([1, self.cells, d], device),
+            cell_pos: LinearConfig::new(POS_DIM, d).init(device),
             cell: (0..self.cell_layers)
                 .map(|_| CrossBlock {
                     norm1: ln(),
@@ -452,7 +492,7 @@ impl ReconNetConfig {
                 })
                 .collect(),
             cell_norm: ln(),
-            psi_cell: LinearConfig::new(d, 1 + self.latent).init(device),
+            psi_cell: occupancy_head(d, self.latent, device),
             shape_tokens: self.shape_tokens,
             fourier: self.fourier,
             full: self.aggregation == Aggregation::Full,
@@ -541,7 +581,10 @@ impl ReconNet {
         let shape = out.slice([0..b, 0..self.shape_tokens, 0..d]);
         // 512 cell queries cross-attend to S.
         let cells = self.cell_queries.val().dims()[1];
-        let mut x = self.cell_queries.val().expand([b, cells, d]);
+        let pos = self
+            .cell_pos
+            .forward(cell_positions(cells, &terms.g.device()));
+        let mut x = (self.cell_queries.val() + pos).expand([b, cells, d]);
         for blk in &self.cell {
             x = blk.forward(x, shape.clone());
         }
