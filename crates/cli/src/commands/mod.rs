@@ -80,3 +80,23 @@ pub fn save_loss_curve(
     proximity3d_render::figures::loss_curve(&[train, val], title, 900, 500).save_png(path)?;
     Ok(())
 }
+
+/// The progress bar of a training run: position, ETA and a message.
+pub fn training_bar(steps: usize) -> indicatif::ProgressBar {
+    let pb = progress(steps as u64, "");
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("[{bar:30}] {pos}/{len} ETA {eta} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb
+}
+
+/// Shows a training step's message; without a terminal (nohup, CI logs) the bar
+/// is hidden, so every `every`-th step is logged as a line instead.
+pub fn report_step(pb: &indicatif::ProgressBar, step: usize, every: usize, msg: String) {
+    if pb.is_hidden() && step.is_multiple_of(every) {
+        eprintln!("step {step}/{}: {msg}", pb.length().unwrap_or(0));
+    }
+    pb.set_message(msg);
+}

@@ -70,11 +70,7 @@ impl ReconMonitor for Bar {
             let msg = format!(
                 "loss {total:.4} (iou {occ:.3}, feat {feat:.3}, cd {cd:.4}) V {v} lr {lr:.1e} {rate:.1} samples/s{val}"
             );
-            // Without a terminal (nohup, CI logs) the bar is hidden: log lines instead.
-            if self.pb.is_hidden() && (step + 1).is_multiple_of(50) {
-                eprintln!("step {}/{}: {msg}", step + 1, self.pb.length().unwrap_or(0));
-            }
-            self.pb.set_message(msg);
+            super::report_step(&self.pb, step + 1, 50, msg);
         }
         self.pb.set_position(h.step as u64);
         true
@@ -152,12 +148,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
         sensor.len()
     );
     let frozen = frozen_prior(&pdir, &prior)?;
-    let pb = super::progress(cfg.train.steps as u64, "");
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("[{bar:30}] {pos}/{len} ETA {eta} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    let pb = super::training_bar(cfg.train.steps);
     let first = std::fs::read_to_string(a.out.join("checkpoint/state.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<ReconHistory>(&s).ok())

@@ -72,11 +72,7 @@ impl Monitor for Bar {
             let msg = format!(
                 "loss {total:.4} (sdf {sdf:.4}, kl {kl:.3}) lr {lr:.1e} {rate:.1} samples/s{val}"
             );
-            // Without a terminal (nohup, CI logs) the bar is hidden: log lines instead.
-            if self.pb.is_hidden() && h.step.is_multiple_of(100) {
-                eprintln!("step {}/{}: {msg}", h.step, self.pb.length().unwrap_or(0));
-            }
-            self.pb.set_message(msg);
+            super::report_step(&self.pb, h.step, 100, msg);
         }
         self.pb.set_position(h.step as u64);
         true
@@ -170,12 +166,7 @@ fn prior(a: PriorArgs) -> Result<()> {
         train_src.len(),
         val_sets.len()
     );
-    let pb = super::progress(t.steps as u64, "");
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("[{bar:30}] {pos}/{len} ETA {eta} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    let pb = super::training_bar(t.steps);
     let first = std::fs::read_to_string(a.out.join("checkpoint/state.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<History>(&s).ok())
