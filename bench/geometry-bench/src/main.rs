@@ -512,7 +512,7 @@ fn recon_step(a: &Args) -> Result<()> {
     for _ in 0..a.repeats.max(1) + 2 {
         let t0 = Instant::now();
         let terms = net.sensor_terms(&inputs);
-        let out = net.forward(f.clone(), x.clone(), &inputs, &terms);
+        let out = net.forward(f.clone(), x.clone(), &inputs, &terms, None);
         let iou = soft_iou(sigmoid(out.occupancy), target_o.clone());
         let d = (out.features - target_f.clone())
             .powf_scalar(2.0)
@@ -593,7 +593,7 @@ fn recon_latency(a: &Args, mesh: TriMesh) -> Result<()> {
         let f = Tensor::<3>::from_data(TensorData::new(fields.clone(), [1, v, n]), &device);
         let x = Tensor::<3>::from_data(TensorData::new(xi.clone(), [1, v, 9]), &device);
         let terms = net.sensor_terms(&inputs);
-        let out = net.forward(f, x, &inputs, &terms);
+        let out = net.forward(f, x, &inputs, &terms, None);
         let _ = out.features.into_data();
         let t1 = Instant::now();
         let _ = prior.decode(&z, 128);

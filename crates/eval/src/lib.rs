@@ -436,6 +436,14 @@ pub fn results_csv(r: &EvalReport) -> String {
     s
 }
 
+/// An object's name for a caption: the part after its last `__` (dataset names
+/// are `split__collection__object`), at most `max` characters (its end kept).
+pub fn short_name(name: &str, max: usize) -> String {
+    let tail = name.rsplit("__").next().unwrap_or(name);
+    let n = tail.chars().count();
+    tail.chars().skip(n.saturating_sub(max)).collect()
+}
+
 /// The gallery: up to `count` objects spread from the best to the worst CD-L2² of
 /// `method` at `views`, each ground truth above its reconstruction with its three
 /// numbers underneath.
@@ -518,7 +526,7 @@ pub fn gallery(
             proximity3d_render::figures::GalleryPair {
                 truth: gt,
                 result: rec,
-                truth_caption: x.object.chars().take(26).collect(),
+                truth_caption: short_name(&x.object, 26),
                 result_caption: mt.map_or(String::new(), |m| {
                     format!("{:.4} {:.3} {:.4}", m.cd_l2, m.emd, m.surface_error)
                 }),
@@ -587,4 +595,19 @@ pub fn write_report(
         md += &format!("\n![{g}]({g})\n");
     }
     w("report.md", &md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::short_name;
+
+    #[test]
+    fn captions_keep_the_object_part_of_a_name() {
+        assert_eq!(
+            short_name("val__ocrtoc_urdf_models__black_marker", 26),
+            "black_marker"
+        );
+        assert_eq!(short_name("sphere_03", 26), "sphere_03");
+        assert_eq!(short_name("a__abcdefghij", 4), "ghij");
+    }
 }

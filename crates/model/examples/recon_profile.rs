@@ -19,7 +19,7 @@ fn main() {
         for _ in 0..2 {
             let t0 = Instant::now();
             let terms = net.sensor_terms(&inputs);
-            let h = net.channels(f.clone(), &inputs, &terms, layers);
+            let h = net.channels(f.clone(), x.clone(), &inputs, &terms, layers);
             let l = h.powf_scalar(2.0).mean();
             let _ = l.clone().into_scalar::<f32>();
             let t1 = Instant::now();
@@ -35,7 +35,7 @@ fn main() {
     for _ in 0..2 {
         let t0 = Instant::now();
         let terms = net.sensor_terms(&inputs);
-        let out = net.forward(f.clone(), x.clone(), &inputs, &terms);
+        let out = net.forward(f.clone(), x.clone(), &inputs, &terms, None);
         let l = out.features.powf_scalar(2.0).mean() + out.occupancy.mean();
         let _ = l.clone().into_scalar::<f32>();
         let t1 = Instant::now();

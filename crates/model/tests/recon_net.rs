@@ -51,7 +51,7 @@ fn output_shapes_for_every_aggregation() {
         assert_eq!(net.aggregation(), agg);
         let terms = net.sensor_terms(&s);
         let (f, xi) = inputs(2, 5, m.len(), 2, &device);
-        let out = net.forward(f, xi, &s, &terms);
+        let out = net.forward(f, xi, &s, &terms, None);
         assert_eq!(out.occupancy.dims(), [2, 512]);
         assert_eq!(out.features.dims(), [2, 512, 32]);
         assert!(host(out.features).iter().all(|x| x.is_finite()));
@@ -74,7 +74,10 @@ fn relative_pose_terms_belong_to_the_sensor_not_the_views() {
     }
     for (b, v) in [(1, 3), (2, 7)] {
         let (f, xi) = inputs(b, v, m.len(), 3, &device);
-        assert_eq!(net.forward(f, xi, &s, &terms).occupancy.dims(), [b, 512]);
+        assert_eq!(
+            net.forward(f, xi, &s, &terms, None).occupancy.dims(),
+            [b, 512]
+        );
     }
     // GAT and full attention have no m_jk at all.
     let gat = tiny(Aggregation::Gat).init(&device);
@@ -90,8 +93,8 @@ fn msa_is_local_to_the_graph_neighbourhood() {
     for agg in [Aggregation::Msa, Aggregation::Gat] {
         let net = tiny(agg).init(&device);
         let terms = net.sensor_terms(&s);
-        let (f, _) = inputs(1, 1, m.len(), 4, &device);
-        let base = host(net.channels(f.clone(), &s, &terms, 1));
+        let (f, xi) = inputs(1, 1, m.len(), 4, &device);
+        let base = host(net.channels(f.clone(), xi.clone(), &s, &terms, 1));
         let j = 44;
         let d = 32;
         let far = (0..m.len())
@@ -102,7 +105,7 @@ fn msa_is_local_to_the_graph_neighbourhood() {
             let mut v = host(f.clone());
             v[k] += 0.5;
             let t = Tensor::<3>::from_data(TensorData::new(v, [1, 1, m.len()]), &device);
-            host(net.channels(t, &s, &terms, 1))
+            host(net.channels(t, xi.clone(), &s, &terms, 1))
         };
         let hf = poke(far);
         assert_eq!(
@@ -120,12 +123,15 @@ fn msa_is_local_to_the_graph_neighbourhood() {
     // Full attention is not local.
     let net = tiny(Aggregation::Full).init(&device);
     let terms = net.sensor_terms(&s);
-    let (f, _) = inputs(1, 1, m.len(), 4, &device);
-    let base = host(net.channels(f.clone(), &s, &terms, 1));
+    let (f, xi) = inputs(1, 1, m.len(), 4, &device);
+    let base = host(net.channels(f.clone(), xi.clone(), &s, &terms, 1));
     let mut v = host(f);
     v[99] += 0.5;
     let t = Tensor::<3>::from_data(TensorData::new(v, [1, 1, m.len()]), &device);
-    assert_ne!(&host(net.channels(t, &s, &terms, 1))[..32], &base[..32]);
+    assert_ne!(
+        &host(net.channels(t, xi.clone(), &s, &terms, 1))[..32],
+        &base[..32]
+    );
 }
 
 #[test]
@@ -137,10 +143,16 @@ fn the_output_does_not_depend_on_the_order_of_the_views() {
     let terms = net.sensor_terms(&s);
     let v = 6;
     let (f, xi) = inputs(1, v, m.len(), 5, &device);
-    let a = net.forward(f.clone(), xi.clone(), &s, &terms);
+    let a = net.forward(f.clone(), xi.clone(), &s, &terms, None);
     let perm: Vec<i64> = vec![3, 0, 5, 1, 4, 2];
     let idx = Tensor::<1, Int>::from_data(TensorData::new(perm, [v]), &device);
-    let b = net.forward(f.select(1, idx.clone()), xi.select(1, idx), &s, &terms);
+    let b = net.forward(
+        f.select(1, idx.clone()),
+        xi.select(1, idx),
+        &s,
+        &terms,
+        None,
+    );
     let worst = host(a.features)
         .iter()
         .zip(host(b.features))
@@ -179,4 +191,44 @@ fn folded_view_pooling_is_attention_with_a_learned_query() {
         worst < 1e-4,
         "folded and unfolded pooling differ by {worst}"
     );
+}
+
+/// χ_ij carried into the workspace by each view's pose equals R̄_i x_j + b_i and
+/// ρ(R̄_i R_j), computed on the host.
+#[test]
+fn posed_sites_are_the_sites_in_the_workspace() {
+    use glam::{DMat3, DVec3, EulerRot};
+    use proximity3d_model::recon::{batch::pose_input, posed_sites};
+    use proximity3d_sensor::{rho, Pose};
+    let device = Device::flex();
+    let m = sensor();
+    let scale = 0.05;
+    let s = SensorInputs::new(&m, scale, &device);
+    let poses = [
+        Pose::new(
+            DMat3::from_euler(EulerRot::XYZ, 0.3, -1.1, 2.0),
+            DVec3::new(0.01, -0.04, 0.07),
+        ),
+        Pose::new(
+            DMat3::from_euler(EulerRot::ZYX, -2.5, 0.7, 0.2),
+            DVec3::new(-0.06, 0.02, 0.0),
+        ),
+    ];
+    let xi: Vec<f32> = poses.iter().flat_map(|p| pose_input(p, scale)).collect();
+    let xi = Tensor::<3>::from_data(TensorData::new(xi, [1, 2, 9]), &device);
+    let got = host(posed_sites(&s.chi, xi));
+    for (i, p) in poses.iter().enumerate() {
+        for j in [0, 17, 63, m.len() - 1] {
+            let x = (p.rotation * m.sites[j] + p.translation) / scale;
+            let r = rho(&(p.rotation * m.frames[j]));
+            let want = [x.x, x.y, x.z, r[0], r[1], r[2], r[3], r[4], r[5]];
+            let row = &got[(i * m.len() + j) * 9..(i * m.len() + j + 1) * 9];
+            for (a, b) in row.iter().zip(want) {
+                assert!(
+                    (*a as f64 - b).abs() < 1e-4,
+                    "view {i} site {j}: {row:?} vs {want:?}"
+                );
+            }
+        }
+    }
 }

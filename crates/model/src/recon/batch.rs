@@ -3,11 +3,12 @@
 //! frozen shape prior (its latent of the ground truth).
 
 use glam::DVec3;
-use proximity3d_sensor::{rho, Pose};
+use proximity3d_sensor::{rho, Pose, SensingManifold};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::evidence::{cell_evidence, EvidenceHost, EvidenceOptions};
 use crate::grid::LatentGrid;
 use crate::prior::{Latent, PriorBatch};
 use crate::samples::PriorSamples;
@@ -125,6 +126,21 @@ pub struct ReconBatch {
     pub prior: PriorBatch,
     /// [B · A]: the flattened cell row (b · cells + ℓ) of each latent token.
     pub token_rows: Vec<i64>,
+    /// The cell evidence of the (noisy) fields, when the network reads it.
+    pub evidence: Option<EvidenceHost>,
+}
+
+/// What a batch is built against.
+pub struct BatchSpec<'a> {
+    /// The prior's latent grid.
+    pub grid: &'a LatentGrid,
+    /// Positions are divided by this (m).
+    pub position_scale: f64,
+    /// Ground-truth surface points per object for the decoder term.
+    pub queries: usize,
+    pub feature_scale: &'a FeatureScale,
+    /// The sensor and τ, d_max when the network reads cell evidence.
+    pub evidence: Option<(&'a SensingManifold, EvidenceOptions)>,
 }
 
 /// Builds a batch from objects and the views chosen for each (`noise` with its
@@ -132,12 +148,15 @@ pub struct ReconBatch {
 pub fn make_batch(
     objects: &[&ReconObject],
     views: &[Vec<usize>],
-    grid: &LatentGrid,
-    scale: f64,
-    queries: usize,
-    feature_scale: &FeatureScale,
+    spec: &BatchSpec,
     mut noise: Option<(&FieldNoise, &mut ChaCha8Rng)>,
 ) -> ReconBatch {
+    let (grid, scale, queries, feature_scale) = (
+        spec.grid,
+        spec.position_scale,
+        spec.queries,
+        spec.feature_scale,
+    );
     let b = objects.len();
     let v = views.first().map_or(0, Vec::len);
     let n = objects.first().map_or(0, |o| o.fields[0].len());
@@ -148,8 +167,10 @@ pub fn make_batch(
     let mut occupancy = vec![0.0; b * cells];
     let mut features = vec![0.0; b * cells * width];
     let mut samples = Vec::with_capacity(b);
+    let mut poses = Vec::with_capacity(b * v);
     for (i, (o, vs)) in objects.iter().zip(views).enumerate() {
         for &k in vs {
+            poses.push(o.poses[k]);
             let f = &o.fields[k];
             match noise.as_mut() {
                 Some((nz, rng)) => {
@@ -199,7 +220,11 @@ pub fn make_batch(
             token_rows.push((i * cells + cells_i.get(t).copied().unwrap_or(0)) as i64);
         }
     }
+    let evidence = spec
+        .evidence
+        .map(|(sensor, opts)| cell_evidence(sensor, grid, &fields, &poses, b, &opts));
     ReconBatch {
+        evidence,
         batch: b,
         views: v,
         channels: n,

@@ -7,6 +7,7 @@ use burn::tensor::activation::sigmoid;
 use serde::{Deserialize, Serialize};
 
 use super::batch::ReconBatch;
+use super::evidence::CellEvidence;
 use super::net::{ReconNet, ReconOutput, SensorInputs, SensorTerms};
 use crate::prior::net::{BatchTensors, ShapeDecoder};
 
@@ -41,6 +42,7 @@ pub struct ReconTensors {
     pub prior: BatchTensors,
     pub token_rows: Tensor<1, Int>,
     pub tokens: usize,
+    pub evidence: Option<CellEvidence>,
 }
 
 impl ReconTensors {
@@ -67,6 +69,10 @@ impl ReconTensors {
                 device,
             ),
             tokens: b.prior.tokens,
+            evidence: b
+                .evidence
+                .as_ref()
+                .map(|e| CellEvidence::new(e, b.batch, cells, device)),
         }
     }
 }
@@ -100,7 +106,13 @@ impl ReconNet {
         decoder: &ShapeDecoder,
         w: &LossWeights,
     ) -> (ReconLoss, ReconOutput) {
-        let out = self.forward(t.fields.clone(), t.xi.clone(), sensor, terms);
+        let out = self.forward(
+            t.fields.clone(),
+            t.xi.clone(),
+            sensor,
+            terms,
+            t.evidence.as_ref(),
+        );
         let occupancy = soft_iou(sigmoid(out.occupancy.clone()), t.occupancy.clone());
         // mean over ℓ ∈ A* of ‖f̂_ℓ − f*_ℓ‖², in standardised units and averaged
         // over the channels (docs/recon.md: the plain sum drowned the SoftIoU).

@@ -2,12 +2,17 @@
 //! the frozen shape prior → a mesh.
 
 pub mod batch;
+pub mod evidence;
 pub mod loss;
 pub mod model;
 pub mod net;
 pub mod trainer;
 
 pub use batch::{make_batch, FeatureScale, FieldNoise, ReconBatch, ReconObject};
+pub use evidence::{cell_evidence, CellEvidence, EvidenceHost, EvidenceOptions};
 pub use loss::{LossWeights, ReconLoss, ReconTensors};
 pub use model::{Prediction, ReconModelFile, Reconstructor};
-pub use net::{Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs, SensorTerms};
+pub use net::{
+    posed_sites, Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs, SensorTerms,
+    SiteFrame,
+};

@@ -12,6 +12,7 @@ use proximity3d_sim::scans::ScanSet;
 use serde::{Deserialize, Serialize};
 
 use super::batch::{pose_input, FeatureScale};
+use super::evidence::{cell_evidence, CellEvidence};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::grid::LatentGrid;
 use crate::prior::{Latent, Prior, Provenance};
@@ -162,14 +163,24 @@ impl Reconstructor {
         let (v, n) = (views.len(), scans.channels);
         let mut fields = Vec::with_capacity(v * n);
         let mut xi = Vec::with_capacity(v * 9);
+        let mut poses = Vec::with_capacity(v);
         for &k in views {
             fields.extend_from_slice(&scans.fields[k]);
             xi.extend_from_slice(&pose_input(&scans.poses[k], self.file.net.position_scale));
+            poses.push(scans.poses[k]);
         }
+        let g = self.file.grid;
+        let evidence = self.file.net.evidence.then(|| {
+            let opts = self.file.net.evidence_options();
+            let host = cell_evidence(&self.sensor, &g, &fields, &poses, 1, &opts);
+            CellEvidence::new(&host, 1, g.cells(), &self.device)
+        });
         let f = Tensor::<3>::from_data(TensorData::new(fields, [1, v, n]), &self.device);
         let x = Tensor::<3>::from_data(TensorData::new(xi, [1, v, 9]), &self.device);
         let terms = self.net.sensor_terms(&self.inputs);
-        let out = self.net.forward(f, x, &self.inputs, &terms);
+        let out = self
+            .net
+            .forward(f, x, &self.inputs, &terms, evidence.as_ref());
         let host = |t: Tensor<3>| -> Vec<f32> {
             t.into_data()
                 .convert::<f32>()
@@ -190,7 +201,6 @@ impl Reconstructor {
                     .map(|(c, x)| x * fs.std[c] + fs.mean[c])
             })
             .collect();
-        let g = self.file.grid;
         let mut active = vec![false; g.cells()];
         for &c in &cells {
             active[c] = true;

@@ -13,6 +13,7 @@ use burn::prelude::*;
 use burn::tensor::activation::{relu, softmax};
 use proximity3d_sensor::{rho, SensingManifold};
 
+use super::evidence::{CellEvidence, EvidenceOptions};
 use crate::grid::LatentGrid;
 use crate::prior::batch::{cell_position, POS_DIM};
 
@@ -44,6 +45,18 @@ impl Aggregation {
             _ => None,
         }
     }
+}
+
+/// The frame of the site geometry χ that the channel features see (§8.1).
+#[derive(Config, Debug, PartialEq, Copy)]
+pub enum SiteFrame {
+    /// χ_j = [x_j, ρ(R_j)] in the sensor's frame: the same for every view.
+    Sensor,
+    /// χ_ij = [R̄_i x_j + b_i, ρ(R̄_i R_j)]: where site j is in the workspace at view i.
+    /// The view's pooled token then already speaks of workspace positions, which the
+    /// network would otherwise have to learn to rotate by ξ_i (docs/recon.md: it
+    /// learns several times faster).
+    World,
 }
 
 /// Sizes of the reconstructor.
@@ -78,15 +91,31 @@ pub struct ReconNetConfig {
     pub position_scale: f64,
     #[config(default = "Aggregation::Msa")]
     pub aggregation: Aggregation,
+    #[config(default = "SiteFrame::World")]
+    pub site_frame: SiteFrame,
+    /// Cell evidence (`evidence.rs`): each cell query also reads the mean channel
+    /// feature of the felt points inside it and the felt and free counts.
+    #[config(default = true)]
+    pub evidence: bool,
+    /// τ: the response at which a channel counts as felt.
+    #[config(default = 0.03)]
+    pub evidence_threshold: f64,
+    /// d_max (m) of DESIGN §4, to place the felt points.
+    #[config(default = 0.03)]
+    pub d_max: f64,
 }
 
 impl ReconNetConfig {
-    /// The paper's size (d = 384).
+    /// The paper's network as DESIGN §8 has it (d = 384; sites in the sensor
+    /// frame, no cell evidence).
     pub fn paper() -> Self {
         ReconNetConfig::new()
+            .with_site_frame(SiteFrame::Sensor)
+            .with_evidence(false)
     }
 
-    /// A size that trains on two CPU cores in about an hour.
+    /// A size that trains on two CPU cores in about an hour, with the two
+    /// additions that let it learn in that time (docs/recon.md).
     pub fn cpu() -> Self {
         ReconNetConfig::new()
             .with_d_model(64)
@@ -386,6 +415,8 @@ pub struct ReconNet {
     /// The cell centre's sinusoidal encoding, added to its learned query so that
     /// the 512 queries differ from the first step.
     cell_pos: Linear,
+    /// ψ_e: the cell evidence [mean felt h, counts] added to the cell query.
+    psi_e: Option<Mlp2>,
     cell: Vec<CrossBlock>,
     cell_norm: LayerNorm,
     /// ψ_cell: occupancy logit and 32 features.
@@ -394,6 +425,8 @@ pub struct ReconNet {
     fourier: usize,
     /// Aggregation::Full (MSA and GAT differ by ψ_m alone).
     full: bool,
+    /// SiteFrame::World.
+    world: bool,
 }
 
 /// What the network says per cell.
@@ -451,12 +484,65 @@ fn cell_positions(cells: usize, device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(v, [1, cells, POS_DIM]), device)
 }
 
+/// χ_ij = [R̄_i x_j + b_i, R̄_i r1_j, R̄_i r2_j]: the sites' geometry χ [N, 9]
+/// (position / scale, the frame's first two columns) carried by each view's pose
+/// ξ_i = [b_i / scale, ρ(R̄_i)] [B, V, 9], as [B·V, N, 9]. R̄_i is rebuilt from ρ
+/// with its third column c₁ × c₂ (ρ of a rotation is exactly orthonormal).
+pub fn posed_sites(chi: &Tensor<2>, xi: Tensor<3>) -> Tensor<3> {
+    let [b, v, _] = xi.dims();
+    let [n, _] = chi.dims();
+    let bv = b * v;
+    let xi = xi.reshape([bv, 9]);
+    let col = |k: usize| xi.clone().slice([0..bv, 3 + 3 * k..6 + 3 * k]);
+    let (c1, c2) = (col(0), col(1));
+    // c₁ × c₂ from the cyclic shifts (y, z, x) and (z, x, y).
+    let yzx = |t: &Tensor<2>| {
+        Tensor::cat(
+            vec![
+                t.clone().slice([0..bv, 1..3]),
+                t.clone().slice([0..bv, 0..1]),
+            ],
+            1,
+        )
+    };
+    let zxy = |t: &Tensor<2>| {
+        Tensor::cat(
+            vec![
+                t.clone().slice([0..bv, 2..3]),
+                t.clone().slice([0..bv, 0..2]),
+            ],
+            1,
+        )
+    };
+    let c3 = yzx(&c1) * zxy(&c2) - zxy(&c1) * yzx(&c2);
+    // Rows of R̄ᵀ are the columns of R̄: y = x R̄ᵀ for row vectors x.
+    let rt = Tensor::stack::<3>(vec![c1, c2, c3], 1); // [BV, 3, 3]
+    let rows = chi.clone().reshape([1, 3 * n, 3]).expand([bv, 3 * n, 3]);
+    let turned = rows.matmul(rt).reshape([bv, n, 9]);
+    let shift = Tensor::cat(
+        vec![
+            xi.slice([0..bv, 0..3]),
+            Tensor::zeros([bv, 6], &chi.device()),
+        ],
+        1,
+    );
+    turned + shift.unsqueeze_dim::<3>(1)
+}
+
 /// Width of γ(ξ): ξ itself and a sine and cosine per band.
 pub fn fourier_width(bands: usize) -> usize {
     9 * (1 + 2 * bands)
 }
 
 impl ReconNetConfig {
+    /// τ and d_max of the cell evidence.
+    pub fn evidence_options(&self) -> EvidenceOptions {
+        EvidenceOptions {
+            threshold: self.evidence_threshold,
+            d_max: self.d_max,
+        }
+    }
+
     pub fn init(&self, device: &Device) -> ReconNet {
         let d = self.d_model;
         let ln = || LayerNormConfig::new(d).init(device);
@@ -483,6 +569,7 @@ impl ReconNetConfig {
                 .init(device),
             cell_queries: param([1, self.cells, d], device),
             cell_pos: LinearConfig::new(POS_DIM, d).init(device),
+            psi_e: self.evidence.then(|| Mlp2::new(d + 2, d, d, device)),
             cell: (0..self.cell_layers)
                 .map(|_| CrossBlock {
                     norm1: ln(),
@@ -496,6 +583,7 @@ impl ReconNetConfig {
             shape_tokens: self.shape_tokens,
             fourier: self.fourier,
             full: self.aggregation == Aggregation::Full,
+            world: self.site_frame == SiteFrame::World,
         }
     }
 }
@@ -524,22 +612,55 @@ impl ReconNet {
         }
     }
 
+    /// The site terms (ψ_g(χ), ψ_s(χ)) each view sees: [B·V, N, d] twice. In the
+    /// sensor frame they are the same for all views (computed once per batch).
+    fn site_terms(
+        &self,
+        xi: Tensor<3>,
+        sensor: &SensorInputs,
+        terms: &SensorTerms,
+        n: usize,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let [b, v, _] = xi.dims();
+        let d = terms.g.dims()[1];
+        if !self.world {
+            let e = |t: &Tensor<2>| t.clone().unsqueeze_dim::<3>(0).expand([b * v, n, d]);
+            return (e(&terms.g), e(&terms.s));
+        }
+        let chi = posed_sites(&sensor.chi, xi);
+        (self.psi_g.forward(chi.clone()), self.psi_s.forward(chi))
+    }
+
     /// The channel features h_ij [B·V, N, d] after the first `layers` attention
-    /// layers (h_ij = ψ_c(C_ij) + ψ_g(χ_j) before any).
+    /// layers (h_ij = ψ_c(C_ij) + ψ_g(χ_ij) before any).
     pub fn channels(
         &self,
         fields: Tensor<3>,
+        xi: Tensor<3>,
         sensor: &SensorInputs,
         terms: &SensorTerms,
         layers: usize,
     ) -> Tensor<3> {
+        self.channels_with(fields, xi, sensor, terms, layers).0
+    }
+
+    /// `channels` and the pooling's site term ψ_s(χ).
+    fn channels_with(
+        &self,
+        fields: Tensor<3>,
+        xi: Tensor<3>,
+        sensor: &SensorInputs,
+        terms: &SensorTerms,
+        layers: usize,
+    ) -> (Tensor<3>, Tensor<3>) {
         let [b, v, n] = fields.dims();
+        let (g, s) = self.site_terms(xi, sensor, terms, n);
         let c = fields.reshape([b * v, n, 1]);
-        let mut h = self.psi_c.forward(c) + terms.g.clone().unsqueeze_dim::<3>(0);
+        let mut h = self.psi_c.forward(c) + g;
         for (layer, m) in self.channel.iter().zip(&terms.m).take(layers) {
             h = layer.forward(h, sensor, m.as_ref(), self.full);
         }
-        h
+        (h, s)
     }
 
     /// γ(ξ) for ξ [B, V, 9].
@@ -563,12 +684,17 @@ impl ReconNet {
         xi: Tensor<3>,
         sensor: &SensorInputs,
         terms: &SensorTerms,
+        evidence: Option<&CellEvidence>,
     ) -> ReconOutput {
-        let [b, v, n] = fields.dims();
+        let [b, v, _] = fields.dims();
         let d = terms.g.dims()[1];
-        let h = self.channels(fields, sensor, terms, self.channel.len());
+        let (h, s) = self.channels_with(fields, xi.clone(), sensor, terms, self.channel.len());
+        // e_ℓ from the felt points (before h is consumed by the pooling).
+        let e = match (&self.psi_e, evidence) {
+            (Some(psi), Some(ev)) => Some(psi.forward(ev.pool(h.clone()))),
+            _ => None,
+        };
         // u_i = Φ({[h_ij, s_j]}_j): one learned query attends over the channels.
-        let s = terms.s.clone().unsqueeze_dim::<3>(0).expand([b * v, n, d]);
         let u = self
             .pool
             .forward(Tensor::cat(vec![h, s], 2))
@@ -585,6 +711,9 @@ impl ReconNet {
             .cell_pos
             .forward(cell_positions(cells, &terms.g.device()));
         let mut x = (self.cell_queries.val() + pos).expand([b, cells, d]);
+        if let Some(e) = e {
+            x = x + e;
+        }
         for blk in &self.cell {
             x = blk.forward(x, shape.clone());
         }

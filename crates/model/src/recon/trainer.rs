@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::batch::{make_batch, pick_views, FeatureScale, FieldNoise, ReconObject};
+use super::batch::{make_batch, pick_views, BatchSpec, FeatureScale, FieldNoise, ReconObject};
 use super::loss::{LossWeights, ReconTensors};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::prior::net::ShapePrior;
@@ -240,12 +240,30 @@ fn step_inputs(
     (which, views, rng)
 }
 
+/// How the batches of a run are built.
+pub fn batch_spec<'a>(
+    cfg: &TrainReconConfig,
+    grid: &'a crate::LatentGrid,
+    scale: &'a FeatureScale,
+    sensor: &'a SensingManifold,
+) -> BatchSpec<'a> {
+    BatchSpec {
+        grid,
+        position_scale: cfg.net.position_scale,
+        queries: cfg.train.surface_points,
+        feature_scale: scale,
+        evidence: cfg
+            .net
+            .evidence
+            .then(|| (sensor, cfg.net.evidence_options())),
+    }
+}
+
 /// Fixed validation batches (views seeded per object, no noise).
 pub fn validation_batches(
     objects: &[ReconObject],
     cfg: &TrainReconConfig,
-    grid: &crate::LatentGrid,
-    scale: &FeatureScale,
+    spec: &BatchSpec,
     device: &Device,
 ) -> Vec<ReconTensors> {
     let t = &cfg.train;
@@ -259,16 +277,7 @@ pub fn validation_batches(
                 .map(|o| pick_views(o.fields.len(), t.val_views, &mut rng))
                 .collect();
             let refs: Vec<&ReconObject> = chunk.iter().collect();
-            let b = make_batch(
-                &refs,
-                &views,
-                grid,
-                cfg.net.position_scale,
-                t.surface_points,
-                scale,
-                None,
-            );
-            ReconTensors::new(&b, device)
+            ReconTensors::new(&make_batch(&refs, &views, spec, None), device)
         })
         .collect()
 }
@@ -345,20 +354,13 @@ pub fn train_recon(
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
     // Targets are standardised by the training objects' statistics (the same on resume).
     let scale = FeatureScale::of(train);
-    let val_batches = validation_batches(val, cfg, grid, &scale, &device);
+    let spec = batch_spec(cfg, grid, &scale, sensor);
+    let val_batches = validation_batches(val, cfg, &spec, &device);
     while hist.step < t.steps {
         let step = hist.step;
         let (which, views, mut rng) = step_inputs(train, cfg, step);
         let refs: Vec<&ReconObject> = which.iter().map(|&i| &train[i]).collect();
-        let b = make_batch(
-            &refs,
-            &views,
-            grid,
-            cfg.net.position_scale,
-            t.surface_points,
-            &scale,
-            Some((&t.noise, &mut rng)),
-        );
+        let b = make_batch(&refs, &views, &spec, Some((&t.noise, &mut rng)));
         let bt = ReconTensors::new(&b, &device);
         // ψ_g, ψ_s and m_jk once per batch: they depend on the sensor alone.
         let terms = net.sensor_terms(&inputs);
