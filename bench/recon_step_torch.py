@@ -27,9 +27,10 @@ import torch.nn as nn  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
 torch.set_num_threads(args.threads)
+# `cpu` also has the sites in the workspace frame and the cell evidence (docs/recon.md).
 CFG = {
-    "cpu": dict(d=64, heads=4, msa=2, fusion=4, cell=2),
-    "paper": dict(d=384, heads=6, msa=2, fusion=6, cell=4),
+    "cpu": dict(d=64, heads=4, msa=2, fusion=4, cell=2, world=True, evidence=True),
+    "paper": dict(d=384, heads=6, msa=2, fusion=6, cell=4, world=False, evidence=False),
 }[args.config]
 N, K, CELLS, LATENT, BANDS, LEAD, SHAPE = 100, 9, 512, 32, 6, 12, 8
 
@@ -106,9 +107,31 @@ class CrossBlock(nn.Module):
         return x + s.ff(s.n2(x))
 
 
+def posed_sites(chi, xi):
+    """χ_ij = [R̄_i x_j + b_i, R̄_i r1_j, R̄_i r2_j] with R̄_i rebuilt from ρ(R̄_i)."""
+    b, v, _ = xi.shape
+    x = xi.reshape(b * v, 9)
+    c1, c2 = x[:, 3:6], x[:, 6:9]
+    rt = torch.stack([c1, c2, torch.cross(c1, c2, dim=-1)], 1)  # rows of R̄ᵀ
+    turned = (chi.reshape(1, 3 * N, 3) @ rt).reshape(b * v, N, 9)
+    return turned + torch.cat([x[:, :3], torch.zeros(b * v, 6)], 1).unsqueeze(1)
+
+
+def synthetic_evidence(b, v):
+    """The same felt pattern as geometry-bench: every even channel row felt, in cell row·7919 mod 512."""
+    rows = torch.arange(0, b * v * N, 2)
+    dst = (rows // (v * N)) * CELLS + (rows * 7919) % CELLS
+    felt = torch.zeros(b * CELLS).index_add_(0, dst, torch.ones(len(rows)))
+    inv = (1.0 / felt.clamp(min=1)).unsqueeze(1)
+    counts = torch.stack([torch.log1p(felt) / 4, torch.log1p(felt) / 4], -1).reshape(b, CELLS, 2)
+    return rows, dst, inv, counts
+
+
 class ReconNet(nn.Module):
-    def __init__(s, d, heads, msa, fusion, cell):
+    def __init__(s, d, heads, msa, fusion, cell, world, evidence):
         super().__init__()
+        s.world = world
+        s.psi_e = mlp(d + 2, d, d) if evidence else None
         s.psi_c, s.psi_g, s.psi_s = mlp(1, d, d), mlp(9, d, d), mlp(9, d, d)
         s.channel = nn.ModuleList([ChannelAttention(d) for _ in range(msa)])
         s.pool = QueryPool(2 * d, d, heads)
@@ -125,19 +148,28 @@ class ReconNet(nn.Module):
         s.cell = nn.ModuleList([CrossBlock(d, heads) for _ in range(cell)])
         s.cell_norm, s.psi_cell = nn.LayerNorm(d), nn.Linear(d, 1 + LATENT)
 
-    def forward(s, fields, xi, chi, delta, nb, pad):
+    def forward(s, fields, xi, chi, delta, nb, pad, ev):
         b, v, n = fields.shape
-        g, sj = s.psi_g(chi), s.psi_s(chi)
+        c = posed_sites(chi, xi) if s.world else chi
+        g, sj = s.psi_g(c), s.psi_s(c)
         ms = [c.psi_m(delta) for c in s.channel]  # m_jk once per batch
         h = s.psi_c(fields.reshape(b * v, n, 1)) + g
         for c, m in zip(s.channel, ms):
             h = c(h, nb, pad, m)
+        e = None
+        if s.psi_e is not None:
+            rows, dst, inv, counts = ev
+            d = h.shape[-1]
+            mean = torch.zeros(b * CELLS, d).index_add(0, dst, h.reshape(-1, d)[rows]) * inv
+            e = s.psi_e(torch.cat([mean.reshape(b, CELLS, d), counts], -1))
         u = s.pool(torch.cat([h, sj.expand(b * v, n, -1)], -1)).reshape(b, v, -1)
         parts = [xi] + [f(xi * math.pi * 2 ** k) for k in range(BANDS) for f in (torch.sin, torch.cos)]
         views = s.psi_t(torch.cat([u] + [torch.cat(parts, -1)], -1))
         out = s.fusion(torch.cat([s.tokens.expand(b, -1, -1), views], 1))
         S = out[:, :SHAPE]
         x = (s.cell_queries + s.cell_pos(s.pe)).expand(b, -1, -1)
+        if e is not None:
+            x = x + e
         for blk in s.cell:
             x = blk(x, S)
         y = s.psi_cell(s.cell_norm(x))
@@ -169,12 +201,13 @@ def torch_step_time():
     PLACE, BIAS = dense_terms(nb, pad)
     chi, delta = torch.randn(N, 9), torch.randn(N, K, 9)
     fields, xi = torch.rand(b, v, N) * 0.8, torch.rand(b, v, 9) * 2 - 1
+    ev = synthetic_evidence(b, v)
     occ = (torch.rand(b, CELLS) < 0.15).float()
     feat = torch.rand(b, CELLS, LATENT) * 2 - 1
     times = {"forward_s": [], "backward_s": [], "clip_and_step_s": [], "step_s": []}
     for i in range(args.repeats + 2):
         t0 = time.perf_counter()
-        logit, f = net(fields, xi, chi, delta, nb, pad)
+        logit, f = net(fields, xi, chi, delta, nb, pad, ev)
         p = torch.sigmoid(logit)
         iou = (1 - (p * occ).sum(1) / ((p + occ - p * occ).sum(1) + 1e-6)).mean()
         loss = iou + (((f - feat) ** 2).sum(-1) * occ).sum() / occ.sum()

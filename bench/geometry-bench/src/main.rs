@@ -471,13 +471,39 @@ fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
 /// occupancy plus L2 on the active cells' features (the decoder term belongs to
 /// the prior and is left out of both).
 /// Args: --mesh cpu|paper (the config), --points B·1000 + V (e.g. 8064), --repeats.
+/// The felt pattern of bench/recon_step_torch.py: every even channel row felt, in
+/// cell (row · 7919) mod cells of its object.
+fn synthetic_evidence(
+    b: usize,
+    v: usize,
+    n: usize,
+    cells: usize,
+) -> proximity3d_model::recon::EvidenceHost {
+    let rows: Vec<usize> = (0..b * v * n).step_by(2).collect();
+    let dst: Vec<usize> = rows
+        .iter()
+        .map(|r| (r / (v * n)) * cells + (r * 7919) % cells)
+        .collect();
+    let mut felt = vec![0u32; b * cells];
+    for &d in &dst {
+        felt[d] += 1;
+    }
+    let squash = |c: u32| (c as f32).ln_1p() / 4.0;
+    proximity3d_model::recon::EvidenceHost {
+        src: rows.iter().map(|&r| r as i64).collect(),
+        dst: dst.iter().map(|&d| d as i64).collect(),
+        inv: felt.iter().map(|&c| 1.0 / c.max(1) as f32).collect(),
+        counts: felt.iter().flat_map(|&c| [squash(c), squash(c)]).collect(),
+    }
+}
+
 fn recon_step(a: &Args) -> Result<()> {
     use burn::optim::{AdamWConfig, GradientsParams};
     use burn::prelude::*;
     use burn::tensor::activation::sigmoid;
     use proximity3d_model::prior::train::clip_global_norm;
     use proximity3d_model::recon::loss::soft_iou;
-    use proximity3d_model::recon::{ReconNetConfig, SensorInputs};
+    use proximity3d_model::recon::{CellEvidence, ReconNetConfig, SensorInputs};
     let config = a.mesh.to_string_lossy().to_string();
     let cfg = match config.as_str() {
         "paper" => ReconNetConfig::paper(),
@@ -508,11 +534,14 @@ fn recon_step(a: &Args) -> Result<()> {
     let x = t3(&xi, [b, v, 9]);
     let target_f = t3(&feat, [b, 512, 32]);
     let target_o = Tensor::<2>::from_data(TensorData::new(occ, [b, 512]), &device);
+    let evidence = cfg
+        .evidence
+        .then(|| CellEvidence::new(&synthetic_evidence(b, v, n, 512), b, 512, &device));
     let (mut fw, mut bw, mut st, mut tot) = (vec![], vec![], vec![], vec![]);
     for _ in 0..a.repeats.max(1) + 2 {
         let t0 = Instant::now();
         let terms = net.sensor_terms(&inputs);
-        let out = net.forward(f.clone(), x.clone(), &inputs, &terms, None);
+        let out = net.forward(f.clone(), x.clone(), &inputs, &terms, evidence.as_ref());
         let iou = soft_iou(sigmoid(out.occupancy), target_o.clone());
         let d = (out.features - target_f.clone())
             .powf_scalar(2.0)

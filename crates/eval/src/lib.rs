@@ -99,7 +99,7 @@ struct Cached {
 }
 
 /// Means over the objects of one (method, V).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct Row {
     pub method: String,
     pub views: usize,
@@ -114,7 +114,7 @@ pub struct Row {
 }
 
 /// Everything an evaluation produced.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct EvalReport {
     pub split: String,
     pub objects: Vec<String>,
@@ -398,42 +398,45 @@ pub fn table_markdown(r: &EvalReport) -> String {
 
 /// Per-object results as CSV.
 pub fn results_csv(r: &EvalReport) -> String {
-    let mut s = String::from(
-        "method,views,object,cd_l2,cd_l1,emd,surface_error,fscore,hausdorff,area_error,faces,seconds,error\n",
-    );
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let header = [
+        "method",
+        "views",
+        "object",
+        "cd_l2",
+        "cd_l1",
+        "emd",
+        "surface_error",
+        "fscore",
+        "hausdorff",
+        "area_error",
+        "faces",
+        "seconds",
+        "error",
+    ];
+    // Writing into memory cannot fail; the quoting of odd names is csv's.
+    let _ = w.write_record(header);
     for x in &r.results {
-        match &x.metrics {
-            Some(m) => {
-                s += &format!(
-                    "{},{},{},{:.6},{:.6},{:.6},{:.6},{:.4},{:.5},{:.3},{},{:.3},\n",
-                    x.method,
-                    x.views,
-                    x.object,
-                    m.cd_l2,
-                    m.cd_l1,
-                    m.emd,
-                    m.surface_error,
-                    m.fscore,
-                    m.hausdorff,
-                    m.area_error,
-                    x.faces,
-                    x.seconds
-                )
-            }
-            None => {
-                s += &format!(
-                    "{},{},{},,,,,,,,{},{:.3},\"{}\"\n",
-                    x.method,
-                    x.views,
-                    x.object,
-                    x.faces,
-                    x.seconds,
-                    x.error.clone().unwrap_or_default().replace('"', "'")
-                )
-            }
-        }
+        let m = x.metrics.as_ref();
+        let f =
+            |v: Option<f64>, digits: usize| v.map_or(String::new(), |v| format!("{v:.digits$}"));
+        let _ = w.write_record([
+            x.method.clone(),
+            x.views.to_string(),
+            x.object.clone(),
+            f(m.map(|m| m.cd_l2), 6),
+            f(m.map(|m| m.cd_l1), 6),
+            f(m.map(|m| m.emd), 6),
+            f(m.map(|m| m.surface_error), 6),
+            f(m.map(|m| m.fscore), 4),
+            f(m.map(|m| m.hausdorff), 5),
+            f(m.map(|m| m.area_error), 3),
+            x.faces.to_string(),
+            format!("{:.3}", x.seconds),
+            x.error.clone().unwrap_or_default(),
+        ]);
     }
-    s
+    String::from_utf8(w.into_inner().unwrap_or_default()).unwrap_or_default()
 }
 
 /// An object's name for a caption: the part after its last `__` (dataset names
@@ -609,5 +612,27 @@ mod tests {
         );
         assert_eq!(short_name("sphere_03", 26), "sphere_03");
         assert_eq!(short_name("a__abcdefghij", 4), "ghij");
+    }
+
+    #[test]
+    fn the_csv_quotes_names_and_leaves_failed_metrics_empty() {
+        let r = super::EvalReport {
+            results: vec![super::ObjectResult {
+                method: "hull".into(),
+                views: 8,
+                object: "a,b".into(),
+                metrics: None,
+                error: Some("no surface, \"empty\"".into()),
+                faces: 0,
+                seconds: 0.5,
+            }],
+            ..Default::default()
+        };
+        let text = super::results_csv(&r);
+        let mut rd = csv::Reader::from_reader(text.as_bytes());
+        let row = rd.records().next().unwrap().unwrap();
+        assert_eq!(&row[2], "a,b");
+        assert_eq!(&row[3], "");
+        assert_eq!(&row[12], "no surface, \"empty\"");
     }
 }

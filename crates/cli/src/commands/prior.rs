@@ -480,30 +480,47 @@ fn prior_eval(
         pb.inc(1);
     }
     pb.finish_and_clear();
-    let mut csv = String::from(
-        "set,name,cd_l2,oracle_cd_l2,floor_cd_l2,emd,oracle_emd,floor_emd,surface_error,oracle_surface_error,components,oracle_components,lost_parts,watertight,active_cells,decode_s\n",
-    );
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "set",
+        "name",
+        "cd_l2",
+        "oracle_cd_l2",
+        "floor_cd_l2",
+        "emd",
+        "oracle_emd",
+        "floor_emd",
+        "surface_error",
+        "oracle_surface_error",
+        "components",
+        "oracle_components",
+        "lost_parts",
+        "watertight",
+        "active_cells",
+        "decode_s",
+    ])?;
     for (set, r) in &rows {
-        csv += &format!(
-            "{set},{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.6},{:.6},{},{},{},{},{},{:.3}\n",
-            r.name,
-            r.roundtrip.cd_l2,
-            r.oracle.cd_l2,
-            r.floor.cd_l2,
-            r.roundtrip.emd,
-            r.oracle.emd,
-            r.floor.emd,
-            r.roundtrip.surface_error,
-            r.oracle.surface_error,
-            r.components,
-            r.oracle_components,
-            r.lost_parts,
-            r.watertight,
-            r.active_cells,
-            r.decode_seconds
-        );
+        w.write_record([
+            set.clone(),
+            r.name.clone(),
+            format!("{:.6}", r.roundtrip.cd_l2),
+            format!("{:.6}", r.oracle.cd_l2),
+            format!("{:.6}", r.floor.cd_l2),
+            format!("{:.5}", r.roundtrip.emd),
+            format!("{:.5}", r.oracle.emd),
+            format!("{:.5}", r.floor.emd),
+            format!("{:.6}", r.roundtrip.surface_error),
+            format!("{:.6}", r.oracle.surface_error),
+            r.components.to_string(),
+            r.oracle_components.to_string(),
+            r.lost_parts.to_string(),
+            r.watertight.to_string(),
+            r.active_cells.to_string(),
+            format!("{:.3}", r.decode_seconds),
+        ])?;
     }
-    proximity3d_geometry::io::atomic_write(&out.join("roundtrip.csv"), csv.as_bytes())?;
+    let csv = w.into_inner()?;
+    proximity3d_geometry::io::atomic_write(&out.join("roundtrip.csv"), &csv)?;
     let mut sets = Vec::new();
     for set in ["meshes", "procedural"] {
         let rs: Vec<&EvalRow> = rows
