@@ -88,3 +88,23 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
     assert!(e.to_string().contains("sensor"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn config_files_fill_in_the_preset_and_refuse_unknown_fields() {
+    use proximity3d_model::recon::trainer::TrainReconConfig;
+    let cpu = TrainReconConfig::cpu();
+    let c = TrainReconConfig::from_toml_over(&cpu, "[train]\nsteps = 7\n[net]\nd_model = 16\n")
+        .unwrap();
+    assert_eq!(c.train.steps, 7);
+    assert_eq!(c.net.d_model, 16);
+    assert_eq!(c.train.lr, cpu.train.lr);
+    assert_eq!(c.net.evidence, cpu.net.evidence);
+    let e = TrainReconConfig::from_toml_over(&cpu, "[train]\nstpes = 7\n").unwrap_err();
+    assert!(e.contains("train.stpes"), "{e}");
+    // A whole config.toml round-trips.
+    let text = toml::to_string(&cpu).unwrap();
+    assert_eq!(
+        TrainReconConfig::from_toml_over(&TrainReconConfig::paper(), &text).unwrap(),
+        cpu
+    );
+}

@@ -24,7 +24,8 @@ pub struct ReconArgs {
     #[arg(long)]
     prior: Option<PathBuf>,
     /// `cpu` (small, for two CPU cores), `paper` (d = 384, DESIGN §8) or a TOML
-    /// file with the fields of a run's config.toml.
+    /// file with any of the fields of a run's config.toml (the rest keep the cpu
+    /// preset's values; an unknown field is an error).
     #[arg(long, default_value = "cpu")]
     config: String,
     /// Override the local aggregation: msa, gat or full.
@@ -103,10 +104,11 @@ pub fn train(a: ReconArgs) -> Result<()> {
     let mut cfg = match a.config.as_str() {
         "cpu" => TrainReconConfig::cpu(),
         "paper" => TrainReconConfig::paper(),
-        f => toml::from_str(
+        f => TrainReconConfig::from_toml_over(
+            &TrainReconConfig::cpu(),
             &std::fs::read_to_string(f).with_context(|| format!("reading config {f}"))?,
         )
-        .with_context(|| format!("parsing config {f}"))?,
+        .map_err(|e| anyhow::anyhow!("config {f}: {e}"))?,
     };
     if let Some(s) = a.steps {
         cfg.train.steps = s;

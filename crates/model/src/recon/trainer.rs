@@ -100,6 +100,42 @@ impl TrainReconConfig {
     }
 }
 
+impl TrainReconConfig {
+    /// A config file over `preset`: the fields it leaves out keep the preset's
+    /// values, and a field the config does not have is an error that names it.
+    pub fn from_toml_over(preset: &TrainReconConfig, text: &str) -> Result<Self, String> {
+        let mut base = toml::Value::try_from(preset).map_err(|e| e.to_string())?;
+        let user: toml::Value = toml::from_str(text).map_err(|e| e.to_string())?;
+        merge_known(&mut base, user, "")?;
+        base.try_into().map_err(|e: toml::de::Error| e.to_string())
+    }
+}
+
+/// Writes `over` into `base`; keys `base` lacks are refused (a misspelt field
+/// would otherwise be ignored without a word).
+fn merge_known(base: &mut toml::Value, over: toml::Value, path: &str) -> Result<(), String> {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                let here = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                match b.get_mut(&k) {
+                    Some(slot) => merge_known(slot, v, &here)?,
+                    None => return Err(format!("unknown field `{here}`")),
+                }
+            }
+            Ok(())
+        }
+        (b, o) => {
+            *b = o;
+            Ok(())
+        }
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ReconTrainError {
     #[error("{path}: {reason}")]
