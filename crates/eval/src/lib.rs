@@ -124,6 +124,46 @@ pub struct EvalReport {
     pub results: Vec<ObjectResult>,
     pub points: usize,
     pub emd_points: usize,
+    /// The same rows for each source of objects (procedural shapes, meshes).
+    pub by_source: Vec<SourceRows>,
+}
+
+/// The rows over the objects of one source.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SourceRows {
+    pub source: String,
+    pub objects: usize,
+    pub rows: Vec<Row>,
+    pub floor: Row,
+}
+
+/// Where a dataset object came from: `procedural` (ids `proc_…`) or `meshes`.
+pub fn source_of(object: &str) -> &'static str {
+    if object.starts_with("proc_") {
+        "procedural"
+    } else {
+        "meshes"
+    }
+}
+
+/// Mean rows per (method, V) over the results `keep` accepts.
+fn rows_of(
+    methods: &[Method],
+    views: &[usize],
+    results: &[ObjectResult],
+    keep: &dyn Fn(&ObjectResult) -> bool,
+) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for m in methods {
+        for &v in views {
+            let rs: Vec<&ObjectResult> = results
+                .iter()
+                .filter(|r| r.method == m.name() && r.views == v && keep(r))
+                .collect();
+            rows.push(mean_row(m.name(), v, &rs));
+        }
+    }
+    rows
 }
 
 fn fnv(s: &str) -> u64 {
@@ -296,18 +336,27 @@ pub fn run(
             }
         }
     }
-    let mut rows = Vec::new();
-    for m in methods {
-        for &v in &spec.views {
-            let rs: Vec<&ObjectResult> = results
-                .iter()
-                .filter(|r| r.method == m.name() && r.views == v)
-                .collect();
-            rows.push(mean_row(m.name(), v, &rs));
-        }
-    }
+    let rows = rows_of(methods, &spec.views, &results, &|_| true);
     let fr: Vec<&ObjectResult> = floors.iter().collect();
+    let by_source = ["procedural", "meshes"]
+        .iter()
+        .filter_map(|&src| {
+            let fl: Vec<&ObjectResult> = floors
+                .iter()
+                .filter(|r| source_of(&r.object) == src)
+                .collect();
+            (!fl.is_empty()).then(|| SourceRows {
+                source: src.into(),
+                objects: fl.len(),
+                rows: rows_of(methods, &spec.views, &results, &|r| {
+                    source_of(&r.object) == src
+                }),
+                floor: mean_row("floor", 0, &fl),
+            })
+        })
+        .collect();
     Ok(EvalReport {
+        by_source,
         split: spec.split.clone(),
         objects: plans.iter().map(|o| o.id.clone()).collect(),
         rows,
@@ -393,6 +442,54 @@ pub fn table_markdown(r: &EvalReport) -> String {
         f.emd / 2.0,
         f.surface_error / 2.0
     );
+    s
+}
+
+/// CD-L2² by method (rows) and V (columns), for all objects and for each source.
+pub fn sweep_markdown(r: &EvalReport) -> String {
+    let mut views: Vec<usize> = r.rows.iter().map(|x| x.views).collect();
+    views.sort_unstable();
+    views.dedup();
+    let mut methods: Vec<&str> = Vec::new();
+    for x in &r.rows {
+        if !methods.contains(&x.method.as_str()) {
+            methods.push(&x.method);
+        }
+    }
+    let mut s = String::new();
+    let all = SourceRows {
+        source: "all".into(),
+        objects: r.objects.len(),
+        rows: r.rows.clone(),
+        floor: r.floor.clone(),
+    };
+    for g in std::iter::once(&all).chain(&r.by_source) {
+        s += &format!(
+            "\nCD-L2² by V, {} ({} objects):\n\n| method |",
+            g.source, g.objects
+        );
+        for v in &views {
+            s += &format!(" V = {v} |");
+        }
+        s += "\n|---|";
+        s += &"---|".repeat(views.len());
+        s += "\n";
+        for m in &methods {
+            s += &format!("| {} |", label(m));
+            for v in &views {
+                match g.rows.iter().find(|x| x.method == *m && x.views == *v) {
+                    Some(x) if x.failures < x.objects => s += &format!(" {:.4} |", x.cd_l2),
+                    _ => s += " – |",
+                }
+            }
+            s += "\n";
+        }
+        s += &format!(
+            "| sampling floor | {:.4} |{}\n",
+            g.floor.cd_l2,
+            " |".repeat(views.len().saturating_sub(1))
+        );
+    }
     s
 }
 
@@ -552,7 +649,7 @@ pub fn write_report(
         let p = out.join(name);
         proximity3d_geometry::io::atomic_write(&p, text.as_bytes()).map_err(|e| ferr(&p, e))
     };
-    let table = table_markdown(r);
+    let table = table_markdown(r) + &sweep_markdown(r);
     w("table.md", &table)?;
     w("results.csv", &results_csv(r))?;
     w(
@@ -567,6 +664,7 @@ pub fn write_report(
             "seed": spec.seed,
             "rows": r.rows,
             "floor": r.floor,
+            "by_source": r.by_source,
         }))
         .map_err(|e| ferr(out, e))?,
     )?;
@@ -612,6 +710,45 @@ mod tests {
         );
         assert_eq!(short_name("sphere_03", 26), "sphere_03");
         assert_eq!(short_name("a__abcdefghij", 4), "ghij");
+    }
+
+    #[test]
+    fn the_sweep_has_one_row_per_method_and_a_column_per_view_count() {
+        let row = |method: &str, views: usize, cd: f64, failures: usize| super::Row {
+            method: method.into(),
+            views,
+            objects: 2,
+            failures,
+            cd_l2: cd,
+            ..Default::default()
+        };
+        let rows = vec![
+            row("hull", 8, 0.1, 0),
+            row("hull", 16, 0.2, 0),
+            row("msa", 8, 0.05, 2),
+            row("msa", 16, 0.03, 0),
+        ];
+        let r = super::EvalReport {
+            objects: vec!["proc_0".into(), "val__a__b".into()],
+            by_source: vec![super::SourceRows {
+                source: "procedural".into(),
+                objects: 1,
+                rows: rows.clone(),
+                floor: row("floor", 0, 0.001, 0),
+            }],
+            rows,
+            floor: row("floor", 0, 0.001, 0),
+            ..Default::default()
+        };
+        let s = super::sweep_markdown(&r);
+        assert!(s.contains("| method | V = 8 | V = 16 |"), "{s}");
+        assert!(
+            s.contains("| proximity hull (no learning) | 0.1000 | 0.2000 |"),
+            "{s}"
+        );
+        // Every object failed at V = 8: no mean to show.
+        assert!(s.contains("| MSA | – | 0.0300 |"), "{s}");
+        assert!(s.contains("procedural (1 objects)"), "{s}");
     }
 
     #[test]

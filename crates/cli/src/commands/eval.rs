@@ -154,11 +154,13 @@ pub fn run_cmd(a: Args) -> Result<()> {
             "objects": report.objects.len(),
             "rows": report.rows,
             "floor": report.floor,
+            "by_source": report.by_source,
             "reused": reused,
             "computed": report.results.len() - reused,
         }));
     }
     print!("{}", proximity3d_eval::table_markdown(&report));
+    print!("{}", proximity3d_eval::sweep_markdown(&report));
     println!(
         "{} objects of the {} split; {} results computed, {} reused; wrote {}/report.md",
         report.objects.len(),
