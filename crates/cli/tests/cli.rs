@@ -641,10 +641,11 @@ fn demo_runs_end_to_end_in_a_small_setting() {
     .unwrap();
     assert_eq!(v["views"], 8);
     assert!(v["hull"]["cd_l2"].as_f64().unwrap() > 0.0);
-    // With a bundled reconstructor the network's figures are there; without one
-    // the demo says so.
-    assert!(v["reconstruction"].is_object() || v["reconstruction_note"].is_string());
+    // The bundled reconstructor (models/recon-hemisphere) reconstructs.
+    assert!(v["reconstruction"]["cd_l2"].as_f64().unwrap() > 0.0, "{v}");
     for f in [
+        "reconstruction.ply",
+        "reconstruction.glb",
         "scans.safetensors",
         "object.ply",
         "hull.ply",
