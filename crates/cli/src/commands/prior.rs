@@ -155,8 +155,8 @@ fn lost_parts(
             let near = probe
                 .iter()
                 .filter(|&&f| {
-                    let [a, bb, c] = oracle.faces[f].map(|v| oracle.vertices[v as usize]);
-                    b.closest_point_within((a + bb + c) / 3.0, tol).is_some()
+                    let [p, q, r] = oracle.triangle(f);
+                    b.closest_point_within((p + q + r) / 3.0, tol).is_some()
                 })
                 .count();
             2 * near < probe.len()

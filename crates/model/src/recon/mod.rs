@@ -5,6 +5,7 @@ pub mod batch;
 pub mod evidence;
 pub mod loss;
 pub mod model;
+pub mod nbhd;
 pub mod net;
 pub mod trainer;
 
@@ -12,7 +13,8 @@ pub use batch::{make_batch, FeatureScale, FieldNoise, ReconBatch, ReconObject};
 pub use evidence::{cell_evidence, CellEvidence, EvidenceHost, EvidenceOptions};
 pub use loss::{LossWeights, ReconLoss, ReconTensors};
 pub use model::{Prediction, ReconModelFile, Reconstructor};
+pub use nbhd::{neighbourhood_attention, Neighbourhood};
 pub use net::{
-    posed_sites, Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs, SensorTerms,
-    SiteFrame,
+    dense_attention, posed_sites, Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs,
+    SensorTerms, SiteFrame,
 };

@@ -14,6 +14,7 @@ use burn::tensor::activation::{relu, softmax};
 use proximity3d_sensor::{rho, SensingManifold};
 
 use super::evidence::{CellEvidence, EvidenceOptions};
+use super::nbhd::{fused_available, neighbourhood_attention, Neighbourhood};
 use crate::grid::LatentGrid;
 use crate::prior::batch::{cell_position, POS_DIM};
 
@@ -171,6 +172,8 @@ pub struct SensorInputs {
     pub place: Tensor<3>,
     /// 0 on the neighbourhood (and the site itself), −10⁹ elsewhere: [1, N, N].
     pub bias: Tensor<3>,
+    /// N(j) on the host, for the fused attention.
+    pub nbhd: Neighbourhood,
 }
 
 impl SensorInputs {
@@ -184,6 +187,7 @@ impl SensorInputs {
         let mut bias = vec![-1.0e9f32; n * n];
         let mut pad = Vec::with_capacity(n * k);
         let mut delta = Vec::with_capacity(n * k * 9);
+        let mut slots = Vec::with_capacity(n * k);
         for (j, nbj) in nb.iter().enumerate() {
             let rj = m.frames[j];
             let list: Vec<usize> = std::iter::once(j)
@@ -194,6 +198,7 @@ impl SensorInputs {
                 let other = kk.unwrap_or(j);
                 idx.push(other as i64);
                 pad.push(kk.is_none());
+                slots.push(kk.map(|c| c as u32));
                 if kk.is_some() {
                     place[(j * n + other) * k + slot] = 1.0;
                     bias[j * n + other] = 0.0;
@@ -219,6 +224,11 @@ impl SensorInputs {
             delta: Tensor::from_data(TensorData::new(delta, [n, k, 9]), device),
             place: Tensor::from_data(TensorData::new(place, [n, n, k]), device),
             bias: Tensor::from_data(TensorData::new(bias, [1, n, n]), device),
+            nbhd: Neighbourhood {
+                n,
+                k,
+                idx: slots.into(),
+            },
         }
     }
 }
@@ -237,11 +247,9 @@ pub struct SensorTerms {
 impl ChannelAttention {
     /// h [BV, N, d] → h + attention. `m` is m_jk [N, K, d] for MSA.
     ///
-    /// Computed densely over the N × N channel pairs with matrix products: the
-    /// scores q_j·k_k' for all pairs, m_jk placed at the neighbours' columns, and
-    /// the non-neighbours masked out before the softmax (their weight is exactly
-    /// zero). This is the formula of DESIGN §8.2, but without materialising the
-    /// [BV, N, K, d] gathers, which made the layer memory-bound (4–5× slower).
+    /// MSA and GAT run the fused neighbourhood attention of `nbhd` on flex (K of
+    /// the N channels per site, with its own backward pass), and the dense masked
+    /// form elsewhere; `full` attends over all channels densely.
     fn forward(
         &self,
         h: Tensor<3>,
@@ -249,36 +257,65 @@ impl ChannelAttention {
         m: Option<&Tensor<3>>,
         full: bool,
     ) -> Tensor<3> {
-        let [bv, n, d] = h.dims();
         let x = self.norm.forward(h.clone());
         let (q, k, v) = (
             self.wq.forward(x.clone()),
             self.wk.forward(x.clone()),
             self.wv.forward(x),
         );
-        let scale = 1.0 / (d as f64).sqrt();
-        // (W_Q h_ij)ᵀ(W_K h_ik): [BV, N, N]
-        let mut scores = q.clone().matmul(k.swap_dims(1, 2));
-        // m_jk on the dense pairs: M [N, N, d] (zero off the neighbourhood).
-        let dense_m = m.map(|m| sensor.place.clone().matmul(m.clone()));
-        if let Some(mm) = &dense_m {
-            // (W_Q h_ij)ᵀ m_jk, one product per site j.
-            let qm = q.swap_dims(0, 1).matmul(mm.clone().swap_dims(1, 2));
-            scores = scores + qm.swap_dims(0, 1);
-        }
-        let mut scores = scores.mul_scalar(scale);
-        if !full {
-            scores = scores + sensor.bias.clone();
-        }
-        let a = softmax(scores, 2);
-        // Σ_k a_ijk (W_V h_ik + m_jk)
-        let mut out = a.clone().matmul(v);
-        if let Some(mm) = dense_m {
-            out = out + a.swap_dims(0, 1).matmul(mm).swap_dims(0, 1);
-        }
-        debug_assert_eq!(out.dims(), [bv, n, d]);
+        let out = if !full && fused_available(&q.device()) {
+            let [_, _, d] = q.dims();
+            let nb = &sensor.nbhd;
+            let m = m
+                .cloned()
+                .unwrap_or_else(|| Tensor::zeros([nb.n, nb.k, d], &q.device()));
+            neighbourhood_attention(q, k, v, m, nb, 1.0 / (d as f32).sqrt())
+        } else {
+            dense_attention(q, k, v, m, sensor, full)
+        };
         h + out
     }
+}
+
+/// The channel attention Σ_k a_ijk (W_V h_ik + m_jk) in its dense form, for any
+/// backend: q, k, v [BV, N, d], m_jk [N, K, d] (MSA) → [BV, N, d].
+///
+/// Computed over the N × N channel pairs with matrix products: the scores
+/// q_j·k_k' for all pairs, m_jk placed at the neighbours' columns, and the
+/// non-neighbours masked out before the softmax (their weight is exactly zero;
+/// `full` keeps them all). The formula of DESIGN §8.2 without materialising the
+/// [BV, N, K, d] gathers, which made the layer memory-bound (4–5× slower).
+pub fn dense_attention(
+    q: Tensor<3>,
+    k: Tensor<3>,
+    v: Tensor<3>,
+    m: Option<&Tensor<3>>,
+    sensor: &SensorInputs,
+    full: bool,
+) -> Tensor<3> {
+    let [bv, n, d] = q.dims();
+    let scale = 1.0 / (d as f64).sqrt();
+    // (W_Q h_ij)ᵀ(W_K h_ik): [BV, N, N]
+    let mut scores = q.clone().matmul(k.swap_dims(1, 2));
+    // m_jk on the dense pairs: M [N, N, d] (zero off the neighbourhood).
+    let dense_m = m.map(|m| sensor.place.clone().matmul(m.clone()));
+    if let Some(mm) = &dense_m {
+        // (W_Q h_ij)ᵀ m_jk, one product per site j.
+        let qm = q.swap_dims(0, 1).matmul(mm.clone().swap_dims(1, 2));
+        scores = scores + qm.swap_dims(0, 1);
+    }
+    let mut scores = scores.mul_scalar(scale);
+    if !full {
+        scores = scores + sensor.bias.clone();
+    }
+    let a = softmax(scores, 2);
+    // Σ_k a_ijk (W_V h_ik + m_jk)
+    let mut out = a.clone().matmul(v);
+    if let Some(mm) = dense_m {
+        out = out + a.swap_dims(0, 1).matmul(mm).swap_dims(0, 1);
+    }
+    debug_assert_eq!(out.dims(), [bv, n, d]);
+    out
 }
 
 /// Φ: learned-query attention pooling over a view's channels (multi-head).
@@ -495,26 +532,7 @@ pub fn posed_sites(chi: &Tensor<2>, xi: Tensor<3>) -> Tensor<3> {
     let xi = xi.reshape([bv, 9]);
     let col = |k: usize| xi.clone().slice([0..bv, 3 + 3 * k..6 + 3 * k]);
     let (c1, c2) = (col(0), col(1));
-    // c₁ × c₂ from the cyclic shifts (y, z, x) and (z, x, y).
-    let yzx = |t: &Tensor<2>| {
-        Tensor::cat(
-            vec![
-                t.clone().slice([0..bv, 1..3]),
-                t.clone().slice([0..bv, 0..1]),
-            ],
-            1,
-        )
-    };
-    let zxy = |t: &Tensor<2>| {
-        Tensor::cat(
-            vec![
-                t.clone().slice([0..bv, 2..3]),
-                t.clone().slice([0..bv, 0..2]),
-            ],
-            1,
-        )
-    };
-    let c3 = yzx(&c1) * zxy(&c2) - zxy(&c1) * yzx(&c2);
+    let c3 = c1.clone().cross(c2.clone(), 1);
     // Rows of R̄ᵀ are the columns of R̄: y = x R̄ᵀ for row vectors x.
     let rt = Tensor::stack::<3>(vec![c1, c2, c3], 1); // [BV, 3, 3]
     let rows = chi.clone().reshape([1, 3 * n, 3]).expand([bv, 3 * n, 3]);

@@ -98,9 +98,7 @@ impl TrainReconConfig {
             },
         }
     }
-}
 
-impl TrainReconConfig {
     /// A config file over `preset`: the fields it leaves out keep the preset's
     /// values, and a field the config does not have is an error that names it.
     pub fn from_toml_over(preset: &TrainReconConfig, text: &str) -> Result<Self, String> {

@@ -1,0 +1,51 @@
+//! Forward and backward time of single ops at the channel stage's size (B·V = 512,
+//! N = 100, d = 64): where a layer's time goes. `cargo run --release -p proximity3d-model --example op_profile`
+use burn::nn::{LayerNormConfig, LinearConfig};
+use burn::prelude::*;
+use proximity3d_model::recon::{neighbourhood_attention, SensorInputs};
+use std::time::Instant;
+
+fn time(name: &str, f: impl Fn() -> Tensor<3>) {
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        let y = f();
+        let l = y.sum();
+        let _ = l.clone().into_scalar::<f32>();
+        let t1 = Instant::now();
+        let _g = l.backward();
+        let t2 = Instant::now();
+        println!(
+            "{name}: fwd {:.4} bwd {:.4}",
+            (t1 - t0).as_secs_f64(),
+            (t2 - t1).as_secs_f64()
+        );
+    }
+}
+
+fn main() {
+    let device = Device::flex().autodiff();
+    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")
+        .unwrap()
+        .0;
+    let s = SensorInputs::new(&sensor, 0.05, &device);
+    let (bv, n, d) = (512, 100, 64);
+    let x = Tensor::<3>::random([bv, n, d], burn::tensor::Distribution::Default, &device)
+        .require_grad();
+    let m =
+        Tensor::<3>::random([n, 9, d], burn::tensor::Distribution::Default, &device).require_grad();
+    let ln = LayerNormConfig::new(d).init(&device);
+    let lin = LinearConfig::new(d, d).init(&device);
+    time("add", || x.clone() + x.clone());
+    time("mul_scalar", || x.clone().mul_scalar(2.0));
+    time("layernorm", || ln.forward(x.clone()));
+    time("linear", || lin.forward(x.clone()));
+    time("relu", || burn::tensor::activation::relu(x.clone()));
+    time("gelu", || burn::tensor::activation::gelu(x.clone()));
+    time("fused", || {
+        neighbourhood_attention(x.clone(), x.clone(), x.clone(), m.clone(), &s.nbhd, 0.125)
+    });
+    time("reshape2d-linear", || {
+        lin.forward(x.clone().reshape([bv * n, d]))
+            .reshape([bv, n, d])
+    });
+}

@@ -1,0 +1,132 @@
+//! The fused neighbourhood attention against the dense masked form: the same
+//! outputs and the same gradients for q, k, v and m_jk, on the hemisphere's graph.
+
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use proximity3d_model::recon::{dense_attention, neighbourhood_attention, SensorInputs};
+use proximity3d_sensor::SensingManifold;
+
+fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+fn close(a: &[f32], b: &[f32], tol: f32, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    let scale = b.iter().fold(0f32, |m, x| m.max(x.abs())).max(1e-6);
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (x - y).abs() <= tol * scale,
+            "{what}[{i}]: fused {x} against dense {y} (scale {scale})"
+        );
+    }
+}
+
+struct Inputs {
+    q: Tensor<3>,
+    k: Tensor<3>,
+    v: Tensor<3>,
+    m: Tensor<3>,
+    w: Tensor<3>,
+}
+
+fn inputs(s: &SensorInputs, bv: usize, d: usize, device: &Device) -> Inputs {
+    device.seed(7);
+    let (n, k) = (s.nbhd.n, s.nbhd.k);
+    let r = |shape: [usize; 3]| Tensor::<3>::random(shape, Distribution::Normal(0.0, 1.0), device);
+    Inputs {
+        q: r([bv, n, d]),
+        k: r([bv, n, d]),
+        v: r([bv, n, d]),
+        m: r([n, k, d]).mul_scalar(0.5),
+        w: r([bv, n, d]),
+    }
+}
+
+#[test]
+fn fused_forward_is_the_dense_masked_attention() {
+    let device = Device::flex();
+    let (man, _) = SensingManifold::load("hemisphere").unwrap();
+    let s = SensorInputs::new(&man, 0.05, &device);
+    let d = 16;
+    let x = inputs(&s, 3, d, &device);
+    let scale = 1.0 / (d as f32).sqrt();
+    for msa in [true, false] {
+        let m = if msa {
+            x.m.clone()
+        } else {
+            x.m.clone().zeros_like()
+        };
+        let fused = neighbourhood_attention(
+            x.q.clone(),
+            x.k.clone(),
+            x.v.clone(),
+            m.clone(),
+            &s.nbhd,
+            scale,
+        );
+        let dense = dense_attention(
+            x.q.clone(),
+            x.k.clone(),
+            x.v.clone(),
+            msa.then_some(&m),
+            &s,
+            false,
+        );
+        assert_eq!(fused.dims(), [3, man.len(), d]);
+        close(&host(fused), &host(dense), 1e-5, "output");
+    }
+}
+
+#[test]
+fn fused_gradients_are_the_dense_gradients() {
+    let device = Device::flex().autodiff();
+    let (man, _) = SensingManifold::load("hemisphere").unwrap();
+    let s = SensorInputs::new(&man, 0.05, &device);
+    let d = 8;
+    let x = inputs(&s, 2, d, &device);
+    let scale = 1.0 / (d as f32).sqrt();
+    let run = |fused: bool| {
+        let [q, k, v, m] = [&x.q, &x.k, &x.v, &x.m].map(|t| t.clone().require_grad());
+        let out = if fused {
+            neighbourhood_attention(q.clone(), k.clone(), v.clone(), m.clone(), &s.nbhd, scale)
+        } else {
+            dense_attention(q.clone(), k.clone(), v.clone(), Some(&m), &s, false)
+        };
+        // A loss that weighs every output element differently.
+        let grads = (out * x.w.clone()).sum().backward();
+        [q, k, v, m].map(|t| host(t.grad(&grads).expect("a gradient")))
+    };
+    let (f, dn) = (run(true), run(false));
+    for (name, (a, b)) in ["q", "k", "v", "m"].iter().zip(f.iter().zip(&dn)) {
+        close(a, b, 1e-4, name);
+    }
+}
+
+#[test]
+fn fused_results_do_not_depend_on_the_thread_count() {
+    let (man, _) = SensingManifold::load("hemisphere").unwrap();
+    let run = || {
+        let device = Device::flex().autodiff();
+        let s = SensorInputs::new(&man, 0.05, &device);
+        let x = inputs(&s, 4, 8, &device);
+        let [q, m] = [&x.q, &x.m].map(|t| t.clone().require_grad());
+        let out =
+            neighbourhood_attention(q.clone(), x.k.clone(), x.v.clone(), m.clone(), &s.nbhd, 0.3);
+        let grads = (out.clone() * x.w.clone()).sum().backward();
+        (host(out), host(m.grad(&grads).unwrap()))
+    };
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(run);
+    let three = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap()
+        .install(run);
+    assert_eq!(one, three);
+}
