@@ -303,6 +303,19 @@ fn check(q: &Host, k: &Host, v: &Host, m: &Host, nb: &Neighbourhood) {
     );
 }
 
+/// The forward pass on flex primitives: the output, the weights a [BV, N, K] and
+/// the inputs in the contiguous form that the backward pass reads again.
+fn forward_flex(
+    inputs: [FlexTensor; 4],
+    nb: &Neighbourhood,
+    scale: f32,
+) -> (FlexTensor, Vec<f32>, [FlexTensor; 4]) {
+    let [q, k, v, m] = inputs.map(Host::new);
+    check(&q, &k, &v, &m, nb);
+    let (out, att) = forward_host(&q, &k, &v, &m, nb, scale);
+    (flex(out, &q.dims), att, [q.t, k.t, v.t, m.t])
+}
+
 impl NeighbourhoodOps for Flex {
     fn neighbourhood_attention(
         q: FloatTensor<Self>,
@@ -312,10 +325,7 @@ impl NeighbourhoodOps for Flex {
         nb: Neighbourhood,
         scale: f32,
     ) -> FloatTensor<Self> {
-        let (q, k, v, m) = (Host::new(q), Host::new(k), Host::new(v), Host::new(m));
-        check(&q, &k, &v, &m, &nb);
-        let (out, _) = forward_host(&q, &k, &v, &m, &nb, scale);
-        flex(out, &q.dims)
+        forward_flex([q, k, v, m], &nb, scale).0
     }
 }
 
@@ -352,13 +362,9 @@ impl<C: CheckpointStrategy> NeighbourhoodOps for Autodiff<Flex, C> {
         scale: f32,
     ) -> FloatTensor<Self> {
         let [(q, nq), (k, nk), (v, nv), (m, nm)] = [q, k, v, m].map(|t| t.into_parts());
-        let (nodes, inputs) = ([nq, nk, nv, nm], [q, k, v, m]);
-        let hosts = inputs.clone().map(Host::new);
-        check(&hosts[0], &hosts[1], &hosts[2], &hosts[3], &nb);
-        let (out, att) = forward_host(&hosts[0], &hosts[1], &hosts[2], &hosts[3], &nb, scale);
-        let out = flex(out, &hosts[0].dims);
+        let (out, att, inputs) = forward_flex([q, k, v, m], &nb, scale);
         match NeighbourhoodBackward
-            .prepare::<C>(nodes)
+            .prepare::<C>([nq, nk, nv, nm])
             .compute_bound()
             .stateful()
         {
