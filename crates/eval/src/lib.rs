@@ -457,17 +457,13 @@ pub fn sweep_markdown(r: &EvalReport) -> String {
         }
     }
     let mut s = String::new();
-    let all = SourceRows {
-        source: "all".into(),
-        objects: r.objects.len(),
-        rows: r.rows.clone(),
-        floor: r.floor.clone(),
-    };
-    for g in std::iter::once(&all).chain(&r.by_source) {
-        s += &format!(
-            "\nCD-L2² by V, {} ({} objects):\n\n| method |",
-            g.source, g.objects
-        );
+    let groups = std::iter::once(("all", r.objects.len(), &r.rows, &r.floor)).chain(
+        r.by_source
+            .iter()
+            .map(|g| (g.source.as_str(), g.objects, &g.rows, &g.floor)),
+    );
+    for (source, objects, rows, floor) in groups {
+        s += &format!("\nCD-L2² by V, {source} ({objects} objects):\n\n| method |");
         for v in &views {
             s += &format!(" V = {v} |");
         }
@@ -477,7 +473,7 @@ pub fn sweep_markdown(r: &EvalReport) -> String {
         for m in &methods {
             s += &format!("| {} |", label(m));
             for v in &views {
-                match g.rows.iter().find(|x| x.method == *m && x.views == *v) {
+                match rows.iter().find(|x| x.method == *m && x.views == *v) {
                     Some(x) if x.failures < x.objects => s += &format!(" {:.4} |", x.cd_l2),
                     _ => s += " – |",
                 }
@@ -486,7 +482,7 @@ pub fn sweep_markdown(r: &EvalReport) -> String {
         }
         s += &format!(
             "| sampling floor | {:.4} |{}\n",
-            g.floor.cd_l2,
+            floor.cd_l2,
             " |".repeat(views.len().saturating_sub(1))
         );
     }
