@@ -51,13 +51,20 @@ impl Method {
         }
     }
 
-    /// What identifies its results in the cache.
-    fn key(&self, spec: &EvalSpec) -> String {
+    /// What identifies its results in the cache. A model decoded by another prior
+    /// than the one it was trained with (a decoder fine-tune) names that prior too.
+    fn key(&self, spec: &EvalSpec, prior: &Prior) -> String {
         match self {
-            Method::Model { model, .. } => format!(
-                "model {} prior-res {}",
-                model.file.weights_sha256, spec.resolution
-            ),
+            Method::Model { model, .. } => {
+                let mut k = format!(
+                    "model {} prior-res {}",
+                    model.file.weights_sha256, spec.resolution
+                );
+                if prior.file.weights_sha256 != model.file.prior_sha256 {
+                    k += &format!(" prior {}", prior.file.weights_sha256);
+                }
+                k
+            }
             Method::Hull => format!("hull (supported components) res {}", spec.hull_resolution),
         }
     }
@@ -260,7 +267,7 @@ pub fn run(
                 let file = dir.join(format!("{}.json", o.id));
                 let key = format!(
                     "{} seed {} points {} emd {} views {:?}",
-                    method.key(spec),
+                    method.key(spec, prior),
                     spec.seed,
                     spec.metrics.points,
                     spec.metrics.emd_points,

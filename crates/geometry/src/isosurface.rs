@@ -5,7 +5,8 @@
 //! cube face, every run of inside corners is cut off by one segment, so an
 //! ambiguous face is always resolved the same way from both cubes that share it
 //! and the result is watertight. The segments chain into loops around the cube,
-//! and each loop is fanned into triangles.
+//! and each loop is fanned into triangles from a corner none of whose diagonals
+//! lies on a cube face, so no edge is shared by more than two triangles.
 
 use std::collections::HashMap;
 use std::sync::OnceLock;
@@ -96,6 +97,17 @@ fn edge_between(c0: usize, c1: usize) -> usize {
     axis * 4 + ((base >> others[0]) & 1) + 2 * ((base >> others[1]) & 1)
 }
 
+/// Whether cube edges `a` and `b` lie on one face of the cube.
+fn on_one_face(a: usize, b: usize) -> bool {
+    let (a0, a1) = edge_corners(a);
+    let (b0, b1) = edge_corners(b);
+    (0..3).any(|axis| {
+        let bit = |c: usize| (c >> axis) & 1;
+        let v = bit(a0);
+        [a1, b0, b1].iter().all(|&c| bit(c) == v)
+    })
+}
+
 fn corner_pos(c: usize) -> DVec3 {
     DVec3::new((c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64)
 }
@@ -158,6 +170,14 @@ fn build_table() -> Vec<Vec<[u8; 3]>> {
                 used.insert(e);
                 e = next[&e];
             }
+            // Fan from an apex none of whose diagonals lies on a cube face: a
+            // diagonal on a face can meet the neighbouring cube's diagonal on the
+            // same face, and that edge would then have four triangles.
+            let n = lp.len();
+            let apex = (0..n).find(|&a| (2..n - 1).all(|k| !on_one_face(lp[a], lp[(a + k) % n])));
+            // Every loop of the 256 cases has one (so the fallback is never taken).
+            let apex = apex.unwrap_or(0);
+            lp.rotate_left(apex);
             for k in 1..lp.len() - 1 {
                 tris.push([lp[0] as u8, lp[k] as u8, lp[k + 1] as u8]);
             }

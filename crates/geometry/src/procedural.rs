@@ -487,6 +487,108 @@ pub fn generate(family: Family, seed: u64, opts: &ProceduralOptions) -> TriMesh 
     mesh_sdf(&sdf, opts.resolution, opts.size)
 }
 
+/// Wall thickness of the thin-walled shapes, relative to a longest side of about 1:
+/// 1–3 mm at 0.10 m, as the plates, bowls and book holders of the corpus's val split.
+pub const THIN_WALL: (f64, f64) = (0.01, 0.03);
+
+/// Marching-cubes resolution that keeps the thinnest wall over √3 voxels, so its
+/// inside is sampled in any orientation.
+pub const THIN_WALL_RESOLUTION: usize = 224;
+
+/// A thin-walled shape of longest side about 1 with walls of [`THIN_WALL`]: a dish
+/// or bowl (a spherical shell cut by a plane), a tray, a bent sheet (a book holder),
+/// a thin-walled cup, or a flat card or disc. These are not [`Family`] members, so
+/// the datasets built from the families are unchanged; the shape prior's training
+/// adds them because the families' walls (at least [`MIN_THICKNESS`]) are 2–9 times
+/// thicker than the sheets it has to keep.
+pub fn thin_wall_sdf(seed: u64) -> Sdf {
+    let r = &mut ChaCha8Rng::seed_from_u64(seed ^ 0x7417_3A11_5EED_0001);
+    let t = u(r, THIN_WALL.0, THIN_WALL.1);
+    match r.random_range(0..5) {
+        0 => {
+            // A dish (large radius) or a bowl (small): the cap of a spherical shell
+            // whose rim has radius 0.5.
+            let big = 0.55 * (2.0f64 / 0.55).powf(r.random::<f64>());
+            let depth = big - (big * big - 0.25).sqrt();
+            Sdf::Intersection {
+                a: Box::new(Sdf::Shell {
+                    inner: Box::new(Sdf::Sphere { r: big }),
+                    t,
+                }),
+                b: Box::new(
+                    Sdf::Cuboid {
+                        h: DVec3::new(0.6, 0.6, 0.5 * (depth + t)),
+                    }
+                    .at(
+                        DMat3::IDENTITY,
+                        DVec3::new(0.0, 0.0, -big + 0.5 * (depth - t)),
+                    ),
+                ),
+            }
+        }
+        1 => {
+            // A tray: a floor and four walls of thickness t.
+            let h = DVec3::new(0.5, u(r, 0.25, 0.5), u(r, 0.015, 0.08));
+            Sdf::Cuboid { h }.minus(
+                Sdf::Cuboid {
+                    h: DVec3::new(h.x - t, h.y - t, h.z),
+                }
+                .at(DMat3::IDENTITY, DVec3::new(0.0, 0.0, t)),
+            )
+        }
+        2 => {
+            // A bent sheet: a base with one or two (tilted) uprights.
+            let w = u(r, 0.12, 0.4);
+            let mut parts = vec![Sdf::Cuboid {
+                h: DVec3::new(0.5, w, 0.5 * t),
+            }];
+            for (i, x) in [-0.5 + 0.5 * t, 0.5 - 0.5 * t].into_iter().enumerate() {
+                if i == 1 && r.random_bool(0.5) {
+                    continue;
+                }
+                let height = u(r, 0.25, 0.8);
+                let rot = DMat3::from_rotation_y(u(r, -0.35, 0.35));
+                parts.push(
+                    Sdf::Cuboid {
+                        h: DVec3::new(0.5 * t, w, 0.5 * height),
+                    }
+                    .at(
+                        rot,
+                        DVec3::new(x, 0.0, 0.0) + rot * DVec3::new(0.0, 0.0, 0.5 * height),
+                    ),
+                );
+            }
+            Sdf::Union(parts)
+        }
+        3 => {
+            // A thin-walled cup.
+            let (rad, h) = (u(r, 0.2, 0.5), u(r, 0.2, 0.5));
+            Sdf::Cylinder { r: rad, h }
+                .minus(Sdf::Cylinder { r: rad - t, h }.at(DMat3::IDENTITY, DVec3::new(0.0, 0.0, t)))
+        }
+        _ => {
+            if r.random_bool(0.5) {
+                Sdf::Cuboid {
+                    h: DVec3::new(0.5, u(r, 0.15, 0.5), 0.5 * t),
+                }
+            } else {
+                Sdf::Cylinder { r: 0.5, h: 0.5 * t }
+            }
+        }
+    }
+}
+
+/// A closed, outward-wound, randomly rotated thin-walled shape ([`thin_wall_sdf`]),
+/// meshed at `opts.resolution` (use at least [`THIN_WALL_RESOLUTION`]).
+pub fn generate_thin_wall(seed: u64, opts: &ProceduralOptions) -> TriMesh {
+    let mut sdf = thin_wall_sdf(seed);
+    if opts.rotate {
+        let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0x7417_3A11_5EED_0002);
+        sdf = sdf.at(random_rotation(&mut r), DVec3::ZERO);
+    }
+    mesh_sdf(&sdf, opts.resolution, opts.size)
+}
+
 /// Shape number `index` of a seeded sequence that cycles through the families.
 pub fn generate_nth(seed: u64, index: u64, opts: &ProceduralOptions) -> (Family, TriMesh) {
     let family = Family::for_index(index);

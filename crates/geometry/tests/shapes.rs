@@ -278,3 +278,61 @@ fn surface_samples_are_seeded_uniform_and_on_the_surface() {
         assert!(n.dot(p.normalize()) > 0.9, "outward normals");
     }
 }
+
+#[test]
+fn thin_wall_shapes_are_closed_sheets_of_the_stated_thickness() {
+    use proximity3d_geometry::procedural::{generate_thin_wall, THIN_WALL, THIN_WALL_RESOLUTION};
+    let opts = ProceduralOptions {
+        resolution: THIN_WALL_RESOLUTION,
+        size: 1.0,
+        rotate: true,
+    };
+    for seed in 0..10 {
+        let m = generate_thin_wall(seed, &opts);
+        let r = m.report();
+        assert!(
+            r.boundary_edges == 0 && r.inconsistent_edges == 0,
+            "seed {seed}: {r:?}"
+        );
+        assert_eq!(r.components, 1, "seed {seed}");
+        let ext = m.bbox().extent().max_element();
+        assert!((ext - 1.0).abs() < 1e-9, "seed {seed}: longest side {ext}");
+        // A sheet of thickness t has volume ≈ area · t / 2 (both sides count in the
+        // area); rims and folds add a little.
+        let half_t = r.signed_volume / r.area;
+        assert!(
+            half_t > 0.4 * THIN_WALL.0 && half_t < 0.65 * THIN_WALL.1,
+            "seed {seed}: volume / area {half_t}"
+        );
+    }
+}
+
+#[test]
+fn marching_cubes_on_random_fields_is_manifold() {
+    // Random signs make every ambiguous face and every loop shape; each mesh edge
+    // must have exactly two triangles (the field is padded by outside values).
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for trial in 0..200 {
+        let n = 6;
+        let g = Grid {
+            origin: DVec3::ZERO,
+            cell: 1.0,
+            dims: [n; 3],
+        };
+        let p = rng.random_range(0.2..0.8);
+        let vals: Vec<f64> = (0..(n + 1).pow(3))
+            .map(|l| {
+                let (i, j, k) = (l % (n + 1), (l / (n + 1)) % (n + 1), l / (n + 1).pow(2));
+                let border = [i, j, k].iter().any(|&x| x == 0 || x == n);
+                if border || !rng.random_bool(p) {
+                    rng.random_range(0.1..1.0)
+                } else {
+                    -rng.random_range(0.1..1.0)
+                }
+            })
+            .collect();
+        let r = marching_cubes(&g, &vals).report();
+        assert!(r.watertight, "trial {trial}: {r:?}");
+    }
+}

@@ -241,3 +241,56 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
     assert!(a == c, "identical outputs after reload");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_frozen_encoder_fine_tune_keeps_the_latents_and_moves_the_decoder() {
+    use proximity3d_model::prior::trainer::{
+        procedural_sources, sample_sets, thin_wall_sources, train_prior, Finetune, TrainPriorConfig,
+    };
+    let mut cfg = TrainPriorConfig {
+        net: tiny(),
+        ..Default::default()
+    };
+    cfg.samples = SampleConfig {
+        surface: 512,
+        near: 512,
+        uniform: 256,
+        ..Default::default()
+    };
+    cfg.train.steps = 3;
+    cfg.train.batch = 2;
+    cfg.train.points = 256;
+    cfg.train.queries = 256;
+    let mut src = procedural_sources(0, 2, 1, 32);
+    src.extend(thin_wall_sources(1, 3));
+    let sets = sample_sets(&src, &cfg, 1).unwrap();
+    let dir = std::env::temp_dir().join(format!("p3d-finetune-{}", std::process::id()));
+    let (base, _) = train_prior(&cfg, &sets, &[], &dir.join("base"), &mut ()).unwrap();
+    proximity3d_model::prior::store::save(&base, &dir.join("base/weights.safetensors")).unwrap();
+    let mut ft = cfg.clone();
+    ft.train.lr = 1e-2;
+    ft.finetune = Some(Finetune {
+        from: dir.join("base"),
+        freeze_encoder: true,
+    });
+    let (tuned, _) = train_prior(&ft, &sets, &[], &dir.join("tuned"), &mut ()).unwrap();
+    let device = Device::flex();
+    let refs: Vec<_> = sets.iter().collect();
+    let t = BatchTensors::new(&PriorBatch::new(&cfg.grid, &refs, 4.0, 0.002), &device);
+    let host = |x: Tensor<3>| {
+        x.into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap()
+    };
+    let (mu_a, _) = base.encoder.forward(&t);
+    let (mu_b, _) = tuned.encoder.forward(&t);
+    assert_eq!(host(mu_a.clone()), host(mu_b.clone()), "the latents moved");
+    let da = base.decoder.query(base.decoder.cell_features(mu_a, &t), &t);
+    let db = tuned
+        .decoder
+        .query(tuned.decoder.cell_features(mu_b, &t), &t);
+    let diff = (da - db).abs().max().into_scalar::<f32>();
+    assert!(diff > 1e-5, "the decoder did not train ({diff})");
+    let _ = std::fs::remove_dir_all(&dir);
+}

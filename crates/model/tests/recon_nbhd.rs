@@ -1,5 +1,6 @@
 //! The fused neighbourhood attention against the dense masked form: the same
 //! outputs and the same gradients for q, k, v and m_jk, on the hemisphere's graph.
+//! And the fused layer norm against burn's.
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
@@ -129,4 +130,68 @@ fn fused_results_do_not_depend_on_the_thread_count() {
         .unwrap()
         .install(run);
     assert_eq!(one, three);
+}
+
+#[test]
+fn fused_layer_norm_is_burns_both_ways() {
+    use burn::module::Param;
+    use burn::nn::LayerNormConfig;
+    use proximity3d_model::recon::norm::layer_norm;
+    let device = Device::flex().autodiff();
+    // Else `layer_norm` falls back to burn's and the comparison proves nothing.
+    assert!(proximity3d_model::recon::nbhd::fused_available(&device));
+    let d = 24;
+    // From a local stream: the backend's seed is process-wide, and the other tests
+    // here draw from it at the same time.
+    let mut state = 0x2545_F491_4F6C_DD1Du64;
+    let mut normal = |n: usize, mean: f32, sd: f32| -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                let mut u = || {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+                };
+                let (a, b) = (u(), u());
+                mean + sd * ((-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()) as f32
+            })
+            .collect()
+    };
+    // 1,100 rows: two full blocks of the parameter sums and a partial one.
+    let r = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [5, 220, d]), &device);
+    let (x, w) = (r(normal(1100 * d, 0.5, 2.0)), r(normal(1100 * d, 0.0, 1.0)));
+    let p =
+        |v: Vec<f32>| Param::from_tensor(Tensor::<1>::from_data(TensorData::new(v, [d]), &device));
+    let mut norm = LayerNormConfig::new(d).init(&device);
+    norm.gamma = p(normal(d, 1.0, 0.5));
+    norm.beta = Some(p(normal(d, 0.0, 0.5)));
+    let run = |fused: bool| {
+        let x = x.clone().require_grad();
+        let y = if fused {
+            layer_norm(&norm, x.clone())
+        } else {
+            norm.forward(x.clone())
+        };
+        let grads = (y.clone() * w.clone()).sum().backward();
+        let beta = norm.beta.as_ref().unwrap().val();
+        [
+            host(y),
+            host(x.grad(&grads).unwrap()),
+            host(norm.gamma.val().grad(&grads).unwrap()),
+            host(beta.grad(&grads).unwrap()),
+        ]
+    };
+    let (f, b) = (run(true), run(false));
+    for (name, (a, b)) in ["y", "x", "gamma", "beta"].iter().zip(f.iter().zip(&b)) {
+        close(a, b, 1e-4, name);
+    }
+    let threads = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| run(true))
+    };
+    assert_eq!(threads(1), threads(3));
 }

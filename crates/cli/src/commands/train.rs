@@ -3,7 +3,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use proximity3d_model::prior::trainer::{
-    load_sources, procedural_sources, sample_sets, train_prior, History, Monitor, TrainPriorConfig,
+    load_sources, procedural_sources, sample_sets, thin_wall_sources, train_prior, History,
+    Monitor, TrainPriorConfig,
 };
 use proximity3d_model::prior::{Prior, PriorModelFile, Provenance};
 use serde::Serialize;
@@ -139,6 +140,7 @@ fn prior(a: PriorArgs) -> Result<()> {
         t.seed,
         t.procedural_resolution,
     ));
+    train_src.extend(thin_wall_sources(t.thin_walls, t.seed));
     let val_paths: Vec<PathBuf> = if a.val.is_empty() {
         a.data
             .iter()
@@ -166,6 +168,16 @@ fn prior(a: PriorArgs) -> Result<()> {
         train_src.len(),
         val_sets.len()
     );
+    // A decoder fine-tune keeps the latent space of the prior it starts from.
+    let latent_space = match &cfg.finetune {
+        Some(f) if f.freeze_encoder => Some(
+            Prior::load(&f.from)
+                .with_context(|| format!("the prior to fine-tune, {}", f.from.display()))?
+                .latent_space()
+                .to_string(),
+        ),
+        _ => None,
+    };
     let pb = super::training_bar(t.steps);
     let first = std::fs::read_to_string(a.out.join("checkpoint/state.json"))
         .ok()
@@ -190,6 +202,7 @@ fn prior(a: PriorArgs) -> Result<()> {
         samples: cfg.samples,
         object_size: 0.10,
         weights_sha256: String::new(),
+        latent_space,
         training: Provenance {
             command: std::env::args().collect::<Vec<_>>().join(" "),
             data: a.data.iter().map(|p| p.display().to_string()).collect(),

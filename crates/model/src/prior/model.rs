@@ -28,6 +28,11 @@ pub struct PriorModelFile {
     pub object_size: f64,
     /// SHA-256 of the weights file.
     pub weights_sha256: String,
+    /// The `weights_sha256` of the prior whose encoder this one keeps, when it is
+    /// a decoder fine-tune of it: its latents are that prior's, bit for bit, so a
+    /// reconstructor trained against either works with both.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latent_space: Option<String>,
     pub training: Provenance,
 }
 
@@ -98,6 +103,14 @@ impl Prior {
             model,
             device,
         })
+    }
+
+    /// The identity of this prior's latent space: the prior that trained its encoder.
+    pub fn latent_space(&self) -> &str {
+        self.file
+            .latent_space
+            .as_deref()
+            .unwrap_or(&self.file.weights_sha256)
     }
 
     /// Writes `model.toml` and `weights.safetensors` into `dir`.

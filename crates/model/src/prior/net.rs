@@ -346,7 +346,24 @@ impl ShapePrior {
     /// Weighted L1 on the truncated SDF (in units of τ) plus `kl_weight` · KL.
     /// `eps` [B, A, latent] is the reparameterisation noise (zeros: use the mean).
     pub fn loss(&self, t: &BatchTensors, eps: Tensor<3>, kl_weight: f64) -> PriorLoss {
+        self.loss_frozen(t, eps, kl_weight, false)
+    }
+
+    /// [`ShapePrior::loss`], with the encoder's outputs detached when `freeze_encoder`
+    /// (a decoder fine-tune: the encoder, and so the latent space, stays as it was).
+    pub fn loss_frozen(
+        &self,
+        t: &BatchTensors,
+        eps: Tensor<3>,
+        kl_weight: f64,
+        freeze_encoder: bool,
+    ) -> PriorLoss {
         let (mu, logvar) = self.encoder.forward(t);
+        let (mu, logvar) = if freeze_encoder {
+            (mu.detach(), logvar.detach())
+        } else {
+            (mu, logvar)
+        };
         let logvar = logvar.clamp(-10.0, 4.0);
         let z = mu.clone() + eps * logvar.clone().mul_scalar(0.5).exp();
         let dense = self.decoder.cell_features(z, t);

@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use glam::DVec3;
-use proximity3d_geometry::procedural::{generate, random_rotation, Family, ProceduralOptions};
+use proximity3d_geometry::procedural::{
+    generate, generate_thin_wall, random_rotation, Family, ProceduralOptions, THIN_WALL_RESOLUTION,
+};
 use proximity3d_geometry::{read_mesh, TriMesh};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -29,6 +31,19 @@ pub struct TrainPriorConfig {
     pub grid: LatentGrid,
     pub samples: SampleConfig,
     pub train: TrainSettings,
+    /// Start from a trained prior instead of a fresh initialisation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finetune: Option<Finetune>,
+}
+
+/// A run that starts from a trained prior's weights.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Finetune {
+    /// The prior's folder (model.toml, weights.safetensors); its net must match `net`.
+    pub from: PathBuf,
+    /// Train the decoder only: the encoder, and so the latent space that
+    /// reconstructors trained against `from` predict, stays bit for bit as it was.
+    pub freeze_encoder: bool,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -59,6 +74,10 @@ pub struct TrainSettings {
     pub procedural: usize,
     pub procedural_val: usize,
     pub procedural_resolution: usize,
+    /// Thin-walled shapes (plates, bowls, trays, bent sheets; 1–3 mm at 0.10 m)
+    /// added to the training objects, meshed at [`THIN_WALL_RESOLUTION`].
+    #[serde(default)]
+    pub thin_walls: usize,
 }
 
 impl Default for TrainSettings {
@@ -84,6 +103,7 @@ impl Default for TrainSettings {
             procedural: 300,
             procedural_val: 15,
             procedural_resolution: 80,
+            thin_walls: 0,
         }
     }
 }
@@ -100,6 +120,7 @@ impl Default for TrainPriorConfig {
                 ..Default::default()
             },
             train: TrainSettings::default(),
+            finetune: None,
         }
     }
 }
@@ -182,6 +203,29 @@ pub fn procedural_sources(first: usize, count: usize, seed: u64, resolution: usi
             );
             Source {
                 name: format!("procedural:{}:{s}", f.name()),
+                mesh,
+                fixed: false,
+            }
+        })
+        .collect()
+}
+
+/// `count` thin-walled shapes ([`generate_thin_wall`]), seeded from `seed`.
+pub fn thin_wall_sources(count: usize, seed: u64) -> Vec<Source> {
+    (0..count)
+        .into_par_iter()
+        .map(|i| {
+            let s = seed.wrapping_mul(7_919).wrapping_add(i as u64);
+            let mesh = generate_thin_wall(
+                s,
+                &ProceduralOptions {
+                    resolution: THIN_WALL_RESOLUTION,
+                    size: 0.1,
+                    rotate: true,
+                },
+            );
+            Source {
+                name: format!("thin_wall:{s}"),
                 mesh,
                 fixed: false,
             }
@@ -332,6 +376,11 @@ pub fn train_prior(
         .with_weight_decay(t.weight_decay as f32)
         .init();
     let mut hist = History::default();
+    if let Some(f) = &cfg.finetune {
+        let w = f.from.join("weights.safetensors");
+        model = super::store::load_into(model, &w).map_err(|e| file_err(&w, e))?;
+    }
+    let freeze = cfg.finetune.as_ref().is_some_and(|f| f.freeze_encoder);
     if ckpt.join("state.json").exists() {
         (model, opt, hist) = load_checkpoint(model, opt, &ckpt).map_err(|e| file_err(&ckpt, e))?;
         monitor.message(&format!("resuming at step {}", hist.step));
@@ -354,7 +403,7 @@ pub fn train_prior(
             TensorData::new(eps, [b.batch, b.tokens, cfg.net.latent]),
             &device,
         );
-        let loss = model.loss(&bt, eps, t.kl_weight);
+        let loss = model.loss_frozen(&bt, eps, t.kl_weight, freeze);
         let (total, sdf, kl) = (
             loss.total.clone().into_scalar::<f32>(),
             loss.sdf.clone().into_scalar::<f32>(),

@@ -7,6 +7,7 @@ pub mod loss;
 pub mod model;
 pub mod nbhd;
 pub mod net;
+pub mod norm;
 pub mod trainer;
 
 pub use batch::{make_batch, FeatureScale, FieldNoise, ReconBatch, ReconObject};

@@ -143,12 +143,14 @@ impl Reconstructor {
             .map_err(|e| ferr(dir, e))
     }
 
-    /// Refuses scans from another sensor and a prior this model was not trained for.
+    /// Refuses scans from another sensor and a prior this model was not trained for
+    /// (one with the same latent space, a decoder fine-tune, is accepted).
     pub fn check(&self, scans: &ScanSet, prior: &Prior) -> Result<(), ReconError> {
         scans
             .check_sensor(&self.sensor)
             .map_err(|e| ReconError::Mismatch(format!("the model's sensor: {e}")))?;
-        if prior.file.weights_sha256 != self.file.prior_sha256 {
+        let known = [prior.file.weights_sha256.as_str(), prior.latent_space()];
+        if !known.contains(&self.file.prior_sha256.as_str()) {
             return Err(ReconError::Mismatch(format!(
                 "the model predicts latents of the prior with weights {}…, not {}…",
                 &self.file.prior_sha256[..12.min(self.file.prior_sha256.len())],

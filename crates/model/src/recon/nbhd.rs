@@ -76,15 +76,15 @@ pub fn neighbourhood_attention(
 }
 
 /// A flex tensor's f32 values as one slice (copied only if the tensor is strided).
-struct Host {
-    t: FlexTensor,
+pub(super) struct Host {
+    pub(super) t: FlexTensor,
     offset: usize,
-    len: usize,
-    dims: Vec<usize>,
+    pub(super) len: usize,
+    pub(super) dims: Vec<usize>,
 }
 
 impl Host {
-    fn new(t: FlexTensor) -> Self {
+    pub(super) fn new(t: FlexTensor) -> Self {
         let t = t.to_contiguous();
         let dims = t.layout().shape().to_vec();
         let len = dims.iter().product();
@@ -97,7 +97,7 @@ impl Host {
         }
     }
 
-    fn data(&self) -> &[f32] {
+    pub(super) fn data(&self) -> &[f32] {
         &self.t.storage::<f32>()[self.offset..self.offset + self.len]
     }
 }
@@ -105,13 +105,13 @@ impl Host {
 /// A zeroed buffer, written once in one thread. (`vec![0.0; n]` maps fresh zero
 /// pages that the parallel passes then fault in from two threads at once, which was
 /// measured 3–5× slower than this serial fill plus the pass.)
-fn zeroed(n: usize) -> Vec<f32> {
+pub(super) fn zeroed(n: usize) -> Vec<f32> {
     let mut v = Vec::with_capacity(n);
     v.resize(n, 0f32);
     v
 }
 
-fn flex(data: Vec<f32>, dims: &[usize]) -> FlexTensor {
+pub(super) fn flex(data: Vec<f32>, dims: &[usize]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, dims.to_vec()))
 }
 

@@ -257,7 +257,7 @@ impl ChannelAttention {
         m: Option<&Tensor<3>>,
         full: bool,
     ) -> Tensor<3> {
-        let x = self.norm.forward(h.clone());
+        let x = super::norm::layer_norm(&self.norm, h.clone());
         let (q, k, v) = (
             self.wq.forward(x.clone()),
             self.wk.forward(x.clone()),

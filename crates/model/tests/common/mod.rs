@@ -41,6 +41,7 @@ pub fn tiny_prior(dir: &Path) -> Prior {
         samples: Default::default(),
         object_size: 0.1,
         weights_sha256: String::new(),
+        latent_space: None,
         training: Provenance::default(),
     };
     Prior::save(&model, file, dir).unwrap();
