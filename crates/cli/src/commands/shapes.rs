@@ -1,7 +1,9 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::procedural::{
+    generate, generate_thin_wall, Family, ProceduralOptions, THIN_WALL_RESOLUTION,
+};
 use proximity3d_geometry::write_mesh;
 use serde::Serialize;
 
@@ -14,7 +16,9 @@ pub enum ShapesCommand {
     },
     /// Write seeded procedural meshes: closed, outward-wound, longest side SIZE.
     Generate {
-        /// A family name, or "all" to cycle through every family.
+        /// A family name, "all" to cycle through every family, or "thin_wall" for
+        /// the shape prior's thin-walled training shapes (plates, bowls, trays, bent
+        /// sheets with 1–3 mm walls at 0.10 m; not used in datasets).
         #[arg(long, default_value = "all")]
         family: String,
         /// How many shapes.
@@ -22,9 +26,10 @@ pub enum ShapesCommand {
         count: u64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Marching-cubes cells along the longest side.
-        #[arg(long, default_value_t = 96)]
-        resolution: usize,
+        /// Marching-cubes cells along the longest side (default 96; 224 for
+        /// thin_wall, which keeps its thinnest walls over √3 voxels).
+        #[arg(long)]
+        resolution: Option<usize>,
         /// Longest side in metres.
         #[arg(long, default_value_t = 0.10)]
         size: f64,
@@ -71,6 +76,8 @@ pub fn run(c: ShapesCommand) -> Result<()> {
             format,
             json,
         } => {
+            let thin = family == "thin_wall";
+            let resolution = resolution.unwrap_or(if thin { THIN_WALL_RESOLUTION } else { 96 });
             anyhow::ensure!(
                 ["ply", "obj", "glb"].contains(&format.as_str()),
                 "--format must be ply, obj or glb"
@@ -83,7 +90,7 @@ pub fn run(c: ShapesCommand) -> Result<()> {
                 size > 0.0 && size.is_finite(),
                 "--size must be a positive length in metres"
             );
-            let fixed: Option<Family> = if family == "all" {
+            let fixed: Option<Family> = if family == "all" || thin {
                 None
             } else {
                 Some(family.parse().map_err(anyhow::Error::msg)?)
@@ -98,9 +105,13 @@ pub fn run(c: ShapesCommand) -> Result<()> {
             for i in 0..count {
                 let f = fixed.unwrap_or_else(|| Family::for_index(i));
                 let s = seed.wrapping_add(i);
-                let m = generate(f, s, &opts);
+                let (name, m) = if thin {
+                    ("thin_wall", generate_thin_wall(s, &opts))
+                } else {
+                    (f.name(), generate(f, s, &opts))
+                };
                 let r = m.report();
-                let file = out.join(format!("{:04}_{}_{s}.{format}", i, f.name()));
+                let file = out.join(format!("{:04}_{name}_{s}.{format}", i));
                 write_mesh(&file, &m)?;
                 if !json {
                     println!(
@@ -112,7 +123,7 @@ pub fn run(c: ShapesCommand) -> Result<()> {
                 }
                 written.push(Written {
                     file,
-                    family: f.name(),
+                    family: name,
                     seed: s,
                     faces: r.faces,
                     watertight: r.watertight,

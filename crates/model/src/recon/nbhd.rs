@@ -34,13 +34,11 @@ pub struct Neighbourhood {
     pub idx: Arc<[Option<u32>]>,
 }
 
-/// The backend operation: q, k, v [BV, N, d], m [N, K, d] → [BV, N, d].
+/// The backend operation: qkv = [q | k | v] [BV, N, 3d], m [N, K, d] → [BV, N, d].
 #[backend_extension(Flex, Autodiff)]
 pub trait NeighbourhoodOps: burn::backend::Backend {
     fn neighbourhood_attention(
-        q: FloatTensor<Self>,
-        k: FloatTensor<Self>,
-        v: FloatTensor<Self>,
+        qkv: FloatTensor<Self>,
         m: FloatTensor<Self>,
         nb: Neighbourhood,
         scale: f32,
@@ -56,7 +54,23 @@ pub fn fused_available(device: &Device) -> bool {
     )
 }
 
-/// The fused layer on tensors: q, k, v [BV, N, d], m_jk [N, K, d] (zeros for GAT).
+/// The fused layer on packed projections: qkv = [q | k | v] [BV, N, 3d] (one
+/// matrix product makes all three), m_jk [N, K, d] (zeros for GAT) → [BV, N, d].
+pub fn neighbourhood_attention_packed(
+    qkv: Tensor<3>,
+    m: Tensor<3>,
+    nb: &Neighbourhood,
+    scale: f32,
+) -> Tensor<3> {
+    Tensor::from_dispatch(Dispatch::neighbourhood_attention(
+        qkv.into_dispatch(),
+        m.into_dispatch(),
+        nb.clone(),
+        scale,
+    ))
+}
+
+/// The fused layer on separate q, k, v [BV, N, d] (packed first).
 pub fn neighbourhood_attention(
     q: Tensor<3>,
     k: Tensor<3>,
@@ -65,14 +79,7 @@ pub fn neighbourhood_attention(
     nb: &Neighbourhood,
     scale: f32,
 ) -> Tensor<3> {
-    Tensor::from_dispatch(Dispatch::neighbourhood_attention(
-        q.into_dispatch(),
-        k.into_dispatch(),
-        v.into_dispatch(),
-        m.into_dispatch(),
-        nb.clone(),
-        scale,
-    ))
+    neighbourhood_attention_packed(Tensor::cat(vec![q, k, v], 2), m, nb, scale)
 }
 
 /// A flex tensor's f32 values as one slice (copied only if the tensor is strided).
@@ -142,35 +149,49 @@ fn dot_sum(a: &[f32], b: &[f32], c: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
+/// Rows of the packed projections: q_i, k_i and v_i of channel i of one view.
+#[derive(Clone, Copy)]
+struct Rows {
+    d: usize,
+}
+
+impl Rows {
+    #[inline]
+    fn q(self, i: usize) -> std::ops::Range<usize> {
+        3 * self.d * i..3 * self.d * i + self.d
+    }
+    #[inline]
+    fn k(self, i: usize) -> std::ops::Range<usize> {
+        3 * self.d * i + self.d..3 * self.d * i + 2 * self.d
+    }
+    #[inline]
+    fn v(self, i: usize) -> std::ops::Range<usize> {
+        3 * self.d * i + 2 * self.d..3 * self.d * (i + 1)
+    }
+}
+
 /// Forward on the host: the output [BV, N, d] and the weights a [BV, N, K].
-fn forward_host(
-    q: &Host,
-    k: &Host,
-    v: &Host,
-    m: &Host,
-    nb: &Neighbourhood,
-    scale: f32,
-) -> (Vec<f32>, Vec<f32>) {
+fn forward_host(qkv: &Host, m: &Host, nb: &Neighbourhood, scale: f32) -> (Vec<f32>, Vec<f32>) {
     let (n, kk) = (nb.n, nb.k);
-    let d = q.dims[2];
-    let bv = q.dims[0];
-    let (q, k, v, m) = (q.data(), k.data(), v.data(), m.data());
+    let d = qkv.dims[2] / 3;
+    let bv = qkv.dims[0];
+    let r = Rows { d };
+    let (qkv, m) = (qkv.data(), m.data());
     let mut out = zeroed(bv * n * d);
     let mut att = zeroed(bv * n * kk);
     out.par_chunks_mut(n * d)
         .zip(att.par_chunks_mut(n * kk))
-        .enumerate()
-        .for_each(|(b, (out, att))| {
-            let row = |i: usize| (b * n + i) * d..(b * n + i + 1) * d;
+        .zip(qkv.par_chunks(n * 3 * d))
+        .for_each(|((out, att), x)| {
             for j in 0..n {
-                let qj = &q[row(j)];
+                let qj = &x[r.q(j)];
                 let a = &mut att[j * kk..(j + 1) * kk];
                 let mut max = f32::NEG_INFINITY;
                 for (s, a) in a.iter_mut().enumerate() {
                     *a = match slot(nb, j, s) {
                         Some(c) => {
                             let mj = &m[(j * kk + s) * d..(j * kk + s + 1) * d];
-                            scale * dot_sum(qj, &k[row(c)], mj)
+                            scale * dot_sum(qj, &x[r.k(c)], mj)
                         }
                         None => f32::NEG_INFINITY,
                     };
@@ -186,7 +207,7 @@ fn forward_host(
                     *a /= total;
                     if let Some(c) = slot(nb, j, s) {
                         let mj = &m[(j * kk + s) * d..(j * kk + s + 1) * d];
-                        for ((o, x), y) in o.iter_mut().zip(&v[row(c)]).zip(mj) {
+                        for ((o, x), y) in o.iter_mut().zip(&x[r.v(c)]).zip(mj) {
                             *o += *a * (x + y);
                         }
                     }
@@ -196,41 +217,33 @@ fn forward_host(
     (out, att)
 }
 
-/// The gradients (dq, dk, dv, dm) from the output's gradient g [BV, N, d].
-#[allow(clippy::too_many_arguments)]
+/// The gradients (dqkv, dm) from the output's gradient g [BV, N, d].
 fn backward_host(
     g: &Host,
-    q: &Host,
-    k: &Host,
-    v: &Host,
+    qkv: &Host,
     m: &Host,
     att: &[f32],
     nb: &Neighbourhood,
     scale: f32,
-) -> [Vec<f32>; 4] {
+) -> [Vec<f32>; 2] {
     let (n, kk) = (nb.n, nb.k);
-    let d = q.dims[2];
-    let bv = q.dims[0];
-    let (g, q, k, v, m) = (g.data(), q.data(), k.data(), v.data(), m.data());
-    let mut dq = zeroed(bv * n * d);
-    let mut dk = zeroed(bv * n * d);
-    let mut dv = zeroed(bv * n * d);
+    let d = qkv.dims[2] / 3;
+    let bv = qkv.dims[0];
+    let r = Rows { d };
+    let (g, qkv, m) = (g.data(), qkv.data(), m.data());
+    let mut dqkv = zeroed(bv * n * 3 * d);
     // ∂L/∂s_ijk, kept for m's gradient.
     let mut ds = zeroed(bv * n * kk);
     // Pass 1, one view at a time: its rows of dq, dk and dv only take terms from
     // the same view.
-    dq.par_chunks_mut(n * d)
-        .zip(dk.par_chunks_mut(n * d))
-        .zip(dv.par_chunks_mut(n * d))
+    dqkv.par_chunks_mut(n * 3 * d)
         .zip(ds.par_chunks_mut(n * kk))
+        .zip(qkv.par_chunks(n * 3 * d))
+        .zip(g.par_chunks(n * d))
         .enumerate()
-        .for_each(|(b, (((dq, dk), dv), ds))| {
-            let base = b * n * d;
-            let row = |i: usize| base + i * d..base + (i + 1) * d;
-            let local = |i: usize| i * d..(i + 1) * d;
+        .for_each(|(b, (((dx, ds), x), g))| {
             for j in 0..n {
-                let gj = &g[row(j)];
-                let qj = &q[row(j)];
+                let gj = &g[j * d..(j + 1) * d];
                 let a = &att[(b * n + j) * kk..(b * n + j + 1) * kk];
                 let dsj = &mut ds[j * kk..(j + 1) * kk];
                 // ∂L/∂a_ijk = g_ijᵀ(v_ik + m_jk); dv_ik += a_ijk g_ij.
@@ -238,9 +251,9 @@ fn backward_host(
                 for s in 0..kk {
                     if let Some(c) = slot(nb, j, s) {
                         let mj = &m[(j * kk + s) * d..(j * kk + s + 1) * d];
-                        dsj[s] = dot_sum(gj, &v[row(c)], mj);
+                        dsj[s] = dot_sum(gj, &x[r.v(c)], mj);
                         weighted += a[s] * dsj[s];
-                        for (x, y) in dv[local(c)].iter_mut().zip(gj) {
+                        for (x, y) in dx[r.v(c)].iter_mut().zip(gj) {
                             *x += a[s] * y;
                         }
                     }
@@ -254,11 +267,12 @@ fn backward_host(
                     if let Some(c) = slot(nb, j, s) {
                         let w = scale * dsj[s];
                         let mj = &m[(j * kk + s) * d..(j * kk + s + 1) * d];
-                        for ((x, y), z) in dq[local(j)].iter_mut().zip(&k[row(c)]).zip(mj) {
-                            *x += w * (y + z);
+                        let (qj, kc) = (&x[r.q(j)], &x[r.k(c)]);
+                        for ((o, y), z) in dx[r.q(j)].iter_mut().zip(kc).zip(mj) {
+                            *o += w * (y + z);
                         }
-                        for (x, y) in dk[local(c)].iter_mut().zip(qj) {
-                            *x += w * y;
+                        for (o, y) in dx[r.k(c)].iter_mut().zip(qj) {
+                            *o += w * y;
                         }
                     }
                 }
@@ -268,8 +282,8 @@ fn backward_host(
     let mut dm = zeroed(n * kk * d);
     dm.par_chunks_mut(kk * d).enumerate().for_each(|(j, dm)| {
         for b in 0..bv {
-            let r = (b * n + j) * d..(b * n + j + 1) * d;
-            let (gj, qj) = (&g[r.clone()], &q[r]);
+            let gj = &g[(b * n + j) * d..(b * n + j + 1) * d];
+            let qj = &qkv[b * n * 3 * d..][r.q(j)];
             for s in 0..kk {
                 if slot(nb, j, s).is_none() {
                     continue;
@@ -282,23 +296,23 @@ fn backward_host(
             }
         }
     });
-    [dq, dk, dv, dm]
+    [dqkv, dm]
 }
 
 /// The shapes the operation needs (programming errors, not user data: the network
 /// builds these tensors itself).
-fn check(q: &Host, k: &Host, v: &Host, m: &Host, nb: &Neighbourhood) {
+fn check(qkv: &Host, m: &Host, nb: &Neighbourhood) {
     assert!(
-        q.dims.len() == 3 && k.dims == q.dims && v.dims == q.dims,
-        "neighbourhood attention: q, k, v must share one [BV, N, d] shape"
+        qkv.dims.len() == 3 && qkv.dims[2].is_multiple_of(3),
+        "neighbourhood attention: qkv must be [BV, N, 3d]"
     );
     assert_eq!(
-        q.dims[1], nb.n,
+        qkv.dims[1], nb.n,
         "neighbourhood attention: N differs from N(j)'s"
     );
     assert_eq!(
         m.dims,
-        [nb.n, nb.k, q.dims[2]],
+        [nb.n, nb.k, qkv.dims[2] / 3],
         "neighbourhood attention: m is [N, K, d]"
     );
 }
@@ -306,44 +320,44 @@ fn check(q: &Host, k: &Host, v: &Host, m: &Host, nb: &Neighbourhood) {
 /// The forward pass on flex primitives: the output, the weights a [BV, N, K] and
 /// the inputs in the contiguous form that the backward pass reads again.
 fn forward_flex(
-    inputs: [FlexTensor; 4],
+    qkv: FlexTensor,
+    m: FlexTensor,
     nb: &Neighbourhood,
     scale: f32,
-) -> (FlexTensor, Vec<f32>, [FlexTensor; 4]) {
-    let [q, k, v, m] = inputs.map(Host::new);
-    check(&q, &k, &v, &m, nb);
-    let (out, att) = forward_host(&q, &k, &v, &m, nb, scale);
-    (flex(out, &q.dims), att, [q.t, k.t, v.t, m.t])
+) -> (FlexTensor, Vec<f32>, [FlexTensor; 2]) {
+    let (qkv, m) = (Host::new(qkv), Host::new(m));
+    check(&qkv, &m, nb);
+    let (out, att) = forward_host(&qkv, &m, nb, scale);
+    let dims = [qkv.dims[0], qkv.dims[1], qkv.dims[2] / 3];
+    (flex(out, &dims), att, [qkv.t, m.t])
 }
 
 impl NeighbourhoodOps for Flex {
     fn neighbourhood_attention(
-        q: FloatTensor<Self>,
-        k: FloatTensor<Self>,
-        v: FloatTensor<Self>,
+        qkv: FloatTensor<Self>,
         m: FloatTensor<Self>,
         nb: Neighbourhood,
         scale: f32,
     ) -> FloatTensor<Self> {
-        forward_flex([q, k, v, m], &nb, scale).0
+        forward_flex(qkv, m, &nb, scale).0
     }
 }
 
 /// What the backward pass needs: the inputs, the weights a and the graph.
-type State = ([FlexTensor; 4], Arc<Vec<f32>>, Neighbourhood, f32);
+type State = ([FlexTensor; 2], Arc<Vec<f32>>, Neighbourhood, f32);
 
 #[derive(Debug)]
 struct NeighbourhoodBackward;
 
-impl Backward<Flex, 4> for NeighbourhoodBackward {
+impl Backward<Flex, 2> for NeighbourhoodBackward {
     type State = State;
 
-    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _: &mut Checkpointer) {
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
         let g = Host::new(grads.consume::<Flex>(&ops.node));
-        let ([q, k, v, m], att, nb, scale) = ops.state;
-        let (q, k, v, m) = (Host::new(q), Host::new(k), Host::new(v), Host::new(m));
-        let grads_host = backward_host(&g, &q, &k, &v, &m, &att, &nb, scale);
-        let dims = [&q.dims, &k.dims, &v.dims, &m.dims];
+        let ([qkv, m], att, nb, scale) = ops.state;
+        let (qkv, m) = (Host::new(qkv), Host::new(m));
+        let grads_host = backward_host(&g, &qkv, &m, &att, &nb, scale);
+        let dims = [&qkv.dims, &m.dims];
         for ((parent, grad), dims) in ops.parents.iter().zip(grads_host).zip(dims) {
             if let Some(node) = parent {
                 grads.register::<Flex>(node.id, flex(grad, dims));
@@ -354,17 +368,15 @@ impl Backward<Flex, 4> for NeighbourhoodBackward {
 
 impl<C: CheckpointStrategy> NeighbourhoodOps for Autodiff<Flex, C> {
     fn neighbourhood_attention(
-        q: FloatTensor<Self>,
-        k: FloatTensor<Self>,
-        v: FloatTensor<Self>,
+        qkv: FloatTensor<Self>,
         m: FloatTensor<Self>,
         nb: Neighbourhood,
         scale: f32,
     ) -> FloatTensor<Self> {
-        let [(q, nq), (k, nk), (v, nv), (m, nm)] = [q, k, v, m].map(|t| t.into_parts());
-        let (out, att, inputs) = forward_flex([q, k, v, m], &nb, scale);
+        let [(qkv, nx), (m, nm)] = [qkv, m].map(|t| t.into_parts());
+        let (out, att, inputs) = forward_flex(qkv, m, &nb, scale);
         match NeighbourhoodBackward
-            .prepare::<C>([nq, nk, nv, nm])
+            .prepare::<C>([nx, nm])
             .compute_bound()
             .stateful()
         {

@@ -14,7 +14,7 @@ use burn::tensor::activation::{relu, softmax};
 use proximity3d_sensor::{rho, SensingManifold};
 
 use super::evidence::{CellEvidence, EvidenceOptions};
-use super::nbhd::{fused_available, neighbourhood_attention, Neighbourhood};
+use super::nbhd::{fused_available, neighbourhood_attention_packed, Neighbourhood};
 use crate::grid::LatentGrid;
 use crate::prior::batch::{cell_position, POS_DIM};
 
@@ -258,19 +258,35 @@ impl ChannelAttention {
         full: bool,
     ) -> Tensor<3> {
         let x = super::norm::layer_norm(&self.norm, h.clone());
-        let (q, k, v) = (
-            self.wq.forward(x.clone()),
-            self.wk.forward(x.clone()),
-            self.wv.forward(x),
-        );
-        let out = if !full && fused_available(&q.device()) {
-            let [_, _, d] = q.dims();
+        let out = if !full && fused_available(&x.device()) {
+            // [q | k | v] from one product with the three weights side by side.
+            let [_, _, d] = x.dims();
+            let w = Tensor::cat(
+                vec![
+                    self.wq.weight.val(),
+                    self.wk.weight.val(),
+                    self.wv.weight.val(),
+                ],
+                1,
+            );
+            let bias = |l: &Linear| {
+                l.bias
+                    .as_ref()
+                    .map_or_else(|| Tensor::zeros([d], &x.device()), |b| b.val())
+            };
+            let b = Tensor::cat(vec![bias(&self.wq), bias(&self.wk), bias(&self.wv)], 0);
+            let qkv = x.matmul(w.unsqueeze_dim::<3>(0)) + b.unsqueeze_dims::<3>(&[0, 1]);
             let nb = &sensor.nbhd;
             let m = m
                 .cloned()
-                .unwrap_or_else(|| Tensor::zeros([nb.n, nb.k, d], &q.device()));
-            neighbourhood_attention(q, k, v, m, nb, 1.0 / (d as f32).sqrt())
+                .unwrap_or_else(|| Tensor::zeros([nb.n, nb.k, d], &qkv.device()));
+            neighbourhood_attention_packed(qkv, m, nb, 1.0 / (d as f32).sqrt())
         } else {
+            let (q, k, v) = (
+                self.wq.forward(x.clone()),
+                self.wk.forward(x.clone()),
+                self.wv.forward(x),
+            );
             dense_attention(q, k, v, m, sensor, full)
         };
         h + out
