@@ -76,6 +76,7 @@ fn parse_args() -> Result<Args> {
 }
 
 fn main() -> Result<()> {
+    proximity3d_model::alloc::reuse_freed_memory();
     let a = parse_args()?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(a.threads)

@@ -60,6 +60,7 @@ enum Command {
 }
 
 fn main() {
+    proximity3d_model::alloc::reuse_freed_memory();
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new()

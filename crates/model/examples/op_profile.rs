@@ -2,6 +2,8 @@
 //! N = 100, d = 64): where a layer's time goes. `cargo run --release -p proximity3d-model --example op_profile`
 use burn::nn::{LayerNormConfig, LinearConfig};
 use burn::prelude::*;
+use proximity3d_model::recon::nbhd::neighbourhood_attention_packed;
+use proximity3d_model::recon::norm::layer_norm;
 use proximity3d_model::recon::{neighbourhood_attention, SensorInputs};
 use std::time::Instant;
 
@@ -23,6 +25,7 @@ fn time(name: &str, f: impl Fn() -> Tensor<3>) {
 }
 
 fn main() {
+    proximity3d_model::alloc::reuse_freed_memory();
     let device = Device::flex().autodiff();
     let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")
         .unwrap()
@@ -38,11 +41,33 @@ fn main() {
     time("add", || x.clone() + x.clone());
     time("mul_scalar", || x.clone().mul_scalar(2.0));
     time("layernorm", || ln.forward(x.clone()));
+    time("layernorm fused", || layer_norm(&ln, x.clone()));
     time("linear", || lin.forward(x.clone()));
     time("relu", || burn::tensor::activation::relu(x.clone()));
     time("gelu", || burn::tensor::activation::gelu(x.clone()));
     time("fused", || {
         neighbourhood_attention(x.clone(), x.clone(), x.clone(), m.clone(), &s.nbhd, 0.125)
+    });
+    let qkv = Tensor::<3>::random([bv, n, 3 * d], burn::tensor::Distribution::Default, &device)
+        .require_grad();
+    let lin3 = LinearConfig::new(d, 3 * d).init(&device);
+    time("linear d→3d", || lin3.forward(x.clone()));
+    time("linear d→3d 2d", || {
+        lin3.forward(x.clone().reshape([bv * n, d]))
+            .reshape([bv, n, 3 * d])
+    });
+    time("3 linears + cat", || {
+        Tensor::cat(
+            vec![
+                lin.forward(x.clone()),
+                lin.forward(x.clone()),
+                lin.forward(x.clone()),
+            ],
+            2,
+        )
+    });
+    time("fused packed", || {
+        neighbourhood_attention_packed(qkv.clone(), m.clone(), &s.nbhd, 0.125)
     });
     time("reshape2d-linear", || {
         lin.forward(x.clone().reshape([bv * n, d]))

@@ -5,6 +5,7 @@ use burn::prelude::*;
 use proximity3d_model::recon::{ReconNetConfig, SensorInputs};
 use std::time::Instant;
 fn main() {
+    proximity3d_model::alloc::reuse_freed_memory();
     let device = Device::flex().autodiff();
     let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")
         .unwrap()

@@ -6,6 +6,7 @@
 //! to the latent's support, with the "oracle" (the true SDF through the same
 //! extraction) that bounds what any decoder can reach.
 
+pub mod alloc;
 pub mod extract;
 pub mod grid;
 pub mod prior;

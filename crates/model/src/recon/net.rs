@@ -275,7 +275,8 @@ impl ChannelAttention {
                     .map_or_else(|| Tensor::zeros([d], &x.device()), |b| b.val())
             };
             let b = Tensor::cat(vec![bias(&self.wq), bias(&self.wk), bias(&self.wv)], 0);
-            let qkv = x.matmul(w.unsqueeze_dim::<3>(0)) + b.unsqueeze_dims::<3>(&[0, 1]);
+            // burn's linear op: its backward folds the rows into one product for dW.
+            let qkv = burn::tensor::module::linear(x, w, Some(b));
             let nb = &sensor.nbhd;
             let m = m
                 .cloned()
