@@ -1,5 +1,6 @@
 //! Forward and backward time of single ops at the channel stage's size (B·V = 512,
-//! N = 100, d = 64): where a layer's time goes. `cargo run --release -p proximity3d-model --example op_profile`
+//! N = 100, d = 64 or the argument): where a layer's time goes.
+//! `cargo run --release -p proximity3d-model --example op_profile [-- 384]`
 use burn::nn::{LayerNormConfig, LinearConfig};
 use burn::prelude::*;
 use proximity3d_model::recon::nbhd::neighbourhood_attention_packed;
@@ -31,7 +32,12 @@ fn main() {
         .unwrap()
         .0;
     let s = SensorInputs::new(&sensor, 0.05, &device);
-    let (bv, n, d) = (512, 100, 64);
+    // d from the first argument (64: the cpu config; 384: paper).
+    let d: usize = std::env::args()
+        .nth(1)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(64);
+    let (bv, n) = (512, 100);
     let x = Tensor::<3>::random([bv, n, d], burn::tensor::Distribution::Default, &device)
         .require_grad();
     let m =

@@ -142,8 +142,21 @@ impl Mlp2 {
     }
 
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        self.b.forward(relu(self.a.forward(x)))
+        by_rows(&self.b, relu(by_rows(&self.a, x)))
     }
+}
+
+/// `layer` applied to x [.., d_in] as one [rows, d_in] product. burn's autodiff
+/// takes a Linear on a 3-D input as a batched product and forms its weight gradient
+/// per batch before summing: measured 2.5× slower backward than this at
+/// [512 · 100, 384] → 1,152 (`examples/op_profile.rs`), 1.2× at d = 64.
+pub fn by_rows<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    let mut dims = x.dims();
+    let d_in = dims[D - 1];
+    let rows = dims[..D - 1].iter().product::<usize>();
+    let y = layer.forward(x.reshape([rows, d_in]));
+    dims[D - 1] = y.dims()[1];
+    y.reshape(dims)
 }
 
 /// One layer of channel attention within each view (MSA, GAT or full).
@@ -258,38 +271,41 @@ impl ChannelAttention {
         full: bool,
     ) -> Tensor<3> {
         let x = super::norm::layer_norm(&self.norm, h.clone());
-        let out = if !full && fused_available(&x.device()) {
-            // [q | k | v] from one product with the three weights side by side.
-            let [_, _, d] = x.dims();
-            let w = Tensor::cat(
-                vec![
-                    self.wq.weight.val(),
-                    self.wk.weight.val(),
-                    self.wv.weight.val(),
-                ],
-                1,
-            );
-            let bias = |l: &Linear| {
-                l.bias
-                    .as_ref()
-                    .map_or_else(|| Tensor::zeros([d], &x.device()), |b| b.val())
+        let out =
+            if !full && fused_available(&x.device()) {
+                // [q | k | v] from one product with the three weights side by side.
+                let [_, _, d] = x.dims();
+                let w = Tensor::cat(
+                    vec![
+                        self.wq.weight.val(),
+                        self.wk.weight.val(),
+                        self.wv.weight.val(),
+                    ],
+                    1,
+                );
+                let bias = |l: &Linear| {
+                    l.bias
+                        .as_ref()
+                        .map_or_else(|| Tensor::zeros([d], &x.device()), |b| b.val())
+                };
+                let b = Tensor::cat(vec![bias(&self.wq), bias(&self.wk), bias(&self.wv)], 0);
+                // One [rows, d] · [d, 3d] product (see `by_rows`).
+                let [bv, n, _] = x.dims();
+                let qkv = burn::tensor::module::linear(x.reshape([bv * n, d]), w, Some(b))
+                    .reshape([bv, n, 3 * d]);
+                let nb = &sensor.nbhd;
+                let m = m
+                    .cloned()
+                    .unwrap_or_else(|| Tensor::zeros([nb.n, nb.k, d], &qkv.device()));
+                neighbourhood_attention_packed(qkv, m, nb, 1.0 / (d as f32).sqrt())
+            } else {
+                let (q, k, v) = (
+                    by_rows(&self.wq, x.clone()),
+                    by_rows(&self.wk, x.clone()),
+                    by_rows(&self.wv, x),
+                );
+                dense_attention(q, k, v, m, sensor, full)
             };
-            let b = Tensor::cat(vec![bias(&self.wq), bias(&self.wk), bias(&self.wv)], 0);
-            // burn's linear op: its backward folds the rows into one product for dW.
-            let qkv = burn::tensor::module::linear(x, w, Some(b));
-            let nb = &sensor.nbhd;
-            let m = m
-                .cloned()
-                .unwrap_or_else(|| Tensor::zeros([nb.n, nb.k, d], &qkv.device()));
-            neighbourhood_attention_packed(qkv, m, nb, 1.0 / (d as f32).sqrt())
-        } else {
-            let (q, k, v) = (
-                self.wq.forward(x.clone()),
-                self.wk.forward(x.clone()),
-                self.wv.forward(x),
-            );
-            dense_attention(q, k, v, m, sensor, full)
-        };
         h + out
     }
 }
@@ -381,9 +397,9 @@ impl QueryPool {
             .sum_dim(2)
             .reshape([d, heads]);
         let k_eff = self.input.weight.val().matmul(kq);
-        let scores = hs
-            .clone()
-            .matmul(k_eff.unsqueeze_dim::<3>(0))
+        let [_, n, _] = hs.dims();
+        let scores = burn::tensor::module::linear(hs.clone().reshape([bv * n, d_in]), k_eff, None)
+            .reshape([bv, n, heads])
             .div_scalar((dh as f64).sqrt());
         let a = softmax(scores, 1); // [BV, N, heads]
         let pooled = a.swap_dims(1, 2).matmul(hs); // [BV, heads, d_in]
