@@ -181,7 +181,27 @@ fn folded_view_pooling_is_attention_with_a_learned_query() {
         &device,
     );
     let a = host(net.pool.forward(hs.clone()));
-    let b = host(net.pool.forward_unfolded(hs));
+    let b = host(net.pool.forward_unfolded(hs.clone()));
+    // And with the site half given by its hidden layer: s = W₂ r + b₂.
+    let second = burn::nn::LinearConfig::new(48, 32).init(&device);
+    let h = hs.slice([0..5, 0..100, 0..32]);
+    let r = Tensor::<3>::random(
+        [5, 100, 48],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        &device,
+    );
+    let s = second.forward(r.clone());
+    let c = host(net.pool.forward(Tensor::cat(vec![h.clone(), s], 2)));
+    let split = host(net.pool.forward_split(h, r, &second));
+    let worst_split = c
+        .iter()
+        .zip(&split)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst_split < 1e-4,
+        "split and concatenated pooling differ by {worst_split}"
+    );
     let worst = a
         .iter()
         .zip(&b)

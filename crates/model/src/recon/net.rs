@@ -142,7 +142,17 @@ impl Mlp2 {
     }
 
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        by_rows(&self.b, relu(by_rows(&self.a, x)))
+        by_rows(&self.b, self.hidden(x))
+    }
+
+    /// relu(W₁ x), the hidden layer.
+    pub fn hidden<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        relu(by_rows(&self.a, x))
+    }
+
+    /// W₂, the output layer.
+    pub fn output_layer(&self) -> &Linear {
+        &self.b
     }
 }
 
@@ -251,8 +261,9 @@ impl SensorInputs {
 pub struct SensorTerms {
     /// ψ_g(χ_j): [N, d].
     pub g: Tensor<2>,
-    /// s_j = ψ_s(χ_j): [N, d].
-    pub s: Tensor<2>,
+    /// relu(W₁ χ_j), the hidden layer of s_j = ψ_s(χ_j): [N, d] (Φ applies the
+    /// output layer after pooling).
+    pub s_hidden: Tensor<2>,
     /// m_jk = ψ_m(δ_jk) per attention layer: [N, K, d] (MSA only).
     pub m: Vec<Option<Tensor<3>>>,
 }
@@ -386,24 +397,23 @@ impl QueryPool {
         }
     }
 
-    /// [B·V, N, d_in] → [B·V, d].
-    pub fn forward(&self, hs: Tensor<3>) -> Tensor<2> {
-        let [bv, _, d_in] = hs.dims();
+    /// W_in W_k^h q_h per head: [d_in, heads] (the scores are x_j · this / √d_h).
+    fn key_query(&self) -> Tensor<2> {
         let [_, d] = self.input.weight.dims();
         let (heads, dh) = (self.heads, d / self.heads);
-        // W_k^h q_h per head: [d, heads]; then through W_in: [d_in, heads].
         let wk = self.key.weight.val().reshape([d, heads, dh]);
         let kq = (wk * self.query.val().unsqueeze_dim::<3>(0))
             .sum_dim(2)
             .reshape([d, heads]);
-        let k_eff = self.input.weight.val().matmul(kq);
-        let [_, n, _] = hs.dims();
-        let scores = burn::tensor::module::linear(hs.clone().reshape([bv * n, d_in]), k_eff, None)
-            .reshape([bv, n, heads])
-            .div_scalar((dh as f64).sqrt());
-        let a = softmax(scores, 1); // [BV, N, heads]
-        let pooled = a.swap_dims(1, 2).matmul(hs); // [BV, heads, d_in]
-                                                   // W_v^h W_in per head: [heads, d_in, d_h], and the folded bias.
+        self.input.weight.val().matmul(kq)
+    }
+
+    /// The output from the pooled inputs Σ_j a_hj x_j [B·V, heads, d_in].
+    fn from_pooled(&self, pooled: Tensor<3>) -> Tensor<2> {
+        let [bv, _, d_in] = pooled.dims();
+        let [_, d] = self.input.weight.dims();
+        let (heads, dh) = (self.heads, d / self.heads);
+        // W_v^h W_in per head: [heads, d_in, d_h], and the folded bias.
         let w_eff = self
             .input
             .weight
@@ -428,6 +438,54 @@ impl QueryPool {
         let v = pooled.swap_dims(0, 1).matmul(w_eff); // [heads, BV, d_h]
         let v = v.swap_dims(0, 1).reshape([bv, d]) + b_eff.unsqueeze_dim::<2>(0);
         self.output.forward(v)
+    }
+
+    /// [B·V, N, d_in] → [B·V, d].
+    pub fn forward(&self, hs: Tensor<3>) -> Tensor<2> {
+        let [bv, n, d_in] = hs.dims();
+        let [_, d] = self.input.weight.dims();
+        let heads = self.heads;
+        let scores = burn::tensor::module::linear(
+            hs.clone().reshape([bv * n, d_in]),
+            self.key_query(),
+            None,
+        )
+        .reshape([bv, n, heads])
+        .div_scalar(((d / heads) as f64).sqrt());
+        let a = softmax(scores, 1); // [BV, N, heads]
+        self.from_pooled(a.swap_dims(1, 2).matmul(hs))
+    }
+
+    /// `forward([h; s])` with s = `second`(r) [B·V, N, d_s] given by its input r: the
+    /// output layer of s moves past the pooling (Σ_j a_hj = 1), so it runs on
+    /// [B·V, heads] rows instead of [B·V, N], and [h; s] is never concatenated.
+    pub fn forward_split(&self, h: Tensor<3>, r: Tensor<3>, second: &Linear) -> Tensor<2> {
+        let [bv, n, dh_in] = h.dims();
+        let dr = r.dims()[2];
+        let [_, d] = self.input.weight.dims();
+        let heads = self.heads;
+        let kq = self.key_query();
+        let ds = kq.dims()[0] - dh_in;
+        let (k_h, k_s) = (
+            kq.clone().slice([0..dh_in, 0..heads]),
+            kq.slice([dh_in..dh_in + ds, 0..heads]),
+        );
+        // s · k_s = r · (W₂ k_s) + b₂ · k_s.
+        let k_r = second.weight.val().matmul(k_s.clone());
+        let b_r = second
+            .bias
+            .as_ref()
+            .map(|b| b.val().unsqueeze_dim::<2>(0).matmul(k_s).reshape([heads]));
+        let rows = |t: Tensor<3>, w: usize| t.reshape([bv * n, w]);
+        let scores = burn::tensor::module::linear(rows(h.clone(), dh_in), k_h, None)
+            + burn::tensor::module::linear(rows(r.clone(), dr), k_r, b_r);
+        let scores = scores
+            .reshape([bv, n, heads])
+            .div_scalar(((d / heads) as f64).sqrt());
+        let at = softmax(scores, 1).swap_dims(1, 2); // [BV, heads, N]
+        let pooled_h = at.clone().matmul(h);
+        let pooled_s = by_rows(second, at.matmul(r));
+        self.from_pooled(Tensor::cat(vec![pooled_h, pooled_s], 2))
     }
 
     /// The same function computed the long way (projected keys and values for
@@ -654,7 +712,7 @@ impl ReconNet {
     pub fn sensor_terms(&self, s: &SensorInputs) -> SensorTerms {
         SensorTerms {
             g: self.psi_g.forward(s.chi.clone()),
-            s: self.psi_s.forward(s.chi.clone()),
+            s_hidden: self.psi_s.hidden(s.chi.clone()),
             m: self
                 .channel
                 .iter()
@@ -663,7 +721,7 @@ impl ReconNet {
         }
     }
 
-    /// The site terms (ψ_g(χ), ψ_s(χ)) each view sees: [B·V, N, d] twice. In the
+    /// The site terms (ψ_g(χ) and ψ_s's hidden layer) each view sees: [B·V, N, d] twice. In the
     /// sensor frame they are the same for all views (computed once per batch).
     fn site_terms(
         &self,
@@ -676,10 +734,10 @@ impl ReconNet {
         let d = terms.g.dims()[1];
         if !self.world {
             let e = |t: &Tensor<2>| t.clone().unsqueeze_dim::<3>(0).expand([b * v, n, d]);
-            return (e(&terms.g), e(&terms.s));
+            return (e(&terms.g), e(&terms.s_hidden));
         }
         let chi = posed_sites(&sensor.chi, xi);
-        (self.psi_g.forward(chi.clone()), self.psi_s.forward(chi))
+        (self.psi_g.forward(chi.clone()), self.psi_s.hidden(chi))
     }
 
     /// The channel features h_ij [B·V, N, d] after the first `layers` attention
@@ -695,7 +753,7 @@ impl ReconNet {
         self.channels_with(fields, xi, sensor, terms, layers).0
     }
 
-    /// `channels` and the pooling's site term ψ_s(χ).
+    /// `channels` and the hidden layer of the pooling's site term ψ_s(χ).
     fn channels_with(
         &self,
         fields: Tensor<3>,
@@ -748,7 +806,7 @@ impl ReconNet {
         // u_i = Φ({[h_ij, s_j]}_j): one learned query attends over the channels.
         let u = self
             .pool
-            .forward(Tensor::cat(vec![h, s], 2))
+            .forward_split(h, s, self.psi_s.output_layer())
             .reshape([b, v, d]);
         // ũ_i = ψ_T([u_i, γ(ξ_i)]), after the shape and register tokens.
         let views = self.psi_t.forward(Tensor::cat(vec![u, self.gamma(xi)], 2));
