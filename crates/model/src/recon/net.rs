@@ -409,7 +409,7 @@ impl QueryPool {
     }
 
     /// The output from the pooled inputs Σ_j a_hj x_j [B·V, heads, d_in].
-    fn from_pooled(&self, pooled: Tensor<3>) -> Tensor<2> {
+    fn output_of_pooled(&self, pooled: Tensor<3>) -> Tensor<2> {
         let [bv, _, d_in] = pooled.dims();
         let [_, d] = self.input.weight.dims();
         let (heads, dh) = (self.heads, d / self.heads);
@@ -453,7 +453,7 @@ impl QueryPool {
         .reshape([bv, n, heads])
         .div_scalar(((d / heads) as f64).sqrt());
         let a = softmax(scores, 1); // [BV, N, heads]
-        self.from_pooled(a.swap_dims(1, 2).matmul(hs))
+        self.output_of_pooled(a.swap_dims(1, 2).matmul(hs))
     }
 
     /// `forward([h; s])` with s = `second`(r) [B·V, N, d_s] given by its input r: the
@@ -485,7 +485,7 @@ impl QueryPool {
         let at = softmax(scores, 1).swap_dims(1, 2); // [BV, heads, N]
         let pooled_h = at.clone().matmul(h);
         let pooled_s = by_rows(second, at.matmul(r));
-        self.from_pooled(Tensor::cat(vec![pooled_h, pooled_s], 2))
+        self.output_of_pooled(Tensor::cat(vec![pooled_h, pooled_s], 2))
     }
 
     /// The same function computed the long way (projected keys and values for
