@@ -1,6 +1,6 @@
 //! The fused neighbourhood attention against the dense masked form: the same
 //! outputs and the same gradients for q, k, v and m_jk, on the hemisphere's graph.
-//! And the fused layer norm against burn's.
+//! And the fused layer norm and two-layer MLP against burn's.
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
@@ -184,6 +184,77 @@ fn fused_layer_norm_is_burns_both_ways() {
     };
     let (f, b) = (run(true), run(false));
     for (name, (a, b)) in ["y", "x", "gamma", "beta"].iter().zip(f.iter().zip(&b)) {
+        close(a, b, 1e-4, name);
+    }
+    let threads = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| run(true))
+    };
+    assert_eq!(threads(1), threads(3));
+}
+
+/// Normal draws from a local stream (the backend's seed is process-wide).
+fn local_normal(state: &mut u64, n: usize, sd: f32) -> Vec<f32> {
+    (0..n)
+        .map(|_| {
+            let mut u = || {
+                *state ^= *state << 13;
+                *state ^= *state >> 7;
+                *state ^= *state << 17;
+                ((*state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            sd * ((-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()) as f32
+        })
+        .collect()
+}
+
+#[test]
+fn fused_mlp_is_burns_both_ways() {
+    use proximity3d_model::recon::mlp::mlp2;
+    let device = Device::flex().autodiff();
+    assert!(proximity3d_model::recon::nbhd::fused_available(&device));
+    // 5,000 rows: two full blocks of the weight-gradient sums and a partial one,
+    // with a partial last tile.
+    let (rows, i, h, o) = (5000, 9, 24, 16);
+    let mut st = 0x9E37_79B9_7F4A_7C15u64;
+    let t2 = |v: Vec<f32>, a: usize, b: usize| {
+        Tensor::<2>::from_data(TensorData::new(v, [a, b]), &device)
+    };
+    let t1 = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v.clone(), [v.len()]), &device);
+    let x = t2(local_normal(&mut st, rows * i, 1.0), rows, i);
+    let w1 = t2(local_normal(&mut st, i * h, 0.5), i, h);
+    let b1 = t1(local_normal(&mut st, h, 0.5));
+    let w2 = t2(local_normal(&mut st, h * o, 0.3), h, o);
+    let b2 = t1(local_normal(&mut st, o, 0.3));
+    let wy = t2(local_normal(&mut st, rows * o, 1.0), rows, o);
+    let run = |fused: bool| {
+        let [x, w1, w2] = [&x, &w1, &w2].map(|t| t.clone().require_grad());
+        let [b1, b2] = [&b1, &b2].map(|t| t.clone().require_grad());
+        let y = if fused {
+            mlp2(x.clone(), w1.clone(), b1.clone(), w2.clone(), b2.clone())
+        } else {
+            let z = x.clone().matmul(w1.clone()) + b1.clone().unsqueeze_dim::<2>(0);
+            burn::tensor::activation::relu(z).matmul(w2.clone()) + b2.clone().unsqueeze_dim::<2>(0)
+        };
+        let grads = (y.clone() * wy.clone()).sum().backward();
+        vec![
+            host(y),
+            host(x.grad(&grads).unwrap()),
+            host(w1.grad(&grads).unwrap()),
+            host(b1.grad(&grads).unwrap()),
+            host(w2.grad(&grads).unwrap()),
+            host(b2.grad(&grads).unwrap()),
+        ]
+    };
+    let (f, b) = (run(true), run(false));
+    for (name, (a, b)) in ["y", "x", "w1", "b1", "w2", "b2"]
+        .iter()
+        .zip(f.iter().zip(&b))
+    {
         close(a, b, 1e-4, name);
     }
     let threads = |n: usize| {

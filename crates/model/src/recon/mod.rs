@@ -4,6 +4,7 @@
 pub mod batch;
 pub mod evidence;
 pub mod loss;
+pub mod mlp;
 pub mod model;
 pub mod nbhd;
 pub mod net;

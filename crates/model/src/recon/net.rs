@@ -126,6 +126,9 @@ impl ReconNetConfig {
     }
 }
 
+/// Rows from which a two-layer MLP runs fused on flex (below, burn's ops are as fast).
+const FUSED_MLP_ROWS: usize = 4096;
+
 /// A 2-layer MLP, ψ(x) = W₂ relu(W₁ x).
 #[derive(Module, Debug)]
 pub struct Mlp2 {
@@ -142,6 +145,24 @@ impl Mlp2 {
     }
 
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        let mut dims = x.dims();
+        let rows = dims[..D - 1].iter().product::<usize>();
+        if let (Some(b1), Some(b2), true) = (
+            &self.a.bias,
+            &self.b.bias,
+            rows >= FUSED_MLP_ROWS && fused_available(&x.device()),
+        ) {
+            // One fused pass per tile of rows (`recon/mlp.rs`).
+            let y = super::mlp::mlp2(
+                x.reshape([rows, dims[D - 1]]),
+                self.a.weight.val(),
+                b1.val(),
+                self.b.weight.val(),
+                b2.val(),
+            );
+            dims[D - 1] = y.dims()[1];
+            return y.reshape(dims);
+        }
         by_rows(&self.b, self.hidden(x))
     }
 
