@@ -1,6 +1,6 @@
 //! The fused neighbourhood attention against the dense masked form: the same
 //! outputs and the same gradients for q, k, v and m_jk, on the hemisphere's graph.
-//! And the fused layer norm and two-layer MLP against burn's.
+//! And the fused layer norm, norm + linear and two-layer MLP against burn's.
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
@@ -254,6 +254,64 @@ fn fused_mlp_is_burns_both_ways() {
     for (name, (a, b)) in ["y", "x", "w1", "b1", "w2", "b2"]
         .iter()
         .zip(f.iter().zip(&b))
+    {
+        close(a, b, 1e-4, name);
+    }
+    let threads = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| run(true))
+    };
+    assert_eq!(threads(1), threads(3));
+}
+
+#[test]
+fn fused_norm_linear_is_burns_both_ways() {
+    use burn::module::Param;
+    use burn::nn::LayerNormConfig;
+    use proximity3d_model::recon::norm::norm_linear;
+    let device = Device::flex().autodiff();
+    assert!(proximity3d_model::recon::nbhd::fused_available(&device));
+    // 4,700 rows: two full blocks of the parameter sums and a partial one.
+    let (rows, d, e) = (4700, 24, 72);
+    let mut st = 0x1234_5678_9ABC_DEF1u64;
+    let t2 = |v: Vec<f32>, a: usize, b: usize| {
+        Tensor::<2>::from_data(TensorData::new(v, [a, b]), &device)
+    };
+    let t1 = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v.clone(), [v.len()]), &device);
+    let x = t2(local_normal(&mut st, rows * d, 2.0), rows, d).add_scalar(0.5);
+    let gamma = t1(local_normal(&mut st, d, 0.5)).add_scalar(1.0);
+    let beta = t1(local_normal(&mut st, d, 0.5));
+    let w = t2(local_normal(&mut st, d * e, 0.3), d, e);
+    let b = t1(local_normal(&mut st, e, 0.3));
+    let wy = t2(local_normal(&mut st, rows * e, 1.0), rows, e);
+    let run = |fused: bool| {
+        let [x, w] = [&x, &w].map(|t| t.clone().require_grad());
+        let [g, be, b] = [&gamma, &beta, &b].map(|t| t.clone().require_grad());
+        let y = if fused {
+            norm_linear(x.clone(), g.clone(), be.clone(), w.clone(), b.clone())
+        } else {
+            let mut norm = LayerNormConfig::new(d).init(&device);
+            norm.gamma = Param::from_tensor(g.clone());
+            norm.beta = Some(Param::from_tensor(be.clone()));
+            norm.forward(x.clone()).matmul(w.clone()) + b.clone().unsqueeze_dim::<2>(0)
+        };
+        let grads = (y.clone() * wy.clone()).sum().backward();
+        vec![
+            host(y),
+            host(x.grad(&grads).unwrap()),
+            host(g.grad(&grads).unwrap()),
+            host(be.grad(&grads).unwrap()),
+            host(w.grad(&grads).unwrap()),
+            host(b.grad(&grads).unwrap()),
+        ]
+    };
+    let (f, r) = (run(true), run(false));
+    for (name, (a, b)) in ["y", "x", "gamma", "beta", "w", "b"]
+        .iter()
+        .zip(f.iter().zip(&r))
     {
         close(a, b, 1e-4, name);
     }

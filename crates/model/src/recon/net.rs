@@ -129,6 +129,13 @@ impl ReconNetConfig {
 /// Rows from which a two-layer MLP runs fused on flex (below, burn's ops are as fast).
 const FUSED_MLP_ROWS: usize = 4096;
 
+/// The widest layer the tile-fused ops (`mlp::mlp2`, `norm::norm_linear`) are used
+/// for. They pay where the passes over memory dominate (the cpu config's d = 64:
+/// its step went from 1.22× to 0.95× PyTorch's); at d = 384 burn's one big product
+/// with gemm's AVX-512 kernels is faster than the tiles through matrixmultiply
+/// (the paper config's step went from 1.01× to 1.15× with them, measured).
+const FUSED_MAX_WIDTH: usize = 128;
+
 /// A 2-layer MLP, ψ(x) = W₂ relu(W₁ x).
 #[derive(Module, Debug)]
 pub struct Mlp2 {
@@ -150,7 +157,9 @@ impl Mlp2 {
         if let (Some(b1), Some(b2), true) = (
             &self.a.bias,
             &self.b.bias,
-            rows >= FUSED_MLP_ROWS && fused_available(&x.device()),
+            rows >= FUSED_MLP_ROWS
+                && self.a.weight.dims()[1] <= FUSED_MAX_WIDTH
+                && fused_available(&x.device()),
         ) {
             // One fused pass per tile of rows (`recon/mlp.rs`).
             let y = super::mlp::mlp2(
@@ -302,42 +311,49 @@ impl ChannelAttention {
         m: Option<&Tensor<3>>,
         full: bool,
     ) -> Tensor<3> {
-        let x = super::norm::layer_norm(&self.norm, h.clone());
-        let out =
-            if !full && fused_available(&x.device()) {
-                // [q | k | v] from one product with the three weights side by side.
-                let [_, _, d] = x.dims();
-                let w = Tensor::cat(
-                    vec![
-                        self.wq.weight.val(),
-                        self.wk.weight.val(),
-                        self.wv.weight.val(),
-                    ],
-                    1,
-                );
-                let bias = |l: &Linear| {
-                    l.bias
-                        .as_ref()
-                        .map_or_else(|| Tensor::zeros([d], &x.device()), |b| b.val())
-                };
-                let b = Tensor::cat(vec![bias(&self.wq), bias(&self.wk), bias(&self.wv)], 0);
-                // One [rows, d] · [d, 3d] product (see `by_rows`).
-                let [bv, n, _] = x.dims();
-                let qkv = burn::tensor::module::linear(x.reshape([bv * n, d]), w, Some(b))
-                    .reshape([bv, n, 3 * d]);
-                let nb = &sensor.nbhd;
-                let m = m
-                    .cloned()
-                    .unwrap_or_else(|| Tensor::zeros([nb.n, nb.k, d], &qkv.device()));
-                neighbourhood_attention_packed(qkv, m, nb, 1.0 / (d as f32).sqrt())
-            } else {
-                let (q, k, v) = (
-                    by_rows(&self.wq, x.clone()),
-                    by_rows(&self.wk, x.clone()),
-                    by_rows(&self.wv, x),
-                );
-                dense_attention(q, k, v, m, sensor, full)
-            };
+        let fused = !full && fused_available(&h.device());
+        if !fused {
+            let x = super::norm::layer_norm(&self.norm, h.clone());
+            let (q, k, v) = (
+                by_rows(&self.wq, x.clone()),
+                by_rows(&self.wk, x.clone()),
+                by_rows(&self.wv, x),
+            );
+            return h + dense_attention(q, k, v, m, sensor, full);
+        }
+        // [q | k | v] from one product with the three weights side by side.
+        let [bv, n, d] = h.dims();
+        let w = Tensor::cat(
+            vec![
+                self.wq.weight.val(),
+                self.wk.weight.val(),
+                self.wv.weight.val(),
+            ],
+            1,
+        );
+        let bias = |l: &Linear| {
+            l.bias
+                .as_ref()
+                .map_or_else(|| Tensor::zeros([d], &h.device()), |b| b.val())
+        };
+        let b = Tensor::cat(vec![bias(&self.wq), bias(&self.wk), bias(&self.wv)], 0);
+        let rows = h.clone().reshape([bv * n, d]);
+        let qkv = match &self.norm.beta {
+            // Narrow layers: the norm and the product in one tiled pass.
+            Some(beta) if d <= FUSED_MAX_WIDTH => {
+                super::norm::norm_linear(rows, self.norm.gamma.val(), beta.val(), w, b)
+            }
+            // Wide ones: the fused norm, then one [rows, d] · [d, 3d] product.
+            _ => {
+                burn::tensor::module::linear(super::norm::layer_norm(&self.norm, rows), w, Some(b))
+            }
+        }
+        .reshape([bv, n, 3 * d]);
+        let nb = &sensor.nbhd;
+        let m = m
+            .cloned()
+            .unwrap_or_else(|| Tensor::zeros([nb.n, nb.k, d], &qkv.device()));
+        let out = neighbourhood_attention_packed(qkv, m, nb, 1.0 / (d as f32).sqrt());
         h + out
     }
 }

@@ -208,3 +208,285 @@ impl<C: CheckpointStrategy> LayerNormOps for Autodiff<Flex, C> {
         }
     }
 }
+
+/// The norm followed by a Linear, fused: y = (γ ⊙ x̂ + β) W + b for x [R, d],
+/// W [d, e] (the channel layers' packed q/k/v projection, e = 3d).
+///
+/// Each tile of rows is normalised and multiplied while it is in cache, so neither
+/// the normalised [R, d] rows nor a separate bias pass over [R, e] is ever written;
+/// the backward recomputes the tile's normalised rows from x and the kept row
+/// statistics, then runs the product's and the norm's backward per tile, with the
+/// parameter sums per fixed block of rows (thread-count independent).
+#[backend_extension(Flex, Autodiff)]
+pub trait NormLinearOps: burn::backend::Backend {
+    fn fused_norm_linear(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        epsilon: f32,
+    ) -> FloatTensor<Self>;
+}
+
+/// (γ ⊙ x̂ + β) W + b for x [R, d] (flex only: see `nbhd::fused_available`).
+pub fn norm_linear(
+    x: Tensor<2>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    w: Tensor<2>,
+    b: Tensor<1>,
+) -> Tensor<2> {
+    Tensor::from_dispatch(Dispatch::fused_norm_linear(
+        x.into_dispatch(),
+        gamma.into_dispatch(),
+        beta.into_dispatch(),
+        w.into_dispatch(),
+        b.into_dispatch(),
+        EPSILON,
+    ))
+}
+
+/// Rows per tile of the fused norm and product.
+const NL_TILE: usize = 256;
+
+/// The parameters on the host.
+struct NlParams {
+    d: usize,
+    e: usize,
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    w: Vec<f32>,
+    b: Vec<f32>,
+}
+
+impl std::fmt::Debug for NlParams {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "NormLinear [{} → {}]", self.d, self.e)
+    }
+}
+
+impl NlParams {
+    fn w(&self) -> ndarray::ArrayView2<'_, f32> {
+        ndarray::ArrayView2::from_shape((self.d, self.e), &self.w).expect("W is [d, e]")
+    }
+
+    /// x̂ and y = γ ⊙ x̂ + β of rows r0..r1, from x and the row statistics.
+    fn normed(&self, x: &[f32], stats: &[f32], r0: usize, r1: usize) -> (Vec<f32>, Vec<f32>) {
+        let d = self.d;
+        let mut xhat = vec![0f32; (r1 - r0) * d];
+        let mut y = vec![0f32; (r1 - r0) * d];
+        for r in r0..r1 {
+            let (mean, rstd) = (stats[2 * r], stats[2 * r + 1]);
+            let o = (r - r0) * d;
+            for c in 0..d {
+                let v = (x[r * d + c] - mean) * rstd;
+                xhat[o + c] = v;
+                y[o + c] = v * self.gamma[c] + self.beta[c];
+            }
+        }
+        (xhat, y)
+    }
+}
+
+/// Row statistics (μ, 1/σ) of x [R, d].
+fn row_stats(x: &[f32], d: usize, eps: f32) -> Vec<f32> {
+    let rows = x.len() / d.max(1);
+    let mut stats = zeroed(rows * 2);
+    stats
+        .par_chunks_mut(BLOCK * 2)
+        .enumerate()
+        .for_each(|(blk, st)| {
+            for (r, s) in st.chunks_mut(2).enumerate() {
+                let row = blk * BLOCK + r;
+                let xr = &x[row * d..(row + 1) * d];
+                let mean = xr.iter().sum::<f32>() / d as f32;
+                let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
+                s[0] = mean;
+                s[1] = 1.0 / (var + eps).sqrt();
+            }
+        });
+    stats
+}
+
+fn nl_forward_host(x: &[f32], stats: &[f32], p: &NlParams) -> Vec<f32> {
+    let rows = x.len() / p.d.max(1);
+    let mut out = zeroed(rows * p.e);
+    out.par_chunks_mut(NL_TILE * p.e)
+        .enumerate()
+        .for_each(|(t, out)| {
+            let (r0, r1) = (t * NL_TILE, (t * NL_TILE + NL_TILE).min(rows));
+            let (_, y) = p.normed(x, stats, r0, r1);
+            let y = ndarray::ArrayView2::from_shape((r1 - r0, p.d), &y).expect("tile");
+            let mut ov =
+                ndarray::ArrayViewMut2::from_shape((r1 - r0, p.e), out).expect("tile rows");
+            for mut row in ov.rows_mut() {
+                row.assign(&ndarray::ArrayView1::from(&p.b));
+            }
+            ndarray::linalg::general_mat_mul(1.0, &y, &p.w(), 1.0, &mut ov);
+        });
+    out
+}
+
+/// (dx, dγ, dβ, dW, db) from the output's gradient g [R, e].
+fn nl_backward_host(g: &[f32], x: &[f32], stats: &[f32], p: &NlParams) -> [Vec<f32>; 5] {
+    use ndarray::linalg::general_mat_mul;
+    use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
+    let (d, e) = (p.d, p.e);
+    let rows = x.len() / d.max(1);
+    let part = d + d + d * e + e;
+    let blocks = rows.div_ceil(BLOCK).max(1);
+    let mut partial = zeroed(blocks * part);
+    let mut dx = zeroed(rows * d);
+    partial
+        .par_chunks_mut(part)
+        .zip(dx.par_chunks_mut(BLOCK * d))
+        .enumerate()
+        .for_each(|(blk, (part, dx))| {
+            let (dgamma, rest) = part.split_at_mut(d);
+            let (dbeta, rest) = rest.split_at_mut(d);
+            let (dw, db) = rest.split_at_mut(d * e);
+            let mut dw = ArrayViewMut2::from_shape((d, e), dw).expect("dW");
+            let (b0, b1) = (blk * BLOCK, (blk * BLOCK + BLOCK).min(rows));
+            let mut r0 = b0;
+            while r0 < b1 {
+                let r1 = (r0 + NL_TILE).min(b1);
+                let n = r1 - r0;
+                let (xhat, y) = p.normed(x, stats, r0, r1);
+                let yv = ArrayView2::from_shape((n, d), &y).expect("tile");
+                let gt = ArrayView2::from_shape((n, e), &g[r0 * e..r1 * e]).expect("tile");
+                general_mat_mul(1.0, &yv.t(), &gt, 1.0, &mut dw);
+                for (acc, s) in db.iter_mut().zip(gt.sum_axis(Axis(0))) {
+                    *acc += s;
+                }
+                // dy = g Wᵀ, then the norm's backward row by row.
+                let mut dy = Array2::<f32>::zeros((n, d));
+                general_mat_mul(1.0, &gt, &p.w().t(), 0.0, &mut dy);
+                for r in 0..n {
+                    let rstd = stats[2 * (r0 + r) + 1];
+                    let dyr = dy.row(r);
+                    let xr = &xhat[r * d..(r + 1) * d];
+                    let (mut sum_g, mut sum_gx) = (0f32, 0f32);
+                    for c in 0..d {
+                        let gc = p.gamma[c] * dyr[c];
+                        sum_g += gc;
+                        sum_gx += gc * xr[c];
+                        dgamma[c] += dyr[c] * xr[c];
+                        dbeta[c] += dyr[c];
+                    }
+                    let (mg, mgx) = (sum_g / d as f32, sum_gx / d as f32);
+                    let o = (r0 - b0 + r) * d;
+                    for c in 0..d {
+                        dx[o + c] = rstd * (p.gamma[c] * dyr[c] - mg - xr[c] * mgx);
+                    }
+                }
+                r0 = r1;
+            }
+        });
+    let mut total = vec![0f32; part];
+    for q in partial.chunks(part) {
+        for (t, v) in total.iter_mut().zip(q) {
+            *t += v;
+        }
+    }
+    let (dgamma, rest) = total.split_at(d);
+    let (dbeta, rest) = rest.split_at(d);
+    let (dw, db) = rest.split_at(d * e);
+    [
+        dx,
+        dgamma.to_vec(),
+        dbeta.to_vec(),
+        dw.to_vec(),
+        db.to_vec(),
+    ]
+}
+
+fn nl_forward_flex(inputs: [FlexTensor; 5], eps: f32) -> (FlexTensor, Host, Vec<f32>, NlParams) {
+    let [x, gamma, beta, w, b] = inputs.map(Host::new);
+    let d = gamma.len;
+    // Programming errors, not user data: the network builds these tensors.
+    assert!(
+        x.dims.len() == 2
+            && x.dims[1] == d
+            && beta.len == d
+            && w.dims.len() == 2
+            && w.dims[0] == d
+            && b.len == w.dims[1],
+        "norm + linear: x [R, d], γ, β [d], W [d, e], b [e] must agree"
+    );
+    let p = NlParams {
+        d,
+        e: w.dims[1],
+        gamma: gamma.data().to_vec(),
+        beta: beta.data().to_vec(),
+        w: w.data().to_vec(),
+        b: b.data().to_vec(),
+    };
+    let stats = row_stats(x.data(), d, eps);
+    let rows = x.dims[0];
+    let y = flex(nl_forward_host(x.data(), &stats, &p), &[rows, p.e]);
+    (y, x, stats, p)
+}
+
+impl NormLinearOps for Flex {
+    fn fused_norm_linear(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        epsilon: f32,
+    ) -> FloatTensor<Self> {
+        nl_forward_flex([x, gamma, beta, w, b], epsilon).0
+    }
+}
+
+#[derive(Debug)]
+struct NormLinearBackward;
+
+impl Backward<Flex, 5> for NormLinearBackward {
+    type State = (FlexTensor, Arc<Vec<f32>>, Arc<NlParams>);
+
+    fn backward(self, ops: Ops<Self::State, 5>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let g = Host::new(grads.consume::<Flex>(&ops.node));
+        let (x, stats, p) = ops.state;
+        let x = Host::new(x);
+        let rows = x.dims[0];
+        let out = nl_backward_host(g.data(), x.data(), &stats, &p);
+        let dims = [
+            vec![rows, p.d],
+            vec![p.d],
+            vec![p.d],
+            vec![p.d, p.e],
+            vec![p.e],
+        ];
+        for ((parent, grad), dims) in ops.parents.iter().zip(out).zip(dims) {
+            if let Some(node) = parent {
+                grads.register::<Flex>(node.id, flex(grad, &dims));
+            }
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> NormLinearOps for Autodiff<Flex, C> {
+    fn fused_norm_linear(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        epsilon: f32,
+    ) -> FloatTensor<Self> {
+        let [(x, n0), (g, n1), (be, n2), (w, n3), (b, n4)] =
+            [x, gamma, beta, w, b].map(|t| t.into_parts());
+        let (y, x, stats, p) = nl_forward_flex([x, g, be, w, b], epsilon);
+        match NormLinearBackward
+            .prepare::<C>([n0, n1, n2, n3, n4])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish((x.t, Arc::new(stats), Arc::new(p)), y),
+            OpsKind::UnTracked(prep) => prep.finish(y),
+        }
+    }
+}
