@@ -16,7 +16,7 @@ struct SquaredNorm<'a> {
 impl ModuleVisitor for SquaredNorm<'_> {
     fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.get::<D>(p.id) {
-            self.sum += g.powf_scalar(2.0).sum().into_scalar::<f32>() as f64;
+            self.sum += (g.clone() * g).sum().into_scalar::<f32>() as f64;
         }
     }
 }
