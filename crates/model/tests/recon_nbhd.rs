@@ -141,21 +141,11 @@ fn fused_layer_norm_is_burns_both_ways() {
     // Else `layer_norm` falls back to burn's and the comparison proves nothing.
     assert!(proximity3d_model::recon::nbhd::fused_available(&device));
     let d = 24;
-    // From a local stream: the backend's seed is process-wide, and the other tests
-    // here draw from it at the same time.
     let mut state = 0x2545_F491_4F6C_DD1Du64;
     let mut normal = |n: usize, mean: f32, sd: f32| -> Vec<f32> {
-        (0..n)
-            .map(|_| {
-                let mut u = || {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-                };
-                let (a, b) = (u(), u());
-                mean + sd * ((-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()) as f32
-            })
+        local_normal(&mut state, n, sd)
+            .into_iter()
+            .map(|v| v + mean)
             .collect()
     };
     // 1,100 rows: two full blocks of the parameter sums and a partial one.
@@ -175,15 +165,22 @@ fn fused_layer_norm_is_burns_both_ways() {
         };
         let grads = (y.clone() * w.clone()).sum().backward();
         let beta = norm.beta.as_ref().unwrap().val();
-        [
+        vec![
             host(y),
             host(x.grad(&grads).unwrap()),
             host(norm.gamma.val().grad(&grads).unwrap()),
             host(beta.grad(&grads).unwrap()),
         ]
     };
-    let (f, b) = (run(true), run(false));
-    for (name, (a, b)) in ["y", "x", "gamma", "beta"].iter().zip(f.iter().zip(&b)) {
+    fused_matches_reference(&["y", "x", "gamma", "beta"], run);
+}
+
+/// `run(true)` (the fused op) against `run(false)` (burn's ops), each the output and
+/// the gradients named by `names`; and the fused results at 1 and 3 threads.
+fn fused_matches_reference(names: &[&str], run: impl Fn(bool) -> Vec<Vec<f32>> + Sync) {
+    let (f, r) = (run(true), run(false));
+    assert_eq!(f.len(), names.len());
+    for (name, (a, b)) in names.iter().zip(f.iter().zip(&r)) {
         close(a, b, 1e-4, name);
     }
     let threads = |n: usize| {
@@ -196,7 +193,8 @@ fn fused_layer_norm_is_burns_both_ways() {
     assert_eq!(threads(1), threads(3));
 }
 
-/// Normal draws from a local stream (the backend's seed is process-wide).
+/// Normal draws from a local stream (the backend's seed is process-wide, and the
+/// other tests here draw from it at the same time).
 fn local_normal(state: &mut u64, n: usize, sd: f32) -> Vec<f32> {
     (0..n)
         .map(|_| {
@@ -250,21 +248,7 @@ fn fused_mlp_is_burns_both_ways() {
             host(b2.grad(&grads).unwrap()),
         ]
     };
-    let (f, b) = (run(true), run(false));
-    for (name, (a, b)) in ["y", "x", "w1", "b1", "w2", "b2"]
-        .iter()
-        .zip(f.iter().zip(&b))
-    {
-        close(a, b, 1e-4, name);
-    }
-    let threads = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-            .install(|| run(true))
-    };
-    assert_eq!(threads(1), threads(3));
+    fused_matches_reference(&["y", "x", "w1", "b1", "w2", "b2"], run);
 }
 
 #[test]
@@ -308,19 +292,5 @@ fn fused_norm_linear_is_burns_both_ways() {
             host(b.grad(&grads).unwrap()),
         ]
     };
-    let (f, r) = (run(true), run(false));
-    for (name, (a, b)) in ["y", "x", "gamma", "beta", "w", "b"]
-        .iter()
-        .zip(f.iter().zip(&r))
-    {
-        close(a, b, 1e-4, name);
-    }
-    let threads = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-            .install(|| run(true))
-    };
-    assert_eq!(threads(1), threads(3));
+    fused_matches_reference(&["y", "x", "gamma", "beta", "w", "b"], run);
 }

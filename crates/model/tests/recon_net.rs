@@ -153,20 +153,12 @@ fn the_output_does_not_depend_on_the_order_of_the_views() {
         &terms,
         None,
     );
-    let worst = host(a.features)
-        .iter()
-        .zip(host(b.features))
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
+    let worst = max_abs_diff(&host(a.features), &host(b.features));
     assert!(
         worst < 1e-4,
         "permuting the views changed the features by {worst}"
     );
-    let wo = host(a.occupancy)
-        .iter()
-        .zip(host(b.occupancy))
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
+    let wo = max_abs_diff(&host(a.occupancy), &host(b.occupancy));
     assert!(wo < 1e-4, "and the occupancy by {wo}");
 }
 
@@ -193,20 +185,12 @@ fn folded_view_pooling_is_attention_with_a_learned_query() {
     let s = second.forward(r.clone());
     let c = host(net.pool.forward(Tensor::cat(vec![h.clone(), s], 2)));
     let split = host(net.pool.forward_split(h, r, &second));
-    let worst_split = c
-        .iter()
-        .zip(&split)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
+    let worst_split = max_abs_diff(&c, &split);
     assert!(
         worst_split < 1e-4,
         "split and concatenated pooling differ by {worst_split}"
     );
-    let worst = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
+    let worst = max_abs_diff(&a, &b);
     assert!(
         worst < 1e-4,
         "folded and unfolded pooling differ by {worst}"
@@ -251,4 +235,13 @@ fn posed_sites_are_the_sites_in_the_workspace() {
             }
         }
     }
+}
+
+/// The largest elementwise difference of two equally long vectors.
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max)
 }

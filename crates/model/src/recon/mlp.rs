@@ -24,7 +24,7 @@ use ndarray::linalg::general_mat_mul;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
 
-use super::nbhd::{flex, zeroed, Host};
+use super::nbhd::{flex, register_grads, sum_blocks, zeroed, Host};
 
 /// Rows per tile (both layers while the tile is in cache).
 const TILE: usize = 256;
@@ -163,12 +163,7 @@ fn backward_host(dy: &[f32], x: &[f32], rows: usize, w: &Weights, want_dx: bool)
             .enumerate()
             .for_each(|(b, p)| work(b, p, None));
     }
-    let mut total = vec![0f32; part];
-    for p in partial.chunks(part) {
-        for (t, v) in total.iter_mut().zip(p) {
-            *t += v;
-        }
-    }
+    let total = sum_blocks(&partial, part);
     let (dw1, rest) = total.split_at(i * h);
     let (db1, rest) = rest.split_at(h);
     let (dw2, db2) = rest.split_at(h * o);
@@ -249,11 +244,13 @@ impl Backward<Flex, 5> for MlpBackward {
             vec![w.h, w.o],
             vec![w.o],
         ];
-        for ((parent, grad), dims) in ops.parents.iter().zip(out).zip(dims) {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, flex(grad, &dims));
-            }
-        }
+        let dims = dims.each_ref().map(Vec::as_slice);
+        register_grads(
+            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
+            grads,
+            out,
+            dims,
+        );
     }
 }
 

@@ -122,6 +122,33 @@ pub(super) fn flex(data: Vec<f32>, dims: &[usize]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, dims.to_vec()))
 }
 
+/// Registers each host gradient with its parent's node (`ids`: the parents' node
+/// ids, `None` where a parent is not tracked).
+pub(super) fn register_grads<const N: usize>(
+    ids: [Option<burn::backend::autodiff::NodeId>; N],
+    grads: &mut Gradients,
+    host: [Vec<f32>; N],
+    dims: [&[usize]; N],
+) {
+    for ((id, grad), dims) in ids.into_iter().zip(host).zip(dims) {
+        if let Some(id) = id {
+            grads.register::<Flex>(id, flex(grad, dims));
+        }
+    }
+}
+
+/// The per-block partial sums `partial` (blocks of `part` values) added in block
+/// order: the parameter gradients, the same at any thread count.
+pub(super) fn sum_blocks(partial: &[f32], part: usize) -> Vec<f32> {
+    let mut total = vec![0f32; part];
+    for p in partial.chunks(part) {
+        for (t, v) in total.iter_mut().zip(p) {
+            *t += v;
+        }
+    }
+    total
+}
+
 /// Slot (j, s) → the neighbour's site (padding: `None`).
 #[inline]
 fn slot(nb: &Neighbourhood, j: usize, s: usize) -> Option<usize> {
@@ -357,12 +384,12 @@ impl Backward<Flex, 2> for NeighbourhoodBackward {
         let ([qkv, m], att, nb, scale) = ops.state;
         let (qkv, m) = (Host::new(qkv), Host::new(m));
         let grads_host = backward_host(&g, &qkv, &m, &att, &nb, scale);
-        let dims = [&qkv.dims, &m.dims];
-        for ((parent, grad), dims) in ops.parents.iter().zip(grads_host).zip(dims) {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, flex(grad, dims));
-            }
-        }
+        register_grads(
+            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
+            grads,
+            grads_host,
+            [&qkv.dims, &m.dims],
+        );
     }
 }
 

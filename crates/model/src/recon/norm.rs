@@ -29,7 +29,7 @@ use burn::nn::LayerNorm;
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::nbhd::{flex, fused_available, zeroed, Host};
+use super::nbhd::{flex, fused_available, register_grads, sum_blocks, zeroed, Host};
 
 /// Rows per block of the parameter-gradient sums (fixed, for determinism).
 const BLOCK: usize = 512;
@@ -62,6 +62,41 @@ pub fn layer_norm<const D: usize>(norm: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
     ))
 }
 
+/// (μ, 1/σ) of one row.
+#[inline]
+fn row_stat(xr: &[f32], eps: f32) -> (f32, f32) {
+    let d = xr.len() as f32;
+    let mean = xr.iter().sum::<f32>() / d;
+    let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d;
+    (mean, 1.0 / (var + eps).sqrt())
+}
+
+/// The norm's backward for one row: dx from dy and x̂, and the row's terms added
+/// to dγ and dβ.
+#[inline]
+fn row_backward(
+    dyr: &[f32],
+    xhat: &[f32],
+    gamma: &[f32],
+    rstd: f32,
+    (dgamma, dbeta): (&mut [f32], &mut [f32]),
+    dx: &mut [f32],
+) {
+    let d = gamma.len();
+    let (mut sum_g, mut sum_gx) = (0f32, 0f32);
+    for c in 0..d {
+        let g = gamma[c] * dyr[c];
+        sum_g += g;
+        sum_gx += g * xhat[c];
+        dgamma[c] += dyr[c] * xhat[c];
+        dbeta[c] += dyr[c];
+    }
+    let (mg, mgx) = (sum_g / d as f32, sum_gx / d as f32);
+    for c in 0..d {
+        dx[c] = rstd * (gamma[c] * dyr[c] - mg - xhat[c] * mgx);
+    }
+}
+
 /// Forward on the host: y, and μ and 1/σ per row.
 fn forward_host(x: &Host, gamma: &[f32], beta: &[f32], eps: f32) -> (Vec<f32>, Vec<f32>) {
     let d = gamma.len();
@@ -76,9 +111,7 @@ fn forward_host(x: &Host, gamma: &[f32], beta: &[f32], eps: f32) -> (Vec<f32>, V
             for (r, (y, st)) in y.chunks_mut(d).zip(stats.chunks_mut(2)).enumerate() {
                 let row = blk * BLOCK + r;
                 let xr = &x[row * d..(row + 1) * d];
-                let mean = xr.iter().sum::<f32>() / d as f32;
-                let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
-                let rstd = 1.0 / (var + eps).sqrt();
+                let (mean, rstd) = row_stat(xr, eps);
                 for (((o, v), g), b) in y.iter_mut().zip(xr).zip(gamma).zip(beta) {
                     *o = (v - mean) * rstd * g + b;
                 }
@@ -104,35 +137,19 @@ fn backward_host(dy: &Host, x: &Host, gamma: &[f32], stats: &[f32]) -> [Vec<f32>
         .for_each(|(blk, (dx, part))| {
             let (dg, db) = part.split_at_mut(d);
             let mut xhat = vec![0f32; d];
-            let mut g = vec![0f32; d];
             for (r, dx) in dx.chunks_mut(d).enumerate() {
                 let row = blk * BLOCK + r;
                 let (mean, rstd) = (stats[2 * row], stats[2 * row + 1]);
                 let (xr, dyr) = (&x[row * d..(row + 1) * d], &dy[row * d..(row + 1) * d]);
-                let (mut sum_g, mut sum_gx) = (0f32, 0f32);
-                for i in 0..d {
-                    xhat[i] = (xr[i] - mean) * rstd;
-                    g[i] = gamma[i] * dyr[i];
-                    sum_g += g[i];
-                    sum_gx += g[i] * xhat[i];
-                    dg[i] += dyr[i] * xhat[i];
-                    db[i] += dyr[i];
+                for (h, v) in xhat.iter_mut().zip(xr) {
+                    *h = (v - mean) * rstd;
                 }
-                let (mg, mgx) = (sum_g / d as f32, sum_gx / d as f32);
-                for i in 0..d {
-                    dx[i] = rstd * (g[i] - mg - xhat[i] * mgx);
-                }
+                row_backward(dyr, &xhat, gamma, rstd, (&mut *dg, &mut *db), dx);
             }
         });
-    let mut dgamma = vec![0f32; d];
-    let mut dbeta = vec![0f32; d];
-    for part in partial.chunks(2 * d) {
-        for i in 0..d {
-            dgamma[i] += part[i];
-            dbeta[i] += part[d + i];
-        }
-    }
-    [dx, dgamma, dbeta]
+    let total = sum_blocks(&partial, 2 * d);
+    let (dgamma, dbeta) = total.split_at(d);
+    [dx, dgamma.to_vec(), dbeta.to_vec()]
 }
 
 /// The forward pass on flex primitives: y, the row statistics and the contiguous x.
@@ -181,11 +198,13 @@ impl Backward<Flex, 3> for LayerNormBackward {
         let d = gamma.len();
         let out = backward_host(&dy, &x, &gamma, &stats);
         let dims = [x.dims.clone(), vec![d], vec![d]];
-        for ((parent, grad), dims) in ops.parents.iter().zip(out).zip(dims) {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, flex(grad, &dims));
-            }
-        }
+        let dims = dims.each_ref().map(Vec::as_slice);
+        register_grads(
+            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
+            grads,
+            out,
+            dims,
+        );
     }
 }
 
@@ -299,11 +318,7 @@ fn row_stats(x: &[f32], d: usize, eps: f32) -> Vec<f32> {
         .for_each(|(blk, st)| {
             for (r, s) in st.chunks_mut(2).enumerate() {
                 let row = blk * BLOCK + r;
-                let xr = &x[row * d..(row + 1) * d];
-                let mean = xr.iter().sum::<f32>() / d as f32;
-                let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
-                s[0] = mean;
-                s[1] = 1.0 / (var + eps).sqrt();
+                (s[0], s[1]) = row_stat(&x[row * d..(row + 1) * d], eps);
             }
         });
     stats
@@ -362,33 +377,22 @@ fn nl_backward_host(g: &[f32], x: &[f32], stats: &[f32], p: &NlParams) -> [Vec<f
                 // dy = g Wᵀ, then the norm's backward row by row.
                 let mut dy = Array2::<f32>::zeros((n, d));
                 general_mat_mul(1.0, &gt, &p.w().t(), 0.0, &mut dy);
+                let dy = dy.as_slice().expect("a fresh array is contiguous");
                 for r in 0..n {
-                    let rstd = stats[2 * (r0 + r) + 1];
-                    let dyr = dy.row(r);
-                    let xr = &xhat[r * d..(r + 1) * d];
-                    let (mut sum_g, mut sum_gx) = (0f32, 0f32);
-                    for c in 0..d {
-                        let gc = p.gamma[c] * dyr[c];
-                        sum_g += gc;
-                        sum_gx += gc * xr[c];
-                        dgamma[c] += dyr[c] * xr[c];
-                        dbeta[c] += dyr[c];
-                    }
-                    let (mg, mgx) = (sum_g / d as f32, sum_gx / d as f32);
                     let o = (r0 - b0 + r) * d;
-                    for c in 0..d {
-                        dx[o + c] = rstd * (p.gamma[c] * dyr[c] - mg - xr[c] * mgx);
-                    }
+                    row_backward(
+                        &dy[r * d..(r + 1) * d],
+                        &xhat[r * d..(r + 1) * d],
+                        &p.gamma,
+                        stats[2 * (r0 + r) + 1],
+                        (&mut *dgamma, &mut *dbeta),
+                        &mut dx[o..o + d],
+                    );
                 }
                 r0 = r1;
             }
         });
-    let mut total = vec![0f32; part];
-    for q in partial.chunks(part) {
-        for (t, v) in total.iter_mut().zip(q) {
-            *t += v;
-        }
-    }
+    let total = sum_blocks(&partial, part);
     let (dgamma, rest) = total.split_at(d);
     let (dbeta, rest) = rest.split_at(d);
     let (dw, db) = rest.split_at(d * e);
@@ -460,11 +464,13 @@ impl Backward<Flex, 5> for NormLinearBackward {
             vec![p.d, p.e],
             vec![p.e],
         ];
-        for ((parent, grad), dims) in ops.parents.iter().zip(out).zip(dims) {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, flex(grad, &dims));
-            }
-        }
+        let dims = dims.each_ref().map(Vec::as_slice);
+        register_grads(
+            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
+            grads,
+            out,
+            dims,
+        );
     }
 }
 
