@@ -1,25 +1,18 @@
 //! The shape prior's networks: shapes, a gradient check, a tiny overfit, and
 //! save → load reproducing the outputs.
 
+mod common;
+
 use burn::prelude::*;
+use common::tiny_prior_net;
 use proximity3d_geometry::metrics::{evaluate, MetricOptions};
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::DVec3;
 use proximity3d_model::prior::net::BatchTensors;
 use proximity3d_model::prior::train::{clip_global_norm, fit, learning_rate};
-use proximity3d_model::prior::{DecodedShape, PriorBatch, PriorNetConfig};
+use proximity3d_model::prior::{DecodedShape, PriorBatch};
 use proximity3d_model::samples::{prior_samples, SampleConfig};
 use proximity3d_model::LatentGrid;
-
-fn tiny() -> PriorNetConfig {
-    PriorNetConfig::new()
-        .with_d_model(64)
-        .with_encoder_layers(1)
-        .with_decoder_layers(1)
-        .with_feature(32)
-        .with_query_hidden(64)
-        .with_point_hidden(32)
-}
 
 fn shape(f: Family, seed: u64) -> proximity3d_geometry::TriMesh {
     let mut m = generate(
@@ -48,7 +41,7 @@ fn tensor_shapes() {
     let b = prior_samples(&shape(Family::Box, 2), &g, &cfg, 2).unwrap();
     let batch = PriorBatch::new(&g, &[&a, &b], 4.0, 0.002);
     let t = BatchTensors::new(&batch, &device);
-    let model = tiny().init(&device);
+    let model = tiny_prior_net().init(&device);
     let (mu, logvar) = model.encoder.forward(&t);
     assert_eq!(mu.dims(), [2, batch.tokens, 32]);
     assert_eq!(logvar.dims(), mu.dims());
@@ -78,7 +71,7 @@ fn gradients_match_finite_differences() {
     let s = prior_samples(&shape(Family::Sphere, 0), &g, &cfg, 5).unwrap();
     let batch = PriorBatch::new(&g, &[&s], 4.0, 0.002);
     let t = BatchTensors::new(&batch, &device);
-    let model = tiny().init(&device);
+    let model = tiny_prior_net().init(&device);
     let zeros = || Tensor::<3>::zeros([1, batch.tokens, 32], &device);
     let loss = model.loss(&t, zeros(), 0.0).total;
     let grads = loss.backward();
@@ -125,7 +118,7 @@ fn schedule_and_clipping() {
     };
     let s = prior_samples(&shape(Family::Cone, 0), &g, &cfg, 5).unwrap();
     let t = BatchTensors::new(&PriorBatch::new(&g, &[&s], 4.0, 0.002), &device);
-    let model = tiny().init(&device);
+    let model = tiny_prior_net().init(&device);
     let loss = model
         .loss(
             &t,
@@ -167,7 +160,14 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
         })
         .collect();
     let t0 = std::time::Instant::now();
-    let (model, losses) = fit(tiny().init(&device), &batches, 300, 3e-3, 1e-4, &device);
+    let (model, losses) = fit(
+        tiny_prior_net().init(&device),
+        &batches,
+        300,
+        3e-3,
+        1e-4,
+        &device,
+    );
     let first: f32 = losses[..10].iter().sum::<f32>() / 10.0;
     let last: f32 = losses[losses.len() - 10..].iter().sum::<f32>() / 10.0;
     assert!(last < first / 5.0, "loss {first} → {last}");
@@ -225,7 +225,7 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("w.safetensors");
     proximity3d_model::prior::store::save(&model, &path).unwrap();
-    let loaded = proximity3d_model::prior::store::load(tiny(), &path, &device).unwrap();
+    let loaded = proximity3d_model::prior::store::load(tiny_prior_net(), &path, &device).unwrap();
     let a: Vec<f32> = model
         .roundtrip(&t)
         .1
@@ -248,7 +248,7 @@ fn a_frozen_encoder_fine_tune_keeps_the_latents_and_moves_the_decoder() {
         procedural_sources, sample_sets, thin_wall_sources, train_prior, Finetune, TrainPriorConfig,
     };
     let mut cfg = TrainPriorConfig {
-        net: tiny(),
+        net: tiny_prior_net(),
         ..Default::default()
     };
     cfg.samples = SampleConfig {

@@ -2,18 +2,10 @@
 //! backend's seed is process-wide, and another test initialising a model at the
 //! same time would draw from the same stream.
 
-use proximity3d_model::prior::PriorNetConfig;
-use proximity3d_model::samples::SampleConfig;
+mod common;
 
-fn tiny() -> PriorNetConfig {
-    PriorNetConfig::new()
-        .with_d_model(64)
-        .with_encoder_layers(1)
-        .with_decoder_layers(1)
-        .with_feature(32)
-        .with_query_hidden(64)
-        .with_point_hidden(32)
-}
+use common::tiny_prior_net;
+use proximity3d_model::samples::SampleConfig;
 
 #[test]
 fn training_resumes_exactly_from_a_checkpoint() {
@@ -21,7 +13,7 @@ fn training_resumes_exactly_from_a_checkpoint() {
         procedural_sources, sample_sets, train_prior, History, Monitor, TrainPriorConfig,
     };
     let mut cfg = TrainPriorConfig {
-        net: tiny(),
+        net: tiny_prior_net(),
         ..Default::default()
     };
     cfg.samples = SampleConfig {

@@ -151,12 +151,13 @@ pub fn make_batch(
     spec: &BatchSpec,
     mut noise: Option<(&FieldNoise, &mut ChaCha8Rng)>,
 ) -> ReconBatch {
-    let (grid, scale, queries, feature_scale) = (
-        spec.grid,
-        spec.position_scale,
-        spec.queries,
-        spec.feature_scale,
-    );
+    let BatchSpec {
+        grid,
+        position_scale: scale,
+        queries,
+        feature_scale,
+        ..
+    } = *spec;
     let b = objects.len();
     let v = views.first().map_or(0, Vec::len);
     let n = objects.first().map_or(0, |o| o.fields[0].len());

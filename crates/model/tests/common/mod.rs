@@ -1,5 +1,5 @@
-//! Small fixtures for the reconstructor's tests: a tiny prior on disk, simulated
-//! objects, a tiny training config.
+//! Small fixtures for the model tests: tiny prior networks (one on disk),
+//! simulated objects, a tiny reconstructor training config.
 #![allow(dead_code)]
 
 use std::path::Path;
@@ -18,6 +18,18 @@ use proximity3d_sim::scan::{object_key, ScanConfig, Scanner};
 
 pub fn sensor() -> SensingManifold {
     SensingManifold::load("hemisphere").unwrap().0
+}
+
+/// The small prior network the prior's own tests train (overfit, resume,
+/// fine-tune): big enough to fit one shape within a minute.
+pub fn tiny_prior_net() -> PriorNetConfig {
+    PriorNetConfig::new()
+        .with_d_model(64)
+        .with_encoder_layers(1)
+        .with_decoder_layers(1)
+        .with_feature(32)
+        .with_query_hidden(64)
+        .with_point_hidden(32)
 }
 
 /// A tiny, untrained shape prior saved in `dir` (its decoder is still a fixed,
