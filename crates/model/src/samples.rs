@@ -16,6 +16,8 @@ pub struct SampleConfig {
     pub surface: usize,
     /// Query points offset from the surface along a Gaussian of each σ (m).
     pub near: usize,
+    /// The two σ (m), alternating over the near queries.
+    #[serde(deserialize_with = "two_sigmas")]
     pub sigmas: [f64; 2],
     /// Query points uniform over the support cells.
     pub uniform: usize,
@@ -33,6 +35,25 @@ impl Default for SampleConfig {
             truncation: 0.0175,
         }
     }
+}
+
+/// Reads `sigmas` as exactly two positive lengths: serde's fixed-size arrays would
+/// take the first two of a longer list and drop the rest without a word.
+fn two_sigmas<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+    use serde::de::Error;
+    let v = Vec::<f64>::deserialize(d)?;
+    let [a, b] = v[..] else {
+        return Err(D::Error::custom(format!(
+            "sigmas takes exactly 2 values (σ of the near queries, m), not {}",
+            v.len()
+        )));
+    };
+    if !(a > 0.0 && b > 0.0 && a.is_finite() && b.is_finite()) {
+        return Err(D::Error::custom(format!(
+            "sigmas must be positive lengths in m, not [{a}, {b}]"
+        )));
+    }
+    Ok([a, b])
 }
 
 #[derive(Debug, Clone)]
@@ -102,4 +123,24 @@ pub fn prior_samples(
         active,
         state,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SampleConfig;
+
+    fn parse(sigmas: &str) -> Result<SampleConfig, toml::de::Error> {
+        toml::from_str(&format!(
+            "surface = 8\nnear = 8\nsigmas = {sigmas}\nuniform = 8\ntruncation = 0.0175\n"
+        ))
+    }
+
+    #[test]
+    fn sigmas_take_exactly_two_positive_lengths() {
+        assert_eq!(parse("[0.001, 0.005]").unwrap().sigmas, [0.001, 0.005]);
+        let three = parse("[0.0005, 0.001, 0.005]").unwrap_err().to_string();
+        assert!(three.contains("exactly 2 values"), "{three}");
+        let negative = parse("[0.001, -0.005]").unwrap_err().to_string();
+        assert!(negative.contains("positive"), "{negative}");
+    }
 }
