@@ -271,10 +271,19 @@ impl SensingManifold {
             path: path.into(),
             reason,
         };
-        let file: ManifoldFile = match path.extension().and_then(|e| e.to_str()) {
-            Some("toml") => toml::from_str(&text).map_err(|e| parse(e.to_string()))?,
+        // Both formats are parsed to a JSON value (syntax errors keep their line)
+        // and read from it by serde_json, which, unlike toml's deserializer,
+        // rejects a site or frame with the wrong number of values, through
+        // serde_path_to_error, so the message names the element (`sites[3]`).
+        let value: serde_json::Value = match path.extension().and_then(|e| e.to_str()) {
+            Some("toml") => {
+                let value: toml::Value = toml::from_str(&text).map_err(|e| parse(e.to_string()))?;
+                serde_json::to_value(value).map_err(|e| parse(e.to_string()))?
+            }
             _ => serde_json::from_str(&text).map_err(|e| parse(e.to_string()))?,
         };
+        let file: ManifoldFile =
+            serde_path_to_error::deserialize(value).map_err(|e| parse(e.to_string()))?;
         file.into_manifold(&path.display().to_string(), path.parent())
     }
 

@@ -223,6 +223,22 @@ fn malformed_manifolds_are_rejected_by_element() {
     std::fs::write(&p, r#"{"name": "x", "sites": [[0,0,0]], "colour": 3}"#).unwrap();
     let e = SensingManifold::read(&p).unwrap_err().to_string();
     assert!(e.contains("x.json") && e.contains("colour"), "{e}");
+    // A site with four values is an error in either format, naming the element
+    // (toml's own deserializer would keep the first three).
+    let m = Preset::Hemisphere.build();
+    for ext in ["json", "toml"] {
+        let p = d.path().join(format!("four.{ext}"));
+        m.write(&p).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let at = text.find("sites").unwrap();
+        let close = at + text[at..].find(']').unwrap();
+        std::fs::write(&p, format!("{}, 0.5{}", &text[..close], &text[close..])).unwrap();
+        let e = SensingManifold::read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("four.{ext}")) && e.contains("sites[0]") && e.contains("length"),
+            "{e}"
+        );
+    }
     assert!(SensingManifold::load("nonsense").is_err());
 }
 
