@@ -495,6 +495,12 @@ pub const THIN_WALL: (f64, f64) = (0.01, 0.03);
 /// inside is sampled in any orientation.
 pub const THIN_WALL_RESOLUTION: usize = 224;
 
+/// The marching-cubes resolution that keeps a wall of relative thickness `t_min`
+/// over √3 voxels ([`THIN_WALL_RESOLUTION`] at least).
+pub fn thin_wall_resolution(t_min: f64) -> usize {
+    ((3f64.sqrt() / t_min).ceil() as usize).max(THIN_WALL_RESOLUTION)
+}
+
 /// A thin-walled shape of longest side about 1 with walls of [`THIN_WALL`]: a dish
 /// or bowl (a spherical shell cut by a plane), a tray, a bent sheet (a book holder),
 /// a thin-walled cup, or a flat card or disc. These are not [`Family`] members, so
@@ -502,8 +508,15 @@ pub const THIN_WALL_RESOLUTION: usize = 224;
 /// adds them because the families' walls (at least [`MIN_THICKNESS`]) are 2–9 times
 /// thicker than the sheets it has to keep.
 pub fn thin_wall_sdf(seed: u64) -> Sdf {
+    thin_wall_sdf_with(seed, THIN_WALL)
+}
+
+/// [`thin_wall_sdf`] with walls drawn from `thickness` (relative to a longest
+/// side of about 1) instead of [`THIN_WALL`]; the same seed gives the same shape
+/// with other walls.
+pub fn thin_wall_sdf_with(seed: u64, thickness: (f64, f64)) -> Sdf {
     let r = &mut ChaCha8Rng::seed_from_u64(seed ^ 0x7417_3A11_5EED_0001);
-    let t = u(r, THIN_WALL.0, THIN_WALL.1);
+    let t = u(r, thickness.0, thickness.1);
     match r.random_range(0..5) {
         0 => {
             // A dish (large radius) or a bowl (small): the cap of a spherical shell
@@ -581,7 +594,17 @@ pub fn thin_wall_sdf(seed: u64) -> Sdf {
 /// A closed, outward-wound, randomly rotated thin-walled shape ([`thin_wall_sdf`]),
 /// meshed at `opts.resolution` (use at least [`THIN_WALL_RESOLUTION`]).
 pub fn generate_thin_wall(seed: u64, opts: &ProceduralOptions) -> TriMesh {
-    let mut sdf = thin_wall_sdf(seed);
+    generate_thin_wall_with(seed, THIN_WALL, opts)
+}
+
+/// [`generate_thin_wall`] with walls drawn from `thickness` (see
+/// [`thin_wall_sdf_with`]); mesh at [`thin_wall_resolution`] of its minimum.
+pub fn generate_thin_wall_with(
+    seed: u64,
+    thickness: (f64, f64),
+    opts: &ProceduralOptions,
+) -> TriMesh {
+    let mut sdf = thin_wall_sdf_with(seed, thickness);
     if opts.rotate {
         let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0x7417_3A11_5EED_0002);
         sdf = sdf.at(random_rotation(&mut r), DVec3::ZERO);

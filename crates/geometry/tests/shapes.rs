@@ -336,3 +336,28 @@ fn marching_cubes_on_random_fields_is_manifold() {
         assert!(r.watertight, "trial {trial}: {r:?}");
     }
 }
+
+#[test]
+fn thin_wall_shapes_take_a_thickness_range() {
+    use proximity3d_geometry::procedural::{generate_thin_wall_with, thin_wall_resolution};
+    let t = (0.005, 0.008);
+    let opts = ProceduralOptions {
+        resolution: thin_wall_resolution(t.0),
+        size: 1.0,
+        rotate: true,
+    };
+    assert!(opts.resolution as f64 * t.0 >= 3f64.sqrt());
+    for seed in [0, 4] {
+        let m = generate_thin_wall_with(seed, t, &opts);
+        let r = m.report();
+        assert!(
+            r.boundary_edges == 0 && r.components == 1,
+            "seed {seed}: {r:?}"
+        );
+        let half_t = r.signed_volume / r.area;
+        assert!(
+            half_t > 0.4 * t.0 && half_t < 0.65 * t.1,
+            "seed {seed}: volume / area {half_t}"
+        );
+    }
+}

@@ -262,7 +262,11 @@ fn a_frozen_encoder_fine_tune_keeps_the_latents_and_moves_the_decoder() {
     cfg.train.points = 256;
     cfg.train.queries = 256;
     let mut src = procedural_sources(0, 2, 1, 32);
-    src.extend(thin_wall_sources(1, 3));
+    src.extend(thin_wall_sources(
+        1,
+        3,
+        TrainPriorConfig::default().train.thin_wall,
+    ));
     let sets = sample_sets(&src, &cfg, 1).unwrap();
     let dir = std::env::temp_dir().join(format!("p3d-finetune-{}", std::process::id()));
     let (base, _) = train_prior(&cfg, &sets, &[], &dir.join("base"), &mut ()).unwrap();
@@ -293,4 +297,37 @@ fn a_frozen_encoder_fine_tune_keeps_the_latents_and_moves_the_decoder() {
     let diff = (da - db).abs().max().into_scalar::<f32>();
     assert!(diff > 1e-5, "the decoder did not train ({diff})");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn thin_wall_range_is_read_checked_and_defaults_to_one_to_three_mm() {
+    use proximity3d_model::prior::trainer::TrainPriorConfig;
+    let base = toml::to_string(&TrainPriorConfig::default()).unwrap();
+    // Older configs have no `thin_wall`: 1–3 mm.
+    let old: String = base
+        .lines()
+        .filter(|l| !l.starts_with("thin_wall ="))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let c: TrainPriorConfig = toml::from_str(&old).unwrap();
+    assert_eq!(c.train.thin_wall, [0.001, 0.003]);
+    let with = |v: &str| {
+        toml::from_str::<TrainPriorConfig>(
+            &old.replace("[train]\n", &format!("[train]\nthin_wall = {v}\n")),
+        )
+    };
+    assert_eq!(
+        with("[0.0005, 0.002]").unwrap().train.thin_wall,
+        [0.0005, 0.002]
+    );
+    for bad in [
+        "[0.002, 0.001]",
+        "[0.0, 0.001]",
+        "[0.001]",
+        "[0.001, 0.002, 0.003]",
+        "[0.001, 0.05]",
+    ] {
+        let e = with(bad).unwrap_err().to_string();
+        assert!(e.contains("thin_wall"), "{bad}: {e}");
+    }
 }

@@ -55,6 +55,7 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
             channels: sensor.len(),
         },
         prior_sha256: prior.file.weights_sha256.clone(),
+        prior_latent_space: Some(prior.latent_space().to_string()),
         feature_scale: proximity3d_model::recon::FeatureScale::of(&objs),
         weights_sha256: String::new(),
         training: Default::default(),
@@ -107,4 +108,52 @@ fn config_files_fill_in_the_preset_and_refuse_unknown_fields() {
         TrainReconConfig::from_toml_over(&TrainReconConfig::paper(), &text).unwrap(),
         cpu
     );
+}
+
+#[test]
+fn a_model_accepts_the_priors_that_share_its_latent_space() {
+    let dir = std::env::temp_dir().join(format!("p3d-recon-accepts-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let base = common::tiny_prior_with(&dir.join("base"), 1, None);
+    let space = base.latent_space().to_string();
+    assert_eq!(space, base.file.weights_sha256);
+    let tune_a = common::tiny_prior_with(&dir.join("a"), 2, Some(space.clone()));
+    let tune_b = common::tiny_prior_with(&dir.join("b"), 3, Some(space.clone()));
+    let other = common::tiny_prior_with(&dir.join("other"), 4, None);
+    assert_ne!(tune_a.file.weights_sha256, tune_b.file.weights_sha256);
+    let file = |prior: &proximity3d_model::prior::Prior, space: Option<String>| ReconModelFile {
+        kind: KIND.into(),
+        version: 1,
+        net: common::tiny_config(1).net,
+        grid: prior.file.grid,
+        sensor: SensorRecord {
+            name: String::new(),
+            hash: String::new(),
+            channels: 0,
+        },
+        prior_sha256: prior.file.weights_sha256.clone(),
+        prior_latent_space: space,
+        feature_scale: proximity3d_model::recon::FeatureScale::identity(8),
+        weights_sha256: String::new(),
+        training: Default::default(),
+    };
+    // Trained against the base prior: every prior of its latent space decodes it.
+    let on_base = file(&base, Some(space.clone()));
+    for p in [&base, &tune_a, &tune_b] {
+        assert!(on_base.accepts(p));
+    }
+    assert!(!on_base.accepts(&other));
+    // Trained against fine-tune a: the base and fine-tune b too, through the
+    // recorded latent space.
+    let on_a = file(&tune_a, Some(space.clone()));
+    for p in [&base, &tune_a, &tune_b] {
+        assert!(on_a.accepts(p));
+    }
+    assert!(!on_a.accepts(&other));
+    // An older file without the latent space knows only its own prior's weights
+    // (and the base, when that is what it names).
+    let old = file(&tune_a, None);
+    assert!(old.accepts(&tune_a));
+    assert!(!old.accepts(&tune_b) && !old.accepts(&base));
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -194,6 +194,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
             channels: sensor.len(),
         },
         prior_sha256: prior.file.weights_sha256.clone(),
+        prior_latent_space: Some(prior.latent_space().to_string()),
         feature_scale: proximity3d_model::recon::FeatureScale::of(&train_objs),
         weights_sha256: String::new(),
         training: Provenance {

@@ -140,7 +140,7 @@ fn prior(a: PriorArgs) -> Result<()> {
         t.seed,
         t.procedural_resolution,
     ));
-    train_src.extend(thin_wall_sources(t.thin_walls, t.seed));
+    train_src.extend(thin_wall_sources(t.thin_walls, t.seed, t.thin_wall));
     let val_paths: Vec<PathBuf> = if a.val.is_empty() {
         a.data
             .iter()

@@ -10,7 +10,8 @@ use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use glam::DVec3;
 use proximity3d_geometry::procedural::{
-    generate, generate_thin_wall, random_rotation, Family, ProceduralOptions, THIN_WALL_RESOLUTION,
+    generate, generate_thin_wall_with, random_rotation, thin_wall_resolution, Family,
+    ProceduralOptions, THIN_WALL,
 };
 use proximity3d_geometry::{read_mesh, TriMesh};
 use rand::{Rng, SeedableRng};
@@ -74,10 +75,30 @@ pub struct TrainSettings {
     pub procedural: usize,
     pub procedural_val: usize,
     pub procedural_resolution: usize,
-    /// Thin-walled shapes (plates, bowls, trays, bent sheets; 1–3 mm at 0.10 m)
-    /// added to the training objects, meshed at [`THIN_WALL_RESOLUTION`].
+    /// Thin-walled shapes (plates, bowls, trays, bent sheets) added to the
+    /// training objects.
     #[serde(default)]
     pub thin_walls: usize,
+    /// Their wall thickness range in m at a longest side of 0.10 m (before the
+    /// size jitter); 1–3 mm by default. Each is meshed finely enough to keep its
+    /// thinnest wall ([`thin_wall_resolution`]).
+    #[serde(default = "default_thin_wall", deserialize_with = "thin_wall_range")]
+    pub thin_wall: [f64; 2],
+}
+
+fn default_thin_wall() -> [f64; 2] {
+    [0.1 * THIN_WALL.0, 0.1 * THIN_WALL.1]
+}
+
+/// Reads `thin_wall` as `[min, max]`: 0 < min ≤ max < 0.02 m.
+fn thin_wall_range<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    match v[..] {
+        [a, b] if a > 0.0 && a <= b && b < 0.02 => Ok([a, b]),
+        _ => Err(serde::de::Error::custom(format!(
+            "thin_wall takes [min, max] wall thickness in m at 0.10 m, with 0 < min ≤ max < 0.02, not {v:?}"
+        ))),
+    }
 }
 
 impl Default for TrainSettings {
@@ -104,6 +125,7 @@ impl Default for TrainSettings {
             procedural_val: 15,
             procedural_resolution: 80,
             thin_walls: 0,
+            thin_wall: default_thin_wall(),
         }
     }
 }
@@ -210,16 +232,19 @@ pub fn procedural_sources(first: usize, count: usize, seed: u64, resolution: usi
         .collect()
 }
 
-/// `count` thin-walled shapes ([`generate_thin_wall`]), seeded from `seed`.
-pub fn thin_wall_sources(count: usize, seed: u64) -> Vec<Source> {
+/// `count` thin-walled shapes ([`generate_thin_wall_with`]) of 0.10 m with walls
+/// of `thickness` m, seeded from `seed`.
+pub fn thin_wall_sources(count: usize, seed: u64, thickness: [f64; 2]) -> Vec<Source> {
+    let rel = (10.0 * thickness[0], 10.0 * thickness[1]);
     (0..count)
         .into_par_iter()
         .map(|i| {
             let s = seed.wrapping_mul(7_919).wrapping_add(i as u64);
-            let mesh = generate_thin_wall(
+            let mesh = generate_thin_wall_with(
                 s,
+                rel,
                 &ProceduralOptions {
-                    resolution: THIN_WALL_RESOLUTION,
+                    resolution: thin_wall_resolution(rel.0),
                     size: 0.1,
                     rotate: true,
                 },

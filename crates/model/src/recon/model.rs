@@ -37,10 +37,25 @@ pub struct ReconModelFile {
     pub sensor: SensorRecord,
     /// SHA-256 of the weights of the shape prior whose latent it predicts.
     pub prior_sha256: String,
+    /// That prior's latent space ([`Prior::latent_space`]): any decoder fine-tune
+    /// of it decodes this model's latents too. Absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_latent_space: Option<String>,
     /// The network predicts (f − mean) / std per latent channel.
     pub feature_scale: FeatureScale,
     pub weights_sha256: String,
     pub training: Provenance,
+}
+
+impl ReconModelFile {
+    /// Whether `prior` decodes this model's latents: the prior it was trained
+    /// against, or any prior sharing its latent space (the one whose encoder
+    /// made them, or a decoder fine-tune of it).
+    pub fn accepts(&self, prior: &Prior) -> bool {
+        let known = [prior.file.weights_sha256.as_str(), prior.latent_space()];
+        known.contains(&self.prior_sha256.as_str())
+            || self.prior_latent_space.as_deref() == Some(prior.latent_space())
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -149,8 +164,7 @@ impl Reconstructor {
         scans
             .check_sensor(&self.sensor)
             .map_err(|e| ReconError::Mismatch(format!("the model's sensor: {e}")))?;
-        let known = [prior.file.weights_sha256.as_str(), prior.latent_space()];
-        if !known.contains(&self.file.prior_sha256.as_str()) {
+        if !self.file.accepts(prior) {
             return Err(ReconError::Mismatch(format!(
                 "the model predicts latents of the prior with weights {}…, not {}…",
                 &self.file.prior_sha256[..12.min(self.file.prior_sha256.len())],

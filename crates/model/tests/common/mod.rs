@@ -35,6 +35,12 @@ pub fn tiny_prior_net() -> PriorNetConfig {
 /// A tiny, untrained shape prior saved in `dir` (its decoder is still a fixed,
 /// differentiable function, which is all the reconstructor's loss needs).
 pub fn tiny_prior(dir: &Path) -> Prior {
+    tiny_prior_with(dir, 11, None)
+}
+
+/// [`tiny_prior`] initialised from `seed`, recording `latent_space` (a stand-in
+/// for a decoder fine-tune of the prior with those weights).
+pub fn tiny_prior_with(dir: &Path, seed: u64, latent_space: Option<String>) -> Prior {
     let net = PriorNetConfig::new()
         .with_d_model(32)
         .with_encoder_layers(1)
@@ -43,7 +49,7 @@ pub fn tiny_prior(dir: &Path) -> Prior {
         .with_query_hidden(32)
         .with_point_hidden(16);
     let device = Device::flex();
-    device.seed(11);
+    device.seed(seed);
     let model = net.init(&device);
     let file = PriorModelFile {
         kind: KIND.into(),
@@ -53,7 +59,7 @@ pub fn tiny_prior(dir: &Path) -> Prior {
         samples: Default::default(),
         object_size: 0.1,
         weights_sha256: String::new(),
-        latent_space: None,
+        latent_space,
         training: Provenance::default(),
     };
     Prior::save(&model, file, dir).unwrap();
