@@ -136,6 +136,23 @@ fn bad_input_gets_a_clear_error_and_no_panic() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nope.ply"));
+    // An extraction resolution out of range is refused before anything loads.
+    for cmd in [
+        &["demo"][..],
+        &["prior", "roundtrip", "--mesh", "m.obj", "--out", "o.ply"],
+    ] {
+        let out = bin()
+            .args(cmd)
+            .args(["--resolution", "4"])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{cmd:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("--resolution") && err.contains("16..=512"),
+            "{err}"
+        );
+    }
 }
 
 #[test]

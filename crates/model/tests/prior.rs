@@ -27,16 +27,21 @@ fn shape(f: Family, seed: u64) -> proximity3d_geometry::TriMesh {
     m
 }
 
+/// Sample counts per object: surface points, near and uniform queries.
+fn sample_config(surface: usize, near: usize, uniform: usize) -> SampleConfig {
+    SampleConfig {
+        surface,
+        near,
+        uniform,
+        ..Default::default()
+    }
+}
+
 #[test]
 fn tensor_shapes() {
     let device = Device::flex();
     let g = LatentGrid::default();
-    let cfg = SampleConfig {
-        surface: 512,
-        near: 256,
-        uniform: 128,
-        ..Default::default()
-    };
+    let cfg = sample_config(512, 256, 128);
     let a = prior_samples(&shape(Family::Torus, 1), &g, &cfg, 1).unwrap();
     let b = prior_samples(&shape(Family::Box, 2), &g, &cfg, 2).unwrap();
     let batch = PriorBatch::new(&g, &[&a, &b], 4.0, 0.002);
@@ -62,12 +67,7 @@ fn gradients_match_finite_differences() {
     // d loss / d (the outside embedding) against central differences.
     let device = Device::flex().autodiff();
     let g = LatentGrid::default();
-    let cfg = SampleConfig {
-        surface: 256,
-        near: 128,
-        uniform: 64,
-        ..Default::default()
-    };
+    let cfg = sample_config(256, 128, 64);
     let s = prior_samples(&shape(Family::Sphere, 0), &g, &cfg, 5).unwrap();
     let batch = PriorBatch::new(&g, &[&s], 4.0, 0.002);
     let t = BatchTensors::new(&batch, &device);
@@ -110,12 +110,7 @@ fn schedule_and_clipping() {
     assert!(learning_rate(100, 1e-3, 10, 100, 0.05) <= 0.05e-3 + 1e-12);
     let device = Device::flex().autodiff();
     let g = LatentGrid::default();
-    let cfg = SampleConfig {
-        surface: 256,
-        near: 128,
-        uniform: 64,
-        ..Default::default()
-    };
+    let cfg = sample_config(256, 128, 64);
     let s = prior_samples(&shape(Family::Cone, 0), &g, &cfg, 5).unwrap();
     let t = BatchTensors::new(&PriorBatch::new(&g, &[&s], 4.0, 0.002), &device);
     let model = tiny_prior_net().init(&device);
@@ -140,12 +135,7 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
     let device = Device::flex().autodiff();
     let g = LatentGrid::default();
     let gt = shape(Family::Capsule, 3);
-    let cfg = SampleConfig {
-        surface: 2048,
-        near: 2048,
-        uniform: 1024,
-        ..Default::default()
-    };
+    let cfg = sample_config(2048, 2048, 1024);
     let batches: Vec<BatchTensors> = (0..4)
         .map(|i| {
             BatchTensors::new(
@@ -247,20 +237,7 @@ fn a_frozen_encoder_fine_tune_keeps_the_latents_and_moves_the_decoder() {
     use proximity3d_model::prior::trainer::{
         procedural_sources, sample_sets, thin_wall_sources, train_prior, Finetune, TrainPriorConfig,
     };
-    let mut cfg = TrainPriorConfig {
-        net: tiny_prior_net(),
-        ..Default::default()
-    };
-    cfg.samples = SampleConfig {
-        surface: 512,
-        near: 512,
-        uniform: 256,
-        ..Default::default()
-    };
-    cfg.train.steps = 3;
-    cfg.train.batch = 2;
-    cfg.train.points = 256;
-    cfg.train.queries = 256;
+    let cfg = common::tiny_train_config(3);
     let mut src = procedural_sources(0, 2, 1, 32);
     src.extend(thin_wall_sources(
         1,

@@ -4,28 +4,12 @@
 
 mod common;
 
-use common::tiny_prior_net;
-use proximity3d_model::samples::SampleConfig;
-
 #[test]
 fn training_resumes_exactly_from_a_checkpoint() {
     use proximity3d_model::prior::trainer::{
-        procedural_sources, sample_sets, train_prior, History, Monitor, TrainPriorConfig,
+        procedural_sources, sample_sets, train_prior, History, Monitor,
     };
-    let mut cfg = TrainPriorConfig {
-        net: tiny_prior_net(),
-        ..Default::default()
-    };
-    cfg.samples = SampleConfig {
-        surface: 512,
-        near: 512,
-        uniform: 256,
-        ..Default::default()
-    };
-    cfg.train.steps = 6;
-    cfg.train.batch = 2;
-    cfg.train.points = 256;
-    cfg.train.queries = 256;
+    let mut cfg = common::tiny_train_config(6);
     cfg.train.checkpoint_every = 3;
     cfg.train.val_every = 3;
     let src = procedural_sources(0, 3, 1, 32);

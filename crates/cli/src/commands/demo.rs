@@ -35,7 +35,11 @@ pub struct Args {
     #[arg(long)]
     prior: Option<PathBuf>,
     /// Decoder extraction resolution.
-    #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+    #[arg(
+        long,
+        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+        value_parser = super::extraction_resolution
+    )]
     resolution: usize,
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,

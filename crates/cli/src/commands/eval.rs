@@ -34,7 +34,11 @@ pub struct Args {
     #[arg(long)]
     prior: Option<PathBuf>,
     /// Decoder extraction resolution.
-    #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+    #[arg(
+        long,
+        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+        value_parser = super::extraction_resolution
+    )]
     resolution: usize,
     /// Lattice resolution of the proximity hull.
     #[arg(long, default_value_t = 96)]

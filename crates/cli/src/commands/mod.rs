@@ -12,6 +12,15 @@ pub mod simulate;
 pub mod train;
 
 /// Prints one JSON object on stdout (the `--json` contract).
+/// Parses a decoder extraction resolution (voxels per workspace side): 16 to 512.
+pub fn extraction_resolution(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(r) if (16..=512).contains(&r) => Ok(r),
+        Ok(r) => Err(format!("{r} is outside 16..=512 (128 default, 64 fast)")),
+        Err(e) => Err(format!("{s:?}: {e}")),
+    }
+}
+
 pub fn print_json(v: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(v)?);
     Ok(())

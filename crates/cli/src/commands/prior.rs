@@ -21,7 +21,11 @@ pub enum PriorCommand {
         #[arg(long)]
         out: PathBuf,
         /// Voxels per workspace side of the extraction (128, or 64 for speed).
-        #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+        #[arg(
+            long,
+            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+            value_parser = super::extraction_resolution
+        )]
         resolution: usize,
         #[arg(long)]
         json: bool,
@@ -46,7 +50,11 @@ pub enum PriorCommand {
         model: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
-        #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+        #[arg(
+            long,
+            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+            value_parser = super::extraction_resolution
+        )]
         resolution: usize,
         #[arg(long)]
         json: bool,
@@ -63,7 +71,11 @@ pub enum PriorCommand {
         procedural: usize,
         #[arg(long)]
         model: Option<PathBuf>,
-        #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+        #[arg(
+            long,
+            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+            value_parser = super::extraction_resolution
+        )]
         resolution: usize,
         /// Objects in the gallery, spread from the best to the worst round-trip.
         #[arg(long, default_value_t = 24)]
@@ -82,7 +94,11 @@ pub enum PriorCommand {
         #[arg(required = true)]
         meshes: Vec<PathBuf>,
         /// Voxels per workspace side (128 by default, 64 as the fast option).
-        #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+        #[arg(
+            long,
+            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+            value_parser = super::extraction_resolution
+        )]
         resolution: usize,
         /// Object size before extraction (m), as the datasets normalise.
         #[arg(long, default_value_t = 0.10)]
@@ -237,10 +253,6 @@ pub fn run(c: PriorCommand) -> Result<()> {
             resolution,
             json,
         } => {
-            anyhow::ensure!(
-                (16..=512).contains(&resolution),
-                "--resolution must be within 16..=512"
-            );
             let prior = load_prior(model)?;
             let m = read_mesh(&mesh)?;
             let t = std::time::Instant::now();
@@ -295,10 +307,6 @@ pub fn run(c: PriorCommand) -> Result<()> {
             resolution,
             json,
         } => {
-            anyhow::ensure!(
-                (16..=512).contains(&resolution),
-                "--resolution must be within 16..=512"
-            );
             let prior = load_prior(model)?;
             let z = proximity3d_model::prior::Latent::load(&latent)?;
             anyhow::ensure!(
@@ -331,10 +339,6 @@ pub fn run(c: PriorCommand) -> Result<()> {
             object_size,
             json,
         } => {
-            anyhow::ensure!(
-                (16..=512).contains(&resolution),
-                "--resolution must be within 16..=512"
-            );
             let mut files = Vec::new();
             for m in &meshes {
                 if m.is_dir() {
@@ -409,10 +413,6 @@ fn prior_eval(
     json: bool,
 ) -> Result<()> {
     use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
-    anyhow::ensure!(
-        (16..=512).contains(&resolution),
-        "--resolution must be within 16..=512"
-    );
     let prior = load_prior(model)?;
     let size = prior.file.object_size;
     let mut objects: Vec<(String, String, proximity3d_geometry::TriMesh)> = Vec::new();

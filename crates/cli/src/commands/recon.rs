@@ -271,7 +271,11 @@ pub struct ReconstructArgs {
     #[arg(long)]
     png: Option<PathBuf>,
     /// Voxels per workspace side of the extraction (128, or 64 for speed).
-    #[arg(long, default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION)]
+    #[arg(
+        long,
+        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+        value_parser = super::extraction_resolution
+    )]
     resolution: usize,
     /// Instead of a network: `hull`, the proximity hull (free-space carving: a zero
     /// response frees the half-ball of radius d_max over its site, the sensor body

@@ -8,9 +8,11 @@ use burn::prelude::*;
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::sample_surface;
 use proximity3d_model::prior::model::KIND;
+use proximity3d_model::prior::trainer::TrainPriorConfig;
 use proximity3d_model::prior::{Prior, PriorModelFile, PriorNetConfig, Provenance};
 use proximity3d_model::recon::trainer::{ReconSettings, TrainReconConfig};
 use proximity3d_model::recon::{FieldNoise, LossWeights, ReconNetConfig, ReconObject};
+use proximity3d_model::samples::SampleConfig;
 use proximity3d_model::LatentGrid;
 use proximity3d_sensor::SensingManifold;
 use proximity3d_sim::prior::{GeometricPrior, PriorConfig, Scene};
@@ -30,6 +32,26 @@ pub fn tiny_prior_net() -> PriorNetConfig {
         .with_feature(32)
         .with_query_hidden(64)
         .with_point_hidden(32)
+}
+
+/// A prior training config small enough for a test: [`tiny_prior_net`], a few
+/// hundred samples per object, two objects per step.
+pub fn tiny_train_config(steps: usize) -> TrainPriorConfig {
+    let mut cfg = TrainPriorConfig {
+        net: tiny_prior_net(),
+        ..Default::default()
+    };
+    cfg.samples = SampleConfig {
+        surface: 512,
+        near: 512,
+        uniform: 256,
+        ..Default::default()
+    };
+    cfg.train.steps = steps;
+    cfg.train.batch = 2;
+    cfg.train.points = 256;
+    cfg.train.queries = 256;
+    cfg
 }
 
 /// A tiny, untrained shape prior saved in `dir` (its decoder is still a fixed,
