@@ -2,7 +2,7 @@
 //! of the views, and the sensor-only terms.
 
 use burn::prelude::*;
-use proximity3d_model::recon::{Aggregation, ReconNetConfig, SensorInputs};
+use proximity3d_model::recon::{Aggregation, ReconNetConfig, SensorInputs, SiteFrame};
 use proximity3d_sensor::SensingManifold;
 
 fn tiny(agg: Aggregation) -> ReconNetConfig {
@@ -41,20 +41,28 @@ fn inputs(b: usize, v: usize, n: usize, seed: u64, device: &Device) -> (Tensor<3
 }
 
 #[test]
-fn output_shapes_for_every_aggregation() {
+fn output_shapes_for_every_aggregation_and_site_frame() {
     let device = Device::flex();
     let m = sensor();
     let s = SensorInputs::new(&m, 0.05, &device);
     for agg in [Aggregation::Msa, Aggregation::Gat, Aggregation::Full] {
-        device.seed(1);
-        let net = tiny(agg).init(&device);
-        assert_eq!(net.aggregation(), agg);
-        let terms = net.sensor_terms(&s);
-        let (f, xi) = inputs(2, 5, m.len(), 2, &device);
-        let out = net.forward(f, xi, &s, &terms, None);
-        assert_eq!(out.occupancy.dims(), [2, 512]);
-        assert_eq!(out.features.dims(), [2, 512, 32]);
-        assert!(host(out.features).iter().all(|x| x.is_finite()));
+        for frame in [SiteFrame::World, SiteFrame::Sensor] {
+            device.seed(1);
+            let net = tiny(agg).with_site_frame(frame).init(&device);
+            assert_eq!(net.aggregation(), agg);
+            let terms = net.sensor_terms(&s);
+            // The site terms are shared by all views only in the sensor frame.
+            let site = terms.site.as_ref().map(|(g, h)| (g.dims(), h.dims()));
+            match frame {
+                SiteFrame::Sensor => assert_eq!(site, Some(([m.len(), 32], [m.len(), 32]))),
+                SiteFrame::World => assert_eq!(site, None),
+            }
+            let (f, xi) = inputs(2, 5, m.len(), 2, &device);
+            let out = net.forward(f, xi, &s, &terms, None);
+            assert_eq!(out.occupancy.dims(), [2, 512]);
+            assert_eq!(out.features.dims(), [2, 512, 32]);
+            assert!(host(out.features).iter().all(|x| x.is_finite()));
+        }
     }
 }
 

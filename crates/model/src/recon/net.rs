@@ -289,11 +289,10 @@ impl SensorInputs {
 /// The sensor-only terms of the network, computed once per batch (not per view).
 #[derive(Clone, Debug)]
 pub struct SensorTerms {
-    /// ψ_g(χ_j): [N, d].
-    pub g: Tensor<2>,
-    /// relu(W₁ χ_j), the hidden layer of s_j = ψ_s(χ_j): [N, d] (Φ applies the
-    /// output layer after pooling).
-    pub s_hidden: Tensor<2>,
+    /// In the sensor frame: ψ_g(χ_j) [N, d] and relu(W₁ χ_j), the hidden layer of
+    /// s_j = ψ_s(χ_j) [N, d] (Φ applies the output layer after pooling). `None`
+    /// in the world frame, where they depend on each view's pose.
+    pub site: Option<(Tensor<2>, Tensor<2>)>,
     /// m_jk = ψ_m(δ_jk) per attention layer: [N, K, d] (MSA only).
     pub m: Vec<Option<Tensor<3>>>,
 }
@@ -748,8 +747,12 @@ impl ReconNet {
     /// The sensor-only terms ψ_g(χ), ψ_s(χ) and m_jk: once per batch.
     pub fn sensor_terms(&self, s: &SensorInputs) -> SensorTerms {
         SensorTerms {
-            g: self.psi_g.forward(s.chi.clone()),
-            s_hidden: self.psi_s.hidden(s.chi.clone()),
+            site: (!self.world).then(|| {
+                (
+                    self.psi_g.forward(s.chi.clone()),
+                    self.psi_s.hidden(s.chi.clone()),
+                )
+            }),
             m: self
                 .channel
                 .iter()
@@ -768,10 +771,14 @@ impl ReconNet {
         n: usize,
     ) -> (Tensor<3>, Tensor<3>) {
         let [b, v, _] = xi.dims();
-        let d = terms.g.dims()[1];
         if !self.world {
-            let e = |t: &Tensor<2>| t.clone().unsqueeze_dim::<3>(0).expand([b * v, n, d]);
-            return (e(&terms.g), e(&terms.s_hidden));
+            let (g, s) = terms.site.clone().unwrap_or_else(|| {
+                let chi = sensor.chi.clone();
+                (self.psi_g.forward(chi.clone()), self.psi_s.hidden(chi))
+            });
+            let d = g.dims()[1];
+            let e = |t: Tensor<2>| t.unsqueeze_dim::<3>(0).expand([b * v, n, d]);
+            return (e(g), e(s));
         }
         let chi = posed_sites(&sensor.chi, xi);
         (self.psi_g.forward(chi.clone()), self.psi_s.hidden(chi))
@@ -833,8 +840,9 @@ impl ReconNet {
         evidence: Option<&CellEvidence>,
     ) -> ReconOutput {
         let [b, v, _] = fields.dims();
-        let d = terms.g.dims()[1];
+        let device = fields.device();
         let (h, s) = self.channels_with(fields, xi.clone(), sensor, terms, self.channel.len());
+        let d = h.dims()[2];
         // e_ℓ from the felt points (before h is consumed by the pooling).
         let e = match (&self.psi_e, evidence) {
             (Some(psi), Some(ev)) => Some(psi.forward(ev.pool(h.clone()))),
@@ -853,9 +861,7 @@ impl ReconNet {
         let shape = out.slice([0..b, 0..self.shape_tokens, 0..d]);
         // 512 cell queries cross-attend to S.
         let cells = self.cell_queries.val().dims()[1];
-        let pos = self
-            .cell_pos
-            .forward(cell_positions(cells, &terms.g.device()));
+        let pos = self.cell_pos.forward(cell_positions(cells, &device));
         let mut x = (self.cell_queries.val() + pos).expand([b, cells, d]);
         if let Some(e) = e {
             x = x + e;
