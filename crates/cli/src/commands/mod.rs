@@ -11,7 +11,6 @@ pub mod shapes;
 pub mod simulate;
 pub mod train;
 
-/// Prints one JSON object on stdout (the `--json` contract).
 /// Parses a decoder extraction resolution (voxels per workspace side): 16 to 512.
 pub fn extraction_resolution(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {
@@ -21,6 +20,7 @@ pub fn extraction_resolution(s: &str) -> Result<usize, String> {
     }
 }
 
+/// Prints one JSON object on stdout (the `--json` contract).
 pub fn print_json(v: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(v)?);
     Ok(())
