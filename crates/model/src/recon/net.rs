@@ -744,15 +744,15 @@ impl ReconNet {
         }
     }
 
+    /// ψ_g(χ) and the hidden layer of ψ_s(χ) on site descriptors χ [.., 9].
+    fn site_mlps<const D: usize>(&self, chi: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
+        (self.psi_g.forward(chi.clone()), self.psi_s.hidden(chi))
+    }
+
     /// The sensor-only terms ψ_g(χ), ψ_s(χ) and m_jk: once per batch.
     pub fn sensor_terms(&self, s: &SensorInputs) -> SensorTerms {
         SensorTerms {
-            site: (!self.world).then(|| {
-                (
-                    self.psi_g.forward(s.chi.clone()),
-                    self.psi_s.hidden(s.chi.clone()),
-                )
-            }),
+            site: (!self.world).then(|| self.site_mlps(s.chi.clone())),
             m: self
                 .channel
                 .iter()
@@ -772,16 +772,15 @@ impl ReconNet {
     ) -> (Tensor<3>, Tensor<3>) {
         let [b, v, _] = xi.dims();
         if !self.world {
-            let (g, s) = terms.site.clone().unwrap_or_else(|| {
-                let chi = sensor.chi.clone();
-                (self.psi_g.forward(chi.clone()), self.psi_s.hidden(chi))
-            });
+            let (g, s) = terms
+                .site
+                .clone()
+                .unwrap_or_else(|| self.site_mlps(sensor.chi.clone()));
             let d = g.dims()[1];
             let e = |t: Tensor<2>| t.unsqueeze_dim::<3>(0).expand([b * v, n, d]);
             return (e(g), e(s));
         }
-        let chi = posed_sites(&sensor.chi, xi);
-        (self.psi_g.forward(chi.clone()), self.psi_s.hidden(chi))
+        self.site_mlps(posed_sites(&sensor.chi, xi))
     }
 
     /// The channel features h_ij [B·V, N, d] after the first `layers` attention
