@@ -9,7 +9,8 @@
 //!
 //!   geometry-bench recon-step --mesh cpu|paper --points 8064 (B·1000 + V) --repeats 5
 //!   geometry-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
-//!   geometry-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR]
+//!   geometry-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
+//!   geometry-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
 //!
 //! Each prints one JSON object on stdout.
 
@@ -36,6 +37,8 @@ struct Args {
     out: PathBuf,
     repeats: usize,
     model: PathBuf,
+    /// Latent refinement steps for `decode` and `encode` (the CLI's default).
+    refine: usize,
 }
 
 fn parse_args() -> Result<Args> {
@@ -55,6 +58,7 @@ fn parse_args() -> Result<Args> {
         out: PathBuf::from("bench/out"),
         repeats: 5,
         model: PathBuf::from("models/prior"),
+        refine: proximity3d_model::prior::RefineOptions::default().steps,
     };
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -69,6 +73,7 @@ fn parse_args() -> Result<Args> {
             "--out" => a.out = v.into(),
             "--repeats" => a.repeats = v.parse()?,
             "--model" => a.model = v.into(),
+            "--refine" => a.refine = v.parse()?,
             _ => bail!("unknown option {k}"),
         }
     }
@@ -97,6 +102,7 @@ fn main() -> Result<()> {
         "scan" => scan(&a, mesh),
         "prior" => prior(&a, mesh),
         "decode" => decode(&a, mesh),
+        "encode" => encode(&a, mesh),
         "recon-latency" => recon_latency(&a, mesh),
         c => bail!("unknown benchmark {c}"),
     }
@@ -425,7 +431,14 @@ fn write_mesh_arrays(out: &std::path::Path, mesh: &TriMesh) -> Result<()> {
 fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
     use proximity3d_model::prior::Prior;
     let prior = Prior::load(&a.model)?;
-    let z = prior.encode(&mesh)?;
+    // The latent the CLI decodes: the encoder's, refined for `--refine` steps.
+    let z = prior.encode_refined(
+        &mesh,
+        &proximity3d_model::prior::RefineOptions {
+            steps: a.refine,
+            ..Default::default()
+        },
+    )?;
     let res = if a.points == 4096 { 128 } else { a.points };
     let mut cells = Vec::new();
     let mut extract = Vec::new();
@@ -454,6 +467,7 @@ fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
             "bench": "decode",
             "mesh": a.mesh,
             "resolution": res,
+            "refine_steps": a.refine,
             "threads": a.threads,
             "active_cells": z.cells.len(),
             "queries": evals,
@@ -461,6 +475,48 @@ fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
             "cell_features_s": median(&mut cells),
             "extraction_s": median(&mut extract),
             "total_s": median(&mut total),
+        })
+    );
+    Ok(())
+}
+
+/// The encoder alone, then the encoder plus `--refine` steps of latent
+/// refinement (its own queries sampled from the mesh included), median of
+/// `--repeats`.
+fn encode(a: &Args, mesh: TriMesh) -> Result<()> {
+    use proximity3d_model::prior::{Prior, RefineOptions};
+    let prior = Prior::load(&a.model)?;
+    let opts = RefineOptions {
+        steps: a.refine,
+        ..RefineOptions::default()
+    };
+    let (mut enc, mut refined) = (Vec::new(), Vec::new());
+    let mut cells = 0;
+    for _ in 0..a.repeats.max(1) {
+        let t0 = Instant::now();
+        let z = prior.encode(&mesh)?;
+        let t1 = Instant::now();
+        prior.encode_refined(&mesh, &opts)?;
+        let t2 = Instant::now();
+        enc.push((t1 - t0).as_secs_f64());
+        refined.push((t2 - t1).as_secs_f64());
+        cells = z.cells.len();
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "encode",
+            "mesh": a.mesh,
+            "threads": a.threads,
+            "active_cells": cells,
+            "refine_steps": opts.steps,
+            "refine_batch": opts.batch,
+            "encoder_s": median(&mut enc),
+            "encoder_and_refinement_s": median(&mut refined),
         })
     );
     Ok(())

@@ -480,6 +480,8 @@ fn train_prior_then_roundtrip_encode_and_decode() {
         run.to_str().unwrap(),
         "--out",
         z.to_str().unwrap(),
+        "--refine",
+        "10",
     ]);
     let dec = d.path().join("dec.ply");
     run_ok(&[
@@ -515,6 +517,8 @@ fn train_prior_then_roundtrip_encode_and_decode() {
         "--json",
     ]))
     .unwrap();
+    // The default refinement ran.
+    assert_eq!(v["refine"]["steps"], 100);
     let sets = v["sets"].as_array().unwrap();
     assert_eq!(sets.len(), 2);
     assert_eq!(sets[0]["objects"], 1);

@@ -308,3 +308,52 @@ fn thin_wall_range_is_read_checked_and_defaults_to_one_to_three_mm() {
         assert!(e.contains("thin_wall"), "{bad}: {e}");
     }
 }
+
+/// Mean |decoded − true| truncated distance at `s`'s queries.
+fn sdf_error(
+    prior: &proximity3d_model::prior::Prior,
+    z: &proximity3d_model::prior::Latent,
+    s: &proximity3d_model::samples::PriorSamples,
+) -> f64 {
+    let d = prior.decoded(z).distances(&s.query_points);
+    d.iter()
+        .zip(&s.sdf)
+        .map(|(a, b)| (a - b).abs())
+        .sum::<f64>()
+        / d.len() as f64
+}
+
+#[test]
+fn latent_refinement_fits_held_out_distances_better_and_is_deterministic() {
+    use proximity3d_model::prior::RefineOptions;
+    let dir = std::env::temp_dir().join(format!("p3d-refine-{}", std::process::id()));
+    let prior = common::tiny_prior(&dir);
+    let gt = shape(Family::Torus, 5);
+    let z0 = prior.encode(&gt).unwrap();
+    let opts = RefineOptions {
+        steps: 120,
+        lr: 0.1,
+        queries: 4096,
+        batch: 2048,
+        ..Default::default()
+    };
+    let z = prior.refine(&gt, &z0, &opts).unwrap();
+    assert_eq!(
+        (&z.cells, &z.state, z.width),
+        (&z0.cells, &z0.state, z0.width)
+    );
+    assert_ne!(z.features, z0.features);
+    // Held out: queries of another seed than the refinement drew.
+    let held = prior_samples(&gt, &prior.file.grid, &sample_config(1024, 4096, 1024), 77).unwrap();
+    let (before, after) = (sdf_error(&prior, &z0, &held), sdf_error(&prior, &z, &held));
+    // An untrained decoder is a poor function of its latent, so the gain is
+    // modest; a step the wrong way would make it worse.
+    eprintln!("held-out |Δd| {before} → {after} m");
+    assert!(after < 0.9 * before, "held-out |Δd| {before} → {after} m");
+    // Same options, same latent; no steps, the encoder's.
+    assert_eq!(prior.refine(&gt, &z0, &opts).unwrap(), z);
+    let none = RefineOptions { steps: 0, ..opts };
+    assert_eq!(prior.refine(&gt, &z0, &none).unwrap(), z0);
+    assert_eq!(prior.encode_refined(&gt, &opts).unwrap(), z);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -4,6 +4,7 @@ use anyhow::{Context, Result};
 use proximity3d_geometry::metrics::{evaluate, sampling_floor, MetricOptions, Metrics};
 use proximity3d_geometry::read_mesh;
 use proximity3d_model::extract::oracle;
+use proximity3d_model::prior::RefineOptions;
 use proximity3d_model::LatentGrid;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -27,6 +28,9 @@ pub enum PriorCommand {
             value_parser = super::extraction_resolution
         )]
         resolution: usize,
+        /// Steps of latent refinement after the encoder (0: the encoder's latent).
+        #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
+        refine: usize,
         #[arg(long)]
         json: bool,
     },
@@ -39,6 +43,9 @@ pub enum PriorCommand {
         /// Output latent (.safetensors: cells, features, state).
         #[arg(long)]
         out: PathBuf,
+        /// Steps of latent refinement after the encoder (0: the encoder's latent).
+        #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
+        refine: usize,
         #[arg(long)]
         json: bool,
     },
@@ -80,6 +87,9 @@ pub enum PriorCommand {
         /// Objects in the gallery, spread from the best to the worst round-trip.
         #[arg(long, default_value_t = 24)]
         gallery: usize,
+        /// Steps of latent refinement after the encoder (0: the encoder's latent).
+        #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
+        refine: usize,
         #[arg(long)]
         out: PathBuf,
         #[arg(long)]
@@ -124,6 +134,8 @@ struct EvalRow {
     lost_parts: usize,
     watertight: bool,
     active_cells: usize,
+    /// Encoder plus latent refinement.
+    encode_seconds: f64,
     decode_seconds: f64,
 }
 
@@ -145,6 +157,7 @@ struct EvalSet {
     fewer_parts_than_oracle: Vec<String>,
     /// Objects that miss a part the oracle keeps (see `EvalRow::lost_parts`).
     lost_parts: Vec<String>,
+    median_encode_seconds: f64,
     median_decode_seconds: f64,
 }
 
@@ -212,6 +225,7 @@ fn eval_set(set: &str, rows: &[&EvalRow]) -> EvalSet {
             .filter(|r| r.lost_parts > 0)
             .map(|r| r.name.clone())
             .collect(),
+        median_encode_seconds: median(rows.iter().map(|r| r.encode_seconds).collect()),
         median_decode_seconds: median(rows.iter().map(|r| r.decode_seconds).collect()),
     }
 }
@@ -244,6 +258,14 @@ fn load_prior(model: Option<PathBuf>) -> Result<proximity3d_model::prior::Prior>
     Ok(proximity3d_model::prior::Prior::load(&dir)?)
 }
 
+/// The refinement of `--refine STEPS`, otherwise the defaults.
+fn refine_options(steps: usize) -> RefineOptions {
+    RefineOptions {
+        steps,
+        ..RefineOptions::default()
+    }
+}
+
 pub fn run(c: PriorCommand) -> Result<()> {
     match c {
         PriorCommand::Roundtrip {
@@ -251,13 +273,14 @@ pub fn run(c: PriorCommand) -> Result<()> {
             model,
             out,
             resolution,
+            refine,
             json,
         } => {
             let prior = load_prior(model)?;
             let m = read_mesh(&mesh)?;
             let t = std::time::Instant::now();
             let r = prior
-                .roundtrip(&m, resolution)
+                .roundtrip(&m, resolution, &refine_options(refine))
                 .with_context(|| format!("round-tripping {}", mesh.display()))?;
             let secs = t.elapsed().as_secs_f64();
             proximity3d_geometry::write_mesh(&out, &r)?;
@@ -280,12 +303,15 @@ pub fn run(c: PriorCommand) -> Result<()> {
             mesh,
             model,
             out,
+            refine,
             json,
         } => {
             let prior = load_prior(model)?;
             let mut m = read_mesh(&mesh)?;
             m.normalize(prior.file.object_size)?;
-            let z = prior.encode(&m)?;
+            let z = prior
+                .encode_refined(&m, &refine_options(refine))
+                .with_context(|| format!("encoding {}", mesh.display()))?;
             z.save(&out)?;
             if json {
                 return super::print_json(
@@ -330,9 +356,19 @@ pub fn run(c: PriorCommand) -> Result<()> {
             model,
             resolution,
             gallery,
+            refine,
             out,
             json,
-        } => prior_eval(meshes, procedural, model, resolution, gallery, out, json),
+        } => prior_eval(
+            meshes,
+            procedural,
+            model,
+            resolution,
+            gallery,
+            &refine_options(refine),
+            out,
+            json,
+        ),
         PriorCommand::Oracle {
             meshes,
             resolution,
@@ -409,6 +445,7 @@ fn prior_eval(
     model: Option<PathBuf>,
     resolution: usize,
     gallery: usize,
+    refine: &RefineOptions,
     out: PathBuf,
     json: bool,
 ) -> Result<()> {
@@ -455,9 +492,11 @@ fn prior_eval(
         let mut gt = mesh.clone();
         gt.normalize(size)
             .with_context(|| format!("normalising {name}"))?;
+        let t = std::time::Instant::now();
         let z = prior
-            .encode(&gt)
+            .encode_refined(&gt, refine)
             .with_context(|| format!("encoding {name}"))?;
+        let encode_seconds = t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
         let rt = prior.decode(&z, resolution);
         let decode_seconds = t.elapsed().as_secs_f64();
@@ -473,6 +512,7 @@ fn prior_eval(
             lost_parts: lost_parts(&o, &rt, 0.002 * size / 0.1),
             watertight: rr.watertight,
             active_cells: z.cells.len(),
+            encode_seconds,
             decode_seconds,
         };
         rows.push((set.clone(), row));
@@ -497,6 +537,7 @@ fn prior_eval(
         "lost_parts",
         "watertight",
         "active_cells",
+        "encode_s",
         "decode_s",
     ])?;
     for (set, r) in &rows {
@@ -516,6 +557,7 @@ fn prior_eval(
             r.lost_parts.to_string(),
             r.watertight.to_string(),
             r.active_cells.to_string(),
+            format!("{:.3}", r.encode_seconds),
             format!("{:.3}", r.decode_seconds),
         ])?;
     }
@@ -571,6 +613,7 @@ fn prior_eval(
         .save_png(&out.join("gallery.png"))?;
     let summary = serde_json::json!({
         "resolution": resolution,
+        "refine": refine,
         "object_size": size,
         "points": opts.points,
         "emd_points": opts.emd_points,
@@ -583,15 +626,15 @@ fn prior_eval(
     )?;
     if json {
         return super::print_json(
-            &serde_json::json!({"resolution": resolution, "sets": sets, "out": out}),
+            &serde_json::json!({"resolution": resolution, "refine": refine, "sets": sets, "out": out}),
         );
     }
     for s in &sets {
         println!(
-            "{} ({} objects) at {}³: CD-L2² mean {:.5} median {:.5} (oracle {:.5} / {:.5}, floor {:.5}); EMD {:.4} (oracle {:.4}, floor {:.4}); surface error {:.5} (oracle {:.5}, floor {:.5}); parts the oracle keeps but the round-trip misses: {:?}; decode {:.2} s median",
+            "{} ({} objects) at {}³: CD-L2² mean {:.5} median {:.5} (oracle {:.5} / {:.5}, floor {:.5}); EMD {:.4} (oracle {:.4}, floor {:.4}); surface error {:.5} (oracle {:.5}, floor {:.5}); parts the oracle keeps but the round-trip misses: {:?}; encode {:.2} s, decode {:.2} s median",
             s.set, s.objects, resolution, s.mean_cd_l2, s.median_cd_l2, s.mean_oracle_cd_l2, s.median_oracle_cd_l2,
             s.mean_floor_cd_l2, s.mean_emd, s.mean_oracle_emd, s.mean_floor_emd, s.mean_surface_error,
-            s.mean_oracle_surface_error, s.mean_floor_surface_error, s.lost_parts, s.median_decode_seconds
+            s.mean_oracle_surface_error, s.mean_floor_surface_error, s.lost_parts, s.median_encode_seconds, s.median_decode_seconds
         );
     }
     println!(

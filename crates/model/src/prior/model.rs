@@ -197,14 +197,20 @@ impl Prior {
         self.decoded(z).mesh(resolution)
     }
 
-    /// Encode then decode a mesh in its own frame and units: normalised to the
-    /// model's object size, round-tripped, and mapped back.
-    pub fn roundtrip(&self, mesh: &TriMesh, resolution: usize) -> Result<TriMesh, ModelError> {
+    /// Encode (and refine, see [`Prior::refine`]) then decode a mesh in its own
+    /// frame and units: normalised to the model's object size, round-tripped,
+    /// and mapped back.
+    pub fn roundtrip(
+        &self,
+        mesh: &TriMesh,
+        resolution: usize,
+        refine: &super::RefineOptions,
+    ) -> Result<TriMesh, ModelError> {
         let mut m = mesh.clone();
         let t = m
             .normalize(self.file.object_size)
             .map_err(|e| ModelError::Input(e.to_string()))?;
-        let z = self.encode(&m)?;
+        let z = self.encode_refined(&m, refine)?;
         let mut out = self.decode(&z, resolution);
         out.transform(&t.inverse());
         Ok(out)

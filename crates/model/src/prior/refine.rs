@@ -1,0 +1,148 @@
+//! Latent refinement: the encoder's latent, fitted further to the mesh's own
+//! signed distances through the frozen decoder (as DeepSDF infers a shape's
+//! code). The encoder is one amortised guess for every shape; a few steps of
+//! gradient descent on that one latent recover walls it thickens or drops,
+//! without touching the decoder (so the latent space stays the prior's).
+
+use burn::prelude::*;
+use proximity3d_geometry::TriMesh;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::batch::PriorBatch;
+use super::model::{Latent, ModelError, Prior};
+use super::net::BatchTensors;
+use super::train::learning_rate;
+use crate::samples::{prior_samples, SampleConfig};
+
+/// How far to refine a latent.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct RefineOptions {
+    /// Gradient steps (0: the encoder's latent as it is).
+    pub steps: usize,
+    /// Peak Adam step size, in latent units (cosine decay to 5 %).
+    pub lr: f64,
+    /// Near-surface queries drawn from the mesh (the uniform ones are a quarter of it).
+    pub queries: usize,
+    /// Queries per step, drawn afresh from those each step.
+    pub batch: usize,
+    /// Weight of ‖z − z₀‖² (mean over the latent's entries): keeps the latent
+    /// near the encoder's, where the decoder and the reconstructors know it.
+    pub anchor: f64,
+    pub seed: u64,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            steps: 100,
+            lr: 0.05,
+            queries: 32768,
+            batch: 2048,
+            anchor: 1e-3,
+            seed: 0,
+        }
+    }
+}
+
+/// Near-surface weighting of the training loss (`TrainSettings`' defaults).
+const NEAR_WEIGHT: f32 = 4.0;
+const NEAR_SIGMA: f32 = 0.002;
+
+impl Prior {
+    /// The latent of `mesh` (already in the object frame): the encoder's,
+    /// refined for `opts.steps` steps.
+    pub fn encode_refined(
+        &self,
+        mesh: &TriMesh,
+        opts: &RefineOptions,
+    ) -> Result<Latent, ModelError> {
+        let z = self.encode(mesh)?;
+        self.refine(mesh, &z, opts)
+    }
+
+    /// `z` fitted to the truncated signed distance of `mesh` by Adam on the
+    /// latent alone: weighted L1 through the frozen decoder (the training loss)
+    /// plus `anchor` · ‖z − z₀‖². The active cells and their states stay `z`'s.
+    /// Deterministic: the queries and their order come from `opts.seed`.
+    pub fn refine(
+        &self,
+        mesh: &TriMesh,
+        z: &Latent,
+        opts: &RefineOptions,
+    ) -> Result<Latent, ModelError> {
+        if opts.steps == 0 || z.cells.is_empty() {
+            return Ok(z.clone());
+        }
+        let cfg = SampleConfig {
+            near: opts.queries,
+            uniform: opts.queries / 4,
+            ..self.file.samples
+        };
+        let mut s = prior_samples(mesh, &self.file.grid, &cfg, opts.seed)
+            .map_err(|e| ModelError::Input(e.to_string()))?;
+        // The latent's own structure (the samples' is the same for the same
+        // mesh, but a latent may come from elsewhere).
+        s.active = vec![false; self.file.grid.cells()];
+        for &c in &z.cells {
+            s.active[c] = true;
+        }
+        s.state = z.state.clone();
+        let n = s.query_points.len();
+        let batch = opts.batch.clamp(1, n.max(1));
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x5EF1_4E00);
+        let a = z.cells.len();
+        let width = z.width;
+        let z0 = Tensor::<3>::from_data(
+            TensorData::new(z.features.clone(), [1, a, width]),
+            &self.device,
+        );
+        let mut zt = z0.clone();
+        let (mut m, mut v) = (z0.zeros_like(), z0.zeros_like());
+        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+        let tau = self.model.decoder.truncation();
+        for step in 0..opts.steps {
+            let pick = rand::seq::index::sample(&mut rng, n, batch).into_vec();
+            let mut sub = s.clone();
+            sub.query_points = pick.iter().map(|&i| s.query_points[i]).collect();
+            sub.sdf = pick.iter().map(|&i| s.sdf[i]).collect();
+            let b = PriorBatch::new(&self.file.grid, &[&sub], NEAR_WEIGHT, NEAR_SIGMA);
+            let t = BatchTensors::new(&b, &self.device);
+            // Only the latent carries autodiff: the decoder's weights and the
+            // batch are constants, so backward costs the latent's graph alone.
+            let zg = zt.clone().autodiff().require_grad();
+            let dense = self.model.decoder.cell_features(zg.clone(), &t);
+            let pred = self.model.decoder.query(dense, &t);
+            let fit = ((pred - t.target.clone()).abs() * t.weight.clone())
+                .mean()
+                .div_scalar(tau);
+            let anchor = (zg.clone() - z0.clone())
+                .powf_scalar(2.0)
+                .mean()
+                .mul_scalar(opts.anchor);
+            let loss = fit + anchor;
+            let grads = loss.backward();
+            let g = zg
+                .grad(&grads)
+                .ok_or_else(|| ModelError::Input("latent refinement: no gradient".into()))?;
+            // Adam on the one tensor (burn's optimisers step modules, not tensors).
+            m = m.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
+            v = v.mul_scalar(b2) + g.powf_scalar(2.0).mul_scalar(1.0 - b2);
+            let k = step as i32 + 1;
+            let mh = m.clone().div_scalar(1.0 - b1.powi(k));
+            let vh = v.clone().div_scalar(1.0 - b2.powi(k));
+            let lr = learning_rate(step, opts.lr, 0, opts.steps, 0.05);
+            zt = zt - (mh / vh.sqrt().add_scalar(eps)).mul_scalar(lr);
+        }
+        let features: Vec<f32> = zt
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .map_err(|e| ModelError::Input(format!("{e:?}")))?;
+        Ok(Latent {
+            features,
+            ..z.clone()
+        })
+    }
+}
