@@ -355,5 +355,10 @@ fn latent_refinement_fits_held_out_distances_better_and_is_deterministic() {
     let none = RefineOptions { steps: 0, ..opts };
     assert_eq!(prior.refine(&gt, &z0, &none).unwrap(), z0);
     assert_eq!(prior.encode_refined(&gt, &opts).unwrap(), z);
+    // A latent that does not fit the prior is an error, not a panic.
+    let mut bad = z0.clone();
+    bad.features.pop();
+    let err = prior.refine(&gt, &bad, &opts).unwrap_err().to_string();
+    assert!(err.contains("does not fit"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -70,31 +70,7 @@ pub enum PriorCommand {
     /// encoded and decoded, against itself, beside the oracle at the same
     /// resolution and the sampling floor (DESIGN §9). Writes roundtrip.csv,
     /// summary.json and gallery.png (originals above their round-trips) to --out.
-    Eval {
-        /// Mesh files or folders of meshes.
-        meshes: Vec<PathBuf>,
-        /// Also this many held-out procedural shapes (seeds the training never drew).
-        #[arg(long, default_value_t = 0)]
-        procedural: usize,
-        #[arg(long)]
-        model: Option<PathBuf>,
-        #[arg(
-            long,
-            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-            value_parser = super::extraction_resolution
-        )]
-        resolution: usize,
-        /// Objects in the gallery, spread from the best to the worst round-trip.
-        #[arg(long, default_value_t = 24)]
-        gallery: usize,
-        /// Steps of latent refinement after the encoder (0: the encoder's latent).
-        #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
-        refine: usize,
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long)]
-        json: bool,
-    },
+    Eval(EvalArgs),
     /// The extraction oracle: each mesh's true signed distance through the prior's
     /// mesh extraction (support of the 8³ latent, sparse marching cubes). It is
     /// the best any decoder can do at that resolution; printed with the sampling
@@ -116,6 +92,34 @@ pub enum PriorCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// The arguments of `prior eval`.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// Mesh files or folders of meshes.
+    meshes: Vec<PathBuf>,
+    /// Also this many held-out procedural shapes (seeds the training never drew).
+    #[arg(long, default_value_t = 0)]
+    procedural: usize,
+    #[arg(long)]
+    model: Option<PathBuf>,
+    #[arg(
+        long,
+        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+        value_parser = super::extraction_resolution
+    )]
+    resolution: usize,
+    /// Objects in the gallery, spread from the best to the worst round-trip.
+    #[arg(long, default_value_t = 24)]
+    gallery: usize,
+    /// Steps of latent refinement after the encoder (0: the encoder's latent).
+    #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
+    refine: usize,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    json: bool,
 }
 
 /// One object of `prior eval`.
@@ -350,25 +354,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
             println!("wrote {} ({} faces)", out.display(), m.faces.len());
             Ok(())
         }
-        PriorCommand::Eval {
-            meshes,
-            procedural,
-            model,
-            resolution,
-            gallery,
-            refine,
-            out,
-            json,
-        } => prior_eval(
-            meshes,
-            procedural,
-            model,
-            resolution,
-            gallery,
-            &refine_options(refine),
-            out,
-            json,
-        ),
+        PriorCommand::Eval(a) => prior_eval(a),
         PriorCommand::Oracle {
             meshes,
             resolution,
@@ -439,16 +425,18 @@ pub fn run(c: PriorCommand) -> Result<()> {
     }
 }
 
-fn prior_eval(
-    meshes: Vec<PathBuf>,
-    procedural: usize,
-    model: Option<PathBuf>,
-    resolution: usize,
-    gallery: usize,
-    refine: &RefineOptions,
-    out: PathBuf,
-    json: bool,
-) -> Result<()> {
+fn prior_eval(a: EvalArgs) -> Result<()> {
+    let EvalArgs {
+        meshes,
+        procedural,
+        model,
+        resolution,
+        gallery,
+        refine,
+        out,
+        json,
+    } = a;
+    let refine = &refine_options(refine);
     use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
     let prior = load_prior(model)?;
     let size = prior.file.object_size;

@@ -14,7 +14,7 @@ use super::batch::PriorBatch;
 use super::model::{Latent, ModelError, Prior};
 use super::net::BatchTensors;
 use super::train::learning_rate;
-use crate::samples::{prior_samples, SampleConfig};
+use crate::samples::{prior_samples, PriorSamples, SampleConfig};
 
 /// How far to refine a latent.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -75,6 +75,21 @@ impl Prior {
         if opts.steps == 0 || z.cells.is_empty() {
             return Ok(z.clone());
         }
+        if z.grid != self.file.grid
+            || z.width != self.file.net.latent
+            || z.features.len() != z.cells.len() * z.width
+            || z.state.len() != self.file.grid.cells()
+        {
+            return Err(ModelError::Input(format!(
+                "latent refinement: the latent ({} cells × {} features, {} values, {} cell states) does not fit this prior ({} features per cell, {} cells)",
+                z.cells.len(),
+                z.width,
+                z.features.len(),
+                z.state.len(),
+                self.file.net.latent,
+                self.file.grid.cells()
+            )));
+        }
         let cfg = SampleConfig {
             near: opts.queries,
             uniform: opts.queries / 4,
@@ -104,9 +119,16 @@ impl Prior {
         let tau = self.model.decoder.truncation();
         for step in 0..opts.steps {
             let pick = rand::seq::index::sample(&mut rng, n, batch).into_vec();
-            let mut sub = s.clone();
-            sub.query_points = pick.iter().map(|&i| s.query_points[i]).collect();
-            sub.sdf = pick.iter().map(|&i| s.sdf[i]).collect();
+            // The decoder reads no surface points: one placeholder keeps the
+            // batch's encoder inputs small.
+            let sub = PriorSamples {
+                surface_points: s.surface_points.iter().take(1).copied().collect(),
+                surface_normals: s.surface_normals.iter().take(1).copied().collect(),
+                query_points: pick.iter().map(|&i| s.query_points[i]).collect(),
+                sdf: pick.iter().map(|&i| s.sdf[i]).collect(),
+                active: s.active.clone(),
+                state: s.state.clone(),
+            };
             let b = PriorBatch::new(&self.file.grid, &[&sub], NEAR_WEIGHT, NEAR_SIGMA);
             let t = BatchTensors::new(&b, &self.device);
             // Only the latent carries autodiff: the decoder's weights and the
