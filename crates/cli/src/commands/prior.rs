@@ -11,8 +11,8 @@ use serde::Serialize;
 
 #[derive(clap::Subcommand)]
 pub enum PriorCommand {
-    /// Encode a mesh with the prior and decode it again; OUT is in MESH's own
-    /// frame and units.
+    /// Encode a mesh with the prior (the encoder, then --refine steps of latent
+    /// refinement) and decode it again; OUT is in MESH's own frame and units.
     Roundtrip {
         #[arg(long)]
         mesh: PathBuf,
@@ -28,13 +28,13 @@ pub enum PriorCommand {
             value_parser = super::extraction_resolution
         )]
         resolution: usize,
-        /// Steps of latent refinement after the encoder (0: the encoder's latent).
-        #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
-        refine: usize,
+        #[command(flatten)]
+        refine: RefineArg,
         #[arg(long)]
         json: bool,
     },
-    /// Encode a mesh (normalised to the model's object size) to a latent file.
+    /// Encode a mesh (normalised to the model's object size) to a latent file:
+    /// the encoder's latent, refined for --refine steps.
     Encode {
         #[arg(long)]
         mesh: PathBuf,
@@ -43,9 +43,8 @@ pub enum PriorCommand {
         /// Output latent (.safetensors: cells, features, state).
         #[arg(long)]
         out: PathBuf,
-        /// Steps of latent refinement after the encoder (0: the encoder's latent).
-        #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
-        refine: usize,
+        #[command(flatten)]
+        refine: RefineArg,
         #[arg(long)]
         json: bool,
     },
@@ -67,7 +66,7 @@ pub enum PriorCommand {
         json: bool,
     },
     /// Round-trip quality: each mesh (normalised to the model's object size)
-    /// encoded and decoded, against itself, beside the oracle at the same
+    /// encoded (and refined) and decoded, against itself, beside the oracle at the same
     /// resolution and the sampling floor (DESIGN §9). Writes roundtrip.csv,
     /// summary.json and gallery.png (originals above their round-trips) to --out.
     Eval(EvalArgs),
@@ -94,6 +93,27 @@ pub enum PriorCommand {
     },
 }
 
+/// `--refine`, shared by roundtrip, encode and eval.
+#[derive(clap::Args)]
+pub struct RefineArg {
+    /// Steps of latent refinement: the encoder's latent fitted further to the
+    /// mesh's own signed distances through the frozen decoder (Adam on the latent
+    /// alone, about 50 ms a step on 2 cores; docs/prior.md). 0: the encoder's
+    /// latent as it is.
+    #[arg(long = "refine", value_name = "STEPS", default_value_t = RefineOptions::default().steps)]
+    steps: usize,
+}
+
+impl RefineArg {
+    /// The refinement of `--refine STEPS`, otherwise the defaults.
+    fn options(&self) -> RefineOptions {
+        RefineOptions {
+            steps: self.steps,
+            ..RefineOptions::default()
+        }
+    }
+}
+
 /// The arguments of `prior eval`.
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -113,9 +133,8 @@ pub struct EvalArgs {
     /// Objects in the gallery, spread from the best to the worst round-trip.
     #[arg(long, default_value_t = 24)]
     gallery: usize,
-    /// Steps of latent refinement after the encoder (0: the encoder's latent).
-    #[arg(long, default_value_t = proximity3d_model::prior::RefineOptions::default().steps)]
-    refine: usize,
+    #[command(flatten)]
+    refine: RefineArg,
     #[arg(long)]
     out: PathBuf,
     #[arg(long)]
@@ -262,14 +281,6 @@ fn load_prior(model: Option<PathBuf>) -> Result<proximity3d_model::prior::Prior>
     Ok(proximity3d_model::prior::Prior::load(&dir)?)
 }
 
-/// The refinement of `--refine STEPS`, otherwise the defaults.
-fn refine_options(steps: usize) -> RefineOptions {
-    RefineOptions {
-        steps,
-        ..RefineOptions::default()
-    }
-}
-
 pub fn run(c: PriorCommand) -> Result<()> {
     match c {
         PriorCommand::Roundtrip {
@@ -284,7 +295,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
             let m = read_mesh(&mesh)?;
             let t = std::time::Instant::now();
             let r = prior
-                .roundtrip(&m, resolution, &refine_options(refine))
+                .roundtrip(&m, resolution, &refine.options())
                 .with_context(|| format!("round-tripping {}", mesh.display()))?;
             let secs = t.elapsed().as_secs_f64();
             proximity3d_geometry::write_mesh(&out, &r)?;
@@ -314,7 +325,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
             let mut m = read_mesh(&mesh)?;
             m.normalize(prior.file.object_size)?;
             let z = prior
-                .encode_refined(&m, &refine_options(refine))
+                .encode_refined(&m, &refine.options())
                 .with_context(|| format!("encoding {}", mesh.display()))?;
             z.save(&out)?;
             if json {
@@ -436,7 +447,7 @@ fn prior_eval(a: EvalArgs) -> Result<()> {
         out,
         json,
     } = a;
-    let refine = &refine_options(refine);
+    let refine = &refine.options();
     use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
     let prior = load_prior(model)?;
     let size = prior.file.object_size;
