@@ -350,8 +350,15 @@ fn latent_refinement_fits_held_out_distances_better_and_is_deterministic() {
     // modest; a step the wrong way would make it worse.
     eprintln!("held-out |Δd| {before} → {after} m");
     assert!(after < 0.9 * before, "held-out |Δd| {before} → {after} m");
-    // Same options, same latent; no steps, the encoder's.
-    assert_eq!(prior.refine(&gt, &z0, &opts).unwrap(), z);
+    // Same options, same latent, at any thread count; no steps, the encoder's.
+    for n in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap();
+        let again = pool.install(|| prior.refine(&gt, &z0, &opts).unwrap());
+        assert_eq!(again, z, "{n} threads");
+    }
     let none = RefineOptions { steps: 0, ..opts };
     assert_eq!(prior.refine(&gt, &z0, &none).unwrap(), z0);
     assert_eq!(prior.encode_refined(&gt, &opts).unwrap(), z);
