@@ -594,6 +594,7 @@ fn train_prior_then_roundtrip_encode_and_decode() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("predicts latents of the prior"), "{err}");
+    assert!(err.contains("latent space"), "{err}");
     assert!(!err.contains("panicked"));
     // The evaluation harness on the same tiny model, with the hull; a rerun reuses
     // every result.

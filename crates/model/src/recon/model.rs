@@ -165,10 +165,18 @@ impl Reconstructor {
             .check_sensor(&self.sensor)
             .map_err(|e| ReconError::Mismatch(format!("the model's sensor: {e}")))?;
         if !self.file.accepts(prior) {
+            let short = |h: &str| h.chars().take(12).collect::<String>();
+            let space = self
+                .file
+                .prior_latent_space
+                .as_deref()
+                .unwrap_or(&self.file.prior_sha256);
             return Err(ReconError::Mismatch(format!(
-                "the model predicts latents of the prior with weights {}…, not {}…",
-                &self.file.prior_sha256[..12.min(self.file.prior_sha256.len())],
-                &prior.file.weights_sha256[..12.min(prior.file.weights_sha256.len())]
+                "the model predicts latents of the prior with weights {}… (latent space {}…; any prior of that latent space would do), not of the prior with weights {}… (latent space {}…)",
+                short(&self.file.prior_sha256),
+                short(space),
+                short(&prior.file.weights_sha256),
+                short(prior.latent_space())
             )));
         }
         Ok(())
