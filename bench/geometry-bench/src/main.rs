@@ -425,6 +425,13 @@ fn write_mesh_arrays(out: &std::path::Path, mesh: &TriMesh) -> Result<()> {
     Ok(())
 }
 
+/// The median of timings (the upper one of an even count).
+fn median(v: &[f64]) -> f64 {
+    let mut w = v.to_vec();
+    w.sort_by(f64::total_cmp);
+    w[w.len() / 2]
+}
+
 /// Latency of decoding one latent to a mesh with the shape prior (issue 4's
 /// target: 0.5 s at 128³, 0.2 s at 64³ on 2 cores), split into the decoder's
 /// transformer (latent → cell features) and the extraction (queries + marching).
@@ -457,10 +464,6 @@ fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
         evals = n;
         faces = m.faces.len();
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     println!(
         "{}",
         serde_json::json!({
@@ -472,9 +475,9 @@ fn decode(a: &Args, mesh: TriMesh) -> Result<()> {
             "active_cells": z.cells.len(),
             "queries": evals,
             "faces": faces,
-            "cell_features_s": median(&mut cells),
-            "extraction_s": median(&mut extract),
-            "total_s": median(&mut total),
+            "cell_features_s": median(&cells),
+            "extraction_s": median(&extract),
+            "total_s": median(&total),
         })
     );
     Ok(())
@@ -502,10 +505,6 @@ fn encode(a: &Args, mesh: TriMesh) -> Result<()> {
         refined.push((t2 - t1).as_secs_f64());
         cells = z.cells.len();
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     println!(
         "{}",
         serde_json::json!({
@@ -515,8 +514,8 @@ fn encode(a: &Args, mesh: TriMesh) -> Result<()> {
             "active_cells": cells,
             "refine_steps": opts.steps,
             "refine_batch": opts.batch,
-            "encoder_s": median(&mut enc),
-            "encoder_and_refinement_s": median(&mut refined),
+            "encoder_s": median(&enc),
+            "encoder_and_refinement_s": median(&refined),
         })
     );
     Ok(())
@@ -618,11 +617,8 @@ fn recon_step(a: &Args) -> Result<()> {
         st.push((t3 - t2).as_secs_f64());
         tot.push((t3 - t0).as_secs_f64());
     }
-    let median = |v: &mut Vec<f64>| {
-        let mut w = v[2..].to_vec();
-        w.sort_by(f64::total_cmp);
-        w[w.len() / 2]
-    };
+    // The first two steps are warm-up.
+    let warm = |v: &[f64]| median(&v[2..]);
     println!(
         "{}",
         serde_json::json!({
@@ -634,10 +630,10 @@ fn recon_step(a: &Args) -> Result<()> {
             "channels": n,
             "parameters": net.num_params(),
             "threads": a.threads,
-            "forward_s": median(&mut fw),
-            "backward_s": median(&mut bw),
-            "clip_and_step_s": median(&mut st),
-            "step_s": median(&mut tot),
+            "forward_s": warm(&fw),
+            "backward_s": warm(&bw),
+            "clip_and_step_s": warm(&st),
+            "step_s": warm(&tot),
         })
     );
     Ok(())
@@ -690,12 +686,9 @@ fn recon_latency(a: &Args, mesh: TriMesh) -> Result<()> {
         d128.push((t2 - t1).as_secs_f64());
         d64.push((t3 - t2).as_secs_f64());
     }
-    let median = |v: &mut Vec<f64>| {
-        let mut w = v[1..].to_vec();
-        w.sort_by(f64::total_cmp);
-        w[w.len() / 2]
-    };
-    let (ns, a128, a64) = (median(&mut net_s), median(&mut d128), median(&mut d64));
+    // The first run is warm-up.
+    let warm = |v: &[f64]| median(&v[1..]);
+    let (ns, a128, a64) = (warm(&net_s), warm(&d128), warm(&d64));
     println!(
         "{}",
         serde_json::json!({

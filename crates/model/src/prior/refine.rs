@@ -14,6 +14,7 @@ use super::batch::PriorBatch;
 use super::model::{Latent, ModelError, Prior};
 use super::net::BatchTensors;
 use super::train::learning_rate;
+use super::trainer::TrainSettings;
 use crate::samples::{prior_samples, PriorSamples, SampleConfig};
 
 /// How far to refine a latent.
@@ -45,10 +46,6 @@ impl Default for RefineOptions {
         }
     }
 }
-
-/// Near-surface weighting of the training loss (`TrainSettings`' defaults).
-const NEAR_WEIGHT: f32 = 4.0;
-const NEAR_SIGMA: f32 = 0.002;
 
 impl Prior {
     /// The latent of `mesh` (already in the object frame): the encoder's,
@@ -117,6 +114,11 @@ impl Prior {
         let (mut m, mut v) = (z0.zeros_like(), z0.zeros_like());
         let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
         let tau = self.model.decoder.truncation();
+        // The training loss's near-surface weighting (its defaults).
+        let (near_weight, near_sigma) = {
+            let t = TrainSettings::default();
+            (t.near_weight as f32, t.near_sigma as f32)
+        };
         for step in 0..opts.steps {
             let pick = rand::seq::index::sample(&mut rng, n, batch).into_vec();
             // The decoder reads no surface points: one placeholder keeps the
@@ -129,7 +131,7 @@ impl Prior {
                 active: s.active.clone(),
                 state: s.state.clone(),
             };
-            let b = PriorBatch::new(&self.file.grid, &[&sub], NEAR_WEIGHT, NEAR_SIGMA);
+            let b = PriorBatch::new(&self.file.grid, &[&sub], near_weight, near_sigma);
             let t = BatchTensors::new(&b, &self.device);
             // Only the latent carries autodiff: the decoder's weights and the
             // batch are constants, so backward costs the latent's graph alone.
