@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""One training step of the reconstructor (DESIGN §8): proximity3d on burn 0.22
+"""One training step of the reconstructor (docs/recon.md): proximity3d on burn 0.22
 `flex` against a PyTorch reference of the same architecture, batch, inputs and
 loss, both on the CPU at the same thread count, in one run.
 

@@ -94,7 +94,7 @@ fn main() -> Result<()> {
         return recon_step(&a);
     }
     let mut mesh = read_mesh(&a.mesh)?;
-    // The object at the pipeline's scale: longest side 0.10 m (DESIGN §2).
+    // The object at the pipeline's scale: longest side 0.10 m (ARCHITECTURE.md §2).
     mesh.normalize(0.10)?;
     match a.cmd.as_str() {
         "rays" => rays(&a, mesh),

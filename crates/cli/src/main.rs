@@ -23,7 +23,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Compare a predicted mesh with a ground truth (DESIGN §9 metrics).
+    /// Compare a predicted mesh with a ground truth (docs/metrics.md).
     Metrics(commands::metrics::Args),
     /// Inspect and convert mesh files (OBJ, STL, PLY, OFF in; PLY, OBJ, GLB out).
     #[command(subcommand)]

@@ -1,4 +1,4 @@
-//! The binary as users and scripts call it (DESIGN §11).
+//! The binary as users and scripts call it (the README's command line, docs/formats.md).
 
 use std::path::Path;
 use std::process::Command;

@@ -1,4 +1,4 @@
-//! The evaluation harness (DESIGN §9): every object of a dataset split is
+//! The evaluation harness (docs/metrics.md): every object of a dataset split is
 //! reconstructed by each method (trained reconstructors, the proximity hull) from
 //! random V-subsets of its views, the same subsets for every method, and compared
 //! with its ground truth. Results are cached per (method, V, object), so a rerun
@@ -384,7 +384,7 @@ fn label(method: &str) -> String {
     }
 }
 
-/// The paper's Table 1 (DESIGN §9): rows per setting, CD / EMD / Av. surf. err.
+/// The paper's Table 1 (docs/metrics.md): rows per setting, CD / EMD / Av. surf. err.
 const PAPER: &[(&str, usize, f64, f64, f64)] = &[
     ("full", 64, 0.0820, 0.0985, 0.0217),
     ("gat", 64, 0.0185, 0.0693, 0.0158),
@@ -398,7 +398,7 @@ const PAPER: &[(&str, usize, f64, f64, f64)] = &[
 
 /// The summary table as Markdown: ours in TouchSDF's [-1, 1] units, the same in
 /// unit-cube units (squared distances ÷ 4, distances ÷ 2), and the paper's figures
-/// (which read sensibly only in unit-cube units, DESIGN §9).
+/// (which read sensibly only in unit-cube units, docs/metrics.md).
 pub fn table_markdown(r: &EvalReport) -> String {
     let mut s = String::new();
     s += "| setting | objects (failed) | CD-L2² | EMD | Av. surf. err. | unit cube: CD / EMD / surf. | paper: CD / EMD / surf. |\n";
@@ -687,7 +687,7 @@ pub fn write_report(
     md += &format!(
         "\nThe sampling floor (each ground truth against an independent {}-point resampling of \
          itself) is what a perfect reconstruction would score. The paper's figures read sensibly \
-         only in unit-cube units (DESIGN §9), hence the unit-cube column.\n\n",
+         only in unit-cube units (docs/metrics.md), hence the unit-cube column.\n\n",
         r.points
     );
     md += "Files: [per-object results](results.csv), [summary](summary.json), [table](table.md)";

@@ -1,6 +1,6 @@
 //! Geometry core of proximity3d: triangle meshes and their files, BVH queries
 //! (rays, closest points, generalized winding numbers, signed distance),
-//! surface sampling, iso-surfaces, procedural shapes and the metrics of DESIGN §9.
+//! surface sampling, iso-surfaces, procedural shapes and the metrics of docs/metrics.md.
 
 pub mod aabb;
 pub mod error;

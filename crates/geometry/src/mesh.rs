@@ -166,7 +166,7 @@ impl TriMesh {
         }
     }
 
-    /// DESIGN §2: centre the bounding box at the origin and scale so the longest
+    /// ARCHITECTURE.md §2: centre the bounding box at the origin and scale so the longest
     /// side is `size`. Returns the transform applied.
     pub fn normalize(&mut self, size: f64) -> Result<Similarity, MeshError> {
         let t = self.normalization(size)?;

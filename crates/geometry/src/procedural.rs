@@ -100,7 +100,7 @@ impl std::str::FromStr for Family {
 pub struct ProceduralOptions {
     /// Marching-cubes cells along the longest side.
     pub resolution: usize,
-    /// Longest side of the result, in metres (DESIGN §2).
+    /// Longest side of the result, in metres (ARCHITECTURE.md §2).
     pub size: f64,
     /// Apply a random rotation drawn from the seed.
     pub rotate: bool,

@@ -143,7 +143,7 @@ fn a_mesh_against_itself_and_the_sampling_floor() {
     let m = evaluate(&gt, &gt, &MetricOptions::default()).unwrap();
     assert!(m.surface_error < 1e-9 && m.hausdorff < 1e-9 && m.area_error == 0.0 && m.fscore == 1.0);
     let f = sampling_floor(&gt, &MetricOptions::default()).unwrap();
-    // DESIGN §9: about 0.055 CD-L1 at 4,096 points and 0.078 EMD at 2,048
+    // docs/metrics.md: about 0.055 CD-L1 at 4,096 points and 0.078 EMD at 2,048
     // (two independent samplings of a unit sphere; the EMD varies by ±15 %).
     assert!((0.048..0.062).contains(&f.cd_l1), "{f:?}");
     assert!((0.065..0.1).contains(&f.emd), "{f:?}");

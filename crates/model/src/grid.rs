@@ -1,4 +1,4 @@
-//! The latent grid (DESIGN §2, §7): a cube of side `workspace` centred on the
+//! The latent grid (ARCHITECTURE.md §2, docs/prior.md): a cube of side `workspace` centred on the
 //! object-frame origin, split into `res`³ cells.
 
 use glam::DVec3;

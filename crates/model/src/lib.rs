@@ -1,4 +1,4 @@
-//! The shape prior and, later, the reconstructor (DESIGN §7–§8).
+//! The shape prior and, later, the reconstructor (docs/prior.md, docs/recon.md).
 //!
 //! This part holds what the networks stand on and what needs no framework: the
 //! latent grid over the workspace (8³ cells), active cells and the inside /

@@ -1,7 +1,7 @@
-//! Sensing manifolds (DESIGN §3): channel sites x_j with orthonormal frames
+//! Sensing manifolds (docs/sensing.md): channel sites x_j with orthonormal frames
 //! R_j = [t¹_j, t²_j, n_j], the textile adjacency graph, the sensor's surface
 //! mesh, the presets `hemisphere`, `palm` and `elbow`, manifold files, and the
-//! rotations and poses that place a sensor around an object (DESIGN §2).
+//! rotations and poses that place a sensor around an object (ARCHITECTURE.md §2).
 
 pub mod manifold;
 pub mod pose;

@@ -11,7 +11,7 @@ use sha2::{Digest, Sha256};
 use crate::pose::orthonormality_error;
 
 /// N channel sites with their frames, the textile graph and the sensor's surface
-/// (DESIGN §3). Everything is in the sensor frame, in metres.
+/// (docs/sensing.md). Everything is in the sensor frame, in metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SensingManifold {
     pub name: String,

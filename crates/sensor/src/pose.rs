@@ -34,7 +34,7 @@ pub enum PoseError {
     File { path: String, reason: String },
 }
 
-/// The JSON form of DESIGN §11: rows of R̄ first, then the translation, in metres.
+/// The JSON form of docs/formats.md: rows of R̄ first, then the translation, in metres.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseJson {
@@ -158,7 +158,7 @@ pub fn orthonormality_error(r: &DMat3) -> f64 {
         .fold(0.0f64, |a, &b| a.max(b.abs()))
 }
 
-/// Reads a POSES.json file (a list of poses, DESIGN §11) and checks every pose.
+/// Reads a POSES.json file (a list of poses, docs/formats.md) and checks every pose.
 pub fn read_poses_json(path: &std::path::Path) -> Result<Vec<Pose>, PoseError> {
     let err = |reason: String| PoseError::File {
         path: path.display().to_string(),

@@ -1,4 +1,4 @@
-//! The preset manifolds of DESIGN §3: 10 × 10 warp–weft grids on a dome, a palm
+//! The preset manifolds of docs/sensing.md: 10 × 10 warp–weft grids on a dome, a palm
 //! and an elbow, sensing side towards +z, with their surface meshes.
 
 use glam::{DMat3, DVec3};

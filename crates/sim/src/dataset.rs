@@ -1,4 +1,4 @@
-//! Datasets (DESIGN §6): a folder with `dataset.toml` (the plan: sensor, response
+//! Datasets (docs/formats.md): a folder with `dataset.toml` (the plan: sensor, response
 //! model, prior and scan settings, augmentation, every object with its source and
 //! the source's hash, and the splits), and per object a scans file and the
 //! normalised ground-truth mesh. Every object is deterministic in (seed, id), so
@@ -23,7 +23,7 @@ use crate::scans::ScanSet;
 pub const FORMAT: &str = "proximity3d-dataset";
 pub const VERSION: u32 = 1;
 
-/// Size and rotation augmentation (DESIGN §2).
+/// Size and rotation augmentation (ARCHITECTURE.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Augment {
     /// Longest side, drawn uniformly from [size_min, size_max] metres.

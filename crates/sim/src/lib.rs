@@ -1,4 +1,4 @@
-//! Forward simulation (DESIGN §4–§6): the geometric prior response model, the
+//! Forward simulation (docs/sensing.md, docs/formats.md): the geometric prior response model, the
 //! valid-view scanner, scans files and datasets.
 
 pub mod dataset;

@@ -1,4 +1,4 @@
-//! The geometric prior (DESIGN §4): for site j with normal n_j, K rays over the
+//! The geometric prior (docs/sensing.md): for site j with normal n_j, K rays over the
 //! local upper hemisphere, first-hit distances d_jk clipped to d_max, and
 //!
 //!   g_j = Σ_k ω_jk (1 − d_jk / d_max) / Σ_k ω_jk,   ω_jk = r_jkᵀ n_j.

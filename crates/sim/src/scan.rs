@@ -1,4 +1,4 @@
-//! Valid-view scanning (DESIGN §5): sample a pose around the object, aim the
+//! Valid-view scanning (docs/sensing.md): sample a pose around the object, aim the
 //! sensor roughly at it (random roll, tilt up to 20°), and approach along the
 //! aiming line until the largest channel response lies in the proximity band
 //! [lo, hi] while the sensor's surface keeps its clearance; past the band, back

@@ -1,4 +1,4 @@
-//! Scans files (DESIGN §6): a set of posed fields for one object.
+//! Scans files (docs/formats.md): a set of posed fields for one object.
 //!
 //! safetensors with `fields` [V, N] f32 and `poses` [V, 3, 4] f32 (rows of
 //! [R̄ | b], metres), and string metadata (see `docs/formats.md`); or the same in

@@ -1,4 +1,4 @@
-//! `eval`: the evaluation harness of DESIGN §9 on a dataset split.
+//! `eval`: the evaluation harness of docs/metrics.md on a dataset split.
 
 use std::path::PathBuf;
 

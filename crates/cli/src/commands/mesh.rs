@@ -19,7 +19,7 @@ pub enum MeshCommand {
     Convert {
         input: PathBuf,
         output: PathBuf,
-        /// Centre the bounding box and scale the longest side to SIZE metres (DESIGN §2).
+        /// Centre the bounding box and scale the longest side to SIZE metres (ARCHITECTURE.md §2).
         #[arg(long, value_name = "SIZE")]
         normalize: Option<f64>,
         #[arg(long)]

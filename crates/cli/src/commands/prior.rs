@@ -67,7 +67,7 @@ pub enum PriorCommand {
     },
     /// Round-trip quality: each mesh (normalised to the model's object size)
     /// encoded (and refined) and decoded, against itself, beside the oracle at the same
-    /// resolution and the sampling floor (DESIGN §9). Writes roundtrip.csv,
+    /// resolution and the sampling floor (docs/metrics.md). Writes roundtrip.csv,
     /// summary.json and gallery.png (originals above their round-trips) to --out.
     Eval(EvalArgs),
     /// The extraction oracle: each mesh's true signed distance through the prior's

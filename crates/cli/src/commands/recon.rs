@@ -23,7 +23,7 @@ pub struct ReconArgs {
     /// The frozen shape prior whose latent the network predicts (default: bundled).
     #[arg(long)]
     prior: Option<PathBuf>,
-    /// `cpu` (small, for two CPU cores), `paper` (d = 384, DESIGN §8) or a TOML
+    /// `cpu` (small, for two CPU cores), `paper` (d = 384, docs/recon.md) or a TOML
     /// file with any of the fields of a run's config.toml (the rest keep the cpu
     /// preset's values; an unknown field is an error).
     #[arg(long, default_value = "cpu")]

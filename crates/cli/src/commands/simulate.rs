@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 /// Simulates the proximity fields of a mesh seen by a sensor: either `--views V`
-/// valid views found by the scanning loop (DESIGN §5), or the poses of
+/// valid views found by the scanning loop (docs/sensing.md), or the poses of
 /// `--poses POSES.json`. Writes a scans file (safetensors, or JSON by extension;
 /// docs/formats.md).
 #[derive(clap::Args)]
@@ -30,10 +30,10 @@ pub struct Args {
     /// Seed of the view sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Use these poses (sensor frame → object frame, metres; DESIGN §11).
+    /// Use these poses (sensor frame → object frame, metres; docs/formats.md).
     #[arg(long)]
     poses: Option<PathBuf>,
-    /// Longest side of the object after normalisation, in metres (DESIGN §2).
+    /// Longest side of the object after normalisation, in metres (ARCHITECTURE.md §2).
     #[arg(long, default_value_t = 0.10, conflicts_with = "no_normalize")]
     object_size: f64,
     /// Keep the mesh exactly as given (its coordinates must be metres).

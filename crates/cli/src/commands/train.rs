@@ -19,7 +19,7 @@ pub enum TrainCommand {
     /// ones take their defaults) and the flags. A run killed at any point resumes
     /// exactly from its last checkpoint when the same command is run again.
     Prior(PriorArgs),
-    /// Train the reconstructor (DESIGN §8) on a dataset against a frozen prior.
+    /// Train the reconstructor (docs/recon.md) on a dataset against a frozen prior.
     ///
     /// Each step draws objects, a random V-subset of their views and field noise
     /// from (seed, step); a run killed at any point resumes exactly when the same

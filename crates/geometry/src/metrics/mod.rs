@@ -1,4 +1,4 @@
-//! The evaluation metrics of DESIGN §9, exactly as defined there.
+//! The evaluation metrics of docs/metrics.md, exactly as defined there.
 //!
 //! Both meshes are first normalised by the ground truth's transform (TouchSDF:
 //! centre its bounding box, scale by half its largest extent, so its longest side
@@ -41,7 +41,7 @@ impl Default for MetricOptions {
     }
 }
 
-/// The figures of DESIGN §9, in the ground truth's [-1, 1] normalisation.
+/// The figures of docs/metrics.md, in the ground truth's [-1, 1] normalisation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Metrics {
     /// Chamfer-L2²: mean squared nearest-neighbour distance, both directions summed.
@@ -177,7 +177,7 @@ pub fn evaluate_detailed(
     Ok((metrics, samples))
 }
 
-/// The sampling floor of DESIGN §9: the ground truth against an independent
+/// The sampling floor of docs/metrics.md: the ground truth against an independent
 /// resampling of itself, with the same options.
 pub fn sampling_floor(gt: &TriMesh, opts: &MetricOptions) -> Result<Metrics, MetricError> {
     let other = MetricOptions {

@@ -1,4 +1,4 @@
-//! The shape prior (DESIGN §7): an encoder from surface samples to a structured
+//! The shape prior (docs/prior.md): an encoder from surface samples to a structured
 //! latent (32 features per active cell of the 8³ grid) and a decoder from that
 //! latent to a truncated signed distance, decoded from each query's 8
 //! neighbouring cells in their local coordinates and blended trilinearly.

@@ -1,4 +1,4 @@
-//! A trained prior on disk (`model.toml` + `weights.safetensors`, DESIGN §6),
+//! A trained prior on disk (`model.toml` + `weights.safetensors`, docs/formats.md),
 //! and what it does: encode a mesh to its latent, decode a latent to a mesh.
 
 use std::path::{Path, PathBuf};

@@ -22,7 +22,7 @@ pub struct PriorNetConfig {
     pub encoder_layers: usize,
     #[config(default = 2)]
     pub decoder_layers: usize,
-    /// Features per active cell of the latent (32, DESIGN §7).
+    /// Features per active cell of the latent (32, docs/prior.md).
     #[config(default = 32)]
     pub latent: usize,
     /// Width of the dense per-cell features the queries read.

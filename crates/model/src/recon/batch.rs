@@ -26,7 +26,7 @@ pub struct ReconObject {
     pub surface: Vec<DVec3>,
 }
 
-/// Noise on the fields (DESIGN §8: gain, offset, per-channel noise, dropped channels).
+/// Noise on the fields (docs/recon.md: gain, offset, per-channel noise, dropped channels).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct FieldNoise {
     /// Gain drawn from [1 − gain, 1 + gain] per view.

@@ -1,6 +1,6 @@
 //! Cell evidence: where the posed channels say the surface is, cell by cell.
 //!
-//! The geometric prior of DESIGN §4 is, for a plane at distance h along the
+//! The geometric prior of docs/sensing.md is, for a plane at distance h along the
 //! normal, g = (1 − h/d_max)². Inverting it, a channel that reads C ≥ τ felt a
 //! surface about ĥ = d_max (1 − √C) along its normal: the *felt point*
 //! p_ij = R̄_i x_j + b_i + ĥ R̄_i n_j. The segment before it (or the whole reach
@@ -23,7 +23,7 @@ use crate::grid::LatentGrid;
 pub struct EvidenceOptions {
     /// A channel at or above this response felt the surface.
     pub threshold: f64,
-    /// The sensing range d_max (m) of DESIGN §4.
+    /// The sensing range d_max (m) of docs/sensing.md.
     pub d_max: f64,
 }
 

@@ -1,4 +1,4 @@
-//! The reconstructor's loss (DESIGN §8.6): SoftIoU on the occupancy, L2 on the
+//! The reconstructor's loss (docs/recon.md): SoftIoU on the occupancy, L2 on the
 //! features of the true active cells, and a one-way Chamfer-L1 through the frozen
 //! decoder (its distance at ground-truth surface points), weighted (1, 1, 0.1).
 

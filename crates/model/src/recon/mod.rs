@@ -1,4 +1,4 @@
-//! The reconstructor (DESIGN §8): posed proximity fields → the sparse latent ẑ of
+//! The reconstructor (docs/recon.md): posed proximity fields → the sparse latent ẑ of
 //! the frozen shape prior → a mesh.
 
 pub mod batch;

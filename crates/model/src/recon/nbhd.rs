@@ -1,4 +1,4 @@
-//! Fused neighbourhood attention (the MSA and GAT layers of DESIGN §8.2) with its
+//! Fused neighbourhood attention (the MSA and GAT layers of docs/recon.md) with its
 //! own backward pass, as a burn backend extension on `flex` and its autodiff.
 //!
 //! h'_ij = Σ_{k ∈ N(j)} a_ijk (v_ik + m_jk),  a_ijk = softmax_k(s · q_ijᵀ(k_ik + m_jk)).

@@ -1,4 +1,4 @@
-//! The reconstructor of DESIGN §8: channel features, Manifold Sensing Attention
+//! The reconstructor of docs/recon.md: channel features, Manifold Sensing Attention
 //! over the textile graph, learned-query view pooling, a fusion transformer with
 //! shape and register tokens, and 512 cell queries that give the occupancy and the
 //! 32 latent features of every cell.
@@ -101,13 +101,13 @@ pub struct ReconNetConfig {
     /// τ: the response at which a channel counts as felt.
     #[config(default = 0.03)]
     pub evidence_threshold: f64,
-    /// d_max (m) of DESIGN §4, to place the felt points.
+    /// d_max (m) of docs/sensing.md, to place the felt points.
     #[config(default = 0.03)]
     pub d_max: f64,
 }
 
 impl ReconNetConfig {
-    /// The paper's network as DESIGN §8 has it (d = 384; sites in the sensor
+    /// The paper's network as published (d = 384; sites in the sensor
     /// frame, no cell evidence).
     pub fn paper() -> Self {
         ReconNetConfig::new()
@@ -363,7 +363,7 @@ impl ChannelAttention {
 /// Computed over the N × N channel pairs with matrix products: the scores
 /// q_j·k_k' for all pairs, m_jk placed at the neighbours' columns, and the
 /// non-neighbours masked out before the softmax (their weight is exactly zero;
-/// `full` keeps them all). The formula of DESIGN §8.2 without materialising the
+/// `full` keeps them all). The formula of docs/recon.md without materialising the
 /// [BV, N, K, d] gathers, which made the layer memory-bound (4–5× slower).
 pub fn dense_attention(
     q: Tensor<3>,

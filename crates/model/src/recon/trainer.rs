@@ -55,7 +55,7 @@ pub struct ReconSettings {
 }
 
 impl TrainReconConfig {
-    /// The paper's network and schedule (DESIGN §8.7).
+    /// The paper's network and schedule (docs/recon.md, `paper`).
     pub fn paper() -> Self {
         TrainReconConfig {
             net: ReconNetConfig::paper(),
