@@ -4,7 +4,7 @@ the same 4,096-point clouds and the same Euclidean cost matrix, in one run.
 
     python3 bench/emd_vs_scipy.py [--mesh MESH] [--points 4096] [--threads 2]
 
-Builds nothing: run `cargo build --release -p geometry-bench` first.
+Builds nothing: run `cargo build --release -p proximity3d-bench` first.
 """
 import argparse, json, os, subprocess, sys, time
 
@@ -22,7 +22,7 @@ from scipy.optimize import linear_sum_assignment  # noqa: E402
 
 rows = []
 for seed in range(args.seeds):
-    r = subprocess.run(["target/release/geometry-bench", "emd", "--mesh", args.mesh, "--points", str(args.points),
+    r = subprocess.run(["target/release/proximity3d-bench", "emd", "--mesh", args.mesh, "--points", str(args.points),
                         "--threads", str(args.threads), "--seed", str(2 * seed), "--out", args.out, "--repeats", "1"],
                        check=True, capture_output=True, text=True)
     ours = json.loads(r.stdout)

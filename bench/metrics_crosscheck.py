@@ -5,7 +5,7 @@ point-to-triangle distances. Prints both sets and their largest relative differe
 
     python3 bench/metrics_crosscheck.py --pred A.obj --gt B.obj
 
-Run `cargo build --release -p geometry-bench` first.
+Run `cargo build --release -p proximity3d-bench` first.
 """
 import argparse, json, os, subprocess
 
@@ -21,7 +21,7 @@ ap.add_argument("--gt", default="../shared/corpus/val/ocrtoc_urdf_models/green_b
 ap.add_argument("--out", default="bench/out")
 args = ap.parse_args()
 os.makedirs(args.out, exist_ok=True)
-r = subprocess.run(["target/release/geometry-bench", "metrics", "--mesh", args.pred, "--gt", args.gt, "--out", args.out],
+r = subprocess.run(["target/release/proximity3d-bench", "metrics", "--mesh", args.pred, "--gt", args.gt, "--out", args.out],
                    check=True, capture_output=True, text=True)
 ours = json.loads(r.stdout)
 ld = lambda n: np.fromfile(os.path.join(args.out, n + ".f64"), dtype="<f8").reshape(-1, 3)

@@ -7,7 +7,7 @@ poses, at 2 threads, in one run. Checks the largest difference of the fields.
 
 The Python side does what ours does: a distance query settles the sites farther
 than d_max (exactly 0), and only the others cast their K rays, in one batch per
-view. Run `cargo build --release -p geometry-bench` first.
+view. Run `cargo build --release -p proximity3d-bench` first.
 """
 import argparse, json, os, subprocess, time
 
@@ -23,7 +23,7 @@ ap.add_argument("--out", default="bench/out")
 args = ap.parse_args()
 DMAX = 0.03
 os.makedirs(args.out, exist_ok=True)
-r = subprocess.run(["target/release/geometry-bench", "prior", "--mesh", args.mesh, "--points", str(args.views),
+r = subprocess.run(["target/release/proximity3d-bench", "prior", "--mesh", args.mesh, "--points", str(args.views),
                     "--threads", str(args.threads), "--out", args.out, "--repeats", str(args.repeats)],
                    check=True, capture_output=True, text=True)
 ours = json.loads(r.stdout)

@@ -6,7 +6,7 @@ directions, at most 30 mm), in one run. Checks that hit distances agree.
 
     python3 bench/rays_vs_embree.py [--mesh MESH] [--rays 1000000] [--threads 2]
 
-Run `cargo build --release -p geometry-bench` first.
+Run `cargo build --release -p proximity3d-bench` first.
 """
 import argparse, json, os, subprocess, sys, time
 
@@ -21,7 +21,7 @@ ap.add_argument("--out", default="bench/out")
 args = ap.parse_args()
 TMAX = 0.03
 
-r = subprocess.run(["target/release/geometry-bench", "rays", "--mesh", args.mesh, "--rays", str(args.rays),
+r = subprocess.run(["target/release/proximity3d-bench", "rays", "--mesh", args.mesh, "--rays", str(args.rays),
                     "--threads", str(args.threads), "--out", args.out, "--repeats", str(args.repeats)],
                    check=True, capture_output=True, text=True)
 ours = json.loads(r.stdout)

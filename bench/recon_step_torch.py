@@ -8,7 +8,7 @@ loss, both on the CPU at the same thread count, in one run.
 The loss is SoftIoU on the occupancy + L2 on the features of the active cells
 (the decoder term runs through the frozen prior and is left out of both). The
 step is forward, backward, global-norm clipping at 1.0 and AdamW.
-Run `cargo build --release -p geometry-bench` first.
+Run `cargo build --release -p proximity3d-bench` first.
 """
 import argparse, json, math, os, subprocess, sys, time
 
@@ -118,7 +118,7 @@ def posed_sites(chi, xi):
 
 
 def synthetic_evidence(b, v):
-    """The same felt pattern as geometry-bench: every even channel row felt, in cell row·7919 mod 512."""
+    """The same felt pattern as proximity3d-bench: every even channel row felt, in cell row·7919 mod 512."""
     rows = torch.arange(0, b * v * N, 2)
     dst = (rows // (v * N)) * CELLS + (rows * 7919) % CELLS
     felt = torch.zeros(b * CELLS).index_add_(0, dst, torch.ones(len(rows)))
@@ -228,7 +228,7 @@ def torch_step_time():
 
 
 ours = json.loads(subprocess.run(
-    ["target/release/geometry-bench", "recon-step", "--mesh", args.config,
+    ["target/release/proximity3d-bench", "recon-step", "--mesh", args.config,
      "--points", str(args.batch * 1000 + args.views), "--threads", str(args.threads),
      "--repeats", str(args.repeats)], check=True, capture_output=True, text=True).stdout)
 refs = {}

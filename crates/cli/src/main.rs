@@ -14,8 +14,9 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "proximity3d", version, about, long_about)]
 struct Cli {
-    /// Worker threads (default: all cores). Results are the same at any count.
-    #[arg(long, global = true, value_name = "N")]
+    /// Worker threads (default: all cores; at most 8 per core). Results are the
+    /// same at any count.
+    #[arg(long, global = true, value_name = "N", value_parser = thread_count)]
     threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
@@ -59,12 +60,43 @@ enum Command {
     Demo(commands::demo::Args),
 }
 
+/// Parses `--threads`: 1 up to 8 per core (more only adds switching, and a huge
+/// count would spend minutes creating threads).
+fn thread_count(s: &str) -> Result<usize, String> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let max = 8 * cores;
+    match s.parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        Ok(n) => Err(format!(
+            "{n} is outside 1..={max} (8 per core, {cores} cores here)"
+        )),
+        Err(e) => Err(format!("{s:?}: {e}")),
+    }
+}
+
+/// The error and its causes, each said once: many errors already include their
+/// source's message, which `{:#}` would print a second time.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if out.contains(&s) {
+            continue;
+        }
+        if !out.is_empty() {
+            out += ": ";
+        }
+        out += &s;
+    }
+    out
+}
+
 fn main() {
     proximity3d_model::alloc::reuse_freed_memory();
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
+            .num_threads(n)
             .build_global()
         {
             eprintln!("error: --threads {n}: {e}");
@@ -82,11 +114,11 @@ fn main() {
         Command::Prior(c) => commands::prior::run(c),
         Command::Train(c) => commands::train::run(c),
         Command::Reconstruct(a) => commands::recon::reconstruct(a),
-        Command::Eval(a) => commands::eval::run_cmd(a),
+        Command::Eval(a) => commands::eval::run(a),
         Command::Demo(a) => commands::demo::run(a),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", error_chain(&e));
         std::process::exit(1);
     }
 }

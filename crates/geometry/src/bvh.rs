@@ -5,7 +5,7 @@
 //! Written here rather than taken from obvhs or parry3d: one tree has to carry the
 //! ray path (f32, the hottest code in the project), exact f64 closest points, and
 //! the per-node dipole moments of the fast winding number, which neither crate has.
-//! `bench/geometry-bench` measures the ray path against both and against Embree
+//! `bench/proximity3d-bench` measures the ray path against both and against Embree
 //! (docs/design.md, "Ray casting").
 
 use glam::{DMat3, DVec3, Vec3};

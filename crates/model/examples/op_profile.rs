@@ -3,8 +3,8 @@
 //! `cargo run --release -p proximity3d-model --example op_profile [-- 384]`
 use burn::nn::{LayerNormConfig, LinearConfig};
 use burn::prelude::*;
-use proximity3d_model::recon::nbhd::neighbourhood_attention_packed;
-use proximity3d_model::recon::norm::layer_norm;
+use proximity3d_model::kernels::nbhd::neighbourhood_attention_packed;
+use proximity3d_model::kernels::norm::layer_norm;
 use proximity3d_model::recon::{neighbourhood_attention, SensorInputs};
 use std::time::Instant;
 

@@ -1,16 +1,20 @@
-//! The shape prior and, later, the reconstructor (docs/prior.md, docs/recon.md).
+//! The networks of proximity3d, on burn: the shape prior (docs/prior.md) and the
+//! reconstructor (docs/recon.md).
 //!
-//! This part holds what the networks stand on and what needs no framework: the
-//! latent grid over the workspace (8³ cells), active cells and the inside /
-//! outside flood fill, the SDF training samples, and mesh extraction restricted
-//! to the latent's support, with the "oracle" (the true SDF through the same
-//! extraction) that bounds what any decoder can reach.
+//! Beside them: the latent grid over the workspace (8³ cells) with its active
+//! cells and inside/outside flood fill, the SDF training samples, mesh
+//! extraction restricted to the latent's support (with the "oracle", the true
+//! SDF through the same extraction, which bounds what any decoder can reach),
+//! what both trainers share (`train`, `store`), and the fused CPU kernels.
 
 pub mod alloc;
 pub mod extract;
 pub mod grid;
+pub mod kernels;
 pub mod prior;
 pub mod recon;
 pub mod samples;
+pub mod store;
+pub mod train;
 
 pub use grid::{CellState, LatentGrid};

@@ -71,6 +71,8 @@ pub struct PriorSamples {
 pub enum SampleError {
     #[error("the object does not fit the {0} m workspace (its bounding box reaches {1:.4} m from the centre)")]
     OutsideWorkspace(f64, f64),
+    #[error("the mesh has no surface area to sample (every face is degenerate)")]
+    NoSurface,
 }
 
 /// Samples one object (object frame, inside the workspace).
@@ -86,6 +88,9 @@ pub fn prior_samples(
         return Err(SampleError::OutsideWorkspace(grid.workspace, reach));
     }
     let s = sample_surface(mesh, cfg.surface.max(cfg.near), seed);
+    if s.points.is_empty() {
+        return Err(SampleError::NoSurface);
+    }
     let active = grid.active_cells(&s.points);
     let state = grid.classify(&active);
     let support = grid.support(&active);

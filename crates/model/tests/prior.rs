@@ -9,9 +9,10 @@ use proximity3d_geometry::metrics::{evaluate, MetricOptions};
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::DVec3;
 use proximity3d_model::prior::net::BatchTensors;
-use proximity3d_model::prior::train::{clip_global_norm, fit, learning_rate};
+use proximity3d_model::prior::trainer::fit;
 use proximity3d_model::prior::{DecodedShape, PriorBatch};
 use proximity3d_model::samples::{prior_samples, SampleConfig};
+use proximity3d_model::train::{clip_global_norm, learning_rate};
 use proximity3d_model::LatentGrid;
 
 fn shape(f: Family, seed: u64) -> proximity3d_geometry::TriMesh {
@@ -214,8 +215,9 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
     let dir = std::env::temp_dir().join(format!("p3d-prior-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("w.safetensors");
-    proximity3d_model::prior::store::save(&model, &path).unwrap();
-    let loaded = proximity3d_model::prior::store::load(tiny_prior_net(), &path, &device).unwrap();
+    proximity3d_model::store::save(&model, &path).unwrap();
+    let loaded =
+        proximity3d_model::store::load_into(tiny_prior_net().init(&device), &path).unwrap();
     let a: Vec<f32> = model
         .roundtrip(&t)
         .1
@@ -247,7 +249,7 @@ fn a_frozen_encoder_fine_tune_keeps_the_latents_and_moves_the_decoder() {
     let sets = sample_sets(&src, &cfg, 1).unwrap();
     let dir = std::env::temp_dir().join(format!("p3d-finetune-{}", std::process::id()));
     let (base, _) = train_prior(&cfg, &sets, &[], &dir.join("base"), &mut ()).unwrap();
-    proximity3d_model::prior::store::save(&base, &dir.join("base/weights.safetensors")).unwrap();
+    proximity3d_model::store::save(&base, &dir.join("base/weights.safetensors")).unwrap();
     let mut ft = cfg.clone();
     ft.train.lr = 1e-2;
     ft.finetune = Some(Finetune {

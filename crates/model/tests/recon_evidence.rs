@@ -8,15 +8,15 @@ use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::MeshBvh;
 use proximity3d_model::recon::{cell_evidence, CellEvidence, EvidenceOptions};
 use proximity3d_model::LatentGrid;
-use proximity3d_sim::prior::{GeometricPrior, PriorConfig, Scene};
-use proximity3d_sim::scan::{object_key, ScanConfig, Scanner};
+use proximity3d_sim::response::{GeometricPrior, GeometricPriorConfig, Scene};
+use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 
 #[test]
 fn felt_points_lie_on_the_surface_and_free_space_outside() {
     let s = common::sensor();
     let grid = LatentGrid::default();
     let opts = EvidenceOptions::default();
-    let gp = GeometricPrior::new(PriorConfig::default());
+    let gp = GeometricPrior::new(GeometricPriorConfig::default());
     let scanner = Scanner::new(&gp, &s, ScanConfig::default());
     for family in [Family::Box, Family::Torus] {
         let mesh = generate(

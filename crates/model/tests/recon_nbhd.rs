@@ -136,10 +136,10 @@ fn fused_results_do_not_depend_on_the_thread_count() {
 fn fused_layer_norm_is_burns_both_ways() {
     use burn::module::Param;
     use burn::nn::LayerNormConfig;
-    use proximity3d_model::recon::norm::layer_norm;
+    use proximity3d_model::kernels::norm::layer_norm;
     let device = Device::flex().autodiff();
     // Else `layer_norm` falls back to burn's and the comparison proves nothing.
-    assert!(proximity3d_model::recon::nbhd::fused_available(&device));
+    assert!(proximity3d_model::kernels::fused_available(&device));
     let d = 24;
     let mut state = 0x2545_F491_4F6C_DD1Du64;
     let mut normal = |n: usize, mean: f32, sd: f32| -> Vec<f32> {
@@ -212,9 +212,9 @@ fn local_normal(state: &mut u64, n: usize, sd: f32) -> Vec<f32> {
 
 #[test]
 fn fused_mlp_is_burns_both_ways() {
-    use proximity3d_model::recon::mlp::mlp2;
+    use proximity3d_model::kernels::mlp::mlp2;
     let device = Device::flex().autodiff();
-    assert!(proximity3d_model::recon::nbhd::fused_available(&device));
+    assert!(proximity3d_model::kernels::fused_available(&device));
     // 5,000 rows: two full blocks of the weight-gradient sums and a partial one,
     // with a partial last tile.
     let (rows, i, h, o) = (5000, 9, 24, 16);
@@ -255,9 +255,9 @@ fn fused_mlp_is_burns_both_ways() {
 fn fused_norm_linear_is_burns_both_ways() {
     use burn::module::Param;
     use burn::nn::LayerNormConfig;
-    use proximity3d_model::recon::norm::norm_linear;
+    use proximity3d_model::kernels::norm::norm_linear;
     let device = Device::flex().autodiff();
-    assert!(proximity3d_model::recon::nbhd::fused_available(&device));
+    assert!(proximity3d_model::kernels::fused_available(&device));
     // 4,700 rows: two full blocks of the parameter sums and a partial one.
     let (rows, d, e) = (4700, 24, 72);
     let mut st = 0x1234_5678_9ABC_DEF1u64;

@@ -7,7 +7,7 @@ use proximity3d_geometry::procedural::Family;
 use proximity3d_model::recon::model::{ReconModelFile, SensorRecord, KIND};
 use proximity3d_model::recon::trainer::{final_net, frozen_prior, train_recon, ReconStep};
 use proximity3d_model::recon::Reconstructor;
-use proximity3d_sim::scans::ScanSet;
+use proximity3d_sim::scan_set::ScanSet;
 
 #[test]
 fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {

@@ -52,6 +52,11 @@ pub enum ManifoldError {
 /// Tolerance of the frame checks.
 pub const FRAME_TOLERANCE: f64 = 1e-6;
 
+/// The largest site coordinate accepted (m): a sensor is a hand-held or
+/// robot-worn patch, and a coordinate past this is a unit or file error that
+/// would otherwise make every distance query and pose search run away.
+pub const MAX_EXTENT: f64 = 10.0;
+
 impl SensingManifold {
     pub fn len(&self) -> usize {
         self.sites.len()
@@ -113,6 +118,14 @@ impl SensingManifold {
                 return Err(bad(
                     format!("sites[{j}]"),
                     format!("non-finite coordinate {x}"),
+                ));
+            }
+            if x.abs().max_element() > MAX_EXTENT {
+                return Err(bad(
+                    format!("sites[{j}]"),
+                    format!(
+                        "{x} m is more than {MAX_EXTENT} m from the sensor's origin (wrong units?)"
+                    ),
                 ));
             }
             // Duplicates to 1 µm.
@@ -247,18 +260,6 @@ impl SensingManifold {
     /// A short form of the hash for file names and messages.
     pub fn short_hash(&self) -> String {
         self.content_hash()[..12].to_string()
-    }
-
-    /// Loads a preset by name or a manifold file (.json or .toml).
-    pub fn load(spec: &str) -> Result<(SensingManifold, Vec<String>), ManifoldError> {
-        if let Some(p) = crate::presets::Preset::from_name(spec) {
-            return Ok((p.build(), Vec::new()));
-        }
-        let path = Path::new(spec);
-        match path.extension().and_then(|e| e.to_str()) {
-            Some("json") | Some("toml") => Self::read(path),
-            _ => Err(ManifoldError::Unknown(spec.into())),
-        }
     }
 
     /// Reads a manifold file; see [`ManifoldFile`] for the fields.

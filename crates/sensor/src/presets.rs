@@ -1,10 +1,13 @@
 //! The preset manifolds of docs/sensing.md: 10 × 10 warp–weft grids on a dome, a palm
-//! and an elbow, sensing side towards +z, with their surface meshes.
+//! and an elbow, sensing side towards +z, with their surface meshes; and
+//! [`SensingManifold::load`], which takes a preset's name or a manifold file.
+
+use std::path::Path;
 
 use glam::{DMat3, DVec3};
 use proximity3d_geometry::TriMesh;
 
-use crate::manifold::SensingManifold;
+use crate::manifold::{ManifoldError, SensingManifold};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
@@ -314,4 +317,19 @@ fn outward(mut m: TriMesh) -> TriMesh {
         m.flip();
     }
     m
+}
+
+/// A sensor as users name it: a preset, or a manifold file.
+impl SensingManifold {
+    /// Loads a preset by name or a manifold file (.json or .toml).
+    pub fn load(spec: &str) -> Result<(SensingManifold, Vec<String>), ManifoldError> {
+        if let Some(p) = Preset::from_name(spec) {
+            return Ok((p.build(), Vec::new()));
+        }
+        let path = Path::new(spec);
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("json") | Some("toml") => Self::read(path),
+            _ => Err(ManifoldError::Unknown(spec.into())),
+        }
+    }
 }

@@ -16,9 +16,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::prior::{GeometricPrior, PriorConfig, ResponseModel, Scene};
-use crate::scan::{ScanConfig, Scanner};
-use crate::scans::ScanSet;
+use crate::response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene};
+use crate::scan_set::ScanSet;
+use crate::scanner::{ScanConfig, Scanner};
 
 pub const FORMAT: &str = "proximity3d-dataset";
 pub const VERSION: u32 = 1;
@@ -72,7 +72,7 @@ pub struct DatasetManifest {
     pub views_per_object: usize,
     /// Marching-cubes resolution of the procedural shapes.
     pub procedural_resolution: usize,
-    pub prior: PriorConfig,
+    pub prior: GeometricPriorConfig,
     pub scan: ScanConfig,
     pub augment: Augment,
     /// The mesh folders and procedural counts the objects came from.
@@ -110,7 +110,7 @@ pub struct BuildSpec {
     pub procedural_resolution: usize,
     pub seed: u64,
     pub views: usize,
-    pub prior: PriorConfig,
+    pub prior: GeometricPriorConfig,
     pub scan: ScanConfig,
     pub augment: Augment,
 }

@@ -3,10 +3,10 @@
 
 pub mod dataset;
 pub mod hull;
-pub mod prior;
-pub mod scan;
-pub mod scans;
+pub mod response;
+pub mod scan_set;
+pub mod scanner;
 
-pub use prior::{GeometricPrior, PriorConfig, ResponseModel, Scene};
-pub use scan::{ScanConfig, Scanner, ViewResult};
-pub use scans::{ScanSet, ScansError};
+pub use response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene};
+pub use scan_set::{ScanSet, ScansError};
+pub use scanner::{ScanConfig, Scanner, ViewResult};

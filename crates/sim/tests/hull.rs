@@ -5,13 +5,13 @@ use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::{sample_surface, DVec3, MeshBvh};
 use proximity3d_sensor::SensingManifold;
 use proximity3d_sim::hull::{proximity_hull, HullOptions};
-use proximity3d_sim::prior::{GeometricPrior, PriorConfig, Scene};
-use proximity3d_sim::scan::{object_key, ScanConfig, Scanner};
+use proximity3d_sim::response::{GeometricPrior, GeometricPriorConfig, Scene};
+use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 
 #[test]
 fn the_hull_contains_the_object_and_carves_the_rest() {
     let sensor = SensingManifold::load("hemisphere").unwrap().0;
-    let gp = GeometricPrior::new(PriorConfig::default());
+    let gp = GeometricPrior::new(GeometricPriorConfig::default());
     let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
     for (f, seed) in [(Family::Sphere, 0), (Family::Box, 1), (Family::Torus, 2)] {
         let mesh = generate(

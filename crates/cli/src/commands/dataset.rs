@@ -5,7 +5,7 @@ use anyhow::{bail, Context, Result};
 use proximity3d_sim::dataset::{
     build_object, verify_object, Augment, BuildSpec, DatasetManifest, Problem,
 };
-use proximity3d_sim::{PriorConfig, ScanConfig};
+use proximity3d_sim::{GeometricPriorConfig, ScanConfig};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -164,7 +164,7 @@ fn build(a: BuildArgs) -> Result<()> {
         procedural_resolution: a.resolution,
         seed: a.seed,
         views: a.views,
-        prior: PriorConfig {
+        prior: GeometricPriorConfig {
             k: a.k,
             d_max: a.d_max,
             direction_seed: 0,
@@ -285,7 +285,7 @@ struct Info {
     response_model: String,
     views_per_object: usize,
     seed: u64,
-    prior: PriorConfig,
+    prior: GeometricPriorConfig,
     scan: ScanConfig,
     augment: Augment,
     sources: Vec<String>,

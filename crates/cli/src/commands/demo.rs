@@ -11,8 +11,8 @@ use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::Reconstructor;
 use proximity3d_render::figures;
 use proximity3d_sim::hull::{proximity_hull, HullOptions};
-use proximity3d_sim::scan::{object_key, ScanConfig, Scanner};
-use proximity3d_sim::{GeometricPrior, PriorConfig, ScanSet, Scene};
+use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
+use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, ScanSet, Scene};
 use serde::Serialize;
 
 #[derive(clap::Args)]
@@ -86,7 +86,7 @@ pub fn run(a: Args) -> Result<()> {
     mesh.normalize(0.10)
         .with_context(|| format!("normalising {name}"))?;
     // Simulate the views.
-    let prior_cfg = PriorConfig::default();
+    let prior_cfg = GeometricPriorConfig::default();
     let gp = GeometricPrior::new(prior_cfg);
     let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
     let scene = Scene::new(mesh.clone());

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use proximity3d_eval::{gallery, run, write_report, EvalSpec, Method};
+use proximity3d_eval::{gallery, write_report, EvalSpec, Method};
 use proximity3d_geometry::metrics::MetricOptions;
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::Reconstructor;
@@ -63,7 +63,7 @@ pub struct Args {
     json: bool,
 }
 
-pub fn run_cmd(a: Args) -> Result<()> {
+pub fn run(a: Args) -> Result<()> {
     let prior_dir = match &a.prior {
         Some(p) => p.clone(),
         None => super::bundled_model("prior")?,
@@ -118,7 +118,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
         * methods.len();
     let pb = super::progress(total as u64, "eval");
     let reused = std::sync::atomic::AtomicUsize::new(0);
-    let report = run(&spec, &methods, &prior, &a.out, &|r, cached| {
+    let report = proximity3d_eval::run(&spec, &methods, &prior, &a.out, &|r, cached| {
         if cached {
             reused.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }

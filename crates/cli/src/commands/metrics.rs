@@ -21,7 +21,8 @@ pub struct Args {
     /// Points sampled on each surface.
     #[arg(long, default_value_t = 4096)]
     points: usize,
-    /// Points per cloud for the exact EMD.
+    /// Points per cloud for the exact EMD: the first of the sampled points, so at
+    /// most --points, and at most 16,384 (its cost matrix grows as the square).
     #[arg(long, default_value_t = 2048)]
     emd_points: usize,
     /// Seed of the surface sampling.

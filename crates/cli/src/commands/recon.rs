@@ -12,7 +12,7 @@ use proximity3d_model::recon::trainer::{
     TrainReconConfig,
 };
 use proximity3d_model::recon::Reconstructor;
-use proximity3d_sim::scans::ScanSet;
+use proximity3d_sim::scan_set::ScanSet;
 use serde::Serialize;
 
 #[derive(clap::Args)]
@@ -402,7 +402,7 @@ fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
     let d_max = scans
         .metadata
         .get("prior")
-        .and_then(|s| serde_json::from_str::<proximity3d_sim::PriorConfig>(s).ok())
+        .and_then(|s| serde_json::from_str::<proximity3d_sim::GeometricPriorConfig>(s).ok())
         .map_or(0.03, |p| p.d_max);
     let mesh = proximity_hull(
         &sensor,

@@ -5,9 +5,9 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use proximity3d_geometry::{read_mesh, write_mesh, Similarity};
 use proximity3d_sensor::pose::read_poses_json;
-use proximity3d_sim::scan::object_key;
+use proximity3d_sim::scanner::object_key;
 use proximity3d_sim::{
-    GeometricPrior, PriorConfig, ResponseModel, ScanConfig, ScanSet, Scanner, Scene,
+    GeometricPrior, GeometricPriorConfig, ResponseModel, ScanConfig, ScanSet, Scanner, Scene,
 };
 use rayon::prelude::*;
 use serde::Serialize;
@@ -122,7 +122,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     let key = object_key(&mesh);
     let scene = Scene::new(mesh);
-    let prior = GeometricPrior::new(PriorConfig {
+    let prior = GeometricPrior::new(GeometricPriorConfig {
         k: a.k,
         d_max: a.d_max,
         direction_seed: a.direction_seed,

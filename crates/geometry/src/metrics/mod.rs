@@ -21,8 +21,8 @@ pub struct MetricOptions {
     /// Points sampled on each surface for the Chamfer, surface-error, F-score and
     /// Hausdorff figures.
     pub points: usize,
-    /// Points per cloud for the exact EMD (the first of the samples above when
-    /// fewer, otherwise an extra sampling).
+    /// Points per cloud for the exact EMD: the first of the samples above, so at
+    /// most `points` (and at most [`MAX_EMD_POINTS`]).
     pub emd_points: usize,
     pub seed: u64,
     /// The F-score threshold as a fraction of the ground truth's longest side
@@ -38,6 +38,42 @@ impl Default for MetricOptions {
             seed: 0,
             fscore_fraction: 0.01,
         }
+    }
+}
+
+/// The largest EMD cloud: the exact assignment works on a dense n × n matrix of
+/// f64 costs, 2 GiB at this size.
+pub const MAX_EMD_POINTS: usize = 16_384;
+
+impl MetricOptions {
+    /// Checks the options: positive point counts, an EMD cloud no larger than
+    /// the sampled one nor than [`MAX_EMD_POINTS`], and a positive, finite F-score
+    /// fraction.
+    pub fn validate(&self) -> Result<(), MetricError> {
+        let bad = |s: String| Err(MetricError::Options(s));
+        if self.points == 0 || self.emd_points == 0 {
+            return bad("point counts must be positive".into());
+        }
+        if self.emd_points > self.points {
+            return bad(format!(
+                "the EMD takes at most the {} sampled points, not {}",
+                self.points, self.emd_points
+            ));
+        }
+        if self.emd_points > MAX_EMD_POINTS {
+            return bad(format!(
+                "the exact EMD takes at most {MAX_EMD_POINTS} points per cloud (its cost matrix \
+                 grows as the square), not {}",
+                self.emd_points
+            ));
+        }
+        if !(self.fscore_fraction.is_finite() && self.fscore_fraction > 0.0) {
+            return bad(format!(
+                "the F-score fraction must be a positive number, not {}",
+                self.fscore_fraction
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -110,9 +146,7 @@ pub fn evaluate_detailed(
     gt: &TriMesh,
     opts: &MetricOptions,
 ) -> Result<(Metrics, EvalSamples), MetricError> {
-    if opts.points == 0 || opts.emd_points == 0 {
-        return Err(MetricError::Options("point counts must be positive".into()));
-    }
+    opts.validate()?;
     let t = eval_normalization(gt)?;
     let (mut p, mut g) = (pred.clone(), gt.clone());
     p.transform(&t);
@@ -142,17 +176,11 @@ pub fn evaluate_detailed(
         0.0
     };
     let hausdorff = d_pg.iter().chain(&d_gp).fold(0.0f64, |a, &b| a.max(b));
-    let (ep, eg) = if opts.emd_points <= opts.points {
-        (
-            sp.points[..opts.emd_points].to_vec(),
-            sg.points[..opts.emd_points].to_vec(),
-        )
-    } else {
-        (
-            sample_surface(bp.mesh(), opts.emd_points, seed_for(opts.seed, 3)).points,
-            sample_surface(bg.mesh(), opts.emd_points, seed_for(opts.seed, 4)).points,
-        )
-    };
+    // The EMD's clouds are the first of the samples (`validate` keeps them fewer).
+    let (ep, eg) = (
+        sp.points[..opts.emd_points].to_vec(),
+        sg.points[..opts.emd_points].to_vec(),
+    );
     let emd = emd::emd(&to_arrays(&ep), &to_arrays(&eg));
     let metrics = Metrics {
         cd_l2,

@@ -6,8 +6,8 @@ use proximity3d_geometry::isosurface::ScalarField;
 use proximity3d_geometry::TriMesh;
 
 use super::batch::QueryGeometry;
-use super::fast::QueryMlp;
 use super::net::{BatchTensors, ShapeDecoder};
+use super::query_mlp::QueryMlp;
 use crate::extract::extract_in_support;
 use crate::grid::LatentGrid;
 
@@ -91,31 +91,4 @@ impl ScalarField for DecodedShape<'_> {
     fn eval(&self, points: &[DVec3], out: &mut [f64]) {
         out.copy_from_slice(&self.distances(points));
     }
-}
-
-impl BatchTensors {
-    /// Query tensors alone (one object), for decoding.
-    pub fn queries_only(q: &QueryGeometry, n: usize, device: &Device) -> QueryTensors {
-        QueryTensors {
-            corner: Tensor::<2, Int>::from_data(
-                TensorData::new(q.corner.clone(), [1, n * 8]),
-                device,
-            ),
-            corner_weight: Tensor::<3>::from_data(
-                TensorData::new(q.weight.clone(), [1, n, 8]),
-                device,
-            ),
-            corner_local: Tensor::<3>::from_data(
-                TensorData::new(q.local.clone(), [1, n * 8, 3]),
-                device,
-            ),
-        }
-    }
-}
-
-/// The query part of [`BatchTensors`].
-pub struct QueryTensors {
-    pub corner: Tensor<2, Int>,
-    pub corner_weight: Tensor<3>,
-    pub corner_local: Tensor<3>,
 }

@@ -4,13 +4,11 @@
 //! neighbouring cells in their local coordinates and blended trilinearly.
 
 pub mod batch;
-pub mod fast;
 pub mod infer;
 pub mod model;
 pub mod net;
+pub mod query_mlp;
 pub mod refine;
-pub mod store;
-pub mod train;
 pub mod trainer;
 
 pub use batch::{PriorBatch, QueryGeometry};

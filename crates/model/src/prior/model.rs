@@ -96,8 +96,9 @@ impl Prior {
             ));
         }
         let device = Device::flex();
-        let model = super::store::load(file.net.clone(), &dir.join("weights.safetensors"), &device)
-            .map_err(|e| ferr(dir, e))?;
+        let model =
+            crate::store::load_into(file.net.init(&device), &dir.join("weights.safetensors"))
+                .map_err(|e| ferr(dir, e))?;
         Ok(Prior {
             file,
             model,
@@ -121,7 +122,7 @@ impl Prior {
     ) -> Result<(), ModelError> {
         std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e))?;
         let w = dir.join("weights.safetensors");
-        super::store::save(model, &w).map_err(|e| ferr(&w, e))?;
+        crate::store::save(model, &w).map_err(|e| ferr(&w, e))?;
         let bytes = std::fs::read(&w).map_err(|e| ferr(&w, e))?;
         use sha2::Digest;
         file.weights_sha256 = sha2::Sha256::digest(&bytes)
@@ -135,6 +136,8 @@ impl Prior {
 
     /// The latent of a mesh already in the object frame (inside the workspace).
     pub fn encode(&self, mesh: &TriMesh) -> Result<Latent, ModelError> {
+        let oriented = outward(mesh)?;
+        let mesh = oriented.as_ref().unwrap_or(mesh);
         let cfg = SampleConfig {
             near: 0,
             uniform: 0,
@@ -212,9 +215,35 @@ impl Prior {
             .map_err(|e| ModelError::Input(e.to_string()))?;
         let z = self.encode_refined(&m, refine)?;
         let mut out = self.decode(&z, resolution);
+        if out.faces.is_empty() {
+            let r = mesh.report();
+            return Err(ModelError::Input(format!(
+                "the round-trip decoded no surface: the mesh encloses no volume to encode \
+                 ({} boundary edges; the prior needs a closed surface)",
+                r.boundary_edges
+            )));
+        }
         out.transform(&t.inverse());
         Ok(out)
     }
+}
+
+/// The mesh turned outward when it is wound inside out (negative signed volume),
+/// so that its inside is where the signed distance is negative; `None` when it
+/// already faces out. A mesh without area has no surface to encode: an error.
+pub(super) fn outward(mesh: &TriMesh) -> Result<Option<TriMesh>, ModelError> {
+    let area = mesh.area();
+    if area.is_nan() || area <= 0.0 {
+        return Err(ModelError::Input(
+            "the mesh has no surface area (every face is degenerate)".into(),
+        ));
+    }
+    if mesh.signed_volume() < 0.0 {
+        let mut m = mesh.clone();
+        m.flip();
+        return Ok(Some(m));
+    }
+    Ok(None)
 }
 
 fn with_dummy_query(mut s: PriorSamples) -> PriorSamples {
@@ -254,7 +283,7 @@ impl Latent {
             serde_json::to_string(&self.grid).unwrap_or_default(),
         );
         let a = self.cells.len();
-        let bytes = proximity3d_sim::scans::encode_safetensors(
+        let bytes = proximity3d_sim::scan_set::encode_safetensors(
             &[
                 ("cells", vec![a], &cells),
                 ("features", vec![a, self.width], &feats),

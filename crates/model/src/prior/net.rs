@@ -8,7 +8,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{relu, tanh};
 
-use super::batch::{PriorBatch, POS_DIM};
+use super::batch::{PriorBatch, QueryGeometry, POS_DIM};
 
 /// Sizes of the shape prior.
 #[derive(Config, Debug, PartialEq)]
@@ -291,6 +291,33 @@ impl ShapeDecoder {
     }
 }
 
+impl BatchTensors {
+    /// Query tensors alone (one object), for decoding.
+    pub fn queries_only(q: &QueryGeometry, n: usize, device: &Device) -> QueryTensors {
+        QueryTensors {
+            corner: Tensor::<2, Int>::from_data(
+                TensorData::new(q.corner.clone(), [1, n * 8]),
+                device,
+            ),
+            corner_weight: Tensor::<3>::from_data(
+                TensorData::new(q.weight.clone(), [1, n, 8]),
+                device,
+            ),
+            corner_local: Tensor::<3>::from_data(
+                TensorData::new(q.local.clone(), [1, n * 8, 3]),
+                device,
+            ),
+        }
+    }
+}
+
+/// The query part of [`BatchTensors`].
+pub struct QueryTensors {
+    pub corner: Tensor<2, Int>,
+    pub corner_weight: Tensor<3>,
+    pub corner_local: Tensor<3>,
+}
+
 /// The query MLP's parameters (see [`ShapeDecoder::query_weights`]).
 pub struct QueryWeights {
     pub w1: Tensor<2>,
@@ -319,7 +346,7 @@ impl QueryInputs for BatchTensors {
     }
 }
 
-impl QueryInputs for super::infer::QueryTensors {
+impl QueryInputs for QueryTensors {
     fn query_inputs(&self) -> (Tensor<2, Int>, Tensor<3>, Tensor<3>) {
         (
             self.corner.clone(),

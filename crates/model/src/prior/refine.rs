@@ -13,9 +13,9 @@ use serde::{Deserialize, Serialize};
 use super::batch::PriorBatch;
 use super::model::{Latent, ModelError, Prior};
 use super::net::BatchTensors;
-use super::train::learning_rate;
 use super::trainer::TrainSettings;
 use crate::samples::{prior_samples, PriorSamples, SampleConfig};
+use crate::train::learning_rate;
 
 /// How far to refine a latent.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -92,6 +92,8 @@ impl Prior {
             uniform: opts.queries / 4,
             ..self.file.samples
         };
+        let oriented = super::model::outward(mesh)?;
+        let mesh = oriented.as_ref().unwrap_or(mesh);
         let mut s = prior_samples(mesh, &self.file.grid, &cfg, opts.seed)
             .map_err(|e| ModelError::Input(e.to_string()))?;
         // The latent's own structure (the samples' is the same for the same

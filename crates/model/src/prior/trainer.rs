@@ -21,9 +21,9 @@ use serde::{Deserialize, Serialize};
 
 use super::batch::PriorBatch;
 use super::net::{BatchTensors, PriorNetConfig, ShapePrior};
-use super::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
 use crate::grid::LatentGrid;
 use crate::samples::{prior_samples, PriorSamples, SampleConfig};
+use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
 
 /// Everything a prior training run is made of (`config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -403,7 +403,7 @@ pub fn train_prior(
     let mut hist = History::default();
     if let Some(f) = &cfg.finetune {
         let w = f.from.join("weights.safetensors");
-        model = super::store::load_into(model, &w).map_err(|e| file_err(&w, e))?;
+        model = crate::store::load_into(model, &w).map_err(|e| file_err(&w, e))?;
     }
     let freeze = cfg.finetune.as_ref().is_some_and(|f| f.freeze_encoder);
     if ckpt.join("state.json").exists() {
@@ -463,5 +463,38 @@ impl ShapePrior {
     /// The model without its autodiff graph, for evaluation.
     pub fn valid_copy(&self) -> ShapePrior {
         self.clone()
+    }
+}
+
+/// Fits the prior to fixed batches for `steps` steps (the mean latent, no noise);
+/// returns the model and the loss of every step. For tests and small fits.
+pub fn fit(
+    mut model: ShapePrior,
+    batches: &[BatchTensors],
+    steps: usize,
+    peak_lr: f64,
+    kl_weight: f64,
+    device: &Device,
+) -> (ShapePrior, Vec<f32>) {
+    let mut opt = AdamWConfig::new().with_weight_decay(0.05).init();
+    let mut losses = Vec::with_capacity(steps);
+    for step in 0..steps {
+        let t = &batches[step % batches.len()];
+        let [b, a, _] = t.token_pos.dims();
+        let latent = model.encoder_latent_width();
+        let eps = Tensor::<3>::zeros([b, a, latent], device);
+        let loss = model.loss(t, eps, kl_weight);
+        losses.push(loss.total.clone().into_scalar::<f32>());
+        let mut grads = GradientsParams::from_grads(loss.total.backward(), &model);
+        clip_global_norm(&model, &mut grads, 1.0);
+        let lr = learning_rate(step, peak_lr, steps / 20 + 1, steps, 0.05);
+        model = opt.step(lr, model, grads);
+    }
+    (model, losses)
+}
+
+impl ShapePrior {
+    pub fn encoder_latent_width(&self) -> usize {
+        self.encoder.latent_width()
     }
 }

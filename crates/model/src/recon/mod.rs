@@ -4,18 +4,15 @@
 pub mod batch;
 pub mod evidence;
 pub mod loss;
-pub mod mlp;
 pub mod model;
-pub mod nbhd;
 pub mod net;
-pub mod norm;
 pub mod trainer;
 
+pub use crate::kernels::nbhd::{neighbourhood_attention, Neighbourhood};
 pub use batch::{make_batch, FeatureScale, FieldNoise, ReconBatch, ReconObject};
 pub use evidence::{cell_evidence, CellEvidence, EvidenceHost, EvidenceOptions};
 pub use loss::{LossWeights, ReconLoss, ReconTensors};
 pub use model::{Prediction, ReconModelFile, Reconstructor};
-pub use nbhd::{neighbourhood_attention, Neighbourhood};
 pub use net::{
     dense_attention, posed_sites, Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs,
     SensorTerms, SiteFrame,

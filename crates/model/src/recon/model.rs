@@ -8,7 +8,7 @@ use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
 use proximity3d_geometry::TriMesh;
 use proximity3d_sensor::SensingManifold;
-use proximity3d_sim::scans::ScanSet;
+use proximity3d_sim::scan_set::ScanSet;
 use serde::{Deserialize, Serialize};
 
 use super::batch::{pose_input, FeatureScale};
@@ -124,11 +124,8 @@ impl Reconstructor {
             ));
         }
         let device = Device::flex();
-        let net = crate::prior::store::load_into(
-            file.net.init(&device),
-            &dir.join("weights.safetensors"),
-        )
-        .map_err(|e| ferr(dir, e))?;
+        let net = crate::store::load_into(file.net.init(&device), &dir.join("weights.safetensors"))
+            .map_err(|e| ferr(dir, e))?;
         let inputs = SensorInputs::new(&sensor, file.net.position_scale, &device);
         Ok(Reconstructor {
             file,
@@ -148,7 +145,7 @@ impl Reconstructor {
     ) -> Result<(), ReconError> {
         std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e))?;
         let w = dir.join("weights.safetensors");
-        crate::prior::store::save(net, &w).map_err(|e| ferr(&w, e))?;
+        crate::store::save(net, &w).map_err(|e| ferr(&w, e))?;
         file.weights_sha256 = sha256_file(&w)?;
         sensor
             .write(&dir.join("sensor.json"))

@@ -14,8 +14,9 @@ use burn::tensor::activation::{relu, softmax};
 use proximity3d_sensor::{rho, SensingManifold};
 
 use super::evidence::{CellEvidence, EvidenceOptions};
-use super::nbhd::{fused_available, neighbourhood_attention_packed, Neighbourhood};
 use crate::grid::LatentGrid;
+use crate::kernels::fused_available;
+use crate::kernels::nbhd::{neighbourhood_attention_packed, Neighbourhood};
 use crate::prior::batch::{cell_position, POS_DIM};
 
 /// How channels exchange information within a view (the ablation switch, §8.8).
@@ -161,8 +162,8 @@ impl Mlp2 {
                 && self.a.weight.dims()[1] <= FUSED_MAX_WIDTH
                 && fused_available(&x.device()),
         ) {
-            // One fused pass per tile of rows (`recon/mlp.rs`).
-            let y = super::mlp::mlp2(
+            // One fused pass per tile of rows (`kernels/mlp.rs`).
+            let y = crate::kernels::mlp::mlp2(
                 x.reshape([rows, dims[D - 1]]),
                 self.a.weight.val(),
                 b1.val(),
@@ -312,7 +313,7 @@ impl ChannelAttention {
     ) -> Tensor<3> {
         let fused = !full && fused_available(&h.device());
         if !fused {
-            let x = super::norm::layer_norm(&self.norm, h.clone());
+            let x = crate::kernels::norm::layer_norm(&self.norm, h.clone());
             let (q, k, v) = (
                 by_rows(&self.wq, x.clone()),
                 by_rows(&self.wk, x.clone()),
@@ -340,12 +341,14 @@ impl ChannelAttention {
         let qkv = match &self.norm.beta {
             // Narrow layers: the norm and the product in one tiled pass.
             Some(beta) if d <= FUSED_MAX_WIDTH => {
-                super::norm::norm_linear(rows, self.norm.gamma.val(), beta.val(), w, b)
+                crate::kernels::norm::norm_linear(rows, self.norm.gamma.val(), beta.val(), w, b)
             }
             // Wide ones: the fused norm, then one [rows, d] · [d, 3d] product.
-            _ => {
-                burn::tensor::module::linear(super::norm::layer_norm(&self.norm, rows), w, Some(b))
-            }
+            _ => burn::tensor::module::linear(
+                crate::kernels::norm::layer_norm(&self.norm, rows),
+                w,
+                Some(b),
+            ),
         }
         .reshape([bv, n, 3 * d]);
         let nb = &sensor.nbhd;

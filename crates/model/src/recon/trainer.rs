@@ -11,7 +11,7 @@ use burn::prelude::*;
 use proximity3d_geometry::{read_mesh, sample_surface};
 use proximity3d_sensor::SensingManifold;
 use proximity3d_sim::dataset::DatasetManifest;
-use proximity3d_sim::scans::ScanSet;
+use proximity3d_sim::scan_set::ScanSet;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -21,8 +21,8 @@ use super::batch::{make_batch, pick_views, BatchSpec, FeatureScale, FieldNoise, 
 use super::loss::{LossWeights, ReconTensors};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::prior::net::ShapePrior;
-use crate::prior::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
 use crate::prior::Prior;
+use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
 
 /// Everything a reconstructor training run is made of (`config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -430,7 +430,7 @@ pub fn train_recon(
                 hist.best = Some((hist.step, v.0));
                 let dir = out.join("best");
                 std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
-                crate::prior::store::save(&net, &dir.join("weights.safetensors"))
+                crate::store::save(&net, &dir.join("weights.safetensors"))
                     .map_err(|e| ferr(&dir, e))?;
             }
         }
@@ -447,7 +447,7 @@ pub fn train_recon(
 /// The frozen prior on the training device, from its folder.
 pub fn frozen_prior(dir: &Path, prior: &Prior) -> Result<ShapePrior, ReconTrainError> {
     let w = dir.join("weights.safetensors");
-    crate::prior::store::load(prior.file.net.clone(), &w, &Device::flex().autodiff())
+    crate::store::load_into(prior.file.net.init(&Device::flex().autodiff()), &w)
         .map_err(|e| ferr(&w, e))
 }
 
@@ -460,13 +460,13 @@ pub fn final_net(
 ) -> Result<ReconNet, ReconTrainError> {
     let best = out.join("best/weights.safetensors");
     if best.exists() {
-        return crate::prior::store::load_into(cfg.net.init(&Device::flex()), &best)
+        return crate::store::load_into(cfg.net.init(&Device::flex()), &best)
             .map_err(|e| ferr(&best, e));
     }
     let tmp = out.join("last.safetensors");
-    crate::prior::store::save(last, &tmp).map_err(|e| ferr(&tmp, e))?;
-    let net = crate::prior::store::load_into(cfg.net.init(&Device::flex()), &tmp)
-        .map_err(|e| ferr(&tmp, e))?;
+    crate::store::save(last, &tmp).map_err(|e| ferr(&tmp, e))?;
+    let net =
+        crate::store::load_into(cfg.net.init(&Device::flex()), &tmp).map_err(|e| ferr(&tmp, e))?;
     let _ = std::fs::remove_file(&tmp);
     Ok(net)
 }

@@ -15,8 +15,8 @@ use proximity3d_model::recon::{FieldNoise, LossWeights, ReconNetConfig, ReconObj
 use proximity3d_model::samples::SampleConfig;
 use proximity3d_model::LatentGrid;
 use proximity3d_sensor::SensingManifold;
-use proximity3d_sim::prior::{GeometricPrior, PriorConfig, Scene};
-use proximity3d_sim::scan::{object_key, ScanConfig, Scanner};
+use proximity3d_sim::response::{GeometricPrior, GeometricPriorConfig, Scene};
+use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 
 pub fn sensor() -> SensingManifold {
     SensingManifold::load("hemisphere").unwrap().0
@@ -91,7 +91,7 @@ pub fn tiny_prior_with(dir: &Path, seed: u64, latent_space: Option<String>) -> P
 /// Procedural objects with `views` simulated valid views each.
 pub fn objects(prior: &Prior, families: &[Family], views: usize) -> Vec<ReconObject> {
     let s = sensor();
-    let gp = GeometricPrior::new(PriorConfig::default());
+    let gp = GeometricPrior::new(GeometricPriorConfig::default());
     let scanner = Scanner::new(&gp, &s, ScanConfig::default());
     families
         .iter()

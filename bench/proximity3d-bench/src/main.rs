@@ -1,16 +1,16 @@
 //! Benchmarks of the geometry core against their peers. Run through the Python
 //! scripts in `bench/` (which time Embree and SciPy in the same run), or alone:
 //!
-//!   geometry-bench rays --mesh M.obj --rays 1000000 --threads 2 --out DIR
-//!   geometry-bench emd  --mesh M.obj --points 4096 --out DIR
-//!   geometry-bench scan --mesh M.obj --points 512 (views) --threads 2
-//!   geometry-bench prior --mesh M.obj --points 64 (views) --out DIR   (for bench/prior_vs_open3d.py)
-//!   geometry-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
+//!   proximity3d-bench rays --mesh M.obj --rays 1000000 --threads 2 --out DIR
+//!   proximity3d-bench emd  --mesh M.obj --points 4096 --out DIR
+//!   proximity3d-bench scan --mesh M.obj --points 512 (views) --threads 2
+//!   proximity3d-bench prior --mesh M.obj --points 64 (views) --out DIR   (for bench/prior_vs_open3d.py)
+//!   proximity3d-bench metrics --mesh PRED --gt GT --out DIR   (samples for bench/metrics_crosscheck.py)
 //!
-//!   geometry-bench recon-step --mesh cpu|paper --points 8064 (B·1000 + V) --repeats 5
-//!   geometry-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
-//!   geometry-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
-//!   geometry-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
+//!   proximity3d-bench recon-step --mesh cpu|paper --points 8064 (B·1000 + V) --repeats 5
+//!   proximity3d-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
+//!   proximity3d-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
+//!   proximity3d-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
 //!
 //! Each prints one JSON object on stdout.
 
@@ -45,7 +45,7 @@ fn parse_args() -> Result<Args> {
     let mut it = std::env::args().skip(1);
     let cmd = it
         .next()
-        .context("usage: geometry-bench rays|emd --mesh M [--out DIR]")?;
+        .context("usage: proximity3d-bench rays|emd --mesh M [--out DIR]")?;
     let mut a = Args {
         cmd,
         mesh: PathBuf::new(),
@@ -318,15 +318,15 @@ fn metrics(a: &Args) -> Result<()> {
 /// Valid-view scanning throughput: `--points` valid views (512 by default in the
 /// issue) of one object with the hemisphere sensor, band search included.
 fn scan(a: &Args, mesh: TriMesh) -> Result<()> {
-    use proximity3d_sim::{GeometricPrior, PriorConfig, ScanConfig, Scanner, Scene};
+    use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, ScanConfig, Scanner, Scene};
     let sensor = proximity3d_sensor::Preset::Hemisphere.build();
-    let prior = GeometricPrior::new(PriorConfig::default());
+    let prior = GeometricPrior::new(GeometricPriorConfig::default());
     let faces = mesh.faces.len();
     let t = Instant::now();
     let scene = Scene::new(mesh);
     let build = t.elapsed().as_secs_f64();
     let scanner = Scanner::new(&prior, &sensor, ScanConfig::default());
-    let key = proximity3d_sim::scan::object_key(scene.mesh());
+    let key = proximity3d_sim::scanner::object_key(scene.mesh());
     let (secs, views) = best_of(a.repeats, || scanner.scan(&scene, a.seed, key, a.points));
     let views = views?;
     let n = views.len() as f64;
@@ -358,12 +358,14 @@ fn write_f64(path: &std::path::Path, v: impl IntoIterator<Item = f64>) -> Result
 /// The geometric prior per view at `--points` valid poses of the object, timed;
 /// writes the directions, sensor, poses and fields for the Open3D peer.
 fn prior(a: &Args, mesh: TriMesh) -> Result<()> {
-    use proximity3d_sim::{GeometricPrior, PriorConfig, ResponseModel, ScanConfig, Scanner, Scene};
+    use proximity3d_sim::{
+        GeometricPrior, GeometricPriorConfig, ResponseModel, ScanConfig, Scanner, Scene,
+    };
     let sensor = proximity3d_sensor::Preset::Hemisphere.build();
-    let prior = GeometricPrior::new(PriorConfig::default());
+    let prior = GeometricPrior::new(GeometricPriorConfig::default());
     let scene = Scene::new(mesh.clone());
     let scanner = Scanner::new(&prior, &sensor, ScanConfig::default());
-    let key = proximity3d_sim::scan::object_key(scene.mesh());
+    let key = proximity3d_sim::scanner::object_key(scene.mesh());
     let views = scanner.scan(&scene, a.seed, key, a.points)?;
     let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
     let (secs, fields) = best_of(a.repeats, || {
@@ -557,9 +559,9 @@ fn recon_step(a: &Args) -> Result<()> {
     use burn::optim::{AdamWConfig, GradientsParams};
     use burn::prelude::*;
     use burn::tensor::activation::sigmoid;
-    use proximity3d_model::prior::train::clip_global_norm;
     use proximity3d_model::recon::loss::soft_iou;
     use proximity3d_model::recon::{CellEvidence, ReconNetConfig, SensorInputs};
+    use proximity3d_model::train::clip_global_norm;
     let config = a.mesh.to_string_lossy().to_string();
     let cfg = match config.as_str() {
         "paper" => ReconNetConfig::paper(),
@@ -651,9 +653,9 @@ fn recon_latency(a: &Args, mesh: TriMesh) -> Result<()> {
     let prior = Prior::load(&a.model)?;
     let z = prior.encode(&mesh)?;
     let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")?.0;
-    let scene = proximity3d_sim::prior::Scene::new(mesh.clone());
-    let gp = proximity3d_sim::prior::GeometricPrior::new(Default::default());
-    let scanner = proximity3d_sim::scan::Scanner::new(&gp, &sensor, Default::default());
+    let scene = proximity3d_sim::response::Scene::new(mesh.clone());
+    let gp = proximity3d_sim::response::GeometricPrior::new(Default::default());
+    let scanner = proximity3d_sim::scanner::Scanner::new(&gp, &sensor, Default::default());
     let v = a.points.clamp(1, 512);
     let views = scanner.scan(&scene, 0, 1, v)?;
     let device = Device::flex();

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 /// The prior's parameters, recorded in scans files and datasets.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PriorConfig {
+pub struct GeometricPriorConfig {
     /// K, rays per site.
     pub k: usize,
     /// d_max in metres.
@@ -20,9 +20,9 @@ pub struct PriorConfig {
     pub direction_seed: u64,
 }
 
-impl Default for PriorConfig {
+impl Default for GeometricPriorConfig {
     fn default() -> Self {
-        PriorConfig {
+        GeometricPriorConfig {
             k: 512,
             d_max: 0.03,
             direction_seed: 0,
@@ -58,7 +58,7 @@ pub trait ResponseModel: Sync {
 /// The geometric prior with its fixed direction set.
 #[derive(Debug, Clone)]
 pub struct GeometricPrior {
-    pub config: PriorConfig,
+    pub config: GeometricPriorConfig,
     /// Unit directions in the site's local frame (z = the normal), all with z > 0.
     pub directions: Vec<DVec3>,
 }
@@ -92,7 +92,7 @@ pub fn hemisphere_directions(k: usize, seed: u64) -> Vec<DVec3> {
 }
 
 impl GeometricPrior {
-    pub fn new(config: PriorConfig) -> Self {
+    pub fn new(config: GeometricPriorConfig) -> Self {
         GeometricPrior {
             directions: hemisphere_directions(config.k, config.direction_seed),
             config,

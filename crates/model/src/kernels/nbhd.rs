@@ -19,9 +19,11 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{backend_extension, Autodiff, Dispatch, DispatchDevice, Flex};
+use burn::backend::{backend_extension, Autodiff, Dispatch, Flex};
 use burn::prelude::*;
 use rayon::prelude::*;
+
+use super::{flex, register_grads, zeroed, Host};
 
 /// N(j) of every site j, K slots each (j itself first), on the host.
 #[derive(Clone, Debug)]
@@ -43,15 +45,6 @@ pub trait NeighbourhoodOps: burn::backend::Backend {
         nb: Neighbourhood,
         scale: f32,
     ) -> FloatTensor<Self>;
-}
-
-/// Whether the fused operation runs on `device` (flex, with or without autodiff);
-/// elsewhere the callers use the dense masked form.
-pub fn fused_available(device: &Device) -> bool {
-    matches!(
-        device.as_dispatch().clone().inner(),
-        DispatchDevice::Flex(_)
-    )
 }
 
 /// The fused layer on packed projections: qkv = [q | k | v] [BV, N, 3d] (one
@@ -80,73 +73,6 @@ pub fn neighbourhood_attention(
     scale: f32,
 ) -> Tensor<3> {
     neighbourhood_attention_packed(Tensor::cat(vec![q, k, v], 2), m, nb, scale)
-}
-
-/// A flex tensor's f32 values as one slice (copied only if the tensor is strided).
-pub(super) struct Host {
-    pub(super) t: FlexTensor,
-    offset: usize,
-    pub(super) len: usize,
-    pub(super) dims: Vec<usize>,
-}
-
-impl Host {
-    pub(super) fn new(t: FlexTensor) -> Self {
-        let t = t.to_contiguous();
-        let dims = t.layout().shape().to_vec();
-        let len = dims.iter().product();
-        let offset = t.layout().start_offset();
-        Host {
-            t,
-            offset,
-            len,
-            dims,
-        }
-    }
-
-    pub(super) fn data(&self) -> &[f32] {
-        &self.t.storage::<f32>()[self.offset..self.offset + self.len]
-    }
-}
-
-/// A zeroed buffer, written once in one thread. (`vec![0.0; n]` maps fresh zero
-/// pages that the parallel passes then fault in from two threads at once, which was
-/// measured 3–5× slower than this serial fill plus the pass.)
-pub(super) fn zeroed(n: usize) -> Vec<f32> {
-    let mut v = Vec::with_capacity(n);
-    v.resize(n, 0f32);
-    v
-}
-
-pub(super) fn flex(data: Vec<f32>, dims: &[usize]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(data, dims.to_vec()))
-}
-
-/// Registers each host gradient with its parent's node (`ids`: the parents' node
-/// ids, `None` where a parent is not tracked).
-pub(super) fn register_grads<const N: usize>(
-    ids: [Option<burn::backend::autodiff::NodeId>; N],
-    grads: &mut Gradients,
-    host: [Vec<f32>; N],
-    dims: [&[usize]; N],
-) {
-    for ((id, grad), dims) in ids.into_iter().zip(host).zip(dims) {
-        if let Some(id) = id {
-            grads.register::<Flex>(id, flex(grad, dims));
-        }
-    }
-}
-
-/// The per-block partial sums `partial` (blocks of `part` values) added in block
-/// order: the parameter gradients, the same at any thread count.
-pub(super) fn sum_blocks(partial: &[f32], part: usize) -> Vec<f32> {
-    let mut total = vec![0f32; part];
-    for p in partial.chunks(part) {
-        for (t, v) in total.iter_mut().zip(p) {
-            *t += v;
-        }
-    }
-    total
 }
 
 /// Slot (j, s) → the neighbour's site (padding: `None`).

@@ -29,7 +29,7 @@ use burn::nn::LayerNorm;
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::nbhd::{flex, fused_available, register_grads, sum_blocks, zeroed, Host};
+use super::{flex, fused_available, register_grads, sum_blocks, zeroed, Host};
 
 /// Rows per block of the parameter-gradient sums (fixed, for determinism).
 const BLOCK: usize = 512;

@@ -24,7 +24,7 @@ use ndarray::linalg::general_mat_mul;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
 
-use super::nbhd::{flex, register_grads, sum_blocks, zeroed, Host};
+use super::{flex, register_grads, sum_blocks, zeroed, Host};
 
 /// Rows per tile (both layers while the tile is in cache).
 const TILE: usize = 256;

@@ -2,9 +2,11 @@ use glam::DMat3;
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::{DVec3, TriMesh};
 use proximity3d_sensor::{Pose, Preset};
-use proximity3d_sim::prior::hemisphere_directions;
-use proximity3d_sim::scan::object_key;
-use proximity3d_sim::{GeometricPrior, PriorConfig, ResponseModel, ScanConfig, Scanner, Scene};
+use proximity3d_sim::response::hemisphere_directions;
+use proximity3d_sim::scanner::object_key;
+use proximity3d_sim::{
+    GeometricPrior, GeometricPriorConfig, ResponseModel, ScanConfig, Scanner, Scene,
+};
 
 /// A 1 m × 1 m slab whose top face is the plane z = 0.
 fn plane() -> Scene {
@@ -59,7 +61,7 @@ fn directions_are_stratified_unit_and_in_the_upper_hemisphere() {
 #[test]
 fn plane_response_is_one_minus_h_over_dmax_squared() {
     let scene = plane();
-    let prior = GeometricPrior::new(PriorConfig::default());
+    let prior = GeometricPrior::new(GeometricPriorConfig::default());
     for h_mm in [1.0, 3.0, 5.0, 10.0, 15.0, 20.0, 25.0, 28.0] {
         let h = h_mm * 1e-3;
         let g = prior.site_response(&scene, DVec3::new(0.01, -0.02, h), &facing_down()) as f64;
@@ -92,7 +94,7 @@ fn responses_are_the_same_at_one_and_two_threads() {
     );
     let scene = Scene::new(m);
     let sensor = Preset::Hemisphere.build();
-    let prior = GeometricPrior::new(PriorConfig::default());
+    let prior = GeometricPrior::new(GeometricPriorConfig::default());
     let scanner = Scanner::new(&prior, &sensor, ScanConfig::default());
     let key = object_key(scene.mesh());
     let run = |t: usize| {
@@ -132,7 +134,7 @@ fn scanned_views_lie_in_the_band_and_clear_of_the_object() {
             },
         ));
         let sensor = preset.build();
-        let prior = GeometricPrior::new(PriorConfig::default());
+        let prior = GeometricPrior::new(GeometricPriorConfig::default());
         let scanner = Scanner::new(&prior, &sensor, cfg);
         let views = scanner
             .scan(&scene, 3, object_key(scene.mesh()), 24)
@@ -172,7 +174,7 @@ fn scanned_views_lie_in_the_band_and_clear_of_the_object() {
 fn sites_far_away_respond_exactly_zero() {
     let scene = plane();
     let sensor = Preset::Hemisphere.build();
-    let prior = GeometricPrior::new(PriorConfig::default());
+    let prior = GeometricPrior::new(GeometricPriorConfig::default());
     let far = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 0.2));
     assert!(prior
         .respond(&scene, &sensor, &far)

@@ -1,12 +1,10 @@
-//! Optimisation pieces shared by the prior's and the reconstructor's training:
-//! global gradient-norm clipping, the warm-up + cosine schedule, and a plain
-//! training loop on prepared batches.
+//! What the prior's and the reconstructor's training share: global
+//! gradient-norm clipping, the warm-up + cosine schedule, and exact-resume
+//! checkpoints.
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
-
-use super::net::{BatchTensors, ShapePrior};
 
 struct SquaredNorm<'a> {
     grads: &'a GradientsParams,
@@ -57,39 +55,6 @@ pub fn learning_rate(step: usize, peak: f64, warmup: usize, total: usize, floor:
     }
     let t = ((step - warmup) as f64 / (total.saturating_sub(warmup)).max(1) as f64).min(1.0);
     peak * (floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
-}
-
-/// Fits the prior to fixed batches for `steps` steps (the mean latent, no noise);
-/// returns the model and the loss of every step. For tests and small fits.
-pub fn fit(
-    mut model: ShapePrior,
-    batches: &[BatchTensors],
-    steps: usize,
-    peak_lr: f64,
-    kl_weight: f64,
-    device: &Device,
-) -> (ShapePrior, Vec<f32>) {
-    let mut opt = AdamWConfig::new().with_weight_decay(0.05).init();
-    let mut losses = Vec::with_capacity(steps);
-    for step in 0..steps {
-        let t = &batches[step % batches.len()];
-        let [b, a, _] = t.token_pos.dims();
-        let latent = model.encoder_latent_width();
-        let eps = Tensor::<3>::zeros([b, a, latent], device);
-        let loss = model.loss(t, eps, kl_weight);
-        losses.push(loss.total.clone().into_scalar::<f32>());
-        let mut grads = GradientsParams::from_grads(loss.total.backward(), &model);
-        clip_global_norm(&model, &mut grads, 1.0);
-        let lr = learning_rate(step, peak_lr, steps / 20 + 1, steps, 0.05);
-        model = opt.step(lr, model, grads);
-    }
-    (model, losses)
-}
-
-impl ShapePrior {
-    pub fn encoder_latent_width(&self) -> usize {
-        self.encoder.latent_width()
-    }
 }
 
 /// Writes model, optimizer state and history into `dir` atomically (a new

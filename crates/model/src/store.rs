@@ -1,12 +1,9 @@
-//! Saving and loading the prior's weights (safetensors, through burn-store).
+//! Saving and loading a network's weights (safetensors, through burn-store).
 
 use std::path::Path;
 
 use burn::module::Module;
-use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
-
-use super::net::{PriorNetConfig, ShapePrior};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -27,15 +24,6 @@ pub fn save<M: Module>(model: &M, path: &Path) -> Result<(), StoreError> {
         .save_into(&mut store)
         .map_err(|e| err(e.to_string()))?;
     std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
-}
-
-/// Loads weights into a model of `config`; every tensor must be present.
-pub fn load(
-    config: PriorNetConfig,
-    path: &Path,
-    device: &Device,
-) -> Result<ShapePrior, StoreError> {
-    load_into(config.init(device), path)
 }
 
 /// Loads weights into `model`; every tensor must be present.

@@ -1,0 +1,359 @@
+//! The reconstruction harness: methods × view counts × objects of a dataset
+//! split, cached per (method, V, object).
+
+use std::path::Path;
+use std::path::PathBuf;
+
+use proximity3d_geometry::metrics::{evaluate, sampling_floor, MetricOptions, Metrics};
+use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
+use proximity3d_model::prior::Prior;
+use proximity3d_model::recon::batch::pick_views;
+use proximity3d_model::recon::Reconstructor;
+use proximity3d_sim::dataset::DatasetManifest;
+use proximity3d_sim::hull::{proximity_hull, HullOptions};
+use proximity3d_sim::scan_set::ScanSet;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use crate::{ferr, EvalError};
+
+pub enum Method {
+    /// A trained reconstructor (its name: its aggregation, `msa`, `gat` or `full`).
+    Model {
+        name: String,
+        model: Box<Reconstructor>,
+    },
+    /// The proximity hull.
+    Hull,
+}
+
+impl Method {
+    pub fn name(&self) -> &str {
+        match self {
+            Method::Model { name, .. } => name,
+            Method::Hull => "hull",
+        }
+    }
+
+    /// What identifies its results in the cache. A model decoded by another prior
+    /// than the one it was trained with (a decoder fine-tune) names that prior too.
+    fn key(&self, spec: &EvalSpec, prior: &Prior) -> String {
+        match self {
+            Method::Model { model, .. } => {
+                let mut k = format!(
+                    "model {} prior-res {}",
+                    model.file.weights_sha256, spec.resolution
+                );
+                if prior.file.weights_sha256 != model.file.prior_sha256 {
+                    k += &format!(" prior {}", prior.file.weights_sha256);
+                }
+                k
+            }
+            Method::Hull => format!("hull (supported components) res {}", spec.hull_resolution),
+        }
+    }
+}
+
+/// What to evaluate.
+pub struct EvalSpec {
+    pub data: PathBuf,
+    pub split: String,
+    pub views: Vec<usize>,
+    /// Extraction resolution of the decoder (128 default).
+    pub resolution: usize,
+    pub hull_resolution: usize,
+    /// Evaluate only the first `limit` objects of the split.
+    pub limit: Option<usize>,
+    pub seed: u64,
+    pub metrics: MetricOptions,
+    /// Keep the reconstructed meshes (PLY) beside the results.
+    pub keep_meshes: bool,
+}
+
+/// One reconstruction, measured.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ObjectResult {
+    pub method: String,
+    pub views: usize,
+    pub object: String,
+    /// None when the method produced no mesh (then `error` says why).
+    pub metrics: Option<Metrics>,
+    pub error: Option<String>,
+    pub faces: usize,
+    pub seconds: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Cached {
+    key: String,
+    result: ObjectResult,
+}
+
+/// Means over the objects of one (method, V).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Row {
+    pub method: String,
+    pub views: usize,
+    pub objects: usize,
+    pub failures: usize,
+    pub cd_l2: f64,
+    pub cd_l1: f64,
+    pub emd: f64,
+    pub surface_error: f64,
+    pub fscore: f64,
+    pub seconds: f64,
+}
+
+/// Everything an evaluation produced.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EvalReport {
+    pub split: String,
+    pub objects: Vec<String>,
+    pub rows: Vec<Row>,
+    /// The sampling floor: each ground truth against a resampling of itself.
+    pub floor: Row,
+    pub results: Vec<ObjectResult>,
+    pub points: usize,
+    pub emd_points: usize,
+    /// The same rows for each source of objects (procedural shapes, meshes).
+    pub by_source: Vec<SourceRows>,
+}
+
+/// The rows over the objects of one source.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SourceRows {
+    pub source: String,
+    pub objects: usize,
+    pub rows: Vec<Row>,
+    pub floor: Row,
+}
+
+/// Where a dataset object came from: `procedural` (ids `proc_…`) or `meshes`.
+pub fn source_of(object: &str) -> &'static str {
+    if object.starts_with("proc_") {
+        "procedural"
+    } else {
+        "meshes"
+    }
+}
+
+/// Mean rows per (method, V) over the results `keep` accepts.
+fn rows_of(
+    methods: &[Method],
+    views: &[usize],
+    results: &[ObjectResult],
+    keep: &dyn Fn(&ObjectResult) -> bool,
+) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for m in methods {
+        for &v in views {
+            let rs: Vec<&ObjectResult> = results
+                .iter()
+                .filter(|r| r.method == m.name() && r.views == v && keep(r))
+                .collect();
+            rows.push(mean_row(m.name(), v, &rs));
+        }
+    }
+    rows
+}
+
+fn fnv(s: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in s.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// The views every method sees for (object, V).
+pub fn view_subset(seed: u64, object: &str, total: usize, v: usize) -> Vec<usize> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+        seed ^ fnv(object) ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    );
+    let mut idx = pick_views(total, v, &mut rng);
+    idx.sort_unstable();
+    idx
+}
+
+fn mean_row(method: &str, views: usize, rs: &[&ObjectResult]) -> Row {
+    let ok: Vec<&Metrics> = rs.iter().filter_map(|r| r.metrics.as_ref()).collect();
+    let n = ok.len().max(1) as f64;
+    let m = |f: &dyn Fn(&Metrics) -> f64| ok.iter().map(|x| f(x)).sum::<f64>() / n;
+    Row {
+        method: method.into(),
+        views,
+        objects: rs.len(),
+        failures: rs.len() - ok.len(),
+        cd_l2: m(&|x| x.cd_l2),
+        cd_l1: m(&|x| x.cd_l1),
+        emd: m(&|x| x.emd),
+        surface_error: m(&|x| x.surface_error),
+        fscore: m(&|x| x.fscore),
+        seconds: rs.iter().map(|r| r.seconds).sum::<f64>() / rs.len().max(1) as f64,
+    }
+}
+
+/// Runs (or resumes) the evaluation into `out`; `tick` is called after each job.
+pub fn run(
+    spec: &EvalSpec,
+    methods: &[Method],
+    prior: &Prior,
+    out: &Path,
+    tick: &dyn Fn(&ObjectResult, bool),
+) -> Result<EvalReport, EvalError> {
+    let manifest = DatasetManifest::read(&spec.data).map_err(|e| ferr(&spec.data, e))?;
+    let mut plans = manifest.split(&spec.split);
+    if plans.is_empty() {
+        return Err(EvalError::Input(format!(
+            "{}: the dataset has no '{}' split",
+            spec.data.display(),
+            spec.split
+        )));
+    }
+    if let Some(l) = spec.limit {
+        plans.truncate(l);
+    }
+    let (sensor, _) = proximity3d_sensor::SensingManifold::load(&manifest.sensor)
+        .map_err(|e| ferr(&spec.data, e))?;
+    std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
+    let mut results = Vec::new();
+    let mut floors = Vec::new();
+    for o in &plans {
+        let sp = DatasetManifest::scans_path(&spec.data, &o.id);
+        let scans = ScanSet::read(&sp).map_err(|e| ferr(&sp, e))?;
+        let mp = DatasetManifest::mesh_path(&spec.data, &o.id);
+        let gt = read_mesh(&mp).map_err(|e| ferr(&mp, e))?;
+        let floor = sampling_floor(&gt, &spec.metrics).map_err(|e| ferr(&mp, e))?;
+        floors.push(ObjectResult {
+            method: "floor".into(),
+            views: 0,
+            object: o.id.clone(),
+            metrics: Some(floor),
+            error: None,
+            faces: gt.faces.len(),
+            seconds: 0.0,
+        });
+        for &v in &spec.views {
+            if v == 0 || v > scans.fields.len() {
+                return Err(EvalError::Input(format!(
+                    "V = {v}: {} has {} views",
+                    sp.display(),
+                    scans.fields.len()
+                )));
+            }
+            let views = view_subset(spec.seed, &o.id, scans.fields.len(), v);
+            for method in methods {
+                let dir = out
+                    .join("results")
+                    .join(method.name())
+                    .join(format!("v{v}"));
+                let file = dir.join(format!("{}.json", o.id));
+                let key = format!(
+                    "{} seed {} points {} emd {} views {:?}",
+                    method.key(spec, prior),
+                    spec.seed,
+                    spec.metrics.points,
+                    spec.metrics.emd_points,
+                    views
+                );
+                if let Ok(text) = std::fs::read_to_string(&file) {
+                    if let Ok(c) = serde_json::from_str::<Cached>(&text) {
+                        if c.key == key {
+                            tick(&c.result, true);
+                            results.push(c.result);
+                            continue;
+                        }
+                    }
+                }
+                let t0 = std::time::Instant::now();
+                let mesh: Result<TriMesh, String> = match method {
+                    Method::Model { model, .. } => model
+                        .reconstruct(&scans, &views, prior, spec.resolution)
+                        .map(|(m, _)| m)
+                        .map_err(|e| e.to_string()),
+                    Method::Hull => {
+                        let poses: Vec<_> = views.iter().map(|&k| scans.poses[k]).collect();
+                        let fields: Vec<_> =
+                            views.iter().map(|&k| scans.fields[k].clone()).collect();
+                        Ok(proximity_hull(
+                            &sensor,
+                            &poses,
+                            &fields,
+                            &HullOptions {
+                                resolution: spec.hull_resolution,
+                                d_max: manifest.prior.d_max,
+                                workspace: prior.file.grid.workspace,
+                                ..Default::default()
+                            },
+                        ))
+                    }
+                };
+                let seconds = t0.elapsed().as_secs_f64();
+                let (metrics, error, faces) = match mesh {
+                    Ok(m) if !m.faces.is_empty() => {
+                        if spec.keep_meshes {
+                            std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
+                            let p = dir.join(format!("{}.ply", o.id));
+                            write_mesh(&p, &m).map_err(|e| ferr(&p, e))?;
+                        }
+                        match evaluate(&m, &gt, &spec.metrics) {
+                            Ok(x) => (Some(x), None, m.faces.len()),
+                            Err(e) => (None, Some(e.to_string()), m.faces.len()),
+                        }
+                    }
+                    Ok(_) => (None, Some("no surface: nothing was occupied".into()), 0),
+                    Err(e) => (None, Some(e), 0),
+                };
+                let r = ObjectResult {
+                    method: method.name().into(),
+                    views: v,
+                    object: o.id.clone(),
+                    metrics,
+                    error,
+                    faces,
+                    seconds,
+                };
+                std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
+                let text = serde_json::to_string_pretty(&Cached {
+                    key,
+                    result: r.clone(),
+                })
+                .map_err(|e| ferr(&file, e))?;
+                proximity3d_geometry::io::atomic_write(&file, text.as_bytes())
+                    .map_err(|e| ferr(&file, e))?;
+                tick(&r, false);
+                results.push(r);
+            }
+        }
+    }
+    let rows = rows_of(methods, &spec.views, &results, &|_| true);
+    let fr: Vec<&ObjectResult> = floors.iter().collect();
+    let by_source = ["procedural", "meshes"]
+        .iter()
+        .filter_map(|&src| {
+            let fl: Vec<&ObjectResult> = floors
+                .iter()
+                .filter(|r| source_of(&r.object) == src)
+                .collect();
+            (!fl.is_empty()).then(|| SourceRows {
+                source: src.into(),
+                objects: fl.len(),
+                rows: rows_of(methods, &spec.views, &results, &|r| {
+                    source_of(&r.object) == src
+                }),
+                floor: mean_row("floor", 0, &fl),
+            })
+        })
+        .collect();
+    Ok(EvalReport {
+        by_source,
+        split: spec.split.clone(),
+        objects: plans.iter().map(|o| o.id.clone()).collect(),
+        rows,
+        floor: mean_row("floor", 0, &fr),
+        results,
+        points: spec.metrics.points,
+        emd_points: spec.metrics.emd_points,
+    })
+}
