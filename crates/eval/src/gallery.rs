@@ -6,7 +6,7 @@ use std::path::Path;
 use proximity3d_geometry::read_mesh;
 use proximity3d_model::prior::Prior;
 use proximity3d_sim::dataset::DatasetManifest;
-use proximity3d_sim::hull::{proximity_hull, HullOptions};
+use proximity3d_sim::hull::{hull_of_scans, HullOptions};
 use proximity3d_sim::scan_set::ScanSet;
 
 use crate::harness::{view_subset, EvalReport, EvalSpec, Method, ObjectResult};
@@ -85,18 +85,17 @@ pub fn gallery(
                 .reconstruct(&scans, &idx, prior, spec.resolution)
                 .map(|(m, _)| m)
                 .map_err(|e| EvalError::Input(e.to_string()))?,
-            Method::Hull => proximity_hull(
+            Method::Hull => hull_of_scans(
                 &sensor,
-                &idx.iter().map(|&k| scans.poses[k]).collect::<Vec<_>>(),
-                &idx.iter()
-                    .map(|&k| scans.fields[k].clone())
-                    .collect::<Vec<_>>(),
+                &scans,
+                &idx,
                 &HullOptions {
                     resolution: spec.hull_resolution,
                     workspace: prior.file.grid.workspace,
                     ..Default::default()
                 },
-            ),
+            )
+            .map_err(|e| ferr(&sp, e))?,
         };
         meshes.push((gt, rec));
     }

@@ -10,7 +10,7 @@ use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::batch::pick_views;
 use proximity3d_model::recon::Reconstructor;
 use proximity3d_sim::dataset::DatasetManifest;
-use proximity3d_sim::hull::{proximity_hull, HullOptions};
+use proximity3d_sim::hull::{hull_of_scans, HullOptions};
 use proximity3d_sim::scan_set::ScanSet;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -272,22 +272,17 @@ pub fn run(
                         .reconstruct(&scans, &views, prior, spec.resolution)
                         .map(|(m, _)| m)
                         .map_err(|e| e.to_string()),
-                    Method::Hull => {
-                        let poses: Vec<_> = views.iter().map(|&k| scans.poses[k]).collect();
-                        let fields: Vec<_> =
-                            views.iter().map(|&k| scans.fields[k].clone()).collect();
-                        Ok(proximity_hull(
-                            &sensor,
-                            &poses,
-                            &fields,
-                            &HullOptions {
-                                resolution: spec.hull_resolution,
-                                d_max: manifest.prior.d_max,
-                                workspace: prior.file.grid.workspace,
-                                ..Default::default()
-                            },
-                        ))
-                    }
+                    Method::Hull => hull_of_scans(
+                        &sensor,
+                        &scans,
+                        &views,
+                        &HullOptions {
+                            resolution: spec.hull_resolution,
+                            d_max: manifest.prior.d_max,
+                            workspace: prior.file.grid.workspace,
+                            ..Default::default()
+                        },
+                    ),
                 };
                 let seconds = t0.elapsed().as_secs_f64();
                 let (metrics, error, faces) = match mesh {

@@ -17,7 +17,8 @@ pub fn save<M: Module>(model: &M, path: &Path) -> Result<(), StoreError> {
         path: path.display().to_string(),
         reason: e,
     };
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    proximity3d_geometry::io::remove_stale_temporaries(path);
+    let tmp = proximity3d_geometry::io::temporary_path(path, std::process::id(), 0);
     let _ = std::fs::remove_file(&tmp);
     let mut store = SafetensorsStore::from_file(&tmp);
     model

@@ -63,15 +63,13 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
     Reconstructor::save(&cpu, file, &sensor, &dir.join("model")).unwrap();
     let a = Reconstructor::load(&dir.join("model")).unwrap();
     let b = Reconstructor::load(&dir.join("model")).unwrap();
-    let scans = ScanSet {
-        sensor_name: sensor.name.clone(),
-        sensor_hash: sensor.content_hash(),
-        channels: sensor.len(),
-        response_model: "prior".into(),
-        poses: objs[0].poses.clone(),
-        fields: objs[0].fields.clone(),
-        metadata: Default::default(),
-    };
+    let scans = ScanSet::from_views(
+        &sensor,
+        "prior",
+        objs[0].poses.clone(),
+        objs[0].fields.clone(),
+        Default::default(),
+    );
     let views: Vec<usize> = (0..16).collect();
     let (pa, pb) = (a.predict(&scans, &views), b.predict(&scans, &views));
     assert_eq!(pa.occupancy, pb.occupancy);

@@ -356,8 +356,70 @@ impl DatasetManifest {
         let r = glam::DMat3::from_cols(rows[0], rows[1], rows[2]).transpose();
         m.transform_affine(r, DVec3::ZERO);
         m.normalize(o.size).map_err(|e| err(e.to_string()))?;
+        check_closed(o, &m).map_err(err)?;
         Ok(m)
     }
+
+    /// The file recording the content hashes of an object's files.
+    pub fn record_path(dir: &Path, id: &str) -> PathBuf {
+        dir.join("objects").join(format!("{id}.sha256"))
+    }
+
+    /// Whether an object is built: its record is there and both files match it.
+    pub fn is_built(dir: &Path, id: &str) -> bool {
+        check_record(dir, id).is_ok()
+    }
+}
+
+/// Corpus meshes must be closed (procedural ones are by construction): `build`
+/// and `verify` apply the same rule.
+fn check_closed(o: &ObjectPlan, mesh: &TriMesh) -> Result<(), String> {
+    let r = mesh.report();
+    if !r.watertight && !o.source.starts_with("procedural:") {
+        return Err(format!(
+            "the mesh is not watertight ({} boundary, {} non-manifold, {} inconsistently wound edges): a dataset object must be closed",
+            r.boundary_edges, r.non_manifold_edges, r.inconsistent_edges
+        ));
+    }
+    Ok(())
+}
+
+/// The record of an object: `sha256sum` lines for its scans file and its mesh,
+/// so `sha256sum -c ID.sha256` in `objects/` checks it too.
+fn record_text(dir: &Path, id: &str) -> Result<String, String> {
+    let mut text = String::new();
+    for p in [
+        DatasetManifest::scans_path(dir, id),
+        DatasetManifest::mesh_path(dir, id),
+    ] {
+        let bytes = std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default();
+        text += &format!("{}  {name}\n", sha256(&bytes));
+    }
+    Ok(text)
+}
+
+/// Checks an object's files against its record.
+fn check_record(dir: &Path, id: &str) -> Result<(), String> {
+    let rp = DatasetManifest::record_path(dir, id);
+    let want =
+        std::fs::read_to_string(&rp).map_err(|_| "not built (no content record)".to_string())?;
+    let have = record_text(dir, id)?;
+    for (w, h) in want.lines().zip(have.lines()) {
+        if w != h {
+            let file = w.split_whitespace().nth(1).unwrap_or("a file");
+            return Err(format!(
+                "{file} does not match its recorded content hash (changed or truncated since it was built)"
+            ));
+        }
+    }
+    if want.lines().count() != have.lines().count() {
+        return Err(format!("{}: malformed record", rp.display()));
+    }
+    Ok(())
 }
 
 /// Builds one object: the mesh and `views_per_object` valid views, written atomically.
@@ -380,7 +442,7 @@ pub fn build_object(
     let views = scanner
         .scan(&scene, m.seed, key, m.views_per_object)
         .map_err(|e| err(e.to_string()))?;
-    let mut metadata = std::collections::HashMap::new();
+    let mut metadata = std::collections::BTreeMap::new();
     metadata.insert("object".to_string(), o.id.clone());
     metadata.insert("source".to_string(), o.source.clone());
     metadata.insert("split".to_string(), o.split.clone());
@@ -393,25 +455,130 @@ pub fn build_object(
         serde_json::to_string(&m.scan).unwrap_or_default(),
     );
     metadata.insert("seed".to_string(), m.seed.to_string());
-    let set = ScanSet {
-        sensor_name: sensor.name.clone(),
-        sensor_hash: sensor.content_hash(),
-        channels: sensor.len(),
-        response_model: prior.name().into(),
-        poses: views.iter().map(|v| v.pose).collect(),
-        fields: views.into_iter().map(|v| v.field).collect(),
+    let set = ScanSet::from_views(
+        sensor,
+        prior.name(),
+        views.iter().map(|v| v.pose).collect(),
+        views.into_iter().map(|v| v.field).collect(),
         metadata,
-    };
+    );
     std::fs::create_dir_all(dir.join("objects")).map_err(|source| DatasetError::Io {
         path: dir.join("objects"),
         source,
     })?;
-    // The mesh first, the scans last: a scans file present means the object is done.
+    // The mesh, the scans, then the record of both: an object is done when its
+    // record is there and matches the files.
     write_mesh(DatasetManifest::mesh_path(dir, &o.id), scene.mesh())
         .map_err(|e| err(e.to_string()))?;
     set.write_safetensors(&DatasetManifest::scans_path(dir, &o.id))
         .map_err(|e| err(e.to_string()))?;
-    Ok(())
+    let rp = DatasetManifest::record_path(dir, &o.id);
+    let record = record_text(dir, &o.id).map_err(err)?;
+    proximity3d_geometry::io::atomic_write(&rp, record.as_bytes())
+        .map_err(|source| DatasetError::Io { path: rp, source })
+}
+
+/// An object built before datasets recorded content hashes: kept, and its
+/// record written, when both files are there and read back whole.
+fn adopt_unrecorded(dir: &Path, o: &ObjectPlan) -> bool {
+    let (sp, mp) = (
+        DatasetManifest::scans_path(dir, &o.id),
+        DatasetManifest::mesh_path(dir, &o.id),
+    );
+    let rp = DatasetManifest::record_path(dir, &o.id);
+    if rp.exists() || !sp.exists() || read_mesh(&mp).is_err() {
+        return false;
+    }
+    match ScanSet::read(&sp) {
+        Ok(s) if s.metadata.get("object") == Some(&o.id) => {}
+        _ => return false,
+    }
+    match record_text(dir, &o.id) {
+        Ok(text) => proximity3d_geometry::io::atomic_write(&rp, text.as_bytes()).is_ok(),
+        Err(_) => false,
+    }
+}
+
+/// [`build`]'s progress callback: (object, objects to build, `None` before it or
+/// `Some` of its result after it).
+pub type BuildTick<'a> = dyn Fn(&ObjectPlan, usize, Option<Result<(), &DatasetError>>) + 'a;
+
+/// How a [`build`] went.
+#[derive(Debug, Clone, Serialize)]
+pub struct BuildReport {
+    /// Objects in the plan.
+    pub objects: usize,
+    /// Objects in this shard.
+    pub in_shard: usize,
+    /// Objects built now.
+    pub built: usize,
+    /// Objects of this shard already built (their records match their files).
+    pub skipped_existing: usize,
+    /// Objects that failed, with the reason.
+    pub failed: Vec<Problem>,
+}
+
+/// Plans the dataset of `spec` into `out` (or checks that the plan already
+/// there is the same) and builds the objects of shard `shard` = (i, n) that are
+/// not built yet: every n-th object from the i-th. An object whose files do not
+/// match their record (a kill mid-write, a truncated copy) is built again.
+/// `tick` is called before each object with its plan, the number of objects to
+/// build and `None`, and after it with `Some` of its result.
+pub fn build(
+    spec: &BuildSpec,
+    sensor: &SensingManifold,
+    out: &Path,
+    shard: (usize, usize),
+    tick: &BuildTick<'_>,
+) -> Result<BuildReport, DatasetError> {
+    let (i, n) = shard;
+    if n == 0 || i >= n {
+        return Err(DatasetError::Manifest {
+            path: out.into(),
+            reason: format!("shard {i}/{n}: need 0 ≤ i < n"),
+        });
+    }
+    let plan = DatasetManifest::plan(spec, sensor)?;
+    std::fs::create_dir_all(out).map_err(|source| DatasetError::Io {
+        path: out.into(),
+        source,
+    })?;
+    if out.join("dataset.toml").exists() {
+        if DatasetManifest::read(out)? != plan {
+            return Err(DatasetError::Manifest {
+                path: out.join("dataset.toml"),
+                reason: "holds a dataset planned with other settings or sources; build into a new folder (or delete it)".into(),
+            });
+        }
+    } else {
+        plan.write(out)?;
+    }
+    let mine: Vec<&ObjectPlan> = plan.objects.iter().skip(i).step_by(n).collect();
+    let todo: Vec<&ObjectPlan> = mine
+        .iter()
+        .copied()
+        .filter(|o| !DatasetManifest::is_built(out, &o.id) && !adopt_unrecorded(out, o))
+        .collect();
+    let mut failed = Vec::new();
+    // Objects one after another, each object's views in parallel.
+    for o in &todo {
+        tick(o, todo.len(), None);
+        let r = build_object(&plan, out, o, sensor);
+        tick(o, todo.len(), Some(r.as_ref().map(|_| ())));
+        if let Err(e) = r {
+            failed.push(Problem {
+                id: o.id.clone(),
+                reason: e.to_string(),
+            });
+        }
+    }
+    Ok(BuildReport {
+        objects: plan.objects.len(),
+        in_shard: mine.len(),
+        built: todo.len() - failed.len(),
+        skipped_existing: mine.len() - todo.len(),
+        failed,
+    })
 }
 
 /// One problem `verify` found.
@@ -421,15 +588,21 @@ pub struct Problem {
     pub reason: String,
 }
 
-/// Checks an object's files: present, readable, the right sensor, view count and
-/// shape, finite fields with every view in the band, a closed mesh.
+/// Checks an object's files: present and matching their recorded content hashes,
+/// readable, the scans this object's (their `object` metadata), the right
+/// sensor, view count and shape, finite fields with every view in the band, a
+/// closed mesh of the planned size.
 pub fn verify_object(m: &DatasetManifest, dir: &Path, o: &ObjectPlan) -> Result<(), String> {
     let sp = DatasetManifest::scans_path(dir, &o.id);
     let mp = DatasetManifest::mesh_path(dir, &o.id);
     if !sp.exists() {
         return Err("not built (no scans file)".into());
     }
+    check_record(dir, &o.id)?;
     let s = ScanSet::read(&sp).map_err(|e| e.to_string())?;
+    if let Some(id) = s.metadata.get("object").filter(|id| **id != o.id) {
+        return Err(format!("the scans file is object {id}'s, not this one's"));
+    }
     if s.sensor_hash != m.sensor_hash || s.channels != m.channels {
         return Err(format!(
             "made with sensor {} ({} channels), not the dataset's",
@@ -453,14 +626,7 @@ pub fn verify_object(m: &DatasetManifest, dir: &Path, o: &ObjectPlan) -> Result<
         }
     }
     let mesh = read_mesh(&mp).map_err(|e| e.to_string())?;
-    let r = mesh.report();
-    if !r.watertight && !o.source.starts_with("procedural:") {
-        // Corpus meshes are closed; a broken one is worth knowing about.
-        return Err(format!(
-            "the mesh is not watertight ({} boundary edges)",
-            r.boundary_edges
-        ));
-    }
+    check_closed(o, &mesh)?;
     let ext = mesh.bbox().max_extent();
     if (ext - o.size).abs() > 1e-5 * o.size.max(1e-9) + 1e-6 {
         return Err(format!(

@@ -14,6 +14,8 @@ use proximity3d_geometry::{MeshBvh, TriMesh};
 use proximity3d_sensor::{Pose, SensingManifold};
 use rayon::prelude::*;
 
+use crate::scan_set::ScanSet;
+
 /// Settings of the carving.
 #[derive(Debug, Clone, Copy)]
 pub struct HullOptions {
@@ -61,6 +63,30 @@ enum Carve {
         lo: DVec3,
         hi: DVec3,
     },
+}
+
+/// The hull of views `views` of a scan set. The radius a zero response
+/// certifies is the d_max the scans were simulated with (their `prior`
+/// metadata); scans that record none (measured ones) use `opts.d_max`. An
+/// unreadable record, or a view index past the scans, is an error.
+pub fn hull_of_scans(
+    sensor: &SensingManifold,
+    scans: &ScanSet,
+    views: &[usize],
+    opts: &HullOptions,
+) -> Result<TriMesh, String> {
+    if let Some(&k) = views.iter().find(|&&k| k >= scans.views()) {
+        return Err(format!("view {k} is past the {} views", scans.views()));
+    }
+    let d_max = scans.prior_config()?.map_or(opts.d_max, |p| p.d_max);
+    let poses: Vec<Pose> = views.iter().map(|&k| scans.poses[k]).collect();
+    let fields: Vec<Vec<f32>> = views.iter().map(|&k| scans.fields[k].clone()).collect();
+    Ok(proximity_hull(
+        sensor,
+        &poses,
+        &fields,
+        &HullOptions { d_max, ..*opts },
+    ))
 }
 
 /// The hull of the given views (poses and fields in the object frame).

@@ -4,16 +4,23 @@
 //! [R̄ | b], metres), and string metadata (see `docs/formats.md`); or the same in
 //! JSON, which may carry raw capacitances with a per-channel baseline instead.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use proximity3d_sensor::pose::PoseJson;
 use proximity3d_sensor::{Pose, SensingManifold};
 use safetensors::tensor::Dtype;
+
+use crate::response::GeometricPriorConfig;
 use serde::{Deserialize, Serialize};
 
+/// The `format` every scans file records.
 pub const FORMAT: &str = "proximity3d-scans";
+/// The version of the scans format this build writes and reads.
 pub const VERSION: u32 = 1;
+/// The farthest a sensor may be posed from the object frame's origin (m): past
+/// it a pose is a unit or file error, not a view of the object.
+pub const MAX_POSE_DISTANCE: f64 = 10.0;
 
 /// Posed proximity fields of one object, with what produced them.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,8 +34,9 @@ pub struct ScanSet {
     /// fields[i][j]: view i, channel j, in the sensor's channel order.
     pub fields: Vec<Vec<f32>>,
     /// Everything else worth recording (prior and scan configs, seed, source
-    /// mesh, normalisation), as JSON strings.
-    pub metadata: HashMap<String, String>,
+    /// mesh, normalisation), as JSON strings; sorted, so files are the same
+    /// byte for byte from run to run.
+    pub metadata: BTreeMap<String, String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -82,7 +90,7 @@ pub struct ScansJson {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<serde_json::Value>,
     #[serde(default)]
-    pub metadata: HashMap<String, String>,
+    pub metadata: BTreeMap<String, String>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -146,8 +154,76 @@ impl ScanSet {
             if let Some(j) = f.iter().position(|v| !v.is_finite()) {
                 return Err(view(format!("channel {j} is not finite")));
             }
+            if let Some(j) = f.iter().position(|v| !(0.0..=1.0).contains(v)) {
+                return Err(view(format!(
+                    "channel {j} reads {}, outside the normalised range [0, 1]",
+                    f[j]
+                )));
+            }
+            if p.translation.length() > MAX_POSE_DISTANCE {
+                return Err(view(format!(
+                    "the sensor is {:.3e} m from the object frame's origin, more than {MAX_POSE_DISTANCE} m (wrong units?)",
+                    p.translation.length()
+                )));
+            }
         }
         Ok(())
+    }
+
+    /// What is legal but suspect in the fields: no view that senses anything,
+    /// and views that read 1 on every channel (the sensor touching the object,
+    /// or a saturated readout).
+    pub fn field_warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        if self.fields.iter().flatten().all(|&v| v == 0.0) {
+            w.push(format!(
+                "all {} views read zero on every channel: nothing was sensed",
+                self.views()
+            ));
+        }
+        let saturated: Vec<usize> = (0..self.views())
+            .filter(|&i| self.fields[i].iter().all(|&v| v >= 1.0))
+            .collect();
+        if !saturated.is_empty() {
+            w.push(format!(
+                "{} of {} views read 1 on every channel (contact or a saturated readout), e.g. view {}",
+                saturated.len(),
+                self.views(),
+                saturated[0]
+            ));
+        }
+        w
+    }
+
+    /// A scan set from its views, made with `sensor` by `response_model`.
+    pub fn from_views(
+        sensor: &SensingManifold,
+        response_model: &str,
+        poses: Vec<Pose>,
+        fields: Vec<Vec<f32>>,
+        metadata: BTreeMap<String, String>,
+    ) -> ScanSet {
+        ScanSet {
+            sensor_name: sensor.name.clone(),
+            sensor_hash: sensor.content_hash(),
+            channels: sensor.len(),
+            response_model: response_model.into(),
+            poses,
+            fields,
+            metadata,
+        }
+    }
+
+    /// The geometric prior's settings these scans were simulated with (from the
+    /// `prior` metadata); `None` for scans that do not record them (measured
+    /// ones), an error when the record is there but unreadable.
+    pub fn prior_config(&self) -> Result<Option<GeometricPriorConfig>, String> {
+        match self.metadata.get("prior") {
+            None => Ok(None),
+            Some(s) => serde_json::from_str(s)
+                .map(Some)
+                .map_err(|e| format!("metadata 'prior' is not a geometric prior's settings: {e}")),
+        }
     }
 
     /// Writes the safetensors form, atomically.
@@ -170,8 +246,7 @@ impl ScanSet {
             .flat_map(|p| p.to_rows())
             .flat_map(|x| (x as f32).to_le_bytes())
             .collect();
-        let mut meta: std::collections::BTreeMap<String, String> =
-            self.metadata.clone().into_iter().collect();
+        let mut meta = self.metadata.clone();
         meta.insert("format".into(), FORMAT.into());
         meta.insert("version".into(), VERSION.to_string());
         meta.insert("sensor_name".into(), self.sensor_name.clone());
@@ -214,13 +289,34 @@ impl ScanSet {
             .map_err(|e| fmt(format!("not a safetensors file: {e}")))?;
         let (_, header) =
             safetensors::SafeTensors::read_metadata(bytes).map_err(|e| fmt(e.to_string()))?;
-        let mut meta = header.metadata().clone().unwrap_or_default();
-        if meta.get("format").map(String::as_str) != Some(FORMAT) {
-            return Err(fmt(
-                "not a proximity3d scans file (metadata 'format' is missing)".into(),
-            ));
+        let mut meta: BTreeMap<String, String> = header
+            .metadata()
+            .clone()
+            .unwrap_or_default()
+            .into_iter()
+            .collect();
+        match meta.get("format") {
+            None => {
+                return Err(fmt(
+                    "not a proximity3d scans file (metadata 'format' is missing)".into(),
+                ))
+            }
+            Some(f) if f != FORMAT => {
+                return Err(fmt(format!(
+                    "not a proximity3d scans file (metadata 'format' is '{f}', expected '{FORMAT}')"
+                )))
+            }
+            Some(_) => {}
         }
-        let take = |m: &mut HashMap<String, String>, k: &str| {
+        let version = meta
+            .get("version")
+            .ok_or_else(|| fmt("metadata 'version' is missing".into()))?;
+        check_version(version.parse().ok(), version).map_err(fmt)?;
+        let units = meta
+            .get("units")
+            .ok_or_else(|| fmt("metadata 'units' is missing".into()))?;
+        check_units(units).map_err(fmt)?;
+        let take = |m: &mut BTreeMap<String, String>, k: &str| {
             m.remove(k)
                 .ok_or_else(|| fmt(format!("metadata '{k}' is missing")))
         };
@@ -346,12 +442,8 @@ impl ScanSet {
                 j.format
             )));
         }
-        if j.units != "m" {
-            return Err(fmt(format!(
-                "'units' is '{}'; poses must be in metres ('m')",
-                j.units
-            )));
-        }
+        check_version(Some(j.version), &j.version.to_string()).map_err(fmt)?;
+        check_units(&j.units).map_err(fmt)?;
         let n = j.sensor.channels;
         let fields = match (j.fields, j.raw, j.baseline) {
             (Some(f), None, None) => f,
@@ -404,6 +496,27 @@ impl ScanSet {
         };
         s.check(path)?;
         Ok(s.orthonormalized())
+    }
+}
+
+/// Accepts the versions this build reads (`parsed` is `text` as a number).
+fn check_version(parsed: Option<u32>, text: &str) -> Result<(), String> {
+    match parsed {
+        Some(VERSION) => Ok(()),
+        Some(v) => Err(format!(
+            "'version' is {v}; this build reads scans files of version {VERSION}"
+        )),
+        None => Err(format!("'version' is '{text}', not a version number")),
+    }
+}
+
+fn check_units(units: &str) -> Result<(), String> {
+    if units == "m" {
+        Ok(())
+    } else {
+        Err(format!(
+            "'units' is '{units}'; poses must be in metres ('m')"
+        ))
     }
 }
 

@@ -1,4 +1,4 @@
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 
 use glam::{DMat3, DVec3};
 use proximity3d_sensor::{Pose, Preset};
@@ -21,15 +21,13 @@ fn set() -> ScanSet {
                 .collect()
         })
         .collect();
-    ScanSet {
-        sensor_name: s.name.clone(),
-        sensor_hash: s.content_hash(),
-        channels: 100,
-        response_model: "geometric_prior".into(),
+    ScanSet::from_views(
+        &s,
+        "geometric_prior",
         poses,
         fields,
-        metadata: HashMap::from([("seed".to_string(), "3".to_string())]),
-    }
+        BTreeMap::from([("seed".to_string(), "3".to_string())]),
+    )
 }
 
 #[test]
@@ -120,4 +118,115 @@ fn malformed_scans_are_rejected_with_the_view() {
         .unwrap_err()
         .to_string()
         .contains("metres"));
+}
+
+/// A safetensors scans file of `set()` with its metadata edited by `edit`.
+fn with_metadata(edit: impl Fn(&mut BTreeMap<String, String>)) -> Vec<u8> {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("s.safetensors");
+    set().write_safetensors(&p).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let mut meta: BTreeMap<String, String> =
+        header.metadata().clone().unwrap().into_iter().collect();
+    edit(&mut meta);
+    let t = |name: &str| {
+        let t = st.tensor(name).unwrap();
+        (t.shape().to_vec(), t.data().to_vec())
+    };
+    let (fs, fd) = t("fields");
+    let (ps, pd) = t("poses");
+    proximity3d_sim::scan_set::encode_safetensors(&[("fields", fs, &fd), ("poses", ps, &pd)], &meta)
+        .unwrap()
+}
+
+#[test]
+fn safetensors_metadata_is_checked_like_the_json_reader_does() {
+    let p = std::path::Path::new("edited.safetensors");
+    let read = |bytes: Vec<u8>| ScanSet::from_safetensors(p, &bytes);
+    assert!(read(with_metadata(|_| {})).is_ok());
+    let cases: [(&str, &str, &str); 5] = [
+        ("version", "2", "reads scans files of version 1"),
+        ("version", "abc", "not a version number"),
+        ("units", "mm", "metres"),
+        ("format", "other-tool", "'format' is 'other-tool'"),
+        ("channels", "x", "'channels' is not a number"),
+    ];
+    for (key, value, want) in cases {
+        let e = read(with_metadata(|m| {
+            m.insert(key.into(), value.into());
+        }))
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains(want) && e.contains("edited.safetensors"),
+            "{key}={value}: {e}"
+        );
+    }
+    for key in ["format", "version", "units"] {
+        let e = read(with_metadata(|m| {
+            m.remove(key);
+        }))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains(&format!("'{key}' is missing")), "{key}: {e}");
+    }
+}
+
+#[test]
+fn fields_outside_the_normalised_range_and_far_poses_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("x.safetensors");
+    for bad in [-0.1f32, 1.5, 1e6] {
+        let mut a = set();
+        a.fields[3][9] = bad;
+        let e = a.write_safetensors(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("view 3") && e.contains("channel 9") && e.contains("[0, 1]"),
+            "{bad}: {e}"
+        );
+    }
+    let mut a = set();
+    a.poses[4].translation = DVec3::new(1e6, 0.0, 0.0);
+    let e = a
+        .write_json(&d.path().join("x.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("view 4") && e.contains("wrong units"), "{e}");
+}
+
+#[test]
+fn suspect_fields_are_warned_about() {
+    let mut a = set();
+    assert!(a.field_warnings().is_empty());
+    for f in &mut a.fields {
+        f.iter_mut().for_each(|v| *v = 0.0);
+    }
+    let w = a.field_warnings();
+    assert!(w.len() == 1 && w[0].contains("nothing was sensed"), "{w:?}");
+    a.fields[2].iter_mut().for_each(|v| *v = 1.0);
+    let w = a.field_warnings();
+    assert!(
+        w.len() == 1 && w[0].contains("1 of 5 views") && w[0].contains("view 2"),
+        "{w:?}"
+    );
+}
+
+#[test]
+fn json_scans_are_the_same_bytes_every_time() {
+    let d = tempfile::tempdir().unwrap();
+    let mut a = set();
+    for k in 0..40 {
+        a.metadata.insert(format!("key{k}"), k.to_string());
+    }
+    let (p, q) = (d.path().join("a.json"), d.path().join("b.json"));
+    a.write_json(&p).unwrap();
+    // A second set built from scratch (a fresh map) writes the same file.
+    let mut b = set();
+    for k in (0..40).rev() {
+        b.metadata.insert(format!("key{k}"), k.to_string());
+    }
+    b.write_json(&q).unwrap();
+    assert_eq!(std::fs::read(&p).unwrap(), std::fs::read(&q).unwrap());
 }

@@ -3,7 +3,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use proximity3d_sim::dataset::{
-    build_object, verify_object, Augment, BuildSpec, DatasetManifest, Problem,
+    verify_object, Augment, BuildReport, BuildSpec, DatasetManifest, Problem,
 };
 use proximity3d_sim::{GeometricPriorConfig, ScanConfig};
 use rayon::prelude::*;
@@ -118,11 +118,8 @@ fn mesh_dir(spec: &str) -> (PathBuf, String) {
 #[derive(Serialize)]
 struct BuildSummary {
     out: PathBuf,
-    objects: usize,
-    in_shard: usize,
-    built: usize,
-    skipped_existing: usize,
-    failed: Vec<Problem>,
+    #[serde(flatten)]
+    report: BuildReport,
     seconds: f64,
 }
 
@@ -179,54 +176,26 @@ fn build(a: BuildArgs) -> Result<()> {
     for (d, _) in &spec.mesh_dirs {
         anyhow::ensure!(d.is_dir(), "--meshes {}: not a folder", d.display());
     }
-    let plan = DatasetManifest::plan(&spec, &sensor)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    if a.out.join("dataset.toml").exists() {
-        let old = DatasetManifest::read(&a.out)?;
-        if old != plan {
-            bail!(
-                "{} holds a dataset planned with other settings or sources; build into a new folder (or delete it)",
-                a.out.join("dataset.toml").display()
-            );
-        }
-    } else {
-        plan.write(&a.out)?;
-    }
-    let mine: Vec<_> = plan
-        .objects
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| i % shards == shard)
-        .map(|(_, o)| o)
-        .collect();
-    remove_stale_temporaries(&a.out, &mine);
-    let todo: Vec<_> = mine
-        .iter()
-        .filter(|o| !DatasetManifest::scans_path(&a.out, &o.id).exists())
-        .collect();
-    let skipped = mine.len() - todo.len();
-    let pb = super::progress(todo.len() as u64, "objects");
-    let mut failed = Vec::new();
-    // Objects one after another, each object's views in parallel.
-    for o in &todo {
-        pb.set_message(o.id.chars().take(24).collect::<String>());
-        if let Err(e) = build_object(&plan, &a.out, o, &sensor) {
-            pb.suspend(|| eprintln!("error: {e}"));
-            failed.push(Problem {
-                id: o.id.clone(),
-                reason: e.to_string(),
-            });
-        }
-        pb.inc(1);
-    }
+    let pb = super::progress(0, "objects");
+    let report =
+        proximity3d_sim::dataset::build(&spec, &sensor, &a.out, (shard, shards), &|o, todo, r| {
+            match r {
+                None => {
+                    pb.set_length(todo as u64);
+                    pb.set_message(o.id.chars().take(24).collect::<String>());
+                }
+                Some(r) => {
+                    if let Err(e) = r {
+                        pb.suspend(|| eprintln!("error: {e}"));
+                    }
+                    pb.inc(1);
+                }
+            }
+        })?;
     pb.finish_and_clear();
     let s = BuildSummary {
         out: a.out.clone(),
-        objects: plan.objects.len(),
-        in_shard: mine.len(),
-        built: todo.len() - failed.len(),
-        skipped_existing: skipped,
-        failed,
+        report,
         seconds: t0.elapsed().as_secs_f64(),
     };
     if a.json {
@@ -235,45 +204,21 @@ fn build(a: BuildArgs) -> Result<()> {
         println!(
             "{}: built {} objects, kept {} already built, {} failed ({} in this shard of {} planned) in {:.1} s",
             a.out.display(),
-            s.built,
-            s.skipped_existing,
-            s.failed.len(),
-            s.in_shard,
-            s.objects,
+            s.report.built,
+            s.report.skipped_existing,
+            s.report.failed.len(),
+            s.report.in_shard,
+            s.report.objects,
             s.seconds
         );
     }
-    if !s.failed.is_empty() {
+    if !s.report.failed.is_empty() {
         bail!(
             "{} objects failed; run the same command again to retry them",
-            s.failed.len()
+            s.report.failed.len()
         );
     }
     Ok(())
-}
-
-/// Removes the temporary files an interrupted build of *this shard's* objects
-/// left behind (other shards may be writing theirs right now).
-fn remove_stale_temporaries(dir: &Path, mine: &[&proximity3d_sim::dataset::ObjectPlan]) {
-    let Ok(rd) = std::fs::read_dir(dir.join("objects")) else {
-        return;
-    };
-    let ids: std::collections::HashSet<&str> = mine.iter().map(|o| o.id.as_str()).collect();
-    for e in rd.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        let Some(rest) = name.strip_prefix('.') else {
-            continue;
-        };
-        let Some((target, _)) = rest.split_once(".tmp") else {
-            continue;
-        };
-        let id = target
-            .trim_end_matches(".safetensors")
-            .trim_end_matches(".ply");
-        if ids.contains(id) {
-            let _ = std::fs::remove_file(e.path());
-        }
-    }
 }
 
 #[derive(Serialize)]
@@ -304,8 +249,7 @@ struct SplitInfo {
 
 fn info(dir: &Path, json: bool) -> Result<()> {
     let m = DatasetManifest::read(dir)?;
-    let built =
-        |o: &proximity3d_sim::dataset::ObjectPlan| DatasetManifest::scans_path(dir, &o.id).exists();
+    let built = |o: &proximity3d_sim::dataset::ObjectPlan| DatasetManifest::is_built(dir, &o.id);
     let mut bytes = 0;
     for o in &m.objects {
         for p in [

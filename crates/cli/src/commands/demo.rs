@@ -10,7 +10,7 @@ use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::Reconstructor;
 use proximity3d_render::figures;
-use proximity3d_sim::hull::{proximity_hull, HullOptions};
+use proximity3d_sim::hull::{hull_of_scans, HullOptions};
 use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, ScanSet, Scene};
 use serde::Serialize;
@@ -93,18 +93,17 @@ pub fn run(a: Args) -> Result<()> {
     let views = scanner
         .scan(&scene, a.seed, object_key(&mesh), a.views.max(1))
         .with_context(|| format!("scanning {name}"))?;
-    let mut metadata = std::collections::HashMap::new();
-    metadata.insert("prior".to_string(), serde_json::to_string(&prior_cfg)?);
-    metadata.insert("object".to_string(), name.clone());
-    let scans = ScanSet {
-        sensor_name: sensor.name.clone(),
-        sensor_hash: sensor.content_hash(),
-        channels: sensor.len(),
-        response_model: "prior".into(),
-        poses: views.iter().map(|v| v.pose).collect(),
-        fields: views.iter().map(|v| v.field.clone()).collect(),
+    let metadata = std::collections::BTreeMap::from([
+        ("prior".to_string(), serde_json::to_string(&prior_cfg)?),
+        ("object".to_string(), name.clone()),
+    ]);
+    let scans = ScanSet::from_views(
+        &sensor,
+        "prior",
+        views.iter().map(|v| v.pose).collect(),
+        views.iter().map(|v| v.field.clone()).collect(),
         metadata,
-    };
+    );
     let p = |f: &str| a.out.join(f);
     let mut files = Vec::new();
     scans.write_safetensors(&p("scans.safetensors"))?;
@@ -147,16 +146,16 @@ pub fn run(a: Args) -> Result<()> {
         None => None,
     };
     // The classical baseline from the same views.
-    let hull = proximity_hull(
+    let hull = hull_of_scans(
         &sensor,
-        &scans.poses,
-        &scans.fields,
+        &scans,
+        &all,
         &HullOptions {
             resolution: 80,
-            d_max: prior_cfg.d_max,
             ..Default::default()
         },
-    );
+    )
+    .map_err(anyhow::Error::msg)?;
     write_mesh(p("hull.ply"), &hull)?;
     files.push(p("hull.ply"));
     let hull_metrics = evaluate(&hull, &mesh, &opts)?;

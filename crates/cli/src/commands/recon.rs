@@ -395,25 +395,26 @@ fn finish(
 }
 
 fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
-    use proximity3d_sim::hull::{proximity_hull, HullOptions};
+    use proximity3d_sim::hull::{hull_of_scans, HullOptions};
     let sensor = super::load_sensor(a.sensor.as_deref().unwrap_or(&scans.sensor_name))?;
-    scans.check_sensor(&sensor)?;
+    scans
+        .check_sensor(&sensor)
+        .with_context(|| a.scans.display().to_string())?;
     let v = view_count(a, scans)?;
-    let d_max = scans
-        .metadata
-        .get("prior")
-        .and_then(|s| serde_json::from_str::<proximity3d_sim::GeometricPriorConfig>(s).ok())
-        .map_or(0.03, |p| p.d_max);
-    let mesh = proximity_hull(
-        &sensor,
-        &scans.poses[..v],
-        &scans.fields[..v],
-        &HullOptions {
-            resolution: a.resolution,
-            d_max,
-            ..Default::default()
-        },
-    );
+    let opts = HullOptions {
+        resolution: a.resolution,
+        ..Default::default()
+    };
+    if scans.prior_config().ok().flatten().is_none() {
+        eprintln!(
+            "warning: {} records no sensing range (d_max); carving with {} mm",
+            a.scans.display(),
+            opts.d_max * 1e3
+        );
+    }
+    let all: Vec<usize> = (0..v).collect();
+    let mesh = hull_of_scans(&sensor, scans, &all, &opts)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.scans.display()))?;
     if mesh.faces.is_empty() {
         bail!("the views carved the whole workspace: nothing is left to mesh");
     }

@@ -1,4 +1,4 @@
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -159,7 +159,7 @@ pub fn run(a: Args) -> Result<()> {
         }
         (None, None) => bail!("give --views V or --poses POSES.json"),
     };
-    let mut metadata = HashMap::new();
+    let mut metadata = BTreeMap::new();
     metadata.insert("prior".into(), serde_json::to_string(&prior.config)?);
     metadata.insert("object".into(), a.mesh.display().to_string());
     metadata.insert("object_key".into(), format!("{key:016x}"));
@@ -176,15 +176,7 @@ pub fn run(a: Args) -> Result<()> {
             metadata.insert("seed".into(), a.seed.to_string());
         }
     }
-    let set = ScanSet {
-        sensor_name: sensor.name.clone(),
-        sensor_hash: sensor.content_hash(),
-        channels: sensor.len(),
-        response_model: prior.name().into(),
-        poses,
-        fields,
-        metadata,
-    };
+    let set = ScanSet::from_views(&sensor, prior.name(), poses, fields, metadata);
     if a.out.extension().and_then(|e| e.to_str()) == Some("json") {
         set.write_json(&a.out)?;
     } else {

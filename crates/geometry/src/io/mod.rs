@@ -234,11 +234,10 @@ pub fn write_mesh(path: impl AsRef<Path>, mesh: &TriMesh) -> Result<(), MeshErro
 }
 
 /// Writes `bytes` to `path` atomically: nothing half-written is ever visible there.
+/// A temporary that an earlier, killed write of `path` left is removed first.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
+    let dir = parent_dir(path);
+    remove_stale_temporaries(path);
     let mut tmp = tempfile_in(dir, path)?;
     let result = (|| {
         tmp.1.write_all(bytes)?;
@@ -251,13 +250,65 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     result
 }
 
-fn tempfile_in(dir: &Path, target: &Path) -> std::io::Result<(std::path::PathBuf, std::fs::File)> {
+fn parent_dir(path: &Path) -> &Path {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    }
+}
+
+/// The temporary name a write of `target` by process `pid` uses (attempt `n`).
+pub fn temporary_path(target: &Path, pid: u32, n: u32) -> std::path::PathBuf {
     let name = target
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "out".into());
+    parent_dir(target).join(format!(".{name}.tmp{pid}-{n}"))
+}
+
+/// Removes the temporaries (`.NAME.tmpPID-N` beside `path`) that writes of
+/// `path` by processes no longer running left behind: a kill during a write
+/// leaves one, which could be hundreds of megabytes.
+pub fn remove_stale_temporaries(path: &Path) {
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return;
+    };
+    let Ok(rd) = std::fs::read_dir(parent_dir(path)) else {
+        return;
+    };
+    let prefix = format!(".{name}.tmp");
+    for e in rd.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let Some((pid, n)) = file.strip_prefix(&prefix).and_then(|r| r.split_once('-')) else {
+            continue;
+        };
+        let (Ok(pid), Ok(_)) = (pid.parse::<u32>(), n.parse::<u32>()) else {
+            continue;
+        };
+        if pid != std::process::id() && !process_alive(pid, &e) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// Whether process `pid` may still be writing `entry`: on Linux, whether it
+/// runs; elsewhere, whether the file changed in the last day.
+fn process_alive(pid: u32, entry: &std::fs::DirEntry) -> bool {
+    if cfg!(target_os = "linux") {
+        return Path::new("/proc").join(pid.to_string()).exists();
+    }
+    entry
+        .metadata()
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.elapsed().ok())
+        .is_none_or(|age| age.as_secs() < 86_400)
+}
+
+fn tempfile_in(dir: &Path, target: &Path) -> std::io::Result<(std::path::PathBuf, std::fs::File)> {
+    debug_assert_eq!(parent_dir(target), dir);
     for attempt in 0..100u32 {
-        let p = dir.join(format!(".{name}.tmp{}-{attempt}", std::process::id()));
+        let p = temporary_path(target, std::process::id(), attempt);
         match std::fs::OpenOptions::new()
             .write(true)
             .create_new(true)

@@ -1,0 +1,146 @@
+//! Datasets: every object's files are recorded by content hash, `verify` and a
+//! resumed `build` check them, and `build` and `verify` agree on what a valid
+//! object is.
+
+use std::path::{Path, PathBuf};
+
+use proximity3d_geometry::{read_mesh, write_mesh, DVec3, TriMesh};
+use proximity3d_sensor::Preset;
+use proximity3d_sim::dataset::{build, verify_object, Augment, BuildSpec, DatasetManifest};
+use proximity3d_sim::{GeometricPriorConfig, ScanConfig};
+
+fn spec(mesh_dirs: Vec<(PathBuf, String)>, procedural: usize) -> BuildSpec {
+    BuildSpec {
+        mesh_dirs,
+        procedural,
+        procedural_val: 0.0,
+        procedural_test: 0.0,
+        procedural_resolution: 24,
+        seed: 5,
+        views: 4,
+        prior: GeometricPriorConfig {
+            k: 64,
+            ..Default::default()
+        },
+        scan: ScanConfig::default(),
+        augment: Augment {
+            size_min: 0.08,
+            size_max: 0.1,
+            rotate: true,
+        },
+    }
+}
+
+fn problems(dir: &Path) -> Vec<(String, String)> {
+    let m = DatasetManifest::read(dir).unwrap();
+    m.objects
+        .iter()
+        .filter_map(|o| verify_object(&m, dir, o).err().map(|e| (o.id.clone(), e)))
+        .collect()
+}
+
+#[test]
+fn verify_and_resume_check_every_file_against_its_recorded_hash() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("ds");
+    let sensor = Preset::Hemisphere.build();
+    let r = build(&spec(vec![], 2), &sensor, &out, (0, 1), &|_, _, _| {}).unwrap();
+    assert_eq!((r.built, r.failed.len()), (2, 0), "{r:?}");
+    assert!(problems(&out).is_empty(), "{:?}", problems(&out));
+    let m = DatasetManifest::read(&out).unwrap();
+    let (a, b) = (&m.objects[0].id, &m.objects[1].id);
+    let scans_b = DatasetManifest::scans_path(&out, b);
+    let original = std::fs::read(&scans_b).unwrap();
+
+    // One object's scans copied over another's.
+    std::fs::copy(DatasetManifest::scans_path(&out, a), &scans_b).unwrap();
+    let p = problems(&out);
+    assert!(
+        p.len() == 1 && p[0].0 == *b && p[0].1.contains("content hash"),
+        "{p:?}"
+    );
+    // Even with a record made to match the copy, the scans say whose they are.
+    let record = DatasetManifest::record_path(&out, b);
+    let text = std::fs::read_to_string(&record).unwrap();
+    let sha = |p: &Path| {
+        use sha2::Digest;
+        let d = sha2::Sha256::digest(std::fs::read(p).unwrap());
+        d.iter().map(|x| format!("{x:02x}")).collect::<String>()
+    };
+    let forged = format!(
+        "{}  {b}.safetensors\n{}",
+        sha(&scans_b),
+        text.lines().nth(1).unwrap()
+    ) + "\n";
+    std::fs::write(&record, forged).unwrap();
+    let p = problems(&out);
+    assert!(
+        p.len() == 1 && p[0].1.contains(&format!("object {a}'s")),
+        "{p:?}"
+    );
+
+    // With the true record back, a resumed build makes the object again, byte
+    // for byte.
+    std::fs::write(&record, &text).unwrap();
+    let r = build(&spec(vec![], 2), &sensor, &out, (0, 1), &|_, _, _| {}).unwrap();
+    assert_eq!((r.built, r.skipped_existing), (1, 1), "{r:?}");
+    assert_eq!(std::fs::read(&scans_b).unwrap(), original);
+
+    // A ground-truth mesh with one vertex moved.
+    let mp = DatasetManifest::mesh_path(&out, a);
+    let mut mesh = read_mesh(&mp).unwrap();
+    mesh.vertices[0] += DVec3::splat(1e-4);
+    write_mesh(&mp, &mesh).unwrap();
+    let p = problems(&out);
+    assert!(
+        p.len() == 1 && p[0].0 == *a && p[0].1.contains("content hash"),
+        "{p:?}"
+    );
+
+    // A truncated scans file is not kept as built.
+    let sa = DatasetManifest::scans_path(&out, a);
+    let bytes = std::fs::read(&sa).unwrap();
+    std::fs::write(&sa, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(!DatasetManifest::is_built(&out, a));
+    let r = build(&spec(vec![], 2), &sensor, &out, (0, 1), &|_, _, _| {}).unwrap();
+    assert_eq!(r.built, 1, "{r:?}");
+    assert!(problems(&out).is_empty(), "{:?}", problems(&out));
+}
+
+#[test]
+fn build_refuses_the_open_mesh_that_verify_would_refuse() {
+    let d = tempfile::tempdir().unwrap();
+    let meshes = d.path().join("meshes");
+    std::fs::create_dir_all(&meshes).unwrap();
+    // A cube with its top face missing.
+    let v: Vec<DVec3> = (0..8)
+        .map(|i| DVec3::new((i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64))
+        .collect();
+    let f = vec![
+        [0, 2, 1],
+        [1, 2, 3],
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 3, 7],
+        [1, 7, 5],
+        [3, 2, 6],
+        [3, 6, 7],
+        [2, 0, 4],
+        [2, 4, 6],
+    ];
+    write_mesh(meshes.join("open_box.ply"), &TriMesh::new(v, f).unwrap()).unwrap();
+    let out = d.path().join("ds");
+    let r = build(
+        &spec(vec![(meshes, "train".into())], 0),
+        &Preset::Hemisphere.build(),
+        &out,
+        (0, 1),
+        &|_, _, _| {},
+    )
+    .unwrap();
+    assert_eq!(r.built, 0);
+    assert!(
+        r.failed.len() == 1 && r.failed[0].reason.contains("not watertight"),
+        "{r:?}"
+    );
+}
