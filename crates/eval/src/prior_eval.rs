@@ -24,6 +24,8 @@ pub struct Object {
     pub set: String,
     /// The file's stem, or the family and seed.
     pub name: String,
+    /// Where it came from, for messages: the file, or `procedural FAMILY_SEED`.
+    pub source: String,
     /// As read or generated, before normalisation.
     pub mesh: TriMesh,
 }
@@ -55,6 +57,7 @@ pub fn objects(paths: &[PathBuf], procedural: usize, size: f64) -> Result<Vec<Ob
         out.push(Object {
             set: "meshes".into(),
             name,
+            source: f.display().to_string(),
             mesh,
         });
     }
@@ -73,6 +76,7 @@ pub fn objects(paths: &[PathBuf], procedural: usize, size: f64) -> Result<Vec<Ob
         out.push(Object {
             set: "procedural".into(),
             name: format!("{}_{seed}", f.name()),
+            source: format!("procedural {}_{seed}", f.name()),
             mesh,
         });
     }
@@ -256,14 +260,20 @@ pub fn run(
     let opts = &spec.metrics;
     let mut rows = Vec::new();
     let mut pictures = Vec::new();
-    for Object { set, name, mesh } in objects {
+    for Object {
+        set,
+        name,
+        source,
+        mesh,
+    } in objects
+    {
         let mut gt = mesh.clone();
         gt.normalize(size)
-            .map_err(|e| input(name, "normalising", e))?;
+            .map_err(|e| input(source, "normalising", e))?;
         let t = Instant::now();
         let z = prior
             .encode_refined(&gt, &spec.refine)
-            .map_err(|e| input(name, "encoding", e))?;
+            .map_err(|e| input(source, "encoding", e))?;
         let encode_seconds = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let rt = prior.decode(&z, spec.resolution);
@@ -272,9 +282,9 @@ pub fn run(
         let (rr, orep) = (rt.report(), o.report());
         let row = RoundtripRow {
             name: name.clone(),
-            roundtrip: evaluate(&rt, &gt, opts).map_err(|e| input(name, "round-trip", e))?,
-            oracle: evaluate(&o, &gt, opts).map_err(|e| input(name, "oracle", e))?,
-            floor: sampling_floor(&gt, opts).map_err(|e| input(name, "sampling floor", e))?,
+            roundtrip: evaluate(&rt, &gt, opts).map_err(|e| input(source, "round-trip", e))?,
+            oracle: evaluate(&o, &gt, opts).map_err(|e| input(source, "oracle", e))?,
+            floor: sampling_floor(&gt, opts).map_err(|e| input(source, "sampling floor", e))?,
             components: rr.components,
             oracle_components: orep.components,
             lost_parts: lost_parts(&o, &rt, 0.002 * size / 0.1),

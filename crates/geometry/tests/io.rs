@@ -160,7 +160,7 @@ fn errors_name_the_file_line_and_reason() {
         ("trunc.off", b"OFF\n300 100 0\n0 0 0\n".to_vec(), &["trunc.off", "truncated"]),
         ("idx.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n".to_vec(), &["idx.ply", "face 0", "vertex 9"]),
         ("neg.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 -1\n".to_vec(), &["neg.ply", "face 0", "negative"]),
-        ("nan.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 nan 0\n0 1 0\n3 0 1 2\n".to_vec(), &["nan.ply", "'vertex' elements", "1 nan 0"]),
+        ("nan.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 nan 0\n0 1 0\n3 0 1 2\n".to_vec(), &["nan.ply", "'vertex' elements", "line 11", "'nan'"]),
         ("points.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n".to_vec(), &["points.ply", "face"]),
         ("trunc.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nproperty float y\nproperty float z\nelement face 10\nproperty list uchar int vertex_indices\nend_header\n\x00\x00".to_vec(), &["trunc.ply", "truncated"]),
         ("notply.ply", b"hello\n".to_vec(), &["notply.ply", "PLY header"]),
@@ -288,4 +288,69 @@ proptest! {
             prop_assert!(m.validate().is_ok());
         }
     }
+}
+
+#[test]
+fn an_ascii_stl_with_several_solids_reads_them_all() {
+    let d = tempfile::tempdir().unwrap();
+    let cube = common::unit_cube();
+    let mut far = cube.clone();
+    far.vertices.iter_mut().for_each(|v| v.x += 3.0);
+    let text = ascii_stl(&cube) + &ascii_stl(&far).replace("solid cube", "solid second");
+    let m = read_mesh(write(d.path(), "two.stl", text.as_bytes())).unwrap();
+    let r = m.report();
+    assert_eq!((r.vertices, r.faces, r.components), (16, 24, 2), "{r:?}");
+    assert!(
+        r.watertight && (r.signed_volume - 2.0).abs() < 1e-6,
+        "{r:?}"
+    );
+}
+
+#[test]
+fn unclear_inputs_get_located_reasons() {
+    let d = tempfile::tempdir().unwrap();
+    let cube = common::unit_cube();
+    // NaN in an ASCII PLY: the line in the file, not in the block.
+    let ply = ascii_ply(&cube).replacen("1 0 0\n", "1 nan 0\n", 1);
+    let e = err_text(read_mesh(write(d.path(), "nan.ply", ply.as_bytes())));
+    assert!(
+        e.contains("line 11") && e.contains("'nan' is not a finite number"),
+        "{e}"
+    );
+    // A binary PLY cut inside its faces.
+    let p = d.path().join("whole.ply");
+    write_mesh(&p, &common::sphere(1.0, 24)).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    let e = err_text(read_mesh(write(
+        d.path(),
+        "cut.ply",
+        &bytes[..bytes.len() - 30],
+    )));
+    assert!(e.contains("truncated") && e.contains("cut.ply"), "{e}");
+    // An empty `usemtl` (materials are not read) is no reason to refuse a mesh.
+    let obj = CUBE_OBJ.replacen("f 1 3 4 2", "usemtl \nf 1 3 4 2", 1);
+    check_cube(&read_mesh(write(d.path(), "mtl.obj", obj.as_bytes())).unwrap());
+    // One vertex at 1e30: the merge tolerance follows the bounding box; the error
+    // says so and names the vertex, rather than "empty".
+    let obj = format!("{CUBE_OBJ}v 1e30 0 0\nf 1 2 9\n");
+    let e = err_text(read_mesh(write(d.path(), "far.obj", obj.as_bytes())));
+    assert!(
+        e.contains("vertex 8") && e.contains("far from the rest"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_killed_write_leaves_a_temporary_that_the_next_write_removes() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("m.ply");
+    // What a write killed mid-way by process 999999 (not running) leaves.
+    let stale = proximity3d_geometry::io::temporary_path(&p, 999_999, 0);
+    std::fs::write(&stale, vec![0u8; 1000]).unwrap();
+    // Another file's temporary is left alone.
+    let other = proximity3d_geometry::io::temporary_path(&d.path().join("n.ply"), 999_999, 0);
+    std::fs::write(&other, b"x").unwrap();
+    write_mesh(&p, &common::unit_cube()).unwrap();
+    assert!(!stale.exists());
+    assert!(other.exists());
 }

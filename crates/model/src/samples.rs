@@ -141,6 +141,23 @@ mod tests {
     }
 
     #[test]
+    fn a_mesh_without_area_is_an_error_not_a_panic() {
+        use glam::DVec3;
+        // Three collinear points: a face of zero area.
+        let m = proximity3d_geometry::TriMesh {
+            vertices: vec![DVec3::ZERO, DVec3::X * 0.01, DVec3::X * 0.02],
+            faces: vec![[0, 1, 2]],
+        };
+        let r = super::prior_samples(
+            &m,
+            &crate::LatentGrid::default(),
+            &SampleConfig::default(),
+            0,
+        );
+        assert!(matches!(r, Err(super::SampleError::NoSurface)));
+    }
+
+    #[test]
     fn sigmas_take_exactly_two_positive_lengths() {
         assert_eq!(parse("[0.001, 0.005]").unwrap().sigmas, [0.001, 0.005]);
         let three = parse("[0.0005, 0.001, 0.005]").unwrap_err().to_string();

@@ -44,22 +44,13 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
 
     // Save → load → predict gives exactly what the trained network gives.
     let cpu = final_net(&cfg, &dir.join("run"), &net).unwrap();
-    let file = ReconModelFile {
-        kind: KIND.into(),
-        version: 1,
-        net: cfg.net.clone(),
-        grid: prior.file.grid,
-        sensor: SensorRecord {
-            name: sensor.name.clone(),
-            hash: sensor.content_hash(),
-            channels: sensor.len(),
-        },
-        prior_sha256: prior.file.weights_sha256.clone(),
-        prior_latent_space: Some(prior.latent_space().to_string()),
-        feature_scale: proximity3d_model::recon::FeatureScale::of(&objs),
-        weights_sha256: String::new(),
-        training: Default::default(),
-    };
+    let file = ReconModelFile::new(
+        &cfg,
+        &sensor,
+        &prior,
+        proximity3d_model::recon::FeatureScale::of(&objs),
+        Default::default(),
+    );
     Reconstructor::save(&cpu, file, &sensor, &dir.join("model")).unwrap();
     let a = Reconstructor::load(&dir.join("model")).unwrap();
     let b = Reconstructor::load(&dir.join("model")).unwrap();
@@ -133,6 +124,7 @@ fn a_model_accepts_the_priors_that_share_its_latent_space() {
         prior_latent_space: space,
         feature_scale: proximity3d_model::recon::FeatureScale::identity(8),
         weights_sha256: String::new(),
+        trained_views: None,
         training: Default::default(),
     };
     // Trained against the base prior: every prior of its latent space decodes it.

@@ -52,6 +52,30 @@ pub enum ManifoldError {
 /// Tolerance of the frame checks.
 pub const FRAME_TOLERANCE: f64 = 1e-6;
 
+/// Where in a TOML value a float is NaN or infinite (`sites[3][1]`), if anywhere.
+fn non_finite(v: &toml::Value, at: String) -> Option<String> {
+    match v {
+        toml::Value::Float(x) if !x.is_finite() => {
+            Some(if at.is_empty() { "value".into() } else { at })
+        }
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, x)| non_finite(x, format!("{at}[{i}]"))),
+        toml::Value::Table(t) => t.iter().find_map(|(k, x)| {
+            non_finite(
+                x,
+                if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                },
+            )
+        }),
+        _ => None,
+    }
+}
+
 /// The largest site coordinate accepted (m): a sensor is a hand-held or
 /// robot-worn patch, and a coordinate past this is a unit or file error that
 /// would otherwise make every distance query and pose search run away.
@@ -279,6 +303,10 @@ impl SensingManifold {
         let value: serde_json::Value = match path.extension().and_then(|e| e.to_str()) {
             Some("toml") => {
                 let value: toml::Value = toml::from_str(&text).map_err(|e| parse(e.to_string()))?;
+                // JSON has no NaN or infinity: they would arrive as null.
+                if let Some(at) = non_finite(&value, String::new()) {
+                    return Err(parse(format!("{at}: not a finite number")));
+                }
                 serde_json::to_value(value).map_err(|e| parse(e.to_string()))?
             }
             _ => serde_json::from_str(&text).map_err(|e| parse(e.to_string()))?,

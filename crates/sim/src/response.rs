@@ -45,6 +45,16 @@ impl Scene {
     pub fn mesh(&self) -> &TriMesh {
         self.bvh.mesh()
     }
+
+    /// How many of `sensor`'s sites `pose` puts inside the object (by the
+    /// winding number): a pose no real sensor can take, whose fields saturate.
+    pub fn sites_inside(&self, sensor: &SensingManifold, pose: &Pose) -> usize {
+        sensor
+            .sites
+            .iter()
+            .filter(|&&x| self.bvh.contains(pose.apply(x)))
+            .count()
+    }
 }
 
 /// Maps posed sensor geometry to one response per channel.

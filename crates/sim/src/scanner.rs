@@ -50,8 +50,39 @@ pub struct ViewResult {
     pub clearance: f64,
 }
 
+impl ScanConfig {
+    /// Checks that a valid view is possible with a prior of range `d_max`: every
+    /// ray is at least as long as the clearance, so the largest response is at
+    /// most 1 − clearance / d_max, which must reach the band's lower edge.
+    pub fn check(&self, d_max: f64) -> Result<(), ScanError> {
+        let [lo, hi] = self.band;
+        let bad = |reason: String| Err(ScanError::Config(reason));
+        if !(0.0 <= lo && lo < hi && hi <= 1.0) {
+            return bad(format!("the band [{lo}, {hi}] needs 0 ≤ lo < hi ≤ 1"));
+        }
+        if !(self.clearance.is_finite() && self.clearance >= 0.0) {
+            return bad(format!(
+                "the clearance {} m must be a non-negative length",
+                self.clearance
+            ));
+        }
+        let reach = 1.0 - self.clearance / d_max;
+        if reach < lo {
+            return bad(format!(
+                "a clearance of {} m leaves a largest response of at most {reach:.3} with d_max = {d_max} m, below the band's lower edge {lo}: no view can be valid (the clearance must be at most {:.4} m)",
+                self.clearance,
+                d_max * (1.0 - lo)
+            ));
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ScanError {
+    /// Settings under which no view can be valid.
+    #[error("{0}")]
+    Config(String),
     #[error("view {index}: no valid pose in {attempts} attempts (the band [{lo}, {hi}] may be unreachable for this object and sensor)")]
     NoValidView {
         index: u64,
@@ -393,6 +424,7 @@ impl<'a> Scanner<'a> {
         n: usize,
         on_view: &(dyn Fn() + Sync),
     ) -> Result<Vec<ViewResult>, ScanError> {
+        self.config.check(self.prior.config.d_max)?;
         (0..n as u64)
             .into_par_iter()
             .map(|i| {

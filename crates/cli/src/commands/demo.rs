@@ -61,7 +61,6 @@ struct Summary {
 
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let sensor = super::load_sensor("hemisphere")?;
     let (name, mut mesh) = match &a.mesh {
         Some(p) => (p.display().to_string(), read_mesh(p)?),
@@ -85,6 +84,9 @@ pub fn run(a: Args) -> Result<()> {
     };
     mesh.normalize(0.10)
         .with_context(|| format!("normalising {name}"))?;
+    // The folder only once the input is known to be good: a failed demo leaves
+    // nothing behind.
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     // Simulate the views.
     let prior_cfg = GeometricPriorConfig::default();
     let gp = GeometricPrior::new(prior_cfg);

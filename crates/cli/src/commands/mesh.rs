@@ -73,6 +73,7 @@ pub fn run(c: MeshCommand) -> Result<()> {
             normalize,
             json,
         } => {
+            super::check_output("OUT", &output, super::Output::Mesh)?;
             let mut m = read_mesh(&input)?;
             if let Some(s) = normalize {
                 anyhow::ensure!(

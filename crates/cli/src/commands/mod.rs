@@ -20,6 +20,54 @@ pub fn extraction_resolution(s: &str) -> Result<usize, String> {
     }
 }
 
+/// What an output file may be.
+pub enum Output {
+    /// A mesh (`.ply`, `.obj` or `.glb`).
+    Mesh,
+    /// A PNG picture.
+    Png,
+    /// One of these extensions (without the dot).
+    Ext(&'static [&'static str]),
+}
+
+/// Checks, before any work is done, that `path` (the argument `flag`) can be
+/// written: a file name with an extension the output takes, in a folder that
+/// exists. An output refused only after minutes of work is lost work.
+pub fn check_output(flag: &str, path: &std::path::Path, kind: Output) -> anyhow::Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    let allowed: &[&str] = match kind {
+        Output::Mesh => &["ply", "obj", "glb"],
+        Output::Png => &["png"],
+        Output::Ext(e) => e,
+    };
+    if !allowed.contains(&ext.as_str()) {
+        anyhow::bail!(
+            "{flag} {}: the file name must end in .{}",
+            path.display(),
+            allowed.join(", .")
+        );
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    if !dir.is_dir() {
+        anyhow::bail!(
+            "{flag} {}: the folder {} does not exist",
+            path.display(),
+            dir.display()
+        );
+    }
+    if path.is_dir() {
+        anyhow::bail!("{flag} {}: is a folder", path.display());
+    }
+    Ok(())
+}
+
 /// Prints one JSON object on stdout (the `--json` contract).
 pub fn print_json(v: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(v)?);

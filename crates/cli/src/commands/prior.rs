@@ -156,6 +156,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
             refine,
             json,
         } => {
+            super::check_output("--out", &out, super::Output::Mesh)?;
             let prior = load_prior(model)?;
             let m = read_mesh(&mesh)?;
             let t = std::time::Instant::now();
@@ -186,6 +187,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
             refine,
             json,
         } => {
+            super::check_output("--out", &out, super::Output::Ext(&["safetensors"]))?;
             let prior = load_prior(model)?;
             let mut m = read_mesh(&mesh)?;
             m.normalize(prior.file.object_size)?;
@@ -213,6 +215,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
             resolution,
             json,
         } => {
+            super::check_output("--out", &out, super::Output::Mesh)?;
             let prior = load_prior(model)?;
             let z = proximity3d_model::prior::Latent::load(&latent)?;
             anyhow::ensure!(

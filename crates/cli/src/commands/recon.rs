@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::{Prior, Provenance};
-use proximity3d_model::recon::model::{ReconModelFile, SensorRecord, KIND};
+use proximity3d_model::recon::model::ReconModelFile;
 use proximity3d_model::recon::trainer::{
     dataset_sensor, final_net, frozen_prior, load_objects, train_recon, ReconHistory, ReconMonitor,
     TrainReconConfig,
@@ -183,21 +183,12 @@ pub fn train(a: ReconArgs) -> Result<()> {
         .map(|x| x.total)
         .sum::<f32>()
         / hist.train.len().clamp(1, 50) as f32;
-    let file = ReconModelFile {
-        kind: KIND.into(),
-        version: 1,
-        net: cfg.net.clone(),
-        grid,
-        sensor: SensorRecord {
-            name: sensor.name.clone(),
-            hash: sensor.content_hash(),
-            channels: sensor.len(),
-        },
-        prior_sha256: prior.file.weights_sha256.clone(),
-        prior_latent_space: Some(prior.latent_space().to_string()),
-        feature_scale: proximity3d_model::recon::FeatureScale::of(&train_objs),
-        weights_sha256: String::new(),
-        training: Provenance {
+    let file = ReconModelFile::new(
+        &cfg,
+        &sensor,
+        &prior,
+        proximity3d_model::recon::FeatureScale::of(&train_objs),
+        Provenance {
             command: std::env::args().collect::<Vec<_>>().join(" "),
             data: vec![a.data.display().to_string()],
             train_objects: train_objs.len(),
@@ -209,7 +200,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
             seconds: t0.elapsed().as_secs_f64(),
             machine: format!("{} threads", rayon::current_num_threads()),
         },
-    };
+    );
     Reconstructor::save(&final_net, file, &sensor, &a.out)?;
     super::save_loss_curve(
         &a.out.join("loss.png"),
@@ -303,7 +294,14 @@ struct ReconstructSummary {
 
 pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let t0 = Instant::now();
+    super::check_output("--out", &a.out, super::Output::Mesh)?;
+    if let Some(p) = &a.png {
+        super::check_output("--png", p, super::Output::Png)?;
+    }
     let scans = ScanSet::read(&a.scans)?;
+    for w in scans.field_warnings() {
+        eprintln!("warning: {}: {w}", a.scans.display());
+    }
     if let Some(b) = &a.baseline {
         anyhow::ensure!(b == "hull", "--baseline {b}: the only baseline is `hull`");
         return hull(&a, &scans, t0);
@@ -322,6 +320,9 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let model = Reconstructor::load(&mdir)?;
     let prior = Prior::load(&prior_dir(&a.prior)?)?;
     let v = view_count(&a, &scans)?;
+    if let Some(w) = model.views_warning(v) {
+        eprintln!("warning: {w}");
+    }
     let views: Vec<usize> = (0..v).collect();
     let (mesh, p) = model
         .reconstruct(&scans, &views, &prior, a.resolution)

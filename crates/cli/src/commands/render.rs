@@ -44,6 +44,7 @@ pub fn run(c: RenderCommand) -> Result<()> {
             view,
             out,
         } => {
+            super::check_output("--out", &out, super::Output::Png)?;
             let set = proximity3d_sim::ScanSet::read(&scans)?;
             let sensor = super::load_sensor(&sensor)?;
             set.check_sensor(&sensor)
@@ -76,6 +77,7 @@ pub fn run(c: RenderCommand) -> Result<()> {
             width,
             height,
         } => {
+            super::check_output("--out", &out, super::Output::Png)?;
             anyhow::ensure!(
                 (64..=8192).contains(&width) && (64..=8192).contains(&height),
                 "--width and --height must be within 64..=8192"

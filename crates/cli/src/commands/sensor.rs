@@ -117,6 +117,10 @@ pub fn run(c: SensorCommand) -> Result<()> {
             mesh,
             json,
         } => {
+            super::check_output("--out", &out, super::Output::Ext(&["json", "toml"]))?;
+            if let Some(p) = &mesh {
+                super::check_output("--mesh", p, super::Output::Mesh)?;
+            }
             let m = super::load_sensor(&sensor)?;
             m.write(&out)?;
             if let (Some(p), Some(s)) = (&mesh, &m.surface) {
@@ -136,6 +140,7 @@ pub fn run(c: SensorCommand) -> Result<()> {
             width,
             height,
         } => {
+            super::check_output("--out", &out, super::Output::Png)?;
             let m = super::load_sensor(&sensor)?;
             anyhow::ensure!(
                 (64..=8192).contains(&width) && (64..=8192).contains(&height),

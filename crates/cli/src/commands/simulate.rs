@@ -12,6 +12,8 @@ use proximity3d_sim::{
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::Output;
+
 /// Simulates the proximity fields of a mesh seen by a sensor: either `--views V`
 /// valid views found by the scanning loop (docs/sensing.md), or the poses of
 /// `--poses POSES.json`. Writes a scans file (safetensors, or JSON by extension;
@@ -101,10 +103,21 @@ pub fn run(a: Args) -> Result<()> {
         a.k > 0 && a.d_max > 0.0 && a.d_max.is_finite(),
         "--k and --d-max must be positive"
     );
-    anyhow::ensure!(
-        0.0 <= a.band_lo && a.band_lo < a.band_hi && a.band_hi <= 1.0,
-        "the band needs 0 ≤ lo < hi ≤ 1"
-    );
+    let scan_cfg = ScanConfig {
+        band: [a.band_lo, a.band_hi],
+        clearance: a.clearance,
+        ..Default::default()
+    };
+    if a.poses.is_none() {
+        scan_cfg.check(a.d_max)?;
+    }
+    super::check_output("--out", &a.out, Output::Ext(&["safetensors", "json"]))?;
+    if let Some(p) = &a.save_mesh {
+        super::check_output("--save-mesh", p, Output::Mesh)?;
+    }
+    if let Some(p) = &a.png {
+        super::check_output("--png", p, Output::Png)?;
+    }
     let t0 = Instant::now();
     let sensor = super::load_sensor(&a.sensor)?;
     let mut mesh = read_mesh(&a.mesh)?;
@@ -127,14 +140,25 @@ pub fn run(a: Args) -> Result<()> {
         d_max: a.d_max,
         direction_seed: a.direction_seed,
     });
-    let scan_cfg = ScanConfig {
-        band: [a.band_lo, a.band_hi],
-        clearance: a.clearance,
-        ..Default::default()
-    };
     let (poses, fields) = match (&a.poses, a.views) {
         (Some(p), _) => {
             let poses = read_poses_json(p)?;
+            let inside: Vec<(usize, usize)> = poses
+                .par_iter()
+                .enumerate()
+                .map(|(i, q)| (i, scene.sites_inside(&sensor, q)))
+                .filter(|&(_, n)| n > 0)
+                .collect();
+            for (i, n) in inside.iter().take(5) {
+                eprintln!(
+                    "warning: {}: pose {i} puts {n} of {} sites inside the object (their fields saturate)",
+                    p.display(),
+                    sensor.len()
+                );
+            }
+            if inside.len() > 5 {
+                eprintln!("warning: ... and {} more poses like that", inside.len() - 5);
+            }
             let pb = super::progress(poses.len() as u64, "fields");
             let fields: Vec<Vec<f32>> = poses
                 .par_iter()

@@ -106,6 +106,11 @@ pub fn read_mesh_with(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<TriM
     let mut mesh = parse_mesh(path, format, &bytes, &opts.limits)?;
     if opts.merge {
         mesh.merge_coincident();
+        if mesh.faces.is_empty() {
+            // Only on this error path: parse again for the vertices before merging.
+            let before = parse_mesh(path, format, &bytes, &opts.limits)?;
+            return Err(merge_emptied(path, &before));
+        }
     }
     if mesh.faces.is_empty() {
         return Err(MeshError::Empty {
@@ -114,6 +119,37 @@ pub fn read_mesh_with(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<TriM
         });
     }
     Ok(mesh)
+}
+
+/// The error for a mesh whose triangles all collapsed when coincident vertices
+/// were merged: the tolerance follows the bounding box, so one vertex far from
+/// the rest makes it swallow the whole mesh. Names that vertex.
+fn merge_emptied(path: &Path, mesh: &TriMesh) -> MeshError {
+    let diag = mesh.bbox().extent().length();
+    let median = |k: usize| {
+        let mut c: Vec<f64> = mesh.vertices.iter().map(|v| v[k]).collect();
+        c.sort_by(f64::total_cmp);
+        c[c.len() / 2]
+    };
+    let m = glam::DVec3::new(median(0), median(1), median(2));
+    let far = (0..mesh.vertices.len())
+        .max_by(|&a, &b| {
+            mesh.vertices[a]
+                .distance_squared(m)
+                .total_cmp(&mesh.vertices[b].distance_squared(m))
+        })
+        .unwrap_or(0);
+    MeshError::malformed(
+        path,
+        Location::Element {
+            kind: "vertex",
+            index: far,
+        },
+        format!(
+            "merging coincident vertices (within 1e-9 of the bounding box's diagonal, {diag:.3e}) left no triangle: the vertex at {} lies far from the rest of the mesh",
+            mesh.vertices[far]
+        ),
+    )
 }
 
 /// Parses mesh bytes; `path` only names the source in errors.

@@ -47,10 +47,26 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, _materials) = tobj::load_obj_buf(&mut std::io::Cursor::new(bytes), &opts, |_| {
-        Err(tobj::LoadError::OpenFileFailed)
-    })
-    .map_err(|e| MeshError::malformed(path, locate(text, &e), describe(&e)))?;
+    // Materials are not read, and tobj refuses some material lines (an empty
+    // `usemtl`) that other readers take: blank them, keeping the line numbers.
+    let cleaned: std::borrow::Cow<[u8]> = if text.lines().any(is_material_line) {
+        let mut t = String::with_capacity(text.len());
+        for l in text.split_inclusive('\n') {
+            if is_material_line(l) {
+                t.push_str(if l.ends_with('\n') { "#\n" } else { "#" });
+            } else {
+                t.push_str(l);
+            }
+        }
+        t.into_bytes().into()
+    } else {
+        bytes.into()
+    };
+    let (models, _materials) =
+        tobj::load_obj_buf(&mut std::io::Cursor::new(&cleaned[..]), &opts, |_| {
+            Err(tobj::LoadError::OpenFileFailed)
+        })
+        .map_err(|e| MeshError::malformed(path, locate(text, &e), describe(&e)))?;
     let mut mesh = TriMesh::default();
     for m in &models {
         let off = mesh.vertices.len() as u32;
@@ -82,6 +98,10 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
         },
     )?;
     Ok(mesh)
+}
+
+fn is_material_line(l: &str) -> bool {
+    matches!(l.split_whitespace().next(), Some("usemtl" | "mtllib"))
 }
 
 fn describe(e: &tobj::LoadError) -> String {

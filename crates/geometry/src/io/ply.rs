@@ -152,18 +152,11 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
     let other = Parser::<DefaultElement>::new();
     let mut vertices: Vec<Vertex> = Vec::new();
     let mut faces: Vec<Face> = Vec::new();
+    let body_start = reader.position() as usize;
     for (name, def) in &header.elements {
         let r: &mut dyn BufRead = &mut reader;
-        let what = |e: std::io::Error| {
-            MeshError::malformed(
-                path,
-                Location::Element {
-                    kind: "element block",
-                    index: 0,
-                },
-                format!("PLY '{name}' elements: {e}"),
-            )
-        };
+        let what =
+            |e: std::io::Error| element_error(path, bytes, body_start, &header.encoding, name, e);
         match name.as_str() {
             "vertex" => {
                 vertices = vparser
@@ -224,6 +217,54 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
         },
     )?;
     Ok(mesh)
+}
+
+/// A readable error for a failed element block: ply-rs-bw's messages count lines
+/// from the start of the block and do not say when a binary file ends early.
+fn element_error(
+    path: &Path,
+    bytes: &[u8],
+    body_start: usize,
+    encoding: &Encoding,
+    name: &str,
+    e: std::io::Error,
+) -> MeshError {
+    // ply-rs-bw wraps the reader's end-of-file error in its own.
+    let eof =
+        e.kind() == std::io::ErrorKind::UnexpectedEof || format!("{e:?}").contains("UnexpectedEof");
+    if !matches!(encoding, Encoding::Ascii) {
+        if eof {
+            return MeshError::malformed(
+                path,
+                Location::File,
+                format!("the file ends inside the '{name}' elements (truncated)"),
+            );
+        }
+        return MeshError::malformed(path, Location::File, format!("PLY '{name}' elements: {e}"));
+    }
+    // ASCII: find the first body line with a value that is not a finite number.
+    let header_lines = bytes[..body_start].iter().filter(|&&b| b == b'\n').count();
+    let body = String::from_utf8_lossy(&bytes[body_start..]);
+    for (k, line) in body.lines().enumerate() {
+        if let Some(bad) = line
+            .split_whitespace()
+            .find(|t| !t.parse::<f64>().is_ok_and(f64::is_finite))
+        {
+            return MeshError::malformed(
+                path,
+                Location::Line(header_lines + k + 1),
+                format!("'{bad}' is not a finite number (in the '{name}' elements)"),
+            );
+        }
+    }
+    if eof {
+        return MeshError::malformed(
+            path,
+            Location::File,
+            format!("the file ends inside the '{name}' elements (truncated)"),
+        );
+    }
+    MeshError::malformed(path, Location::File, format!("PLY '{name}' elements: {e}"))
 }
 
 /// Binary little-endian PLY: float x, y, z and a uchar/int list of vertex

@@ -30,30 +30,42 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
     if let (true, Some(n)) = (is_binary, binary_count) {
         check_count(path, "the triangle count", n, limits.max_faces)?;
     }
-    let mut cursor = std::io::Cursor::new(bytes);
-    let reader = stl_io::create_stl_reader(&mut cursor)
-        .map_err(|e| MeshError::malformed(path, Location::File, format!("STL: {e}")))?;
     let mut mesh = TriMesh::default();
-    for (i, tri) in reader.enumerate() {
-        let tri = tri.map_err(|e| {
-            MeshError::malformed(
-                path,
-                Location::Element {
-                    kind: "facet",
-                    index: i,
-                },
-                format!("STL: {e}"),
-            )
-        })?;
-        if i as u64 >= limits.max_faces {
-            check_count(path, "the triangle count", i as u64 + 1, limits.max_faces)?;
+    let mut facets = 0usize;
+    // An ASCII file may hold several `solid` blocks (one per part); stl_io reads
+    // one, so each block is read in turn.
+    let blocks = if is_binary {
+        vec![bytes]
+    } else {
+        ascii_blocks(bytes)
+    };
+    for block in blocks {
+        let mut cursor = std::io::Cursor::new(block);
+        let reader = stl_io::create_stl_reader(&mut cursor)
+            .map_err(|e| MeshError::malformed(path, Location::File, format!("STL: {e}")))?;
+        for tri in reader {
+            let i = facets;
+            facets += 1;
+            let tri = tri.map_err(|e| {
+                MeshError::malformed(
+                    path,
+                    Location::Element {
+                        kind: "facet",
+                        index: i,
+                    },
+                    format!("STL: {e}"),
+                )
+            })?;
+            if i as u64 >= limits.max_faces {
+                check_count(path, "the triangle count", i as u64 + 1, limits.max_faces)?;
+            }
+            let base = mesh.vertices.len() as u32;
+            for v in tri.vertices {
+                mesh.vertices
+                    .push(DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64));
+            }
+            mesh.faces.push([base, base + 1, base + 2]);
         }
-        let base = mesh.vertices.len() as u32;
-        for v in tri.vertices {
-            mesh.vertices
-                .push(DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64));
-        }
-        mesh.faces.push([base, base + 1, base + 2]);
     }
     check_parsed(
         path,
@@ -68,4 +80,35 @@ pub(super) fn parse(path: &Path, bytes: &[u8], limits: &ReadLimits) -> Result<Tr
         },
     )?;
     Ok(mesh)
+}
+
+/// The `solid … endsolid` blocks of an ASCII STL, each starting at a line that
+/// begins with `solid` (whatever follows the last block's `endsolid` is ignored,
+/// as readers do).
+fn ascii_blocks(bytes: &[u8]) -> Vec<&[u8]> {
+    let mut starts = Vec::new();
+    let mut line_start = 0;
+    for (i, &b) in bytes.iter().enumerate() {
+        if i == line_start {
+            let rest = &bytes[i..];
+            let trimmed = rest
+                .iter()
+                .position(|&c| c != b' ' && c != b'\t')
+                .map_or(&rest[..0], |k| &rest[k..]);
+            if trimmed.starts_with(b"solid") {
+                starts.push(i);
+            }
+        }
+        if b == b'\n' {
+            line_start = i + 1;
+        }
+    }
+    if starts.is_empty() {
+        return vec![bytes];
+    }
+    starts
+        .iter()
+        .enumerate()
+        .map(|(k, &a)| &bytes[a..starts.get(k + 1).copied().unwrap_or(bytes.len())])
+        .collect()
 }

@@ -228,9 +228,13 @@ impl Prior {
     }
 }
 
-/// The mesh turned outward when it is wound inside out (negative signed volume),
-/// so that its inside is where the signed distance is negative; `None` when it
-/// already faces out. A mesh without area has no surface to encode: an error.
+/// The mesh turned outward when it is wound inside out, so that its inside is
+/// where the signed distance is negative; `None` when it already faces out.
+/// Decided by the winding number beside the surface: a closed mesh wound
+/// outward has +1 just behind its faces; one wound inside out has −1 just in
+/// front of them (its normals point in); an open sheet has about ±½. A mesh without area, or one that
+/// encloses no volume (an open sheet, a single triangle), has no inside to
+/// encode: an error.
 pub(super) fn outward(mesh: &TriMesh) -> Result<Option<TriMesh>, ModelError> {
     let area = mesh.area();
     if area.is_nan() || area <= 0.0 {
@@ -238,12 +242,34 @@ pub(super) fn outward(mesh: &TriMesh) -> Result<Option<TriMesh>, ModelError> {
             "the mesh has no surface area (every face is degenerate)".into(),
         ));
     }
-    if mesh.signed_volume() < 0.0 {
+    const PROBES: usize = 256;
+    let s = proximity3d_geometry::sample_surface(mesh, PROBES, 0x0E4C_105E);
+    let depth = 1e-3 * mesh.bbox().max_extent();
+    let bvh = proximity3d_geometry::MeshBvh::new(mesh.clone());
+    // Behind each face (against its normal) and in front of it.
+    let side = |sign: f64| -> Vec<f64> {
+        s.points
+            .iter()
+            .zip(&s.normals)
+            .map(|(p, n)| bvh.winding_number(*p + *n * (sign * depth)))
+            .collect()
+    };
+    let most = |w: &[f64], f: &dyn Fn(f64) -> bool| {
+        w.iter().filter(|&&x| f(x)).count() * 10 >= 6 * w.len()
+    };
+    if most(&side(-1.0), &|x| x > 0.5) {
+        return Ok(None);
+    }
+    if most(&side(1.0), &|x| x < -0.5) {
         let mut m = mesh.clone();
         m.flip();
         return Ok(Some(m));
     }
-    Ok(None)
+    let r = mesh.report();
+    Err(ModelError::Input(format!(
+        "the mesh encloses no volume ({} boundary edges): the prior encodes closed surfaces",
+        r.boundary_edges
+    )))
 }
 
 fn with_dummy_query(mut s: PriorSamples) -> PriorSamples {

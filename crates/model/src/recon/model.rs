@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::batch::{pose_input, FeatureScale};
 use super::evidence::{cell_evidence, CellEvidence};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
+use super::trainer::TrainReconConfig;
 use crate::grid::LatentGrid;
 use crate::prior::{Latent, Prior, Provenance};
 
@@ -44,10 +45,42 @@ pub struct ReconModelFile {
     /// The network predicts (f − mean) / std per latent channel.
     pub feature_scale: FeatureScale,
     pub weights_sha256: String,
+    /// The range of view counts V it was trained on. Absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trained_views: Option<[usize; 2]>,
     pub training: Provenance,
 }
 
 impl ReconModelFile {
+    /// The record of a network trained with `cfg` on `sensor` against `prior`,
+    /// its latent features scaled by `feature_scale` (the weights' hash is
+    /// filled in when it is saved).
+    pub fn new(
+        cfg: &TrainReconConfig,
+        sensor: &SensingManifold,
+        prior: &Prior,
+        feature_scale: FeatureScale,
+        training: Provenance,
+    ) -> Self {
+        ReconModelFile {
+            kind: KIND.into(),
+            version: 1,
+            net: cfg.net.clone(),
+            grid: prior.file.grid,
+            sensor: SensorRecord {
+                name: sensor.name.clone(),
+                hash: sensor.content_hash(),
+                channels: sensor.len(),
+            },
+            prior_sha256: prior.file.weights_sha256.clone(),
+            prior_latent_space: Some(prior.latent_space().to_string()),
+            feature_scale,
+            weights_sha256: String::new(),
+            trained_views: Some([cfg.train.views_min, cfg.train.views_max]),
+            training,
+        }
+    }
+
     /// Whether `prior` decodes this model's latents: the prior it was trained
     /// against, or any prior sharing its latent space (the one whose encoder
     /// made them, or a decoder fine-tune of it).
@@ -72,6 +105,10 @@ fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconError {
         reason: e.to_string(),
     }
 }
+
+/// The most views one reconstruction takes: the fusion transformer's attention
+/// grows with the square of the view count (V = 10,000 took 3.2 GB).
+pub const MAX_VIEWS: usize = 1024;
 
 /// A loaded reconstructor.
 pub struct Reconstructor {
@@ -179,6 +216,15 @@ impl Reconstructor {
         Ok(())
     }
 
+    /// A warning when `views` lies outside the range of view counts the model
+    /// was trained on, where its results are not known to hold.
+    pub fn views_warning(&self, views: usize) -> Option<String> {
+        let [lo, hi] = self.file.trained_views?;
+        (views < lo || views > hi).then(|| {
+            format!("the model was trained on {lo} to {hi} views; {views} is outside that range, and the result may be worse")
+        })
+    }
+
     /// ẑ from the given views of a scan set (already checked).
     pub fn predict(&self, scans: &ScanSet, views: &[usize]) -> Prediction {
         let (v, n) = (views.len(), scans.channels);
@@ -247,6 +293,18 @@ impl Reconstructor {
         resolution: usize,
     ) -> Result<(TriMesh, Prediction), ReconError> {
         self.check(scans, prior)?;
+        if views.len() > MAX_VIEWS {
+            return Err(ReconError::Mismatch(format!(
+                "{} views: a reconstruction takes at most {MAX_VIEWS} (memory grows with the square of the view count; pick a subset)",
+                views.len()
+            )));
+        }
+        if let Some(&k) = views.iter().find(|&&k| k >= scans.views()) {
+            return Err(ReconError::Mismatch(format!(
+                "view {k} is past the scans' {} views",
+                scans.views()
+            )));
+        }
         let p = self.predict(scans, views);
         let mesh = if p.latent.cells.is_empty() {
             TriMesh::default()
