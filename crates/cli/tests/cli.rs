@@ -318,8 +318,8 @@ fn dataset_build_resumes_after_kill_and_shards_agree() {
     let want = dir_bytes(&full);
     assert_eq!(
         want.len(),
-        1 + 2 * 6,
-        "dataset.toml and two files per object"
+        1 + 3 * 6,
+        "dataset.toml and three files per object (scans, mesh, content record)"
     );
     // Killed with SIGKILL part-way, then run again: the same bytes.
     let resumed = d.path().join("resumed");

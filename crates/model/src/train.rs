@@ -1,10 +1,94 @@
-//! What the prior's and the reconstructor's training share: global
-//! gradient-norm clipping, the warm-up + cosine schedule, and exact-resume
-//! checkpoints.
+//! What the prior's and the reconstructor's training share: the run folder,
+//! progress reports, global gradient-norm clipping, the warm-up + cosine
+//! schedule, and exact-resume checkpoints.
+
+use std::path::{Path, PathBuf};
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
+
+/// A training run's folder: `config.toml` (the run's settings), `checkpoint/`
+/// (the last state, for an exact resume), and what the trainer writes at the end.
+#[derive(Debug, Clone)]
+pub struct RunFolder {
+    /// The folder.
+    pub dir: PathBuf,
+}
+
+/// A run folder that can't be used.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {reason}")]
+pub struct RunError {
+    /// The file or folder concerned.
+    pub path: PathBuf,
+    /// Why.
+    pub reason: String,
+}
+
+impl RunFolder {
+    /// Opens `dir` (creating it) for a run of `cfg` and writes `config.toml`. A
+    /// folder whose checkpoint belongs to a run with other settings is refused,
+    /// so that a resume always continues the same run.
+    pub fn open<C>(dir: &Path, cfg: &C) -> Result<RunFolder, RunError>
+    where
+        C: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
+    {
+        let err = |path: &Path, reason: String| RunError {
+            path: path.into(),
+            reason,
+        };
+        std::fs::create_dir_all(dir).map_err(|e| err(dir, e.to_string()))?;
+        let run = RunFolder { dir: dir.into() };
+        let cfg_path = run.config_path();
+        if run.checkpoint().exists() && cfg_path.exists() {
+            let text =
+                std::fs::read_to_string(&cfg_path).map_err(|e| err(&cfg_path, e.to_string()))?;
+            let old: C = toml::from_str(&text).map_err(|e| err(&cfg_path, e.to_string()))?;
+            if old != *cfg {
+                return Err(err(
+                    dir,
+                    "holds a run with other settings; use a new --out folder to start over".into(),
+                ));
+            }
+        }
+        let text = toml::to_string(cfg).map_err(|e| err(&cfg_path, e.to_string()))?;
+        proximity3d_geometry::io::atomic_write(&cfg_path, text.as_bytes())
+            .map_err(|e| err(&cfg_path, e.to_string()))?;
+        Ok(run)
+    }
+
+    /// `config.toml`.
+    pub fn config_path(&self) -> PathBuf {
+        self.dir.join("config.toml")
+    }
+
+    /// `checkpoint/`.
+    pub fn checkpoint(&self) -> PathBuf {
+        self.dir.join("checkpoint")
+    }
+
+    /// The step the checkpoint resumes from (0 for a new run).
+    pub fn resume_step(&self) -> usize {
+        std::fs::read_to_string(self.checkpoint().join("state.json"))
+            .ok()
+            .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+            .and_then(|v| v["step"].as_u64())
+            .map_or(0, |s| s as usize)
+    }
+}
+
+/// Progress reports during training, for a history of type `H`.
+pub trait Monitor<H> {
+    /// After each step; return false to stop (as a kill would, but cleanly).
+    fn step(&mut self, _h: &H) -> bool {
+        true
+    }
+    /// A line worth showing (validation, checkpoints).
+    fn message(&mut self, _m: &str) {}
+}
+
+impl<H> Monitor<H> for () {}
 
 struct SquaredNorm<'a> {
     grads: &'a GradientsParams,

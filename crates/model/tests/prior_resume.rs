@@ -7,8 +7,9 @@ mod common;
 #[test]
 fn training_resumes_exactly_from_a_checkpoint() {
     use proximity3d_model::prior::trainer::{
-        procedural_sources, sample_sets, train_prior, History, Monitor,
+        procedural_sources, sample_sets, train_prior, History,
     };
+    use proximity3d_model::train::Monitor;
     let mut cfg = common::tiny_train_config(6);
     cfg.train.checkpoint_every = 3;
     cfg.train.val_every = 3;
@@ -18,7 +19,7 @@ fn training_resumes_exactly_from_a_checkpoint() {
     let (a, b) = (dir.join("a"), dir.join("b"));
     let (_, full) = train_prior(&cfg, &sets, &sets[..1], &a, &mut ()).unwrap();
     struct StopAt(usize);
-    impl Monitor for StopAt {
+    impl Monitor<History> for StopAt {
         fn step(&mut self, h: &History) -> bool {
             h.step < self.0
         }

@@ -4,11 +4,12 @@
 mod common;
 
 use proximity3d_geometry::procedural::Family;
-use proximity3d_model::recon::trainer::{frozen_prior, train_recon, ReconHistory, ReconMonitor};
+use proximity3d_model::recon::trainer::{frozen_prior, train_recon, ReconHistory};
+use proximity3d_model::train::Monitor;
 
 struct StopAt(usize);
 
-impl ReconMonitor for StopAt {
+impl Monitor<ReconHistory> for StopAt {
     fn step(&mut self, h: &ReconHistory) -> bool {
         h.step < self.0
     }
@@ -26,7 +27,7 @@ fn training_resumes_exactly_from_a_checkpoint() {
     cfg.train.checkpoint_every = 4;
     cfg.train.val_every = 4;
     let (train, val) = objs.split_at(2);
-    let run = |out: &str, stop: &mut dyn ReconMonitor| {
+    let run = |out: &str, stop: &mut dyn Monitor<ReconHistory>| {
         train_recon(
             &cfg,
             train,

@@ -31,16 +31,10 @@ pub struct Args {
     /// A reconstructor (default: the bundled hemisphere model).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// The shape prior (default: the bundled one).
-    #[arg(long)]
-    prior: Option<PathBuf>,
-    /// Decoder extraction resolution.
-    #[arg(
-        long,
-        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-        value_parser = super::extraction_resolution
-    )]
-    resolution: usize,
+    #[command(flatten)]
+    prior: super::PriorArg,
+    #[command(flatten)]
+    resolution: super::ResolutionArg,
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     #[arg(long)]
@@ -113,10 +107,7 @@ pub fn run(a: Args) -> Result<()> {
     files.extend([p("scans.safetensors"), p("object.ply")]);
     let opts = MetricOptions::default();
     // The network, if a model is there.
-    let prior_dir = match &a.prior {
-        Some(d) => Some(d.clone()),
-        None => super::bundled_model("prior").ok(),
-    };
+    let prior_dir = a.prior.folder().ok();
     let model_dir = match &a.model {
         Some(d) => Some(d.clone()),
         None => super::bundled_model("recon-hemisphere").ok(),
@@ -126,7 +117,7 @@ pub fn run(a: Args) -> Result<()> {
         (Some(md), Some(pd)) => {
             let model = Reconstructor::load(&md)?;
             let prior = Prior::load(&pd)?;
-            let (m, _) = model.reconstruct(&scans, &all, &prior, a.resolution)?;
+            let (m, _) = model.reconstruct(&scans, &all, &prior, a.resolution.voxels)?;
             if m.faces.is_empty() {
                 (None, Some("the model found no occupied cell".into()))
             } else {

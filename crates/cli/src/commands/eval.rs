@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use proximity3d_eval::{gallery, write_report, EvalSpec, Method};
 use proximity3d_geometry::metrics::MetricOptions;
-use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::Reconstructor;
 
 #[derive(clap::Args)]
@@ -30,16 +29,10 @@ pub struct Args {
     /// gallery PNGs, and results/ (the cache a rerun reuses).
     #[arg(long)]
     out: PathBuf,
-    /// The frozen shape prior (default: the bundled one).
-    #[arg(long)]
-    prior: Option<PathBuf>,
-    /// Decoder extraction resolution.
-    #[arg(
-        long,
-        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-        value_parser = super::extraction_resolution
-    )]
-    resolution: usize,
+    #[command(flatten)]
+    prior: super::PriorArg,
+    #[command(flatten)]
+    resolution: super::ResolutionArg,
     /// Lattice resolution of the proximity hull.
     #[arg(long, default_value_t = 96)]
     hull_resolution: usize,
@@ -64,11 +57,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let prior_dir = match &a.prior {
-        Some(p) => p.clone(),
-        None => super::bundled_model("prior")?,
-    };
-    let prior = Prior::load(&prior_dir)?;
+    let prior = a.prior.load()?;
     let mut methods = Vec::new();
     let mut paths = a.model.clone();
     if paths.is_empty() && a.baseline.is_none() {
@@ -98,7 +87,7 @@ pub fn run(a: Args) -> Result<()> {
         data: a.data.clone(),
         split: a.split.clone(),
         views: a.views.clone(),
-        resolution: a.resolution,
+        resolution: a.resolution.voxels,
         hull_resolution: a.hull_resolution,
         limit: a.limit,
         seed: a.seed,

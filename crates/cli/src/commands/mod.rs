@@ -11,6 +11,46 @@ pub mod shapes;
 pub mod simulate;
 pub mod train;
 
+/// `--resolution`: the decoder's mesh extraction, shared by every command that
+/// decodes a latent.
+#[derive(clap::Args, Clone, Copy)]
+pub struct ResolutionArg {
+    /// Voxels per workspace side of the decoder's mesh extraction (16 to 512; 128
+    /// by default, 1.1 mm voxels; 64 is the fast option).
+    #[arg(
+        long = "resolution",
+        value_name = "VOXELS",
+        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
+        value_parser = extraction_resolution
+    )]
+    pub voxels: usize,
+}
+
+/// `--prior`: the frozen shape prior, shared by the commands that decode.
+#[derive(clap::Args, Clone)]
+pub struct PriorArg {
+    /// The shape prior (a folder with model.toml and weights.safetensors);
+    /// default: the bundled one.
+    #[arg(long = "prior", value_name = "DIR")]
+    pub dir: Option<std::path::PathBuf>,
+}
+
+impl PriorArg {
+    /// The folder: the one given, or the bundled prior.
+    pub fn folder(&self) -> anyhow::Result<std::path::PathBuf> {
+        match &self.dir {
+            Some(d) => Ok(d.clone()),
+            None => bundled_model("prior"),
+        }
+    }
+
+    /// The prior, loaded.
+    pub fn load(&self) -> anyhow::Result<proximity3d_model::prior::Prior> {
+        let dir = self.folder()?;
+        Ok(proximity3d_model::prior::Prior::load(&dir)?)
+    }
+}
+
 /// Parses a decoder extraction resolution (voxels per workspace side): 16 to 512.
 pub fn extraction_resolution(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {
@@ -138,15 +178,71 @@ pub fn save_loss_curve(
     Ok(())
 }
 
-/// The progress bar of a training run: position, ETA and a message.
-pub fn training_bar(steps: usize) -> indicatif::ProgressBar {
-    let pb = progress(steps as u64, "");
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("[{bar:30}] {pos}/{len} ETA {eta} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    pb
+/// What a training bar shows of a history: (the next step, the step to log
+/// as, the losses), or `None` before the first step.
+pub type Describe<H> = fn(&H) -> Option<(usize, usize, String)>;
+
+/// The progress bar of a training run: position, ETA, the latest losses and the
+/// samples per second; a line every `every` steps where there is no terminal.
+pub struct TrainingBar<H> {
+    pb: indicatif::ProgressBar,
+    start: std::time::Instant,
+    first: usize,
+    batch: usize,
+    every: usize,
+    describe: Describe<H>,
+}
+
+impl<H> TrainingBar<H> {
+    /// A bar for `steps` steps of `batch` samples, resuming at step `first`.
+    pub fn new(
+        steps: usize,
+        first: usize,
+        batch: usize,
+        every: usize,
+        describe: Describe<H>,
+    ) -> Self {
+        let pb = progress(steps as u64, "");
+        pb.set_style(
+            indicatif::ProgressStyle::with_template("[{bar:30}] {pos}/{len} ETA {eta} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        pb.set_position(first as u64);
+        TrainingBar {
+            pb,
+            start: std::time::Instant::now(),
+            first,
+            batch,
+            every,
+            describe,
+        }
+    }
+
+    /// Removes the bar.
+    pub fn finish(&self) {
+        self.pb.finish_and_clear();
+    }
+}
+
+impl<H> proximity3d_model::train::Monitor<H> for TrainingBar<H> {
+    fn step(&mut self, h: &H) -> bool {
+        if let Some((next, shown, msg)) = (self.describe)(h) {
+            let done = next.saturating_sub(self.first) as f64;
+            let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
+            report_step(
+                &self.pb,
+                shown,
+                self.every,
+                format!("{msg} {rate:.1} samples/s"),
+            );
+            self.pb.set_position(next as u64);
+        }
+        true
+    }
+    fn message(&mut self, m: &str) {
+        self.pb.suspend(|| eprintln!("{m}"));
+    }
 }
 
 /// Shows a training step's message; without a terminal (nohup, CI logs) the bar

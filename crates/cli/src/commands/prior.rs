@@ -18,13 +18,8 @@ pub enum PriorCommand {
         model: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
-        /// Voxels per workspace side of the extraction (128, or 64 for speed).
-        #[arg(
-            long,
-            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-            value_parser = super::extraction_resolution
-        )]
-        resolution: usize,
+        #[command(flatten)]
+        resolution: super::ResolutionArg,
         #[command(flatten)]
         refine: RefineArg,
         #[arg(long)]
@@ -53,12 +48,8 @@ pub enum PriorCommand {
         model: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
-        #[arg(
-            long,
-            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-            value_parser = super::extraction_resolution
-        )]
-        resolution: usize,
+        #[command(flatten)]
+        resolution: super::ResolutionArg,
         #[arg(long)]
         json: bool,
     },
@@ -76,12 +67,8 @@ pub enum PriorCommand {
         #[arg(required = true)]
         meshes: Vec<PathBuf>,
         /// Voxels per workspace side (128 by default, 64 as the fast option).
-        #[arg(
-            long,
-            default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-            value_parser = super::extraction_resolution
-        )]
-        resolution: usize,
+        #[command(flatten)]
+        resolution: super::ResolutionArg,
         /// Object size before extraction (m), as the datasets normalise.
         #[arg(long, default_value_t = 0.10)]
         object_size: f64,
@@ -121,12 +108,8 @@ pub struct EvalArgs {
     procedural: usize,
     #[arg(long)]
     model: Option<PathBuf>,
-    #[arg(
-        long,
-        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-        value_parser = super::extraction_resolution
-    )]
-    resolution: usize,
+    #[command(flatten)]
+    resolution: super::ResolutionArg,
     /// Objects in the gallery, spread from the best to the worst round-trip.
     #[arg(long, default_value_t = 24)]
     gallery: usize,
@@ -138,12 +121,9 @@ pub struct EvalArgs {
     json: bool,
 }
 
+/// The prior of `--model`, or the bundled one.
 fn load_prior(model: Option<PathBuf>) -> Result<proximity3d_model::prior::Prior> {
-    let dir = match model {
-        Some(d) => d,
-        None => super::bundled_model("prior")?,
-    };
-    Ok(proximity3d_model::prior::Prior::load(&dir)?)
+    super::PriorArg { dir: model }.load()
 }
 
 pub fn run(c: PriorCommand) -> Result<()> {
@@ -161,7 +141,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
             let m = read_mesh(&mesh)?;
             let t = std::time::Instant::now();
             let r = prior
-                .roundtrip(&m, resolution, &refine.options())
+                .roundtrip(&m, resolution.voxels, &refine.options())
                 .with_context(|| format!("round-tripping {}", mesh.display()))?;
             let secs = t.elapsed().as_secs_f64();
             proximity3d_geometry::write_mesh(&out, &r)?;
@@ -223,7 +203,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
                 "{}: the latent's grid or width does not match the model",
                 latent.display()
             );
-            let m = prior.decode(&z, resolution);
+            let m = prior.decode(&z, resolution.voxels);
             anyhow::ensure!(
                 !m.faces.is_empty(),
                 "{}: the latent decodes to no surface ({} active cells)",
@@ -248,7 +228,7 @@ pub fn run(c: PriorCommand) -> Result<()> {
         } => {
             let files = prior_eval::mesh_files(&meshes)?;
             let pb = super::progress(files.len() as u64, "oracle");
-            let s = prior_eval::oracle_eval(&files, resolution, object_size, &|| pb.inc(1))?;
+            let s = prior_eval::oracle_eval(&files, resolution.voxels, object_size, &|| pb.inc(1))?;
             pb.finish_and_clear();
             if json {
                 return super::print_json(&s);
@@ -286,7 +266,7 @@ fn prior_eval(a: EvalArgs) -> Result<()> {
     let prior = load_prior(model)?;
     let objects = prior_eval::objects(&meshes, procedural, prior.file.object_size)?;
     let spec = prior_eval::Spec {
-        resolution,
+        resolution: resolution.voxels,
         refine: refine.options(),
         gallery,
         metrics: MetricOptions::default(),
@@ -297,13 +277,13 @@ fn prior_eval(a: EvalArgs) -> Result<()> {
     let (sets, refine) = (&report.sets, &spec.refine);
     if json {
         return super::print_json(
-            &serde_json::json!({"resolution": resolution, "refine": refine, "sets": sets, "out": out}),
+            &serde_json::json!({"resolution": resolution.voxels, "refine": refine, "sets": sets, "out": out}),
         );
     }
     for s in sets {
         println!(
             "{} ({} objects) at {}³: CD-L2² mean {:.5} median {:.5} (oracle {:.5} / {:.5}, floor {:.5}); EMD {:.4} (oracle {:.4}, floor {:.4}); surface error {:.5} (oracle {:.5}, floor {:.5}); parts the oracle keeps but the round-trip misses: {:?}; encode {:.2} s, decode {:.2} s median",
-            s.set, s.objects, resolution, s.mean_cd_l2, s.median_cd_l2, s.mean_oracle_cd_l2, s.median_oracle_cd_l2,
+            s.set, s.objects, resolution.voxels, s.mean_cd_l2, s.median_cd_l2, s.mean_oracle_cd_l2, s.median_oracle_cd_l2,
             s.mean_floor_cd_l2, s.mean_emd, s.mean_oracle_emd, s.mean_floor_emd, s.mean_surface_error,
             s.mean_oracle_surface_error, s.mean_floor_surface_error, s.lost_parts, s.median_encode_seconds, s.median_decode_seconds
         );

@@ -8,10 +8,11 @@ use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::{Prior, Provenance};
 use proximity3d_model::recon::model::ReconModelFile;
 use proximity3d_model::recon::trainer::{
-    dataset_sensor, final_net, frozen_prior, load_objects, train_recon, ReconHistory, ReconMonitor,
+    dataset_sensor, final_net, frozen_prior, load_objects, train_recon, ReconHistory,
     TrainReconConfig,
 };
 use proximity3d_model::recon::Reconstructor;
+use proximity3d_model::train::RunFolder;
 use proximity3d_sim::scan_set::ScanSet;
 use serde::Serialize;
 
@@ -20,9 +21,8 @@ pub struct ReconArgs {
     /// A dataset (`dataset build`): its train split trains, its val split validates.
     #[arg(long)]
     data: PathBuf,
-    /// The frozen shape prior whose latent the network predicts (default: bundled).
-    #[arg(long)]
-    prior: Option<PathBuf>,
+    #[command(flatten)]
+    prior: super::PriorArg,
     /// `cpu` (small, for two CPU cores), `paper` (d = 384, docs/recon.md) or a TOML
     /// file with any of the fields of a run's config.toml (the rest keep the cpu
     /// preset's values; an unknown field is an error).
@@ -43,42 +43,21 @@ pub struct ReconArgs {
     json: bool,
 }
 
-struct Bar {
-    pb: indicatif::ProgressBar,
-    start: Instant,
-    first: usize,
-    batch: usize,
-}
-
-impl ReconMonitor for Bar {
-    fn step(&mut self, h: &ReconHistory) -> bool {
-        if let Some(r) = h.train.last() {
-            let (step, total, occ, feat, cd, lr, v) = (
-                r.step,
-                r.total,
-                r.occupancy,
-                r.feature,
-                r.chamfer,
-                r.lr,
-                r.views,
-            );
-            let done = (h.step - self.first) as f64;
-            let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
-            let val = h
-                .val
-                .last()
-                .map_or(String::new(), |v| format!(" val {:.4}", v.1));
-            let msg = format!(
-                "loss {total:.4} (iou {occ:.3}, feat {feat:.3}, cd {cd:.4}) V {v} lr {lr:.1e} {rate:.1} samples/s{val}"
-            );
-            super::report_step(&self.pb, step + 1, 50, msg);
-        }
-        self.pb.set_position(h.step as u64);
-        true
-    }
-    fn message(&mut self, m: &str) {
-        self.pb.suspend(|| eprintln!("{m}"));
-    }
+/// The reconstructor's losses for the training bar.
+fn describe(h: &ReconHistory) -> Option<(usize, usize, String)> {
+    let r = h.train.last()?;
+    let val = h
+        .val
+        .last()
+        .map_or(String::new(), |v| format!(" val {:.4}", v.total));
+    Some((
+        h.step,
+        r.step + 1,
+        format!(
+            "loss {:.4} (iou {:.3}, feat {:.3}, cd {:.4}) V {} lr {:.1e}{val}",
+            r.total, r.occupancy, r.feature, r.chamfer, r.views, r.lr
+        ),
+    ))
 }
 
 #[derive(Serialize)]
@@ -90,13 +69,6 @@ struct TrainSummary {
     train_objects: usize,
     val_objects: usize,
     seconds: f64,
-}
-
-fn prior_dir(p: &Option<PathBuf>) -> Result<PathBuf> {
-    match p {
-        Some(p) => Ok(p.clone()),
-        None => super::bundled_model("prior"),
-    }
 }
 
 pub fn train(a: ReconArgs) -> Result<()> {
@@ -120,19 +92,8 @@ pub fn train(a: ReconArgs) -> Result<()> {
         cfg.net.aggregation = proximity3d_model::recon::Aggregation::parse(g)
             .with_context(|| format!("--aggregation {g}: expected msa, gat or full"))?;
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let cfg_path = a.out.join("config.toml");
-    if a.out.join("checkpoint").exists() && cfg_path.exists() {
-        let old: TrainReconConfig = toml::from_str(&std::fs::read_to_string(&cfg_path)?)
-            .with_context(|| format!("parsing {}", cfg_path.display()))?;
-        anyhow::ensure!(
-            old == cfg,
-            "{} holds a run with other settings; use a new --out folder to start over",
-            a.out.display()
-        );
-    }
-    proximity3d_geometry::io::atomic_write(&cfg_path, toml::to_string(&cfg)?.as_bytes())?;
-    let pdir = prior_dir(&a.prior)?;
+    let run = RunFolder::open(&a.out, &cfg)?;
+    let pdir = a.prior.folder()?;
     let prior = Prior::load(&pdir)?;
     let (manifest, sensor) = dataset_sensor(&a.data)?;
     eprintln!("encoding the dataset's objects with the prior …");
@@ -150,17 +111,13 @@ pub fn train(a: ReconArgs) -> Result<()> {
         sensor.len()
     );
     let frozen = frozen_prior(&pdir, &prior)?;
-    let pb = super::training_bar(cfg.train.steps);
-    let first = std::fs::read_to_string(a.out.join("checkpoint/state.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str::<ReconHistory>(&s).ok())
-        .map_or(0, |h| h.step);
-    let mut bar = Bar {
-        pb,
-        start: Instant::now(),
-        first,
-        batch: cfg.train.batch,
-    };
+    let mut bar = super::TrainingBar::new(
+        cfg.train.steps,
+        run.resume_step(),
+        cfg.train.batch,
+        50,
+        describe,
+    );
     let grid = prior.file.grid;
     let (net, hist) = train_recon(
         &cfg,
@@ -172,7 +129,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
         &a.out,
         &mut bar,
     )?;
-    bar.pb.finish_and_clear();
+    bar.finish();
     // The model folder holds the best weights (the last ones without validation).
     let final_net = final_net(&cfg, &a.out, &net)?;
     let last_train = hist
@@ -214,7 +171,10 @@ pub fn train(a: ReconArgs) -> Result<()> {
         ),
         (
             "val (total)",
-            hist.val.iter().map(|x| (x.0 as f64, x.1 as f64)).collect(),
+            hist.val
+                .iter()
+                .map(|x| (x.step as f64, x.total as f64))
+                .collect(),
         ),
     )?;
     let s = TrainSummary {
@@ -249,9 +209,8 @@ pub struct ReconstructArgs {
     /// A reconstructor; default: the bundled one for the scans' sensor.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// The shape prior the model targets; default: the bundled one.
-    #[arg(long)]
-    prior: Option<PathBuf>,
+    #[command(flatten)]
+    prior: super::PriorArg,
     /// Use the first V views (default: all).
     #[arg(long)]
     views: Option<usize>,
@@ -262,12 +221,8 @@ pub struct ReconstructArgs {
     #[arg(long)]
     png: Option<PathBuf>,
     /// Voxels per workspace side of the extraction (128, or 64 for speed).
-    #[arg(
-        long,
-        default_value_t = proximity3d_model::extract::DEFAULT_RESOLUTION,
-        value_parser = super::extraction_resolution
-    )]
-    resolution: usize,
+    #[command(flatten)]
+    resolution: super::ResolutionArg,
     /// Instead of a network: `hull`, the proximity hull (free-space carving: a zero
     /// response frees the half-ball of radius d_max over its site, the sensor body
     /// is free; what stays is meshed). Needs the sensor (`--sensor`, default:
@@ -318,14 +273,14 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
         }
     };
     let model = Reconstructor::load(&mdir)?;
-    let prior = Prior::load(&prior_dir(&a.prior)?)?;
+    let prior = a.prior.load()?;
     let v = view_count(&a, &scans)?;
     if let Some(w) = model.views_warning(v) {
         eprintln!("warning: {w}");
     }
     let views: Vec<usize> = (0..v).collect();
     let (mesh, p) = model
-        .reconstruct(&scans, &views, &prior, a.resolution)
+        .reconstruct(&scans, &views, &prior, a.resolution.voxels)
         .with_context(|| format!("{} with the model in {}", a.scans.display(), mdir.display()))?;
     if mesh.faces.is_empty() {
         bail!(
@@ -403,7 +358,7 @@ fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
         .with_context(|| a.scans.display().to_string())?;
     let v = view_count(a, scans)?;
     let opts = HullOptions {
-        resolution: a.resolution,
+        resolution: a.resolution.voxels,
         ..Default::default()
     };
     if scans.prior_config().ok().flatten().is_none() {

@@ -4,9 +4,10 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use proximity3d_model::prior::trainer::{
     load_sources, procedural_sources, sample_sets, thin_wall_sources, train_prior, History,
-    Monitor, TrainPriorConfig,
+    TrainPriorConfig,
 };
 use proximity3d_model::prior::{Prior, PriorModelFile, Provenance};
+use proximity3d_model::train::RunFolder;
 use serde::Serialize;
 
 #[derive(clap::Subcommand)]
@@ -54,33 +55,21 @@ pub struct PriorArgs {
     json: bool,
 }
 
-struct Bar {
-    pb: indicatif::ProgressBar,
-    start: Instant,
-    first: usize,
-    batch: usize,
-}
-
-impl Monitor for Bar {
-    fn step(&mut self, h: &History) -> bool {
-        if let Some(&(_, total, sdf, kl, lr, _)) = h.train.last() {
-            let done = (h.step - self.first) as f64;
-            let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
-            let val = h
-                .val
-                .last()
-                .map_or(String::new(), |v| format!(" val {:.4}", v.1));
-            let msg = format!(
-                "loss {total:.4} (sdf {sdf:.4}, kl {kl:.3}) lr {lr:.1e} {rate:.1} samples/s{val}"
-            );
-            super::report_step(&self.pb, h.step, 100, msg);
-        }
-        self.pb.set_position(h.step as u64);
-        true
-    }
-    fn message(&mut self, m: &str) {
-        self.pb.suspend(|| eprintln!("{m}"));
-    }
+/// The prior's losses for the training bar.
+fn describe(h: &History) -> Option<(usize, usize, String)> {
+    let r = h.train.last()?;
+    let val = h
+        .val
+        .last()
+        .map_or(String::new(), |v| format!(" val {:.4}", v.1));
+    Some((
+        h.step,
+        h.step,
+        format!(
+            "loss {:.4} (sdf {:.4}, kl {:.3}) lr {:.1e}{val}",
+            r.total, r.sdf, r.kl, r.lr
+        ),
+    ))
 }
 
 #[derive(Serialize)]
@@ -119,18 +108,7 @@ fn prior(a: PriorArgs) -> Result<()> {
     if let Some(s) = a.seed {
         cfg.train.seed = s;
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let cfg_path = a.out.join("config.toml");
-    if a.out.join("checkpoint").exists() && cfg_path.exists() {
-        let old: TrainPriorConfig = toml::from_str(&std::fs::read_to_string(&cfg_path)?)
-            .with_context(|| format!("parsing {}", cfg_path.display()))?;
-        anyhow::ensure!(
-            old == cfg,
-            "{} holds a run with other settings; use a new --out folder to start over",
-            a.out.display()
-        );
-    }
-    proximity3d_geometry::io::atomic_write(&cfg_path, toml::to_string(&cfg)?.as_bytes())?;
+    let run = RunFolder::open(&a.out, &cfg)?;
     eprintln!("preparing samples …");
     let t = cfg.train;
     let mut train_src = load_sources(&a.data, "train")?;
@@ -178,32 +156,16 @@ fn prior(a: PriorArgs) -> Result<()> {
         ),
         _ => None,
     };
-    let pb = super::training_bar(t.steps);
-    let first = std::fs::read_to_string(a.out.join("checkpoint/state.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str::<History>(&s).ok())
-        .map_or(0, |h| h.step);
-    let mut bar = Bar {
-        pb,
-        start: Instant::now(),
-        first,
-        batch: t.batch,
-    };
+    let mut bar = super::TrainingBar::new(t.steps, run.resume_step(), t.batch, 100, describe);
     let (model, hist) = train_prior(&cfg, &train_sets, &val_sets, &a.out, &mut bar)?;
-    bar.pb.finish_and_clear();
-    let last_train = hist.train.iter().rev().take(50).map(|x| x.2).sum::<f32>()
+    bar.finish();
+    let last_train = hist.train.iter().rev().take(50).map(|x| x.sdf).sum::<f32>()
         / hist.train.len().clamp(1, 50) as f32;
     let last_val = hist.val.last().map_or(f32::NAN, |v| v.1);
-    let file = PriorModelFile {
-        kind: proximity3d_model::prior::model::KIND.into(),
-        version: 1,
-        net: cfg.net.clone(),
-        grid: cfg.grid,
-        samples: cfg.samples,
-        object_size: 0.10,
-        weights_sha256: String::new(),
+    let file = PriorModelFile::new(
+        &cfg,
         latent_space,
-        training: Provenance {
+        Provenance {
             command: std::env::args().collect::<Vec<_>>().join(" "),
             data: a.data.iter().map(|p| p.display().to_string()).collect(),
             train_objects: train_src.len(),
@@ -215,7 +177,7 @@ fn prior(a: PriorArgs) -> Result<()> {
             seconds: t0.elapsed().as_secs_f64(),
             machine: format!("{} threads", rayon::current_num_threads()),
         },
-    };
+    );
     Prior::save(&model, file, &a.out)?;
     super::save_loss_curve(
         &a.out.join("loss.png"),
@@ -224,7 +186,7 @@ fn prior(a: PriorArgs) -> Result<()> {
             "train (sdf, /tau)",
             hist.train
                 .iter()
-                .map(|x| (x.0 as f64, x.2 as f64))
+                .map(|x| (x.step as f64, x.sdf as f64))
                 .collect(),
         ),
         (

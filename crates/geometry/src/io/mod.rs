@@ -122,34 +122,38 @@ pub fn read_mesh_with(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<TriM
 }
 
 /// The error for a mesh whose triangles all collapsed when coincident vertices
-/// were merged: the tolerance follows the bounding box, so one vertex far from
-/// the rest makes it swallow the whole mesh. Names that vertex.
+/// were merged. The tolerance follows the bounding box, so one vertex far from
+/// the rest makes it swallow the whole mesh: then that vertex is named.
 fn merge_emptied(path: &Path, mesh: &TriMesh) -> MeshError {
     let diag = mesh.bbox().extent().length();
-    let median = |k: usize| {
-        let mut c: Vec<f64> = mesh.vertices.iter().map(|v| v[k]).collect();
-        c.sort_by(f64::total_cmp);
-        c[c.len() / 2]
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
     };
-    let m = glam::DVec3::new(median(0), median(1), median(2));
-    let far = (0..mesh.vertices.len())
-        .max_by(|&a, &b| {
-            mesh.vertices[a]
-                .distance_squared(m)
-                .total_cmp(&mesh.vertices[b].distance_squared(m))
-        })
+    let coord = |k: usize| median(&mut mesh.vertices.iter().map(|v| v[k]).collect());
+    let m = glam::DVec3::new(coord(0), coord(1), coord(2));
+    let d: Vec<f64> = mesh.vertices.iter().map(|v| v.distance(m)).collect();
+    let typical = median(&mut d.clone());
+    let far = (0..d.len())
+        .max_by(|&a, &b| d[a].total_cmp(&d[b]))
         .unwrap_or(0);
-    MeshError::malformed(
-        path,
-        Location::Element {
-            kind: "vertex",
-            index: far,
-        },
-        format!(
-            "merging coincident vertices (within 1e-9 of the bounding box's diagonal, {diag:.3e}) left no triangle: the vertex at {} lies far from the rest of the mesh",
-            mesh.vertices[far]
-        ),
-    )
+    if diag > 0.0 && d[far] > 1e6 * typical.max(f64::MIN_POSITIVE) {
+        return MeshError::malformed(
+            path,
+            Location::Element {
+                kind: "vertex",
+                index: far,
+            },
+            format!(
+                "merging coincident vertices (within 1e-9 of the bounding box's diagonal, {diag:.3e}) left no triangle: the vertex at {} lies far from the rest of the mesh",
+                mesh.vertices[far]
+            ),
+        );
+    }
+    MeshError::Empty {
+        path: path.to_path_buf(),
+        reason: "no non-degenerate triangles".into(),
+    }
 }
 
 /// Parses mesh bytes; `path` only names the source in errors.

@@ -36,6 +36,28 @@ pub struct PriorModelFile {
     pub training: Provenance,
 }
 
+impl PriorModelFile {
+    /// The record of a prior trained with `cfg` (the weights' hash is filled in
+    /// when it is saved); `latent_space` as for [`PriorModelFile::latent_space`].
+    pub fn new(
+        cfg: &super::trainer::TrainPriorConfig,
+        latent_space: Option<String>,
+        training: Provenance,
+    ) -> Self {
+        PriorModelFile {
+            kind: KIND.into(),
+            version: 1,
+            net: cfg.net.clone(),
+            grid: cfg.grid,
+            samples: cfg.samples,
+            object_size: 0.10,
+            weights_sha256: String::new(),
+            latent_space,
+            training,
+        }
+    }
+}
+
 /// How a model was made.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct Provenance {

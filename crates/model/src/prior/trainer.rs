@@ -23,7 +23,7 @@ use super::batch::PriorBatch;
 use super::net::{BatchTensors, PriorNetConfig, ShapePrior};
 use crate::grid::LatentGrid;
 use crate::samples::{prior_samples, PriorSamples, SampleConfig};
-use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
+use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint, Monitor};
 
 /// Everything a prior training run is made of (`config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -348,22 +348,28 @@ pub fn step_batch(
 pub struct History {
     /// The next step to run.
     pub step: usize,
-    /// (step, total, sdf, kl, lr, grad norm) per step.
-    pub train: Vec<(usize, f32, f32, f32, f64, f64)>,
+    /// Every step's record.
+    pub train: Vec<PriorStep>,
     /// (step, validation sdf loss).
     pub val: Vec<(usize, f32)>,
 }
 
-/// Progress reports during training.
-pub trait Monitor {
-    /// After each step; return false to stop (as a kill would, but cleanly).
-    fn step(&mut self, _h: &History) -> bool {
-        true
-    }
-    fn message(&mut self, _m: &str) {}
+/// One training step's record.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct PriorStep {
+    /// The step.
+    pub step: usize,
+    /// The total loss.
+    pub total: f32,
+    /// The weighted L1 of the truncated SDF, in units of τ.
+    pub sdf: f32,
+    /// The KL term.
+    pub kl: f32,
+    /// The learning rate.
+    pub lr: f64,
+    /// The global gradient norm before clipping.
+    pub grad_norm: f64,
 }
-
-impl Monitor for () {}
 
 /// Validation loss (weighted L1 in units of τ, mean latent) on fixed batches.
 pub fn validate(model: &ShapePrior, val: &[BatchTensors]) -> f32 {
@@ -385,7 +391,7 @@ pub fn train_prior(
     train_sets: &[PriorSamples],
     val_sets: &[PriorSamples],
     out: &Path,
-    monitor: &mut dyn Monitor,
+    monitor: &mut dyn Monitor<History>,
 ) -> Result<(ShapePrior, History), TrainError> {
     let device = Device::flex().autodiff();
     let t = cfg.train;
@@ -443,7 +449,14 @@ pub fn train_prior(
         let gnorm = clip_global_norm(&model, &mut grads, t.clip);
         let lr = learning_rate(step, t.lr, t.warmup, t.steps, 0.05);
         model = opt.step(lr, model, grads);
-        hist.train.push((step, total, sdf, kl, lr, gnorm));
+        hist.train.push(PriorStep {
+            step,
+            total,
+            sdf,
+            kl,
+            lr,
+            grad_norm: gnorm,
+        });
         hist.step = step + 1;
         if (hist.step % t.val_every.max(1) == 0 || hist.step == t.steps) && !val.is_empty() {
             let v = validate(&model.valid_copy(), &val);

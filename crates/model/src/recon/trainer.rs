@@ -22,7 +22,7 @@ use super::loss::{LossWeights, ReconTensors};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::prior::net::ShapePrior;
 use crate::prior::Prior;
-use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint};
+use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint, Monitor};
 
 /// Everything a reconstructor training run is made of (`config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -222,8 +222,8 @@ pub struct ReconHistory {
     /// The next step to run.
     pub step: usize,
     pub train: Vec<ReconStep>,
-    /// (step, total, occupancy, feature, chamfer) on the validation batches.
-    pub val: Vec<(usize, f32, f32, f32, f32)>,
+    /// The losses on the validation batches, at every validation.
+    pub val: Vec<ReconVal>,
     /// The step and validation loss of the best checkpoint.
     pub best: Option<(usize, f32)>,
 }
@@ -243,16 +243,20 @@ pub struct ReconStep {
     pub views: usize,
 }
 
-/// Progress reports during training.
-pub trait ReconMonitor {
-    /// After each step; return false to stop cleanly.
-    fn step(&mut self, _h: &ReconHistory) -> bool {
-        true
-    }
-    fn message(&mut self, _m: &str) {}
+/// One validation's record: the losses on the validation batches.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct ReconVal {
+    /// The step after which it ran.
+    pub step: usize,
+    /// The total loss.
+    pub total: f32,
+    /// The SoftIoU term.
+    pub occupancy: f32,
+    /// The feature term.
+    pub feature: f32,
+    /// The decoder's Chamfer term.
+    pub chamfer: f32,
 }
-
-impl ReconMonitor for () {}
 
 /// The views and noise of step `step`: drawn from (seed, step) only.
 fn step_inputs(
@@ -354,7 +358,7 @@ pub fn train_recon(
     prior: &ShapePrior,
     grid: &crate::LatentGrid,
     out: &Path,
-    monitor: &mut dyn ReconMonitor,
+    monitor: &mut dyn Monitor<ReconHistory>,
 ) -> Result<(ReconNet, ReconHistory), ReconTrainError> {
     let t = cfg.train;
     if train.is_empty() {
@@ -425,7 +429,13 @@ pub fn train_recon(
         let last = hist.step == t.steps;
         if (hist.step % t.val_every.max(1) == 0 || last) && !val_batches.is_empty() {
             let v = validate(&net, &val_batches, &inputs, &prior, &t.weights);
-            hist.val.push((hist.step, v.0, v.1, v.2, v.3));
+            hist.val.push(ReconVal {
+                step: hist.step,
+                total: v.0,
+                occupancy: v.1,
+                feature: v.2,
+                chamfer: v.3,
+            });
             if hist.best.is_none_or(|(_, b)| v.0 < b) {
                 hist.best = Some((hist.step, v.0));
                 let dir = out.join("best");
