@@ -15,7 +15,7 @@ use std::sync::Arc;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Dispatch, Flex};
@@ -24,7 +24,7 @@ use ndarray::linalg::general_mat_mul;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
 
-use super::{flex, register_grads, sum_blocks, zeroed, Host};
+use super::{flex, parent_ids, register_grads, sum_blocks, tracked, zeroed, Host};
 
 /// Rows per tile (both layers while the tile is in cache).
 const TILE: usize = 256;
@@ -231,6 +231,7 @@ impl Backward<Flex, 5> for MlpBackward {
     type State = State;
 
     fn backward(self, ops: Ops<Self::State, 5>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let ids = parent_ids(&ops);
         let dy = Host::new(grads.consume::<Flex>(&ops.node));
         let (x, w) = ops.state;
         let x = Host::new(x);
@@ -244,13 +245,7 @@ impl Backward<Flex, 5> for MlpBackward {
             vec![w.h, w.o],
             vec![w.o],
         ];
-        let dims = dims.each_ref().map(Vec::as_slice);
-        register_grads(
-            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
-            grads,
-            out,
-            dims,
-        );
+        register_grads(ids, grads, out, dims);
     }
 }
 
@@ -262,16 +257,9 @@ impl<C: CheckpointStrategy> MlpOps for Autodiff<Flex, C> {
         w2: FloatTensor<Self>,
         b2: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let [(x, n0), (w1, n1), (b1, n2), (w2, n3), (b2, n4)] =
-            [x, w1, b1, w2, b2].map(|t| t.into_parts());
-        let (y, x, w) = forward_flex([x, w1, b1, w2, b2]);
-        match MlpBackward
-            .prepare::<C>([n0, n1, n2, n3, n4])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish((x.t, Arc::new(w)), y),
-            OpsKind::UnTracked(prep) => prep.finish(y),
-        }
+        tracked::<_, C, 5>(MlpBackward, [x, w1, b1, w2, b2], |inputs| {
+            let (y, x, w) = forward_flex(inputs);
+            (y, (x.t, Arc::new(w)))
+        })
     }
 }

@@ -5,8 +5,13 @@
 //! tested against burn's own ops, forward and every gradient, at several thread
 //! counts. Below: the host-side helpers they share.
 
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::NodeId;
 use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::Autodiff;
 use burn::backend::{DispatchDevice, Flex};
 use burn::prelude::*;
 
@@ -65,16 +70,45 @@ pub(crate) fn flex(data: Vec<f32>, dims: &[usize]) -> FlexTensor {
 
 /// Registers each host gradient with its parent's node (`ids`: the parents' node
 /// ids, `None` where a parent is not tracked).
-pub(crate) fn register_grads<const N: usize>(
-    ids: [Option<burn::backend::autodiff::NodeId>; N],
+pub(crate) fn register_grads<D: AsRef<[usize]>, const N: usize>(
+    ids: [Option<NodeId>; N],
     grads: &mut Gradients,
     host: [Vec<f32>; N],
-    dims: [&[usize]; N],
+    dims: [D; N],
 ) {
     for ((id, grad), dims) in ids.into_iter().zip(host).zip(dims) {
         if let Some(id) = id {
-            grads.register::<Flex>(id, flex(grad, dims));
+            grads.register::<Flex>(id, flex(grad, dims.as_ref()));
         }
+    }
+}
+
+/// The node ids of an op's parents (`None` where an input is not tracked), taken
+/// before its state is moved out.
+pub(crate) fn parent_ids<S, const N: usize>(ops: &Ops<S, N>) -> [Option<NodeId>; N] {
+    ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id))
+}
+
+/// Runs a fused op under autodiff: `forward` maps the inputs' flex values to the
+/// output and to what the op's backward pass keeps, and the op is recorded in
+/// the graph when any input is tracked. The glue every fused op shares.
+pub(crate) fn tracked<Op, C, const N: usize>(
+    op: Op,
+    inputs: [FloatTensor<Autodiff<Flex, C>>; N],
+    forward: impl FnOnce([FlexTensor; N]) -> (FlexTensor, Op::State),
+) -> FloatTensor<Autodiff<Flex, C>>
+where
+    Op: Backward<Flex, N>,
+    C: CheckpointStrategy,
+{
+    let (values, nodes): (Vec<_>, Vec<_>) = inputs.into_iter().map(|t| t.into_parts()).unzip();
+    let (Ok(values), Ok(nodes)) = (values.try_into(), nodes.try_into()) else {
+        unreachable!("N inputs have N values and N nodes")
+    };
+    let (y, state) = forward(values);
+    match op.prepare::<C>(nodes).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(state, y),
+        OpsKind::UnTracked(prep) => prep.finish(y),
     }
 }
 

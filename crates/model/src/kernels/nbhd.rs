@@ -16,14 +16,14 @@ use std::sync::Arc;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Dispatch, Flex};
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::{flex, register_grads, zeroed, Host};
+use super::{flex, parent_ids, register_grads, tracked, zeroed, Host};
 
 /// N(j) of every site j, K slots each (j itself first), on the host.
 #[derive(Clone, Debug)]
@@ -306,16 +306,12 @@ impl Backward<Flex, 2> for NeighbourhoodBackward {
     type State = State;
 
     fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let ids = parent_ids(&ops);
         let g = Host::new(grads.consume::<Flex>(&ops.node));
         let ([qkv, m], att, nb, scale) = ops.state;
         let (qkv, m) = (Host::new(qkv), Host::new(m));
         let grads_host = backward_host(&g, &qkv, &m, &att, &nb, scale);
-        register_grads(
-            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
-            grads,
-            grads_host,
-            [&qkv.dims, &m.dims],
-        );
+        register_grads(ids, grads, grads_host, [&qkv.dims, &m.dims]);
     }
 }
 
@@ -326,15 +322,9 @@ impl<C: CheckpointStrategy> NeighbourhoodOps for Autodiff<Flex, C> {
         nb: Neighbourhood,
         scale: f32,
     ) -> FloatTensor<Self> {
-        let [(qkv, nx), (m, nm)] = [qkv, m].map(|t| t.into_parts());
-        let (out, att, inputs) = forward_flex(qkv, m, &nb, scale);
-        match NeighbourhoodBackward
-            .prepare::<C>([nx, nm])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish((inputs, Arc::new(att), nb, scale), out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        tracked::<_, C, 2>(NeighbourhoodBackward, [qkv, m], |[qkv, m]| {
+            let (out, att, inputs) = forward_flex(qkv, m, &nb, scale);
+            (out, (inputs, Arc::new(att), nb, scale))
+        })
     }
 }

@@ -21,7 +21,7 @@ use std::sync::Arc;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Dispatch, Flex};
@@ -29,7 +29,7 @@ use burn::nn::LayerNorm;
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::{flex, fused_available, register_grads, sum_blocks, zeroed, Host};
+use super::{flex, fused_available, parent_ids, register_grads, sum_blocks, tracked, zeroed, Host};
 
 /// Rows per block of the parameter-gradient sums (fixed, for determinism).
 const BLOCK: usize = 512;
@@ -192,19 +192,13 @@ impl Backward<Flex, 3> for LayerNormBackward {
     type State = State;
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let ids = parent_ids(&ops);
         let dy = Host::new(grads.consume::<Flex>(&ops.node));
         let (x, gamma, stats) = ops.state;
         let x = Host::new(x);
         let d = gamma.len();
         let out = backward_host(&dy, &x, &gamma, &stats);
-        let dims = [x.dims.clone(), vec![d], vec![d]];
-        let dims = dims.each_ref().map(Vec::as_slice);
-        register_grads(
-            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
-            grads,
-            out,
-            dims,
-        );
+        register_grads(ids, grads, out, [x.dims.clone(), vec![d], vec![d]]);
     }
 }
 
@@ -215,16 +209,10 @@ impl<C: CheckpointStrategy> LayerNormOps for Autodiff<Flex, C> {
         beta: FloatTensor<Self>,
         epsilon: f32,
     ) -> FloatTensor<Self> {
-        let [(x, nx), (g, ng), (b, nb)] = [x, gamma, beta].map(|t| t.into_parts());
-        let (y, stats, x, gamma) = forward_flex(x, g, b, epsilon);
-        match LayerNormBackward
-            .prepare::<C>([nx, ng, nb])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish((x.t, Arc::new(gamma), Arc::new(stats)), y),
-            OpsKind::UnTracked(prep) => prep.finish(y),
-        }
+        tracked::<_, C, 3>(LayerNormBackward, [x, gamma, beta], |[x, g, b]| {
+            let (y, stats, x, gamma) = forward_flex(x, g, b, epsilon);
+            (y, (x.t, Arc::new(gamma), Arc::new(stats)))
+        })
     }
 }
 
@@ -452,6 +440,7 @@ impl Backward<Flex, 5> for NormLinearBackward {
     type State = (FlexTensor, Arc<Vec<f32>>, Arc<NlParams>);
 
     fn backward(self, ops: Ops<Self::State, 5>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let ids = parent_ids(&ops);
         let g = Host::new(grads.consume::<Flex>(&ops.node));
         let (x, stats, p) = ops.state;
         let x = Host::new(x);
@@ -464,13 +453,7 @@ impl Backward<Flex, 5> for NormLinearBackward {
             vec![p.d, p.e],
             vec![p.e],
         ];
-        let dims = dims.each_ref().map(Vec::as_slice);
-        register_grads(
-            ops.parents.each_ref().map(|p| p.as_ref().map(|n| n.id)),
-            grads,
-            out,
-            dims,
-        );
+        register_grads(ids, grads, out, dims);
     }
 }
 
@@ -483,16 +466,9 @@ impl<C: CheckpointStrategy> NormLinearOps for Autodiff<Flex, C> {
         b: FloatTensor<Self>,
         epsilon: f32,
     ) -> FloatTensor<Self> {
-        let [(x, n0), (g, n1), (be, n2), (w, n3), (b, n4)] =
-            [x, gamma, beta, w, b].map(|t| t.into_parts());
-        let (y, x, stats, p) = nl_forward_flex([x, g, be, w, b], epsilon);
-        match NormLinearBackward
-            .prepare::<C>([n0, n1, n2, n3, n4])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish((x.t, Arc::new(stats), Arc::new(p)), y),
-            OpsKind::UnTracked(prep) => prep.finish(y),
-        }
+        tracked::<_, C, 5>(NormLinearBackward, [x, gamma, beta, w, b], |inputs| {
+            let (y, x, stats, p) = nl_forward_flex(inputs, epsilon);
+            (y, (x.t, Arc::new(stats), Arc::new(p)))
+        })
     }
 }
