@@ -125,90 +125,58 @@ impl ReconNetConfig {
             .with_fusion_layers(4)
             .with_cell_layers(2)
     }
-}
 
-/// Rows from which a two-layer MLP runs fused on flex (below, burn's ops are as fast).
-const FUSED_MLP_ROWS: usize = 4096;
-
-/// The widest layer the tile-fused ops (`mlp::mlp2`, `norm::norm_linear`) are used
-/// for. They pay where the passes over memory dominate (the cpu config's d = 64:
-/// its step went from 1.22× to 0.95× PyTorch's); at d = 384 burn's one big product
-/// with gemm's AVX-512 kernels is faster than the tiles through matrixmultiply
-/// (the paper config's step went from 1.01× to 1.15× with them, measured).
-const FUSED_MAX_WIDTH: usize = 128;
-
-/// A 2-layer MLP, ψ(x) = W₂ relu(W₁ x).
-#[derive(Module, Debug)]
-pub struct Mlp2 {
-    a: Linear,
-    b: Linear,
-}
-
-impl Mlp2 {
-    fn new(i: usize, h: usize, o: usize, device: &Device) -> Self {
-        Mlp2 {
-            a: LinearConfig::new(i, h).init(device),
-            b: LinearConfig::new(h, o).init(device),
+    /// τ and d_max of the cell evidence.
+    pub fn evidence_options(&self) -> EvidenceOptions {
+        EvidenceOptions {
+            threshold: self.evidence_threshold,
+            d_max: self.d_max,
         }
     }
 
-    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        let mut dims = x.dims();
-        let rows = dims[..D - 1].iter().product::<usize>();
-        if let (Some(b1), Some(b2), true) = (
-            &self.a.bias,
-            &self.b.bias,
-            rows >= FUSED_MLP_ROWS
-                && self.a.weight.dims()[1] <= FUSED_MAX_WIDTH
-                && fused_available(&x.device()),
-        ) {
-            // One fused pass per tile of rows (`kernels/mlp.rs`).
-            let y = crate::kernels::mlp::mlp2(
-                x.reshape([rows, dims[D - 1]]),
-                self.a.weight.val(),
-                b1.val(),
-                self.b.weight.val(),
-                b2.val(),
-            );
-            dims[D - 1] = y.dims()[1];
-            return y.reshape(dims);
+    pub fn init(&self, device: &Device) -> ReconNet {
+        let d = self.d_model;
+        let ln = || LayerNormConfig::new(d).init(device);
+        ReconNet {
+            psi_c: Mlp2::new(1, d, d, device),
+            psi_g: Mlp2::new(9, d, d, device),
+            channel: (0..self.msa_layers)
+                .map(|_| ChannelAttention {
+                    norm: ln(),
+                    wq: LinearConfig::new(d, d).init(device),
+                    wk: LinearConfig::new(d, d).init(device),
+                    wv: LinearConfig::new(d, d).init(device),
+                    psi_m: (self.aggregation == Aggregation::Msa)
+                        .then(|| Mlp2::new(9, d, d, device)),
+                })
+                .collect(),
+            psi_s: Mlp2::new(9, d, d, device),
+            pool: QueryPool::new(2 * d, d, self.heads, device),
+            psi_t: Mlp2::new(d + fourier_width(self.fourier), d, d, device),
+            tokens: param([1, self.shape_tokens + self.register_tokens, d], device),
+            fusion: TransformerEncoderConfig::new(d, 4 * d, self.heads, self.fusion_layers)
+                .with_dropout(0.0)
+                .with_norm_first(true)
+                .init(device),
+            cell_queries: param([1, self.cells, d], device),
+            cell_pos: LinearConfig::new(POS_DIM, d).init(device),
+            psi_e: self.evidence.then(|| Mlp2::new(d + 2, d, d, device)),
+            cell: (0..self.cell_layers)
+                .map(|_| CrossBlock {
+                    norm1: ln(),
+                    attn: mha(d, self.heads, device),
+                    norm2: ln(),
+                    ff: Mlp2::new(d, 4 * d, d, device),
+                })
+                .collect(),
+            cell_norm: ln(),
+            psi_cell: occupancy_head(d, self.latent, device),
+            shape_tokens: self.shape_tokens,
+            fourier: self.fourier,
+            full: self.aggregation == Aggregation::Full,
+            world: self.site_frame == SiteFrame::World,
         }
-        by_rows(&self.b, self.hidden(x))
     }
-
-    /// relu(W₁ x), the hidden layer.
-    pub fn hidden<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        relu(by_rows(&self.a, x))
-    }
-
-    /// W₂, the output layer.
-    pub fn output_layer(&self) -> &Linear {
-        &self.b
-    }
-}
-
-/// `layer` applied to x [.., d_in] as one [rows, d_in] product. burn's autodiff
-/// takes a Linear on a 3-D input as a batched product and forms its weight gradient
-/// per batch before summing: measured 2.5× slower backward than this at
-/// [512 · 100, 384] → 1,152 (`examples/op_profile.rs`), 1.2× at d = 64.
-pub fn by_rows<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
-    let mut dims = x.dims();
-    let d_in = dims[D - 1];
-    let rows = dims[..D - 1].iter().product::<usize>();
-    let y = layer.forward(x.reshape([rows, d_in]));
-    dims[D - 1] = y.dims()[1];
-    y.reshape(dims)
-}
-
-/// One layer of channel attention within each view (MSA, GAT or full).
-#[derive(Module, Debug)]
-pub struct ChannelAttention {
-    norm: LayerNorm,
-    wq: Linear,
-    wk: Linear,
-    wv: Linear,
-    /// ψ_m (MSA only).
-    psi_m: Option<Mlp2>,
 }
 
 /// The sensor's side of the network, on a device: built once per sensor.
@@ -296,6 +264,116 @@ pub struct SensorTerms {
     pub site: Option<(Tensor<2>, Tensor<2>)>,
     /// m_jk = ψ_m(δ_jk) per attention layer: [N, K, d] (MSA only).
     pub m: Vec<Option<Tensor<3>>>,
+}
+
+/// χ_ij = [R̄_i x_j + b_i, R̄_i r1_j, R̄_i r2_j]: the sites' geometry χ [N, 9]
+/// (position / scale, the frame's first two columns) carried by each view's pose
+/// ξ_i = [b_i / scale, ρ(R̄_i)] [B, V, 9], as [B·V, N, 9]. R̄_i is rebuilt from ρ
+/// with its third column c₁ × c₂ (ρ of a rotation is exactly orthonormal).
+pub fn posed_sites(chi: &Tensor<2>, xi: Tensor<3>) -> Tensor<3> {
+    let [b, v, _] = xi.dims();
+    let [n, _] = chi.dims();
+    let bv = b * v;
+    let xi = xi.reshape([bv, 9]);
+    let col = |k: usize| xi.clone().slice([0..bv, 3 + 3 * k..6 + 3 * k]);
+    let (c1, c2) = (col(0), col(1));
+    let c3 = c1.clone().cross(c2.clone(), 1);
+    // Rows of R̄ᵀ are the columns of R̄: y = x R̄ᵀ for row vectors x.
+    let rt = Tensor::stack::<3>(vec![c1, c2, c3], 1); // [BV, 3, 3]
+    let rows = chi.clone().reshape([1, 3 * n, 3]).expand([bv, 3 * n, 3]);
+    let turned = rows.matmul(rt).reshape([bv, n, 9]);
+    let shift = Tensor::cat(
+        vec![
+            xi.slice([0..bv, 0..3]),
+            Tensor::zeros([bv, 6], &chi.device()),
+        ],
+        1,
+    );
+    turned + shift.unsqueeze_dim::<3>(1)
+}
+
+/// Rows from which a two-layer MLP runs fused on flex (below, burn's ops are as fast).
+const FUSED_MLP_ROWS: usize = 4096;
+
+/// The widest layer the tile-fused ops (`mlp::mlp2`, `norm::norm_linear`) are used
+/// for. They pay where the passes over memory dominate (the cpu config's d = 64:
+/// its step went from 1.22× to 0.95× PyTorch's); at d = 384 burn's one big product
+/// with gemm's AVX-512 kernels is faster than the tiles through matrixmultiply
+/// (the paper config's step went from 1.01× to 1.15× with them, measured).
+const FUSED_MAX_WIDTH: usize = 128;
+
+/// A 2-layer MLP, ψ(x) = W₂ relu(W₁ x).
+#[derive(Module, Debug)]
+pub struct Mlp2 {
+    a: Linear,
+    b: Linear,
+}
+
+impl Mlp2 {
+    fn new(i: usize, h: usize, o: usize, device: &Device) -> Self {
+        Mlp2 {
+            a: LinearConfig::new(i, h).init(device),
+            b: LinearConfig::new(h, o).init(device),
+        }
+    }
+
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        let mut dims = x.dims();
+        let rows = dims[..D - 1].iter().product::<usize>();
+        if let (Some(b1), Some(b2), true) = (
+            &self.a.bias,
+            &self.b.bias,
+            rows >= FUSED_MLP_ROWS
+                && self.a.weight.dims()[1] <= FUSED_MAX_WIDTH
+                && fused_available(&x.device()),
+        ) {
+            // One fused pass per tile of rows (`kernels/mlp.rs`).
+            let y = crate::kernels::mlp::mlp2(
+                x.reshape([rows, dims[D - 1]]),
+                self.a.weight.val(),
+                b1.val(),
+                self.b.weight.val(),
+                b2.val(),
+            );
+            dims[D - 1] = y.dims()[1];
+            return y.reshape(dims);
+        }
+        by_rows(&self.b, self.hidden(x))
+    }
+
+    /// relu(W₁ x), the hidden layer.
+    pub fn hidden<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        relu(by_rows(&self.a, x))
+    }
+
+    /// W₂, the output layer.
+    pub fn output_layer(&self) -> &Linear {
+        &self.b
+    }
+}
+
+/// `layer` applied to x [.., d_in] as one [rows, d_in] product. burn's autodiff
+/// takes a Linear on a 3-D input as a batched product and forms its weight gradient
+/// per batch before summing: measured 2.5× slower backward than this at
+/// [512 · 100, 384] → 1,152 (`examples/op_profile.rs`), 1.2× at d = 64.
+pub fn by_rows<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    let mut dims = x.dims();
+    let d_in = dims[D - 1];
+    let rows = dims[..D - 1].iter().product::<usize>();
+    let y = layer.forward(x.reshape([rows, d_in]));
+    dims[D - 1] = y.dims()[1];
+    y.reshape(dims)
+}
+
+/// One layer of channel attention within each view (MSA, GAT or full).
+#[derive(Module, Debug)]
+pub struct ChannelAttention {
+    norm: LayerNorm,
+    wq: Linear,
+    wk: Linear,
+    wv: Linear,
+    /// ψ_m (MSA only).
+    psi_m: Option<Mlp2>,
 }
 
 impl ChannelAttention {
@@ -604,138 +682,6 @@ pub struct ReconOutput {
     pub features: Tensor<3>,
 }
 
-fn mha(d: usize, heads: usize, device: &Device) -> MultiHeadAttention {
-    MultiHeadAttentionConfig::new(d, heads)
-        .with_dropout(0.0)
-        .init(device)
-}
-
-fn param(shape: [usize; 3], device: &Device) -> Param<Tensor<3>> {
-    Param::from_tensor(Tensor::random(
-        shape,
-        burn::tensor::Distribution::Normal(0.0, 0.02),
-        device,
-    ))
-}
-
-/// ψ_cell with its occupancy bias at the log-odds of a typical occupancy (about 15 %
-/// of the cells are active), so that SoftIoU starts from a sensible prior instead of
-/// ŝ = 0.5 everywhere.
-fn occupancy_head(d: usize, latent: usize, device: &Device) -> Linear {
-    let mut lin = LinearConfig::new(d, 1 + latent).init(device);
-    if let Some(b) = &lin.bias {
-        let mut v: Vec<f32> = b
-            .val()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_else(|_| vec![0.0; 1 + latent]);
-        v[0] = (0.15f32 / 0.85).ln();
-        lin.bias = Some(Param::from_tensor(Tensor::from_data(
-            TensorData::new(v, [1 + latent]),
-            device,
-        )));
-    }
-    lin
-}
-
-/// The 3D sinusoidal encodings of the cells of the cube grid with `cells` cells:
-/// [1, cells, POS_DIM].
-fn cell_positions(cells: usize, device: &Device) -> Tensor<3> {
-    let res = (cells as f64).cbrt().round() as usize;
-    let g = LatentGrid {
-        res,
-        ..LatentGrid::default()
-    };
-    let v: Vec<f32> = (0..cells).flat_map(|l| cell_position(&g, l)).collect();
-    Tensor::from_data(TensorData::new(v, [1, cells, POS_DIM]), device)
-}
-
-/// χ_ij = [R̄_i x_j + b_i, R̄_i r1_j, R̄_i r2_j]: the sites' geometry χ [N, 9]
-/// (position / scale, the frame's first two columns) carried by each view's pose
-/// ξ_i = [b_i / scale, ρ(R̄_i)] [B, V, 9], as [B·V, N, 9]. R̄_i is rebuilt from ρ
-/// with its third column c₁ × c₂ (ρ of a rotation is exactly orthonormal).
-pub fn posed_sites(chi: &Tensor<2>, xi: Tensor<3>) -> Tensor<3> {
-    let [b, v, _] = xi.dims();
-    let [n, _] = chi.dims();
-    let bv = b * v;
-    let xi = xi.reshape([bv, 9]);
-    let col = |k: usize| xi.clone().slice([0..bv, 3 + 3 * k..6 + 3 * k]);
-    let (c1, c2) = (col(0), col(1));
-    let c3 = c1.clone().cross(c2.clone(), 1);
-    // Rows of R̄ᵀ are the columns of R̄: y = x R̄ᵀ for row vectors x.
-    let rt = Tensor::stack::<3>(vec![c1, c2, c3], 1); // [BV, 3, 3]
-    let rows = chi.clone().reshape([1, 3 * n, 3]).expand([bv, 3 * n, 3]);
-    let turned = rows.matmul(rt).reshape([bv, n, 9]);
-    let shift = Tensor::cat(
-        vec![
-            xi.slice([0..bv, 0..3]),
-            Tensor::zeros([bv, 6], &chi.device()),
-        ],
-        1,
-    );
-    turned + shift.unsqueeze_dim::<3>(1)
-}
-
-/// Width of γ(ξ): ξ itself and a sine and cosine per band.
-pub fn fourier_width(bands: usize) -> usize {
-    9 * (1 + 2 * bands)
-}
-
-impl ReconNetConfig {
-    /// τ and d_max of the cell evidence.
-    pub fn evidence_options(&self) -> EvidenceOptions {
-        EvidenceOptions {
-            threshold: self.evidence_threshold,
-            d_max: self.d_max,
-        }
-    }
-
-    pub fn init(&self, device: &Device) -> ReconNet {
-        let d = self.d_model;
-        let ln = || LayerNormConfig::new(d).init(device);
-        ReconNet {
-            psi_c: Mlp2::new(1, d, d, device),
-            psi_g: Mlp2::new(9, d, d, device),
-            channel: (0..self.msa_layers)
-                .map(|_| ChannelAttention {
-                    norm: ln(),
-                    wq: LinearConfig::new(d, d).init(device),
-                    wk: LinearConfig::new(d, d).init(device),
-                    wv: LinearConfig::new(d, d).init(device),
-                    psi_m: (self.aggregation == Aggregation::Msa)
-                        .then(|| Mlp2::new(9, d, d, device)),
-                })
-                .collect(),
-            psi_s: Mlp2::new(9, d, d, device),
-            pool: QueryPool::new(2 * d, d, self.heads, device),
-            psi_t: Mlp2::new(d + fourier_width(self.fourier), d, d, device),
-            tokens: param([1, self.shape_tokens + self.register_tokens, d], device),
-            fusion: TransformerEncoderConfig::new(d, 4 * d, self.heads, self.fusion_layers)
-                .with_dropout(0.0)
-                .with_norm_first(true)
-                .init(device),
-            cell_queries: param([1, self.cells, d], device),
-            cell_pos: LinearConfig::new(POS_DIM, d).init(device),
-            psi_e: self.evidence.then(|| Mlp2::new(d + 2, d, d, device)),
-            cell: (0..self.cell_layers)
-                .map(|_| CrossBlock {
-                    norm1: ln(),
-                    attn: mha(d, self.heads, device),
-                    norm2: ln(),
-                    ff: Mlp2::new(d, 4 * d, d, device),
-                })
-                .collect(),
-            cell_norm: ln(),
-            psi_cell: occupancy_head(d, self.latent, device),
-            shape_tokens: self.shape_tokens,
-            fourier: self.fourier,
-            full: self.aggregation == Aggregation::Full,
-            world: self.site_frame == SiteFrame::World,
-        }
-    }
-}
-
 impl ReconNet {
     pub fn aggregation(&self) -> Aggregation {
         if self.full {
@@ -878,4 +824,56 @@ impl ReconNet {
             features: y.slice([0..b, 0..cells, 1..1 + latent]),
         }
     }
+}
+
+fn mha(d: usize, heads: usize, device: &Device) -> MultiHeadAttention {
+    MultiHeadAttentionConfig::new(d, heads)
+        .with_dropout(0.0)
+        .init(device)
+}
+
+fn param(shape: [usize; 3], device: &Device) -> Param<Tensor<3>> {
+    Param::from_tensor(Tensor::random(
+        shape,
+        burn::tensor::Distribution::Normal(0.0, 0.02),
+        device,
+    ))
+}
+
+/// ψ_cell with its occupancy bias at the log-odds of a typical occupancy (about 15 %
+/// of the cells are active), so that SoftIoU starts from a sensible prior instead of
+/// ŝ = 0.5 everywhere.
+fn occupancy_head(d: usize, latent: usize, device: &Device) -> Linear {
+    let mut lin = LinearConfig::new(d, 1 + latent).init(device);
+    if let Some(b) = &lin.bias {
+        let mut v: Vec<f32> = b
+            .val()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_else(|_| vec![0.0; 1 + latent]);
+        v[0] = (0.15f32 / 0.85).ln();
+        lin.bias = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(v, [1 + latent]),
+            device,
+        )));
+    }
+    lin
+}
+
+/// The 3D sinusoidal encodings of the cells of the cube grid with `cells` cells:
+/// [1, cells, POS_DIM].
+fn cell_positions(cells: usize, device: &Device) -> Tensor<3> {
+    let res = (cells as f64).cbrt().round() as usize;
+    let g = LatentGrid {
+        res,
+        ..LatentGrid::default()
+    };
+    let v: Vec<f32> = (0..cells).flat_map(|l| cell_position(&g, l)).collect();
+    Tensor::from_data(TensorData::new(v, [1, cells, POS_DIM]), device)
+}
+
+/// Width of γ(ξ): ξ itself and a sine and cosine per band.
+pub fn fourier_width(bands: usize) -> usize {
+    9 * (1 + 2 * bands)
 }
