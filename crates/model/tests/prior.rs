@@ -216,6 +216,15 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("w.safetensors");
     proximity3d_model::store::save(&model, &path).unwrap();
+    // The same weights are the same bytes every time (their hash is recorded).
+    for _ in 0..3 {
+        let again = dir.join("again.safetensors");
+        proximity3d_model::store::save(&model, &again).unwrap();
+        assert_eq!(
+            std::fs::read(&again).unwrap(),
+            std::fs::read(&path).unwrap()
+        );
+    }
     let loaded =
         proximity3d_model::store::load_into(tiny_prior_net().init(&device), &path).unwrap();
     let a: Vec<f32> = model

@@ -1,0 +1,460 @@
+//! The training and evaluation commands on a tiny setting: one dataset, one
+//! tiny prior and one tiny reconstructor, made once for every test here.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use common::{run, run_err, run_json, run_ok, s};
+
+/// The dataset, the prior run and the reconstructor run, made once.
+struct Fixture {
+    _dir: tempfile::TempDir,
+    ds: PathBuf,
+    prior: PathBuf,
+    recon: PathBuf,
+    /// The prior's training summary, and that of the same command run again.
+    prior_summary: serde_json::Value,
+    prior_rerun: serde_json::Value,
+    /// The reconstructor's training summary.
+    recon_summary: serde_json::Value,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let ds = dir.path().join("ds");
+        run_ok(&[
+            "dataset",
+            "build",
+            "--procedural",
+            "4",
+            "--views",
+            "2",
+            "--resolution",
+            "32",
+            "--out",
+            s(&ds),
+        ]);
+        let prior = dir.path().join("prior");
+        let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_prior.toml");
+        let train = || {
+            run_json(&[
+                "train",
+                "prior",
+                "--data",
+                s(&ds),
+                "--out",
+                s(&prior),
+                "--config",
+                cfg,
+            ])
+        };
+        let prior_summary = train();
+        // Run again: it finds the finished checkpoint (the reconstructor is
+        // trained against what this leaves).
+        let prior_rerun = train();
+        let recon = dir.path().join("recon");
+        let rcfg = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_recon.toml");
+        let recon_summary = run_json(&[
+            "train",
+            "recon",
+            "--data",
+            s(&ds),
+            "--prior",
+            s(&prior),
+            "--config",
+            rcfg,
+            "--out",
+            s(&recon),
+        ]);
+        Fixture {
+            _dir: dir,
+            ds,
+            prior,
+            recon,
+            prior_summary,
+            prior_rerun,
+            recon_summary,
+        }
+    })
+}
+
+/// One object of the dataset: its mesh (the scans beside it).
+fn object_mesh(f: &Fixture) -> PathBuf {
+    std::fs::read_dir(f.ds.join("objects"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().unwrap() == "ply")
+        .min()
+        .unwrap()
+}
+
+fn files_exist(dir: &Path, files: &[&str]) {
+    for f in files {
+        assert!(dir.join(f).exists(), "{}: {f}", dir.display());
+    }
+}
+
+#[test]
+fn train_prior_writes_its_run_and_a_rerun_finds_it_finished() {
+    let f = fixture();
+    assert_eq!(f.prior_summary["steps"], 12);
+    files_exist(
+        &f.prior,
+        &[
+            "model.toml",
+            "weights.safetensors",
+            "loss.png",
+            "config.toml",
+            "checkpoint/state.json",
+        ],
+    );
+    // The rerun found the finished run: the same steps, and the same weights
+    // (their bytes are the same for the same values).
+    assert_eq!(f.prior_rerun["steps"], 12);
+    assert_eq!(
+        f.prior_rerun["final_train_loss"],
+        f.prior_summary["final_train_loss"]
+    );
+}
+
+#[test]
+fn a_run_folder_of_other_settings_is_refused() {
+    let f = fixture();
+    let other = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_prior.toml");
+    let e = run_err(&[
+        "train",
+        "prior",
+        "--data",
+        s(&f.ds),
+        "--out",
+        s(&f.prior),
+        "--config",
+        other,
+        "--steps",
+        "13",
+    ]);
+    assert!(e.contains("other settings"), "{e}");
+}
+
+#[test]
+fn prior_roundtrip_encode_and_decode() {
+    let f = fixture();
+    let d = tempfile::tempdir().unwrap();
+    let mesh = object_mesh(f);
+    let out = d.path().join("rt.ply");
+    let v = run_json(&[
+        "prior",
+        "roundtrip",
+        "--mesh",
+        s(&mesh),
+        "--model",
+        s(&f.prior),
+        "--out",
+        s(&out),
+        "--resolution",
+        "32",
+    ]);
+    assert!(v["faces"].as_u64().unwrap() > 0);
+    let z = d.path().join("z.safetensors");
+    run_ok(&[
+        "prior",
+        "encode",
+        "--mesh",
+        s(&mesh),
+        "--model",
+        s(&f.prior),
+        "--out",
+        s(&z),
+        "--refine",
+        "10",
+    ]);
+    let dec = d.path().join("dec.ply");
+    run_ok(&[
+        "prior",
+        "decode",
+        "--latent",
+        s(&z),
+        "--model",
+        s(&f.prior),
+        "--out",
+        s(&dec),
+        "--resolution",
+        "32",
+    ]);
+    assert!(std::fs::metadata(dec).unwrap().len() > 0);
+}
+
+#[test]
+fn prior_eval_scores_round_trips_beside_the_oracle_with_a_gallery() {
+    let f = fixture();
+    let d = tempfile::tempdir().unwrap();
+    let pe = d.path().join("prior-eval");
+    let v = run_json(&[
+        "prior",
+        "eval",
+        s(&object_mesh(f)),
+        "--procedural",
+        "1",
+        "--model",
+        s(&f.prior),
+        "--resolution",
+        "32",
+        "--gallery",
+        "2",
+        "--out",
+        s(&pe),
+    ]);
+    // The default refinement ran.
+    assert_eq!(v["refine"]["steps"], 100);
+    let sets = v["sets"].as_array().unwrap();
+    assert_eq!(sets.len(), 2);
+    assert_eq!(sets[0]["objects"], 1);
+    assert!(sets[0]["mean_oracle_cd_l2"].as_f64().unwrap() > 0.0);
+    files_exist(&pe, &["roundtrip.csv", "summary.json", "gallery.png"]);
+    let csv = std::fs::read_to_string(pe.join("roundtrip.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    let oracle = run_json(&["prior", "oracle", s(&object_mesh(f)), "--resolution", "32"]);
+    assert_eq!(oracle["meshes"], 1);
+    assert!(oracle["mean_cd_l2"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn train_recon_then_reconstruct_and_refuse_what_does_not_fit() {
+    let f = fixture();
+    assert_eq!(f.recon_summary["steps"], 6);
+    files_exist(
+        &f.recon,
+        &[
+            "model.toml",
+            "weights.safetensors",
+            "sensor.json",
+            "loss.png",
+            "checkpoint/state.json",
+        ],
+    );
+    let d = tempfile::tempdir().unwrap();
+    let scans = object_mesh(f).with_extension("safetensors");
+    let out = d.path().join("rec.ply");
+    let args = |prior: &str, views: &str| {
+        run(&[
+            "reconstruct",
+            "--scans",
+            s(&scans),
+            "--model",
+            s(&f.recon),
+            "--prior",
+            prior,
+            "--views",
+            views,
+            "--out",
+            s(&out),
+            "--resolution",
+            "32",
+            "--json",
+        ])
+    };
+    let o = args(s(&f.prior), "2");
+    let err = String::from_utf8_lossy(&o.stderr);
+    if o.status.success() {
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["views"], 2);
+        assert!(std::fs::metadata(&out).unwrap().len() > 0);
+    } else {
+        // Six steps may leave every cell empty: that must be said, not panicked.
+        assert!(err.contains("no occupied cell"), "{err}");
+    }
+    let o = args(s(&f.prior), "9");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--views 9"));
+    let other = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/prior");
+    let o = args(other, "2");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("predicts latents of the prior") && err.contains("latent space"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"));
+    // The hull needs no model.
+    let hull = d.path().join("hull.ply");
+    run_ok(&[
+        "reconstruct",
+        "--scans",
+        s(&scans),
+        "--baseline",
+        "hull",
+        "--resolution",
+        "32",
+        "--out",
+        s(&hull),
+    ]);
+    assert!(std::fs::metadata(&hull).unwrap().len() > 0);
+}
+
+fn eval(f: &Fixture, report: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut a = vec![
+        "eval",
+        "--prior",
+        s(&f.prior),
+        "--data",
+        s(&f.ds),
+        "--split",
+        "train",
+        "--views",
+        "1,2",
+        "--limit",
+        "2",
+        "--resolution",
+        "32",
+        "--hull-resolution",
+        "32",
+        "--points",
+        "512",
+        "--emd-points",
+        "128",
+        "--out",
+        s(report),
+    ];
+    a.extend_from_slice(extra);
+    run_json(&a)
+}
+
+#[test]
+fn eval_writes_the_table_results_and_galleries_and_a_rerun_reuses_them() {
+    let f = fixture();
+    let d = tempfile::tempdir().unwrap();
+    let report = d.path().join("eval");
+    let with = ["--model", s(&f.recon), "--baseline", "hull"];
+    let first = eval(f, &report, &with);
+    assert_eq!(first["objects"], 2);
+    assert_eq!(first["computed"], 8, "{first}");
+    assert_eq!(first["rows"].as_array().unwrap().len(), 4);
+    files_exist(
+        &report,
+        &["report.md", "table.md", "results.csv", "summary.json"],
+    );
+    let csv = std::fs::read_to_string(report.join("results.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 9);
+    assert!(csv.contains("hull,2,"));
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    assert!(
+        md.contains("| proximity hull") && md.contains("train split"),
+        "{md}"
+    );
+    // The hull's gallery (the network's may be empty after six steps).
+    assert!(md.contains("gallery_hull_v2.png"), "{md}");
+    files_exist(&report, &["gallery_hull_v2.png"]);
+    let again = eval(f, &report, &with);
+    assert_eq!(again["reused"], 8);
+    assert_eq!(again["computed"], 0);
+    assert_eq!(again["rows"], first["rows"]);
+}
+
+#[test]
+fn eval_of_the_hull_alone_and_of_a_missing_split() {
+    let f = fixture();
+    let d = tempfile::tempdir().unwrap();
+    let v = eval(f, &d.path().join("hull"), &["--baseline", "hull"]);
+    assert_eq!(v["computed"], 4, "{v}");
+    let e = run_err(&[
+        "eval",
+        "--baseline",
+        "hull",
+        "--data",
+        s(&f.ds),
+        "--split",
+        "nope",
+        "--out",
+        s(&d.path().join("x")),
+    ]);
+    assert!(e.contains("no 'nope' split"), "{e}");
+}
+
+#[test]
+fn render_draws_scans_meshes_and_sensors() {
+    let f = fixture();
+    let d = tempfile::tempdir().unwrap();
+    let mesh = object_mesh(f);
+    let scans = mesh.with_extension("safetensors");
+    let png = |name: &str| d.path().join(name);
+    run_ok(&[
+        "render",
+        "scans",
+        s(&scans),
+        "--mesh",
+        s(&mesh),
+        "--out",
+        s(&png("scans.png")),
+    ]);
+    run_ok(&[
+        "render",
+        "scans",
+        s(&scans),
+        "--mesh",
+        s(&mesh),
+        "--view",
+        "1",
+        "--out",
+        s(&png("view.png")),
+    ]);
+    run_ok(&[
+        "render",
+        "mesh",
+        s(&mesh),
+        "--out",
+        s(&png("mesh.png")),
+        "--width",
+        "200",
+        "--height",
+        "160",
+    ]);
+    run_ok(&["sensor", "render", "palm", "--out", s(&png("palm.png"))]);
+    for name in ["scans.png", "view.png", "mesh.png", "palm.png"] {
+        let b = std::fs::read(png(name)).unwrap();
+        assert_eq!(&b[1..4], b"PNG", "{name}");
+    }
+    // The PNG's own header: 200 × 160.
+    let b = std::fs::read(png("mesh.png")).unwrap();
+    assert_eq!(u32::from_be_bytes(b[16..20].try_into().unwrap()), 200);
+    assert_eq!(u32::from_be_bytes(b[20..24].try_into().unwrap()), 160);
+    // Bad requests: a view past the scans, a sensor the scans were not made
+    // with, a size out of range.
+    let e = run_err(&[
+        "render",
+        "scans",
+        s(&scans),
+        "--mesh",
+        s(&mesh),
+        "--view",
+        "7",
+        "--out",
+        s(&png("x.png")),
+    ]);
+    assert!(e.contains("7"), "{e}");
+    let e = run_err(&[
+        "render",
+        "scans",
+        s(&scans),
+        "--mesh",
+        s(&mesh),
+        "--sensor",
+        "palm",
+        "--out",
+        s(&png("x.png")),
+    ]);
+    assert!(e.contains("palm") && e.contains(s(&scans)), "{e}");
+    let e = run_err(&[
+        "render",
+        "mesh",
+        s(&mesh),
+        "--out",
+        s(&png("x.png")),
+        "--width",
+        "10",
+    ]);
+    assert!(e.contains("--width"), "{e}");
+}
