@@ -17,10 +17,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::{ferr, EvalError};
 
+/// A way to reconstruct.
 pub enum Method {
     /// A trained reconstructor (its name: its aggregation, `msa`, `gat` or `full`).
     Model {
+        /// The aggregation it was trained with (`msa`, `gat` or `full`).
         name: String,
+        /// The loaded reconstructor.
         model: Box<Reconstructor>,
     },
     /// The proximity hull.
@@ -28,6 +31,7 @@ pub enum Method {
 }
 
 impl Method {
+    /// The method's name in tables and files.
     pub fn name(&self) -> &str {
         match self {
             Method::Model { name, .. } => name,
@@ -56,15 +60,21 @@ impl Method {
 
 /// What to evaluate.
 pub struct EvalSpec {
+    /// The dataset folder.
     pub data: PathBuf,
+    /// The split to evaluate (`test` by default).
     pub split: String,
+    /// The view counts V.
     pub views: Vec<usize>,
     /// Extraction resolution of the decoder (128 default).
     pub resolution: usize,
+    /// Voxels per workspace side of the proximity hull.
     pub hull_resolution: usize,
     /// Evaluate only the first `limit` objects of the split.
     pub limit: Option<usize>,
+    /// Seed of the V-subsets of each object's views.
     pub seed: u64,
+    /// Point counts and seed of the metrics.
     pub metrics: MetricOptions,
     /// Keep the reconstructed meshes (PLY) beside the results.
     pub keep_meshes: bool,
@@ -73,13 +83,19 @@ pub struct EvalSpec {
 /// One reconstruction, measured.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ObjectResult {
+    /// The method's name.
     pub method: String,
+    /// V.
     pub views: usize,
+    /// The object's id.
     pub object: String,
     /// None when the method produced no mesh (then `error` says why).
     pub metrics: Option<Metrics>,
+    /// Why there is no mesh, when there is none.
     pub error: Option<String>,
+    /// Faces of the mesh.
     pub faces: usize,
+    /// Seconds the reconstruction took.
     pub seconds: f64,
 }
 
@@ -92,28 +108,44 @@ struct Cached {
 /// Means over the objects of one (method, V).
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Row {
+    /// The method's name.
     pub method: String,
+    /// V (0 for the sampling floor).
     pub views: usize,
+    /// Objects averaged over.
     pub objects: usize,
+    /// Objects the method made no mesh for (left out of the means).
     pub failures: usize,
+    /// Mean CD-L2².
     pub cd_l2: f64,
+    /// Mean CD-L1.
     pub cd_l1: f64,
+    /// Mean EMD.
     pub emd: f64,
+    /// Mean average surface error.
     pub surface_error: f64,
+    /// Mean F-score.
     pub fscore: f64,
+    /// Mean seconds per reconstruction.
     pub seconds: f64,
 }
 
 /// Everything an evaluation produced.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct EvalReport {
+    /// The dataset split evaluated.
     pub split: String,
+    /// Its objects, in order.
     pub objects: Vec<String>,
+    /// One row per (method, V), the mean over the objects.
     pub rows: Vec<Row>,
     /// The sampling floor: each ground truth against a resampling of itself.
     pub floor: Row,
+    /// Every (method, V, object) result.
     pub results: Vec<ObjectResult>,
+    /// Points sampled per surface for the metrics.
     pub points: usize,
+    /// Points per cloud for the EMD.
     pub emd_points: usize,
     /// The same rows for each source of objects (procedural shapes, meshes).
     pub by_source: Vec<SourceRows>,
@@ -122,9 +154,13 @@ pub struct EvalReport {
 /// The rows over the objects of one source.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct SourceRows {
+    /// `procedural` or the corpus collection (see [`source_of`]).
     pub source: String,
+    /// Objects from it.
     pub objects: usize,
+    /// Its rows, as in [`EvalReport::rows`].
     pub rows: Vec<Row>,
+    /// Its sampling floor.
     pub floor: Row,
 }
 

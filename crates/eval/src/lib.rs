@@ -12,6 +12,8 @@
 //!
 //! Metrics are those of docs/metrics.md.
 
+#![warn(missing_docs)]
+
 use std::path::{Path, PathBuf};
 
 pub mod gallery;

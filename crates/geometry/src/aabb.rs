@@ -5,7 +5,9 @@ use glam::DVec3;
 /// An axis-aligned box `[min, max]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Aabb {
+    /// The lowest corner.
     pub min: DVec3,
+    /// The highest corner.
     pub max: DVec3,
 }
 
@@ -16,10 +18,12 @@ impl Aabb {
         max: DVec3::splat(f64::NEG_INFINITY),
     };
 
+    /// The box from `min` to `max`.
     pub fn new(min: DVec3, max: DVec3) -> Self {
         Aabb { min, max }
     }
 
+    /// The smallest box holding `pts` (empty for none).
     pub fn from_points<'a>(pts: impl IntoIterator<Item = &'a DVec3>) -> Self {
         let mut b = Aabb::EMPTY;
         for p in pts {
@@ -28,23 +32,28 @@ impl Aabb {
         b
     }
 
+    /// Grows the box to hold `p`.
     pub fn grow(&mut self, p: DVec3) {
         self.min = self.min.min(p);
         self.max = self.max.max(p);
     }
 
+    /// The smallest box holding both.
     pub fn union(&self, o: &Aabb) -> Aabb {
         Aabb::new(self.min.min(o.min), self.max.max(o.max))
     }
 
+    /// Whether the box holds no point (min above max on some axis).
     pub fn is_empty(&self) -> bool {
         self.min.x > self.max.x || self.min.y > self.max.y || self.min.z > self.max.z
     }
 
+    /// The centre.
     pub fn center(&self) -> DVec3 {
         (self.min + self.max) * 0.5
     }
 
+    /// The side lengths (zero for an empty box).
     pub fn extent(&self) -> DVec3 {
         self.max - self.min
     }
@@ -54,6 +63,7 @@ impl Aabb {
         self.extent().max_element()
     }
 
+    /// Whether `p` is inside or on the box.
     pub fn contains(&self, p: DVec3) -> bool {
         p.cmpge(self.min).all() && p.cmple(self.max).all()
     }
@@ -69,6 +79,7 @@ impl Aabb {
         Aabb::new(self.min - DVec3::splat(r), self.max + DVec3::splat(r))
     }
 
+    /// The surface area (what the SAH weighs children by).
     pub fn surface_area(&self) -> f64 {
         if self.is_empty() {
             return 0.0;

@@ -43,17 +43,22 @@ struct Dipole {
 pub struct RayHit {
     /// Distance along the (unit) direction, in the mesh's units.
     pub t: f32,
+    /// The face hit.
     pub face: u32,
     /// Barycentric coordinates of the hit in the face (weights of v1 and v2).
     pub u: f32,
+    /// (see `u`)
     pub v: f32,
 }
 
 /// Closest point on the surface.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClosestPoint {
+    /// The closest point.
     pub point: DVec3,
+    /// Its distance from the query.
     pub distance: f64,
+    /// The face it lies on.
     pub face: u32,
 }
 
@@ -151,6 +156,7 @@ impl MeshBvh {
         bvh
     }
 
+    /// The mesh the tree was built over.
     pub fn mesh(&self) -> &TriMesh {
         &self.mesh
     }
@@ -388,6 +394,7 @@ impl MeshBvh {
             .collect()
     }
 
+    /// The mesh's bounding box.
     pub fn bbox(&self) -> Aabb {
         let n = &self.nodes[0];
         Aabb::new(

@@ -20,8 +20,11 @@ use crate::mesh::TriMesh;
 /// sampled at the `(dims + 1)` lattice points per axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Grid {
+    /// The position of sample (0, 0, 0).
     pub origin: DVec3,
+    /// The spacing of the samples.
     pub cell: f64,
+    /// Samples along x, y and z.
     pub dims: [usize; 3],
 }
 
@@ -35,6 +38,7 @@ impl Grid {
         }
     }
 
+    /// The position of sample (i, j, k).
     pub fn point(&self, i: usize, j: usize, k: usize) -> DVec3 {
         self.origin + DVec3::new(i as f64, j as f64, k as f64) * self.cell
     }
@@ -47,6 +51,7 @@ impl Grid {
 
 /// A scalar field evaluated in batches (a network decodes thousands of points at once).
 pub trait ScalarField: Sync {
+    /// Writes the field's value at each point into `out` (the same length).
     fn eval(&self, points: &[DVec3], out: &mut [f64]);
 }
 

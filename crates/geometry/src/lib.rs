@@ -2,6 +2,8 @@
 //! (rays, closest points, generalized winding numbers, signed distance),
 //! surface sampling, iso-surfaces, procedural shapes and the metrics of docs/metrics.md.
 
+#![warn(missing_docs)]
+
 pub mod aabb;
 pub mod error;
 pub mod io;

@@ -12,7 +12,9 @@ use crate::error::MeshError;
 /// until it is normalised). Faces wind counter-clockwise seen from outside.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TriMesh {
+    /// Vertex positions (metres unless a file says otherwise).
     pub vertices: Vec<DVec3>,
+    /// Triangles as vertex indices, counter-clockwise seen from outside.
     pub faces: Vec<[u32; 3]>,
 }
 
@@ -20,20 +22,25 @@ pub struct TriMesh {
 /// [`TriMesh::normalize`] and the evaluation normalisation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Similarity {
+    /// The uniform scale.
     pub scale: f64,
+    /// The translation, applied after the scale.
     pub translation: [f64; 3],
 }
 
 impl Similarity {
+    /// The transform that changes nothing.
     pub const IDENTITY: Similarity = Similarity {
         scale: 1.0,
         translation: [0.0; 3],
     };
 
+    /// s · p + t.
     pub fn apply(&self, p: DVec3) -> DVec3 {
         p * self.scale + DVec3::from(self.translation)
     }
 
+    /// The transform that undoes this one.
     pub fn inverse(&self) -> Similarity {
         let t = DVec3::from(self.translation);
         Similarity {
@@ -46,7 +53,9 @@ impl Similarity {
 /// Topology and orientation of a mesh, as `mesh info` prints it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MeshReport {
+    /// Vertices.
     pub vertices: usize,
+    /// Faces.
     pub faces: usize,
     /// Every edge is shared by exactly two faces that traverse it in opposite directions.
     pub watertight: bool,
@@ -60,8 +69,11 @@ pub struct MeshReport {
     pub components: usize,
     /// Signed volume Σ det(v0, v1, v2) / 6; positive for an outward-wound closed mesh.
     pub signed_volume: f64,
+    /// Surface area.
     pub area: f64,
+    /// The bounding box's lowest corner.
     pub bbox_min: [f64; 3],
+    /// The bounding box's highest corner.
     pub bbox_max: [f64; 3],
     /// Faces of zero area.
     pub degenerate_faces: usize,
@@ -97,6 +109,7 @@ impl TriMesh {
         Ok(())
     }
 
+    /// The three corners of face `f`.
     pub fn triangle(&self, f: usize) -> [DVec3; 3] {
         let [a, b, c] = self.faces[f];
         [
@@ -112,10 +125,12 @@ impl TriMesh {
         (b - a).cross(c - a)
     }
 
+    /// The area of face `f`.
     pub fn face_area(&self, f: usize) -> f64 {
         0.5 * self.face_area_normal(f).length()
     }
 
+    /// The total surface area.
     pub fn area(&self) -> f64 {
         (0..self.faces.len()).map(|f| self.face_area(f)).sum()
     }
@@ -137,6 +152,7 @@ impl TriMesh {
             / 6.0
     }
 
+    /// The bounding box.
     pub fn bbox(&self) -> Aabb {
         Aabb::from_points(&self.vertices)
     }

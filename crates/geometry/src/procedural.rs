@@ -18,24 +18,40 @@ use crate::sdf::Sdf;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Family {
+    /// A sphere.
     Sphere,
+    /// A box.
     Box,
+    /// A box with rounded edges.
     RoundedBox,
+    /// A capped cylinder.
     Cylinder,
+    /// A capped cone or frustum.
     Cone,
+    /// A capsule.
     Capsule,
+    /// A torus.
     Torus,
+    /// A tube (a ring with height).
     Ring,
+    /// A superquadric.
     Superquadric,
+    /// An extruded polygon (a star or an irregular outline).
     Extrusion,
+    /// Overlapping primitives united.
     Union,
+    /// Primitives combined by difference and union (a block with through holes, ...).
     Composition,
+    /// A trunk with capsule branches.
     Branched,
+    /// A concave shape: an L-bracket, a crescent, a U-channel or a cup.
     Concave,
+    /// A thin part: a plate with a raised rim, a thin-walled bowl, or fins on a base.
     ThinPart,
 }
 
 impl Family {
+    /// Every family, in index order.
     pub const ALL: [Family; 15] = [
         Family::Sphere,
         Family::Box,
@@ -54,6 +70,7 @@ impl Family {
         Family::ThinPart,
     ];
 
+    /// The family's name on the command line and in ids.
     pub fn name(&self) -> &'static str {
         match self {
             Family::Sphere => "sphere",

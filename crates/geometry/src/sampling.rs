@@ -9,8 +9,11 @@ use crate::mesh::TriMesh;
 /// Points on a surface with the face each came from and its unit normal.
 #[derive(Debug, Clone, Default)]
 pub struct SurfaceSamples {
+    /// The sampled points.
     pub points: Vec<DVec3>,
+    /// The face normal at each point (unit; zero on a degenerate face).
     pub normals: Vec<DVec3>,
+    /// The face each point lies on.
     pub faces: Vec<u32>,
 }
 

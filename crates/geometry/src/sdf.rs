@@ -9,88 +9,126 @@ use crate::aabb::Aabb;
 /// A signed distance tree. Primitives sit at the origin in their own frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Sdf {
+    /// A ball.
     Sphere {
+        /// Radius.
         r: f64,
     },
     /// A box of half-extents `h`.
     Cuboid {
+        /// Half-extents.
         h: DVec3,
     },
     /// A box of half-extents `h` with edges rounded by `r` (`r` ≤ min h).
     RoundBox {
+        /// Half-extents.
         h: DVec3,
+        /// Edge radius.
         r: f64,
     },
     /// A capped cylinder along z: radius `r`, half-height `h`.
     Cylinder {
+        /// Radius.
         r: f64,
+        /// Half-height.
         h: f64,
     },
     /// A capped cone along z from radius `r0` at z = −h to `r1` at z = +h.
     Cone {
+        /// Radius at z = −h.
         r0: f64,
+        /// Radius at z = +h.
         r1: f64,
+        /// Half-height.
         h: f64,
     },
     /// A segment from `a` to `b` swept by a ball of radius `r`.
     Capsule {
+        /// One end.
         a: DVec3,
+        /// The other end.
         b: DVec3,
+        /// Radius.
         r: f64,
     },
     /// A torus in the xy-plane: major radius `big`, tube radius `small`.
     Torus {
+        /// Major radius.
         big: f64,
+        /// Tube radius.
         small: f64,
     },
     /// A tube along z: outer and inner radius, half-height.
     Ring {
+        /// Outer radius.
         outer: f64,
+        /// Inner radius.
         inner: f64,
+        /// Half-height.
         h: f64,
     },
     /// A superquadric of half-extents `h` and shape exponents `e1` (z), `e2` (xy).
     /// Its distance is radial, not Euclidean: see [`Sdf::lipschitz`].
     Superquadric {
+        /// Half-extents.
         h: DVec3,
+        /// Exponent along z.
         e1: f64,
+        /// Exponent in the xy-plane.
         e2: f64,
     },
     /// A simple polygon in the xy-plane (counter-clockwise), extruded to ±h in z.
     Extrusion {
+        /// The outline (counter-clockwise).
         polygon: Vec<DVec2>,
+        /// Half-height.
         h: f64,
     },
     /// `inner` rotated by `rot` and moved by `t`: evaluates inner(rotᵀ(p − t)).
     Transform {
+        /// The shape moved.
         inner: Box<Sdf>,
+        /// Its rotation.
         rot: DMat3,
+        /// Its translation.
         t: DVec3,
     },
+    /// The union of the shapes.
     Union(Vec<Sdf>),
     /// A union with the seams filleted over width `k`.
     SmoothUnion {
+        /// One shape.
         a: Box<Sdf>,
+        /// The other.
         b: Box<Sdf>,
+        /// Fillet width.
         k: f64,
     },
     /// `a` minus `b`.
     Difference {
+        /// The shape cut from.
         a: Box<Sdf>,
+        /// The shape cut away.
         b: Box<Sdf>,
     },
+    /// What `a` and `b` share.
     Intersection {
+        /// One shape.
         a: Box<Sdf>,
+        /// The other.
         b: Box<Sdf>,
     },
     /// A hollow version of `inner` with walls of thickness `t` (centred on its surface).
     Shell {
+        /// The shape hollowed.
         inner: Box<Sdf>,
+        /// Wall thickness.
         t: f64,
     },
 }
 
 impl Sdf {
+    /// This shape rotated by `rot` and moved by `t`.
     pub fn at(self, rot: DMat3, t: DVec3) -> Sdf {
         Sdf::Transform {
             inner: Box::new(self),
@@ -99,6 +137,7 @@ impl Sdf {
         }
     }
 
+    /// This shape minus `b`.
     pub fn minus(self, b: Sdf) -> Sdf {
         Sdf::Difference {
             a: Box::new(self),
@@ -106,6 +145,7 @@ impl Sdf {
         }
     }
 
+    /// The signed distance at `p` (negative inside).
     pub fn eval(&self, p: DVec3) -> f64 {
         match self {
             Sdf::Sphere { r } => p.length() - r,

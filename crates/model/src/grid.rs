@@ -25,12 +25,16 @@ impl Default for LatentGrid {
 /// What a cell holds: part of the surface, or empty space outside or inside it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum CellState {
+    /// The surface passes through the cell (it is in A*).
     Active,
+    /// Empty, reached from the grid's border by the flood fill.
     Outside,
+    /// Empty, enclosed by active cells.
     Inside,
 }
 
 impl LatentGrid {
+    /// Cells in the grid (res³).
     pub fn cells(&self) -> usize {
         self.res * self.res * self.res
     }
@@ -50,6 +54,7 @@ impl LatentGrid {
         i + self.res * (j + self.res * k)
     }
 
+    /// The (x, y, z) indices of cell `l`.
     pub fn coords(&self, l: usize) -> [usize; 3] {
         [
             l % self.res,

@@ -7,6 +7,8 @@
 //! SDF through the same extraction, which bounds what any decoder can reach),
 //! what both trainers share (`train`, `store`), and the fused CPU kernels.
 
+#![warn(missing_docs)]
+
 pub mod alloc;
 pub mod extract;
 pub mod grid;

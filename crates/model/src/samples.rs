@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::grid::{CellState, LatentGrid};
 
+/// How many SDF samples of which kinds an object gets.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SampleConfig {
     /// Surface samples (encoder input, active cells).
@@ -56,21 +57,30 @@ fn two_sigmas<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Err
     Ok([a, b])
 }
 
+/// One object's samples for the prior.
 #[derive(Debug, Clone)]
 pub struct PriorSamples {
+    /// Surface points (the encoder's input).
     pub surface_points: Vec<DVec3>,
+    /// Their face normals.
     pub surface_normals: Vec<DVec3>,
+    /// Query points of the SDF.
     pub query_points: Vec<DVec3>,
     /// Truncated signed distance at each query point (negative inside).
     pub sdf: Vec<f64>,
+    /// Which cells are in A*.
     pub active: Vec<bool>,
+    /// Every cell's state.
     pub state: Vec<CellState>,
 }
 
+/// An object that can't be sampled.
 #[derive(Debug, thiserror::Error)]
 pub enum SampleError {
+    /// The object does not fit the workspace (its side, its reach).
     #[error("the object does not fit the {0} m workspace (its bounding box reaches {1:.4} m from the centre)")]
     OutsideWorkspace(f64, f64),
+    /// The mesh has no area.
     #[error("the mesh has no surface area to sample (every face is degenerate)")]
     NoSurface,
 }

@@ -5,10 +5,17 @@ use std::path::Path;
 use burn::module::Module;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 
+/// A weights file that could not be written or loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
+    /// The file could not be written, or does not hold the model's tensors.
     #[error("{path}: {reason}")]
-    Weights { path: String, reason: String },
+    Weights {
+        /// The weights file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 /// Writes the weights atomically (a temporary file, then a rename over `path`).

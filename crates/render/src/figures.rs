@@ -302,9 +302,13 @@ pub fn loss_curve(
 /// One column of a comparison gallery: the ground truth above a result, each
 /// with a caption.
 pub struct GalleryPair<'a> {
+    /// The ground truth, drawn above.
     pub truth: &'a TriMesh,
+    /// The result, drawn below.
     pub result: &'a TriMesh,
+    /// The caption under the ground truth.
     pub truth_caption: String,
+    /// The caption under the result.
     pub result_caption: String,
 }
 

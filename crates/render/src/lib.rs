@@ -5,6 +5,8 @@
 //! Hand-written rasteriser: the pictures need only flat-shaded triangles, dots
 //! and lines into a depth buffer, which no small, CPU-only crate does with depth.
 
+#![warn(missing_docs)]
+
 pub mod figures;
 
 use std::path::Path;
@@ -12,40 +14,59 @@ use std::path::Path;
 use glam::{DMat3, DVec3};
 use proximity3d_geometry::TriMesh;
 
+/// A linear RGB colour, each channel in [0, 1].
 pub type Rgb = [f32; 3];
 
+/// White.
 pub const WHITE: Rgb = [1.0, 1.0, 1.0];
+/// Black.
 pub const BLACK: Rgb = [0.0, 0.0, 0.0];
+/// The grey of ground-truth meshes.
 pub const GREY: Rgb = [0.72, 0.72, 0.74];
 
+/// A picture could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
+    /// Writing the file failed.
     #[error("{path}: {reason}")]
-    Write { path: String, reason: String },
+    Write {
+        /// The picture's file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
 }
 
 /// An RGB image with a depth buffer (view-space distance; smaller is nearer).
 #[derive(Debug, Clone)]
 pub struct Canvas {
+    /// Pixels per row.
     pub width: usize,
+    /// Rows.
     pub height: usize,
+    /// The colour of each pixel, row by row.
     pub pixels: Vec<Rgb>,
+    /// The depth of each pixel (view-space distance; infinity where nothing is drawn).
     pub depth: Vec<f32>,
 }
 
 /// A perspective camera looking from `eye` at `target`.
 #[derive(Debug, Clone, Copy)]
 pub struct Camera {
+    /// Where the camera is.
     pub eye: DVec3,
     /// World → camera rotation (rows: right, up, back).
     pub rot: DMat3,
     /// Focal length in pixels.
     pub focal: f64,
+    /// The image centre's column.
     pub cx: f64,
+    /// The image centre's row.
     pub cy: f64,
 }
 
 impl Camera {
+    /// A camera at `eye` looking at `target`, with `up` up and a vertical field of view of `fov_y_deg`, for a `width` × `height` image.
     pub fn look_at(
         eye: DVec3,
         target: DVec3,
@@ -108,6 +129,7 @@ impl Camera {
 }
 
 impl Canvas {
+    /// A canvas filled with `background`, depth at infinity.
     pub fn new(width: usize, height: usize, background: Rgb) -> Canvas {
         Canvas {
             width,
@@ -302,6 +324,7 @@ impl Canvas {
         }
     }
 
+    /// The pixels as 8-bit RGB, row by row.
     pub fn to_rgb8(&self) -> Vec<u8> {
         self.pixels
             .iter()

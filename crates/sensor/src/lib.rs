@@ -3,6 +3,8 @@
 //! mesh, the presets `hemisphere`, `palm` and `elbow`, manifold files, and the
 //! rotations and poses that place a sensor around an object (ARCHITECTURE.md §2).
 
+#![warn(missing_docs)]
+
 pub mod manifold;
 pub mod pose;
 pub mod presets;

@@ -14,6 +14,7 @@ use crate::pose::orthonormality_error;
 /// (docs/sensing.md). Everything is in the sensor frame, in metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SensingManifold {
+    /// A name for files and messages (`hemisphere`, or a file's `name`).
     pub name: String,
     /// x_j: the channel sites.
     pub sites: Vec<DVec3>,
@@ -27,25 +28,40 @@ pub struct SensingManifold {
     pub surface: Option<TriMesh>,
 }
 
+/// A manifold that could not be read, written or accepted.
 #[derive(Debug, thiserror::Error)]
 pub enum ManifoldError {
+    /// The file could not be read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The operating system's reason.
         #[source]
         source: std::io::Error,
     },
+    /// The file is not valid JSON or TOML, or an element has the wrong shape.
     #[error("{path}: {reason}")]
-    Parse { path: PathBuf, reason: String },
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said, with the element.
+        reason: String,
+    },
+    /// An element is wrong.
     #[error("{origin}: {element}: {reason}")]
     Invalid {
+        /// The file or preset.
         origin: String,
+        /// The element (`sites[3]`, `edges[7]`, ...).
         element: String,
+        /// What is wrong with it.
         reason: String,
     },
     #[error(
         "unknown sensor '{0}': expected hemisphere, palm, elbow or a .json/.toml manifold file"
     )]
+    /// Not a preset's name nor a manifold file.
     Unknown(String),
 }
 
@@ -82,10 +98,12 @@ fn non_finite(v: &toml::Value, at: String) -> Option<String> {
 pub const MAX_EXTENT: f64 = 10.0;
 
 impl SensingManifold {
+    /// Channels N.
     pub fn len(&self) -> usize {
         self.sites.len()
     }
 
+    /// Whether there are no sites.
     pub fn is_empty(&self) -> bool {
         self.sites.is_empty()
     }
@@ -344,18 +362,26 @@ impl SensingManifold {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ManifoldFile {
+    /// A label.
     pub name: String,
+    /// `m` (the default) or `mm`: the unit of every length in the file.
     #[serde(default = "default_units")]
     pub units: String,
+    /// N × 3 site positions x_j, in the sensor frame.
     pub sites: Vec<[f64; 3]>,
+    /// N × 3 × 3: the rows of R_j = [t¹ t² n].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frames: Option<Vec<[[f64; 3]; 3]>>,
+    /// Instead of `frames`: N outward normals ...
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub normals: Option<Vec<[f64; 3]>>,
+    /// ... and N warp directions (orthonormalised against the normal).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warp: Option<Vec<[f64; 3]>>,
+    /// Undirected site pairs of the textile graph.
     #[serde(default)]
     pub edges: Vec<[u32; 2]>,
+    /// Optional [warp, weft] grid layout (site = a · weft + b).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grid: Option<[usize; 2]>,
     /// The surface inline.
@@ -366,10 +392,13 @@ pub struct ManifoldFile {
     pub surface_mesh: Option<String>,
 }
 
+/// An inline surface mesh in a manifold file.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SurfaceFile {
+    /// Vertices, in the file's units.
     pub vertices: Vec<[f64; 3]>,
+    /// Triangles (0-based vertex indices).
     pub faces: Vec<[u32; 3]>,
 }
 
@@ -378,6 +407,7 @@ fn default_units() -> String {
 }
 
 impl ManifoldFile {
+    /// The file form of a manifold (metres, frames given, the surface inline).
     pub fn from_manifold(m: &SensingManifold) -> Self {
         ManifoldFile {
             name: m.name.clone(),
@@ -408,6 +438,7 @@ impl ManifoldFile {
         }
     }
 
+    /// The manifold this file describes, checked; `origin` names it in errors and `dir` is where a `surface_mesh` path is relative to. Returns the manifold and its warnings.
     pub fn into_manifold(
         self,
         origin: &str,

@@ -22,32 +22,51 @@ pub fn rho_inverse(v: &[f64; 6]) -> Option<DMat3> {
 /// A pose maps the sensor frame into the object frame: x_obj = R̄ · x_sensor + b.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
+    /// R̄: the sensor's axes in the object frame.
     pub rotation: DMat3,
+    /// b: the sensor origin in the object frame (m).
     pub translation: DVec3,
 }
 
+/// A pose that is not a rigid motion, or a poses file that can't be read.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum PoseError {
+    /// A pose that is not a rigid motion.
     #[error("pose {index}: {reason}")]
-    Invalid { index: usize, reason: String },
+    Invalid {
+        /// The pose's index.
+        index: usize,
+        /// Why it is not a rigid motion.
+        reason: String,
+    },
+    /// A poses file that can't be read.
     #[error("poses file {path}: {reason}")]
-    File { path: String, reason: String },
+    File {
+        /// The poses file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
 }
 
 /// The JSON form of docs/formats.md: rows of R̄ first, then the translation, in metres.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseJson {
+    /// R̄, row by row.
     pub rotation: [[f64; 3]; 3],
+    /// b, in metres.
     pub translation: [f64; 3],
 }
 
 impl Pose {
+    /// The pose that leaves the sensor frame as it is.
     pub const IDENTITY: Pose = Pose {
         rotation: DMat3::IDENTITY,
         translation: DVec3::ZERO,
     };
 
+    /// The pose (R̄, b).
     pub fn new(rotation: DMat3, translation: DVec3) -> Self {
         Pose {
             rotation,
@@ -55,14 +74,17 @@ impl Pose {
         }
     }
 
+    /// A point of the sensor frame in the object frame: R̄ p + b.
     pub fn apply(&self, p: DVec3) -> DVec3 {
         self.rotation * p + self.translation
     }
 
+    /// A direction of the sensor frame in the object frame: R̄ v.
     pub fn apply_vector(&self, v: DVec3) -> DVec3 {
         self.rotation * v
     }
 
+    /// The pose that maps the object frame back into the sensor frame.
     pub fn inverse(&self) -> Pose {
         let rt = self.rotation.transpose();
         Pose {
@@ -87,6 +109,7 @@ impl Pose {
         [a.x, a.y, a.z, t.x, b.x, b.y, b.z, t.y, c.x, c.y, c.z, t.z]
     }
 
+    /// From the 12 numbers of [R̄ | b], row-major (the scans files' layout).
     pub fn from_rows(m: &[f64; 12]) -> Pose {
         let rows = [
             DVec3::new(m[0], m[1], m[2]),
@@ -129,6 +152,7 @@ impl Pose {
         }
     }
 
+    /// The JSON form (rows of R̄, then b).
     pub fn to_json(&self) -> PoseJson {
         let r = self.rotation.transpose();
         PoseJson {
@@ -141,6 +165,7 @@ impl Pose {
         }
     }
 
+    /// From the JSON form (not checked: see [`Pose::validate`]).
     pub fn from_json(p: &PoseJson) -> Pose {
         let rows = p.rotation.map(DVec3::from);
         Pose {

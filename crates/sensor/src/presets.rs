@@ -9,10 +9,14 @@ use proximity3d_geometry::TriMesh;
 
 use crate::manifold::{ManifoldError, SensingManifold};
 
+/// The built-in sensing manifolds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
+    /// A dome of radius 50 mm (docs/sensing.md).
     Hemisphere,
+    /// A patch of a shallow surface, the palm of a hand.
     Palm,
+    /// A patch of a torus, the outer side of a robot arm's elbow.
     Elbow,
 }
 
@@ -22,6 +26,7 @@ pub const HEMISPHERE_RADIUS: f64 = 0.05;
 pub const HEMISPHERE_HALF_ANGLE_DEG: f64 = 65.0;
 /// Palm patch (80 mm × 90 mm) and its principal radii.
 pub const PALM_SIZE: [f64; 2] = [0.080, 0.090];
+/// The palm's principal radii (m).
 pub const PALM_RADII: [f64; 2] = [0.120, 0.200];
 /// Elbow torus: major and minor radius, and the patch's extent (90° × 180°).
 pub const ELBOW_RADII: [f64; 2] = [0.080, 0.040];
@@ -31,8 +36,10 @@ pub const BODY_THICKNESS: f64 = 0.008;
 const GRID: usize = 10;
 
 impl Preset {
+    /// Every preset.
     pub const ALL: [Preset; 3] = [Preset::Hemisphere, Preset::Palm, Preset::Elbow];
 
+    /// The preset's name on the command line and in files.
     pub fn name(&self) -> &'static str {
         match self {
             Preset::Hemisphere => "hemisphere",
@@ -41,10 +48,12 @@ impl Preset {
         }
     }
 
+    /// The preset of a name, if it is one.
     pub fn from_name(s: &str) -> Option<Preset> {
         Preset::ALL.into_iter().find(|p| p.name() == s)
     }
 
+    /// The manifold.
     pub fn build(&self) -> SensingManifold {
         match self {
             Preset::Hemisphere => hemisphere(),

@@ -20,7 +20,9 @@ use crate::response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene
 use crate::scan_set::ScanSet;
 use crate::scanner::{ScanConfig, Scanner};
 
+/// The `format` of every `dataset.toml`.
 pub const FORMAT: &str = "proximity3d-dataset";
+/// The version of the dataset format this build writes and reads.
 pub const VERSION: u32 = 1;
 
 /// Size and rotation augmentation (ARCHITECTURE.md §2).
@@ -28,6 +30,7 @@ pub const VERSION: u32 = 1;
 pub struct Augment {
     /// Longest side, drawn uniformly from [size_min, size_max] metres.
     pub size_min: f64,
+    /// Largest longest side (m).
     pub size_max: f64,
     /// A uniformly random rotation per object.
     pub rotate: bool,
@@ -48,6 +51,7 @@ impl Default for Augment {
 pub struct ObjectPlan {
     /// File stem of the object's files.
     pub id: String,
+    /// `train`, `val` or `test`.
     pub split: String,
     /// A mesh path, or `procedural:FAMILY:SEED`.
     pub source: String,
@@ -62,38 +66,64 @@ pub struct ObjectPlan {
 /// `dataset.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DatasetManifest {
+    /// [`FORMAT`].
     pub format: String,
+    /// [`VERSION`].
     pub version: u32,
+    /// The sensor: a preset's name or a manifold file.
     pub sensor: String,
+    /// Its content hash.
     pub sensor_hash: String,
+    /// Its channel count.
     pub channels: usize,
+    /// The response model that made the fields.
     pub response_model: String,
+    /// The seed every object's draws derive from.
     pub seed: u64,
+    /// Valid views per object.
     pub views_per_object: usize,
     /// Marching-cubes resolution of the procedural shapes.
     pub procedural_resolution: usize,
+    /// The geometric prior's settings.
     pub prior: GeometricPriorConfig,
+    /// The scanner's settings.
     pub scan: ScanConfig,
+    /// Size and rotation augmentation.
     pub augment: Augment,
     /// The mesh folders and procedural counts the objects came from.
     pub sources: Vec<String>,
+    /// Every object, in build order.
     pub objects: Vec<ObjectPlan>,
 }
 
+/// A dataset that could not be planned, built or read.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    /// A file or folder could not be read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// The operating system's reason.
         #[source]
         source: std::io::Error,
     },
+    /// The manifest is missing, unreadable or planned otherwise.
     #[error("{path}: {reason}")]
-    Manifest { path: PathBuf, reason: String },
+    Manifest {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// One object failed.
     #[error("object {id} ({source_path}): {reason}")]
     Object {
+        /// Its id.
         id: String,
+        /// Its source (a mesh file or `procedural:…`).
         source_path: String,
+        /// What went wrong.
         reason: String,
     },
 }
@@ -103,15 +133,23 @@ pub enum DatasetError {
 pub struct BuildSpec {
     /// Mesh folders with the split each goes to.
     pub mesh_dirs: Vec<(PathBuf, String)>,
+    /// Procedural shapes to add (cycling through the families).
     pub procedural: usize,
     /// Fractions of the procedural shapes for val and test (the rest is train).
     pub procedural_val: f64,
+    /// Share of the procedural shapes in the test split.
     pub procedural_test: f64,
+    /// Marching-cubes resolution of the procedural shapes.
     pub procedural_resolution: usize,
+    /// The seed.
     pub seed: u64,
+    /// Valid views per object.
     pub views: usize,
+    /// The geometric prior's settings.
     pub prior: GeometricPriorConfig,
+    /// The scanner's settings.
     pub scan: ScanConfig,
+    /// Size and rotation augmentation.
     pub augment: Augment,
 }
 
@@ -266,6 +304,7 @@ impl DatasetManifest {
         })
     }
 
+    /// Reads `dataset.toml` from a dataset folder.
     pub fn read(dir: &Path) -> Result<DatasetManifest, DatasetError> {
         let path = dir.join("dataset.toml");
         let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
@@ -285,6 +324,7 @@ impl DatasetManifest {
         Ok(m)
     }
 
+    /// Writes `dataset.toml` into `dir`, atomically.
     pub fn write(&self, dir: &Path) -> Result<(), DatasetError> {
         let path = dir.join("dataset.toml");
         let text = toml::to_string(self).map_err(|e| DatasetError::Manifest {
@@ -295,10 +335,12 @@ impl DatasetManifest {
             .map_err(|source| DatasetError::Io { path, source })
     }
 
+    /// The scans file of object `id`.
     pub fn scans_path(dir: &Path, id: &str) -> PathBuf {
         dir.join("objects").join(format!("{id}.safetensors"))
     }
 
+    /// The ground-truth mesh of object `id`.
     pub fn mesh_path(dir: &Path, id: &str) -> PathBuf {
         dir.join("objects").join(format!("{id}.ply"))
     }
@@ -584,7 +626,9 @@ pub fn build(
 /// One problem `verify` found.
 #[derive(Debug, Clone, Serialize)]
 pub struct Problem {
+    /// The object's id.
     pub id: String,
+    /// What is wrong with it.
     pub reason: String,
 }
 

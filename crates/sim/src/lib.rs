@@ -1,6 +1,8 @@
 //! Forward simulation (docs/sensing.md, docs/formats.md): the geometric prior response model, the
 //! valid-view scanner, scans files and datasets.
 
+#![warn(missing_docs)]
+
 pub mod dataset;
 pub mod hull;
 pub mod response;

@@ -32,16 +32,19 @@ impl Default for GeometricPriorConfig {
 
 /// An object to sense: its mesh (object frame, metres) and BVH.
 pub struct Scene {
+    /// The mesh (object frame, metres) with its BVH.
     pub bvh: MeshBvh,
 }
 
 impl Scene {
+    /// A scene of `mesh`.
     pub fn new(mesh: TriMesh) -> Self {
         Scene {
             bvh: MeshBvh::new(mesh),
         }
     }
 
+    /// The mesh.
     pub fn mesh(&self) -> &TriMesh {
         self.bvh.mesh()
     }
@@ -68,6 +71,7 @@ pub trait ResponseModel: Sync {
 /// The geometric prior with its fixed direction set.
 #[derive(Debug, Clone)]
 pub struct GeometricPrior {
+    /// K, d_max and the direction seed.
     pub config: GeometricPriorConfig,
     /// Unit directions in the site's local frame (z = the normal), all with z > 0.
     pub directions: Vec<DVec3>,
@@ -102,6 +106,7 @@ pub fn hemisphere_directions(k: usize, seed: u64) -> Vec<DVec3> {
 }
 
 impl GeometricPrior {
+    /// The prior with its K directions drawn from the seed.
     pub fn new(config: GeometricPriorConfig) -> Self {
         GeometricPrior {
             directions: hemisphere_directions(config.k, config.direction_seed),

@@ -25,11 +25,15 @@ pub const MAX_POSE_DISTANCE: f64 = 10.0;
 /// Posed proximity fields of one object, with what produced them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScanSet {
+    /// The sensor's name.
     pub sensor_name: String,
+    /// The sensor's content hash.
     pub sensor_hash: String,
+    /// Channels N per field.
     pub channels: usize,
     /// `geometric_prior`, or `measured` for hardware scans.
     pub response_model: String,
+    /// poses[i]: view i's (R̄, b), sensor frame → object frame.
     pub poses: Vec<Pose>,
     /// fields[i][j]: view i, channel j, in the sensor's channel order.
     pub fields: Vec<Vec<f32>>,
@@ -39,29 +43,50 @@ pub struct ScanSet {
     pub metadata: BTreeMap<String, String>,
 }
 
+/// A scans file that could not be read or written, or scans for another sensor.
 #[derive(Debug, thiserror::Error)]
 pub enum ScansError {
+    /// The file could not be read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The operating system's reason.
         #[source]
         source: std::io::Error,
     },
+    /// The file is not a scans file of this format, or a field is wrong.
     #[error("{path}: {reason}")]
-    Format { path: PathBuf, reason: String },
-    #[error("{path}: view {view}: {reason}")]
-    View {
+    Format {
+        /// The file.
         path: PathBuf,
-        view: usize,
+        /// What is wrong.
         reason: String,
     },
+    /// One view is wrong.
+    #[error("{path}: view {view}: {reason}")]
+    View {
+        /// The file.
+        path: PathBuf,
+        /// The view's index.
+        view: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The scans were made with another sensor.
     #[error("the scans were made with sensor '{found}' ({found_hash}, {found_channels} channels), but this needs '{want}' ({want_hash}, {want_channels} channels)")]
     SensorMismatch {
+        /// The scans' sensor.
         found: String,
+        /// Its hash (short).
         found_hash: String,
+        /// Its channels.
         found_channels: usize,
+        /// The sensor asked for.
         want: String,
+        /// Its hash (short).
         want_hash: String,
+        /// Its channels.
         want_channels: usize,
     },
 }
@@ -70,11 +95,17 @@ pub enum ScansError {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScansJson {
+    /// [`FORMAT`].
     pub format: String,
+    /// [`VERSION`].
     pub version: u32,
+    /// The sensor the fields were made with.
     pub sensor: SensorRef,
+    /// `geometric_prior`, or `measured` for hardware.
     pub response_model: String,
+    /// `m`: poses are in metres.
     pub units: String,
+    /// One pose per view, as in POSES.json.
     pub poses: Vec<PoseJson>,
     /// Normalised responses, [V][N].
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -83,25 +114,32 @@ pub struct ScansJson {
     /// C = |C̃ − C₀| / scale.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub raw: Option<Vec<Vec<f64>>>,
+    /// C₀ [N], the per-channel baseline of `raw`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub baseline: Option<Vec<f64>>,
     /// The normalising scale: one number, one per channel, or (absent) the largest
     /// |C̃ − C₀| of the whole scan.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<serde_json::Value>,
+    /// Everything else worth recording, as strings.
     #[serde(default)]
     pub metadata: BTreeMap<String, String>,
 }
 
+/// Which sensor a JSON scans file was made with.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorRef {
+    /// Its name.
     pub name: String,
+    /// Its content hash.
     pub hash: String,
+    /// Its channels.
     pub channels: usize,
 }
 
 impl ScanSet {
+    /// Views V.
     pub fn views(&self) -> usize {
         self.poses.len()
     }
@@ -280,6 +318,7 @@ impl ScanSet {
         Self::from_safetensors(path, &bytes)
     }
 
+    /// Parses the safetensors form from `bytes`; `path` names it in errors.
     pub fn from_safetensors(path: &Path, bytes: &[u8]) -> Result<ScanSet, ScansError> {
         let fmt = |reason: String| ScansError::Format {
             path: path.into(),
@@ -391,6 +430,7 @@ impl ScanSet {
         self
     }
 
+    /// The JSON form (with normalised `fields`).
     pub fn to_json(&self) -> ScansJson {
         ScansJson {
             format: FORMAT.into(),
@@ -411,6 +451,7 @@ impl ScanSet {
         }
     }
 
+    /// Writes the JSON form, atomically.
     pub fn write_json(&self, path: &Path) -> Result<(), ScansError> {
         self.check(path)?;
         let text =
@@ -426,6 +467,7 @@ impl ScanSet {
         })
     }
 
+    /// Reads the JSON form, normalising raw capacitances if it carries them.
     pub fn read_json(path: &Path) -> Result<ScanSet, ScansError> {
         let fmt = |reason: String| ScansError::Format {
             path: path.into(),

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::response::{GeometricPrior, Scene};
 
+/// How valid views are found (docs/sensing.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ScanConfig {
     /// The proximity band [lo, hi] for the largest response of a view.
@@ -40,7 +41,9 @@ impl Default for ScanConfig {
 /// One valid view.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ViewResult {
+    /// The pose found.
     pub pose: Pose,
+    /// Its field, in channel order.
     pub field: Vec<f32>,
     /// Poses sampled before this one was found (1 = the first).
     pub attempts: u32,
@@ -78,24 +81,33 @@ impl ScanConfig {
     }
 }
 
+/// Why views could not be found.
 #[derive(Debug, thiserror::Error)]
 pub enum ScanError {
     /// Settings under which no view can be valid.
     #[error("{0}")]
     Config(String),
+    /// One view found no pose in the band.
     #[error("view {index}: no valid pose in {attempts} attempts (the band [{lo}, {hi}] may be unreachable for this object and sensor)")]
     NoValidView {
+        /// The view's index.
         index: u64,
+        /// Poses tried.
         attempts: u32,
+        /// The band's lower edge.
         lo: f64,
+        /// The band's upper edge.
         hi: f64,
     },
 }
 
 /// Scans objects with one sensor and response model.
 pub struct Scanner<'a> {
+    /// The response model.
     pub prior: &'a GeometricPrior,
+    /// The sensor.
     pub sensor: &'a SensingManifold,
+    /// The scanning settings.
     pub config: ScanConfig,
     /// The sensor's surface (sensor frame), for the clearance test.
     body: Option<MeshBvh>,
@@ -156,6 +168,7 @@ fn random_unit(r: &mut ChaCha8Rng) -> DVec3 {
 }
 
 impl<'a> Scanner<'a> {
+    /// A scanner of `sensor` with `prior` (its body is prepared for the clearance test).
     pub fn new(prior: &'a GeometricPrior, sensor: &'a SensingManifold, config: ScanConfig) -> Self {
         let body = sensor.surface.clone().map(MeshBvh::new);
         let radius = sensor

@@ -20,8 +20,11 @@ use crate::mesh::TriMesh;
 /// Guards against memory exhaustion on hostile or huge files.
 #[derive(Debug, Clone, Copy)]
 pub struct ReadLimits {
+    /// The largest file read, in bytes.
     pub max_file_bytes: u64,
+    /// The most vertices read.
     pub max_vertices: u64,
+    /// The most faces read.
     pub max_faces: u64,
 }
 
@@ -38,6 +41,7 @@ impl Default for ReadLimits {
 /// How [`read_mesh_with`] treats what it reads.
 #[derive(Debug, Clone, Copy)]
 pub struct ReadOptions {
+    /// Size limits, checked before anything is allocated for the file.
     pub limits: ReadLimits,
     /// Merge coincident vertices (within 1e-9 of the bounding-box diagonal).
     pub merge: bool,
@@ -52,16 +56,23 @@ impl Default for ReadOptions {
     }
 }
 
+/// A mesh file format, by extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MeshFormat {
+    /// Wavefront OBJ (read and written).
     Obj,
+    /// STL, ASCII or binary (read).
     Stl,
+    /// PLY, ASCII or binary (read and written).
     Ply,
+    /// OFF (read).
     Off,
+    /// Binary glTF (written, for viewers).
     Glb,
 }
 
 impl MeshFormat {
+    /// The format of a path's extension, if it is one of these.
     pub fn from_path(path: &Path) -> Option<Self> {
         let ext = path.extension()?.to_str()?.to_ascii_lowercase();
         Some(match ext.as_str() {

@@ -19,7 +19,9 @@ use rayon::prelude::*;
 /// A dense square cost matrix, row-major.
 #[derive(Debug, Clone)]
 pub struct CostMatrix {
+    /// Rows (and columns).
     pub n: usize,
+    /// The costs, row by row.
     pub data: Vec<f64>,
 }
 
@@ -49,7 +51,9 @@ impl CostMatrix {
 /// The optimal assignment: `row_to_col[i]` is the column of row `i`; `cost` is the total.
 #[derive(Debug, Clone)]
 pub struct Assignment {
+    /// The column assigned to each row.
     pub row_to_col: Vec<usize>,
+    /// The total cost of the assignment.
     pub cost: f64,
 }
 

@@ -24,6 +24,7 @@ pub struct MetricOptions {
     /// Points per cloud for the exact EMD: the first of the samples above, so at
     /// most `points` (and at most [`MAX_EMD_POINTS`]).
     pub emd_points: usize,
+    /// Seed of the surface sampling.
     pub seed: u64,
     /// The F-score threshold as a fraction of the ground truth's longest side
     /// (1 % by default: 0.02 in the [-1, 1] normalisation).
@@ -95,17 +96,24 @@ pub struct Metrics {
     pub hausdorff: f64,
     /// |area(pred) − area(gt)| / area(gt), in percent.
     pub area_error: f64,
+    /// The F-score's distance threshold, in the [-1, 1] normalisation.
     pub fscore_threshold: f64,
+    /// Points sampled on each surface.
     pub points: usize,
+    /// Points per cloud for the EMD.
     pub emd_points: usize,
 }
 
+/// Why the metrics could not be computed.
 #[derive(Debug, thiserror::Error)]
 pub enum MetricError {
+    /// A mesh with no area to sample (`ground-truth` or `predicted`).
     #[error("the {0} mesh has no area to sample")]
     NoArea(&'static str),
+    /// The ground truth's bounding box has no extent to normalise by.
     #[error("the ground truth's bounding box is degenerate")]
     DegenerateGroundTruth,
+    /// The options are out of range.
     #[error("invalid options: {0}")]
     Options(String),
 }
@@ -122,11 +130,17 @@ pub fn eval_normalization(gt: &TriMesh) -> Result<Similarity, MetricError> {
 /// What [`evaluate_detailed`] computed the metrics from, in the evaluation frame.
 #[derive(Debug, Clone)]
 pub struct EvalSamples {
+    /// The prediction, normalised.
     pub pred_mesh: TriMesh,
+    /// The ground truth, normalised.
     pub gt_mesh: TriMesh,
+    /// Samples on the prediction.
     pub pred_points: Vec<DVec3>,
+    /// Samples on the ground truth.
     pub gt_points: Vec<DVec3>,
+    /// The prediction's EMD cloud.
     pub pred_emd_points: Vec<DVec3>,
+    /// The ground truth's EMD cloud.
     pub gt_emd_points: Vec<DVec3>,
 }
 

@@ -34,6 +34,7 @@ const BLOCK: usize = 8 * TILE;
 /// The backend operation: x [R, i], W₁ [i, h], b₁ [h], W₂ [h, o], b₂ [o] → [R, o].
 #[backend_extension(Flex, Autodiff)]
 pub trait MlpOps: burn::backend::Backend {
+    /// ψ(x) = relu(x W₁ + b₁) W₂ + b₂, fused.
     fn fused_mlp2(
         x: FloatTensor<Self>,
         w1: FloatTensor<Self>,

@@ -39,6 +39,7 @@ pub struct Neighbourhood {
 /// The backend operation: qkv = [q | k | v] [BV, N, 3d], m [N, K, d] → [BV, N, d].
 #[backend_extension(Flex, Autodiff)]
 pub trait NeighbourhoodOps: burn::backend::Backend {
+    /// The attention of every (view, site) row over its neighbours' rows.
     fn neighbourhood_attention(
         qkv: FloatTensor<Self>,
         m: FloatTensor<Self>,

@@ -37,6 +37,7 @@ const BLOCK: usize = 512;
 /// The backend operation: x [.., d], γ [d], β [d] → [.., d].
 #[backend_extension(Flex, Autodiff)]
 pub trait LayerNormOps: burn::backend::Backend {
+    /// The layer norm of x's rows, fused.
     fn fused_layer_norm(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
@@ -226,6 +227,7 @@ impl<C: CheckpointStrategy> LayerNormOps for Autodiff<Flex, C> {
 /// parameter sums per fixed block of rows (thread-count independent).
 #[backend_extension(Flex, Autodiff)]
 pub trait NormLinearOps: burn::backend::Backend {
+    /// The layer norm of x's rows followed by a Linear, fused.
     fn fused_norm_linear(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,

@@ -42,6 +42,7 @@ pub struct QueryGeometry {
 }
 
 impl QueryGeometry {
+    /// The 8 corner cells, local coordinates and trilinear weights of each point.
     pub fn new(grid: &LatentGrid, points: &[DVec3]) -> Self {
         let n = grid.res as i64;
         let cs = grid.cell_size();
@@ -80,6 +81,7 @@ impl QueryGeometry {
 /// One batch of objects, as flat row-major arrays (shapes in the doc comments).
 #[derive(Debug, Clone)]
 pub struct PriorBatch {
+    /// Objects B.
     pub batch: usize,
     /// Points per object (Np).
     pub points: usize,
@@ -99,6 +101,7 @@ pub struct PriorBatch {
     pub place: Vec<f32>,
     /// [B, 512]: empty cells outside / inside (1 or 0).
     pub empty_outside: Vec<f32>,
+    /// (see `empty_outside`)
     pub empty_inside: Vec<f32>,
     /// Per object: the active cells in token order.
     pub active_cells: Vec<Vec<usize>>,
@@ -108,6 +111,7 @@ pub struct PriorBatch {
     pub query: QueryGeometry,
     /// [B, Q] targets and weights (empty when decoding only).
     pub target: Vec<f32>,
+    /// (see `target`)
     pub weight: Vec<f32>,
 }
 

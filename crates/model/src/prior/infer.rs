@@ -13,6 +13,7 @@ use crate::grid::LatentGrid;
 
 /// One decoded object: its dense cell features, ready for queries.
 pub struct DecodedShape<'a> {
+    /// The decoder of the prior.
     pub decoder: &'a ShapeDecoder,
     /// [1, cells, F].
     pub dense: Tensor<3>,
@@ -20,8 +21,11 @@ pub struct DecodedShape<'a> {
     pub hidden: Tensor<3>,
     /// The same query MLP on the host, fused (what `distances` runs).
     pub mlp: QueryMlp,
+    /// The latent grid.
     pub grid: LatentGrid,
+    /// Cells where the surface may be (A* grown by one cell).
     pub support: Vec<bool>,
+    /// The device of the tensors.
     pub device: Device,
 }
 

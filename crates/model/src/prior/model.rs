@@ -14,15 +14,21 @@ use super::net::{BatchTensors, PriorNetConfig, ShapePrior};
 use crate::grid::{CellState, LatentGrid};
 use crate::samples::{prior_samples, PriorSamples, SampleConfig};
 
+/// The `kind` of a shape prior's `model.toml`.
 pub const KIND: &str = "shape_prior";
 
 /// `model.toml` of a prior.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct PriorModelFile {
+    /// [`KIND`].
     pub kind: String,
+    /// The format's version (1).
     pub version: u32,
+    /// The network's sizes.
     pub net: PriorNetConfig,
+    /// The latent grid over the workspace.
     pub grid: LatentGrid,
+    /// The SDF samples it was trained on.
     pub samples: SampleConfig,
     /// Meshes are normalised to this longest side (m) before encoding.
     pub object_size: f64,
@@ -33,6 +39,7 @@ pub struct PriorModelFile {
     /// reconstructor trained against either works with both.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub latent_space: Option<String>,
+    /// How it was trained.
     pub training: Provenance,
 }
 
@@ -61,22 +68,40 @@ impl PriorModelFile {
 /// How a model was made.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct Provenance {
+    /// The command that trained it.
     pub command: String,
+    /// The data it was trained on.
     pub data: Vec<String>,
+    /// Training objects.
     pub train_objects: usize,
+    /// Validation objects.
     pub val_objects: usize,
+    /// Steps run.
     pub steps: usize,
+    /// The run's seed.
     pub seed: u64,
+    /// The mean training loss over the last steps.
     pub final_train_loss: f32,
+    /// The last (or best) validation loss.
     pub final_val_loss: f32,
+    /// Wall-clock seconds.
     pub seconds: f64,
+    /// Where it ran (threads).
     pub machine: String,
 }
 
+/// A model that could not be loaded, saved or applied.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
+    /// A model file could not be read or written.
     #[error("{path}: {reason}")]
-    File { path: PathBuf, reason: String },
+    File {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The input does not suit the model (a mesh without an inside, a latent of another grid, ...).
     #[error("{0}")]
     Input(String),
 }
@@ -91,22 +116,30 @@ fn ferr(path: &Path, e: impl std::fmt::Display) -> ModelError {
 /// A structured latent: 32 features per active cell, and every cell's state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Latent {
+    /// The grid the cells index.
     pub grid: LatentGrid,
+    /// The active cells ℓ, in token order.
     pub cells: Vec<usize>,
     /// [cells.len() × width], row-major.
     pub features: Vec<f32>,
+    /// Features per cell (32).
     pub width: usize,
+    /// Every cell's state (active, outside, inside).
     pub state: Vec<CellState>,
 }
 
 /// A loaded prior, ready to encode and decode on the CPU.
 pub struct Prior {
+    /// Its `model.toml`.
     pub file: PriorModelFile,
+    /// The network.
     pub model: ShapePrior,
+    /// The device it runs on (the CPU).
     pub device: Device,
 }
 
 impl Prior {
+    /// Loads a prior's folder (`model.toml` and `weights.safetensors`).
     pub fn load(dir: &Path) -> Result<Prior, ModelError> {
         let mt = dir.join("model.toml");
         let text = std::fs::read_to_string(&mt).map_err(|e| ferr(&mt, e))?;
@@ -218,6 +251,7 @@ impl Prior {
         )
     }
 
+    /// The latent's mesh, extracted at `resolution` voxels per workspace side.
     pub fn decode(&self, z: &Latent, resolution: usize) -> TriMesh {
         self.decoded(z).mesh(resolution)
     }
@@ -343,6 +377,7 @@ impl Latent {
         proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|e| ferr(path, e))
     }
 
+    /// Reads a latent file written by [`Latent::save`].
     pub fn load(path: &Path) -> Result<Latent, ModelError> {
         let bytes = std::fs::read(path).map_err(|e| ferr(path, e))?;
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ferr(path, e))?;

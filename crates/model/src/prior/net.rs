@@ -16,10 +16,13 @@ pub struct PriorNetConfig {
     /// Width of the cell tokens in both transformers.
     #[config(default = 128)]
     pub d_model: usize,
+    /// Attention heads.
     #[config(default = 4)]
     pub heads: usize,
+    /// Transformer layers of the encoder.
     #[config(default = 2)]
     pub encoder_layers: usize,
+    /// Transformer layers of the decoder.
     #[config(default = 2)]
     pub decoder_layers: usize,
     /// Features per active cell of the latent (32, docs/prior.md).
@@ -28,8 +31,10 @@ pub struct PriorNetConfig {
     /// Width of the dense per-cell features the queries read.
     #[config(default = 64)]
     pub feature: usize,
+    /// Hidden width of the encoder's point MLP.
     #[config(default = 64)]
     pub point_hidden: usize,
+    /// Hidden width of the decoder's query MLP.
     #[config(default = 128)]
     pub query_hidden: usize,
     /// Fourier bands of the query's local coordinates.
@@ -70,7 +75,9 @@ pub struct ShapeDecoder {
 /// Encoder and decoder together (the decoder is what a reconstructor targets).
 #[derive(Module, Debug)]
 pub struct ShapePrior {
+    /// Surface samples → latent (training only).
     pub encoder: ShapeEncoder,
+    /// Latent → truncated SDF (frozen afterwards).
     pub decoder: ShapeDecoder,
 }
 
@@ -82,6 +89,7 @@ fn transformer(c: &PriorNetConfig, layers: usize, device: &Device) -> Transforme
 }
 
 impl PriorNetConfig {
+    /// A network of these sizes with fresh, seeded weights.
     pub fn init(&self, device: &Device) -> ShapePrior {
         let q_in = self.feature + 3 + 6 * self.fourier;
         ShapePrior {
@@ -111,21 +119,34 @@ impl PriorNetConfig {
 
 /// The batch's arrays as tensors on a device.
 pub struct BatchTensors {
+    /// [B, P, 6]: each point's offset in its cell and its normal.
     pub point_input: Tensor<3>,
+    /// [B, A, P]: the mean-pooling of points into their cells.
     pub pool: Tensor<3>,
+    /// [B, A, pos]: each token's cell-position encoding.
     pub token_pos: Tensor<3>,
+    /// [B, A]: true for padding tokens.
     pub pad: Tensor<2, Bool>,
+    /// [B, 512, A]: the placement of tokens in the dense grid.
     pub place: Tensor<3>,
+    /// [B, 512, 1]: 1 for empty cells outside.
     pub empty_outside: Tensor<3>,
+    /// [B, 512, 1]: 1 for empty cells inside.
     pub empty_inside: Tensor<3>,
+    /// [B, Q·8]: each query's corner cells.
     pub corner: Tensor<2, Int>,
+    /// [B, Q, 8]: their trilinear weights.
     pub corner_weight: Tensor<3>,
+    /// [B, Q·8, 3]: the query in each corner cell's local coordinates.
     pub corner_local: Tensor<3>,
+    /// [B, Q]: the truncated SDF targets.
     pub target: Tensor<2>,
+    /// [B, Q]: the loss weight of each query.
     pub weight: Tensor<2>,
 }
 
 impl BatchTensors {
+    /// The batch's arrays on `device`.
     pub fn new(b: &PriorBatch, device: &Device) -> Self {
         let (bs, np, a, q) = (b.batch, b.points, b.tokens, b.queries);
         let cells = b.empty_outside.len() / bs.max(1);
@@ -174,6 +195,7 @@ impl BatchTensors {
 }
 
 impl ShapeEncoder {
+    /// Features per latent cell.
     pub fn latent_width(&self) -> usize {
         self.mean.weight.dims()[1]
     }
@@ -261,6 +283,7 @@ impl ShapeDecoder {
         (s * corner_weight).sum_dim(2).reshape([b, q8 / 8])
     }
 
+    /// τ, the truncation of the decoded distance (m).
     pub fn truncation(&self) -> f64 {
         self.truncation
     }
@@ -286,6 +309,7 @@ impl ShapeDecoder {
         }
     }
 
+    /// The learned embedding of empty cells outside.
     pub fn empty_outside_param(&self) -> &Param<Tensor<1>> {
         &self.empty_outside
     }
@@ -313,20 +337,31 @@ impl BatchTensors {
 
 /// The query part of [`BatchTensors`].
 pub struct QueryTensors {
+    /// [1, Q·8]: each query's corner cells.
     pub corner: Tensor<2, Int>,
+    /// [1, Q, 8]: their trilinear weights.
     pub corner_weight: Tensor<3>,
+    /// [1, Q·8, 3]: the query in each corner cell's local coordinates.
     pub corner_local: Tensor<3>,
 }
 
 /// The query MLP's parameters (see [`ShapeDecoder::query_weights`]).
 pub struct QueryWeights {
+    /// First layer, local-coordinate half.
     pub w1: Tensor<2>,
+    /// First layer's bias.
     pub b1: Tensor<1>,
+    /// Second layer.
     pub w2: Tensor<2>,
+    /// Second layer's bias.
     pub b2: Tensor<1>,
+    /// Output layer.
     pub w3: Tensor<2>,
+    /// Output layer's bias.
     pub b3: Tensor<1>,
+    /// Fourier bands of the local coordinates.
     pub fourier: usize,
+    /// τ (m).
     pub truncation: f64,
 }
 
@@ -358,8 +393,11 @@ impl QueryInputs for QueryTensors {
 
 /// The loss terms of one step.
 pub struct PriorLoss {
+    /// The loss minimised.
     pub total: Tensor<1>,
+    /// The weighted L1 of the truncated SDF, in units of τ.
     pub sdf: Tensor<1>,
+    /// The KL term.
     pub kl: Tensor<1>,
 }
 

@@ -31,6 +31,7 @@ pub struct RefineOptions {
     /// Weight of ‖z − z₀‖² (mean over the latent's entries): keeps the latent
     /// near the encoder's, where the decoder and the reconstructors know it.
     pub anchor: f64,
+    /// Seed of the queries.
     pub seed: u64,
 }
 

@@ -28,9 +28,13 @@ use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkp
 /// Everything a prior training run is made of (`config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct TrainPriorConfig {
+    /// The network's sizes.
     pub net: PriorNetConfig,
+    /// The latent grid.
     pub grid: LatentGrid,
+    /// The SDF samples per object.
     pub samples: SampleConfig,
+    /// The schedule and data settings.
     pub train: TrainSettings,
     /// Start from a trained prior instead of a fresh initialisation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -47,9 +51,12 @@ pub struct Finetune {
     pub freeze_encoder: bool,
 }
 
+/// The schedule and data of a prior training run.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct TrainSettings {
+    /// Seed of the initialisation and of every draw.
     pub seed: u64,
+    /// Steps to run.
     pub steps: usize,
     /// Objects per step.
     pub batch: usize,
@@ -57,23 +64,35 @@ pub struct TrainSettings {
     pub points: usize,
     /// Queries per object and step (of the object's near + uniform queries).
     pub queries: usize,
+    /// Peak learning rate.
     pub lr: f64,
+    /// Warm-up steps.
     pub warmup: usize,
+    /// Weight of the KL term.
     pub kl_weight: f64,
     /// Near-surface weight w = 1 + near_weight · exp(−|d| / near_sigma).
     pub near_weight: f64,
+    /// (see `near_weight`)
     pub near_sigma: f64,
+    /// Global gradient-norm clip.
     pub clip: f64,
+    /// AdamW's weight decay.
     pub weight_decay: f64,
     /// Differently rotated and sized copies per training object.
     pub variants: usize,
+    /// Smallest longest side of a copy (m).
     pub size_min: f64,
+    /// Largest longest side of a copy (m).
     pub size_max: f64,
+    /// Steps between validations.
     pub val_every: usize,
+    /// Steps between checkpoints.
     pub checkpoint_every: usize,
     /// Procedural shapes added to the training objects, and held out for validation.
     pub procedural: usize,
+    /// Procedural shapes held out for validation.
     pub procedural_val: usize,
+    /// Marching-cubes resolution of the procedural shapes.
     pub procedural_resolution: usize,
     /// Thin-walled shapes (plates, bowls, trays, bent sheets) added to the
     /// training objects.
@@ -147,10 +166,18 @@ impl Default for TrainPriorConfig {
     }
 }
 
+/// A prior training run that could not go on.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// A file of the run could not be read or written.
     #[error("{path}: {reason}")]
-    File { path: PathBuf, reason: String },
+    File {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The data can't be trained on (no objects, a loss that is not finite, ...).
     #[error("{0}")]
     Data(String),
 }
@@ -165,7 +192,9 @@ fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
 /// One mesh to learn from.
 #[derive(Debug, Clone)]
 pub struct Source {
+    /// A name for messages.
     pub name: String,
+    /// The mesh.
     pub mesh: TriMesh,
     /// Already normalised and augmented (dataset objects): use as is.
     pub fixed: bool,
@@ -208,6 +237,7 @@ pub fn load_sources(paths: &[PathBuf], split: &str) -> Result<Vec<Source>, Train
     Ok(out)
 }
 
+/// `count` procedural shapes, indices from `first`, cycling through the families.
 pub fn procedural_sources(first: usize, count: usize, seed: u64, resolution: usize) -> Vec<Source> {
     (first..first + count)
         .into_par_iter()
@@ -507,6 +537,7 @@ pub fn fit(
 }
 
 impl ShapePrior {
+    /// Features per latent cell of the encoder.
     pub fn encoder_latent_width(&self) -> usize {
         self.encoder.latent_width()
     }

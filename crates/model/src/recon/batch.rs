@@ -16,9 +16,11 @@ use crate::samples::PriorSamples;
 /// One object to learn from: its scans and its targets.
 #[derive(Debug, Clone)]
 pub struct ReconObject {
+    /// The object's id.
     pub name: String,
     /// [views][N] proximity fields.
     pub fields: Vec<Vec<f32>>,
+    /// Its views' poses.
     pub poses: Vec<Pose>,
     /// The prior's latent of the ground truth (A*, f*, cell states).
     pub target: Latent,
@@ -54,7 +56,9 @@ impl Default for FieldNoise {
 /// predicts standardised features f̃ = (f − μ) / σ.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct FeatureScale {
+    /// Per channel, the mean of the training latents' features.
     pub mean: Vec<f32>,
+    /// Per channel, their standard deviation.
     pub std: Vec<f32>,
 }
 
@@ -85,6 +89,7 @@ impl FeatureScale {
         }
     }
 
+    /// No scaling (mean 0, std 1).
     pub fn identity(width: usize) -> FeatureScale {
         FeatureScale {
             mean: vec![0.0; width],
@@ -107,8 +112,11 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
 
 /// A batch on the host.
 pub struct ReconBatch {
+    /// Objects B.
     pub batch: usize,
+    /// Views V per object.
     pub views: usize,
+    /// Channels N per view.
     pub channels: usize,
     /// [B, V, N].
     pub fields: Vec<f32>,
@@ -138,6 +146,7 @@ pub struct BatchSpec<'a> {
     pub position_scale: f64,
     /// Ground-truth surface points per object for the decoder term.
     pub queries: usize,
+    /// The scaling of the target features.
     pub feature_scale: &'a FeatureScale,
     /// The sensor and τ, d_max when the network reads cell evidence.
     pub evidence: Option<(&'a SensingManifold, EvidenceOptions)>,

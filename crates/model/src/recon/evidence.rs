@@ -111,7 +111,9 @@ pub fn cell_evidence(
 /// The evidence on a device.
 #[derive(Debug, Clone)]
 pub struct CellEvidence {
+    /// (felt point, cell) pairs: the felt point's row.
     pub src: Tensor<1, Int>,
+    /// (felt point, cell) pairs: the cell's row.
     pub dst: Tensor<1, Int>,
     /// [B·cells, 1].
     pub inv: Tensor<2>,
@@ -120,6 +122,7 @@ pub struct CellEvidence {
 }
 
 impl CellEvidence {
+    /// The evidence of `b` objects as tensors on `device`.
     pub fn new(h: &EvidenceHost, b: usize, cells: usize, device: &Device) -> Self {
         let int =
             |v: &[i64]| Tensor::<1, Int>::from_data(TensorData::new(v.to_vec(), [v.len()]), device);

@@ -14,8 +14,11 @@ use crate::prior::net::{BatchTensors, ShapeDecoder};
 /// λ_o, λ_f, λ_D.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct LossWeights {
+    /// λ_o, the SoftIoU's weight.
     pub occupancy: f64,
+    /// λ_f, the feature term's weight.
     pub feature: f64,
+    /// λ_D, the decoder Chamfer term's weight.
     pub chamfer: f64,
 }
 
@@ -31,21 +34,32 @@ impl Default for LossWeights {
 
 /// A batch on a device.
 pub struct ReconTensors {
+    /// [B, V, N] fields C.
     pub fields: Tensor<3>,
+    /// [B, V, 9] view poses ξ.
     pub xi: Tensor<3>,
+    /// [B, 512] target occupancy s*.
     pub occupancy: Tensor<2>,
+    /// [B, 512, 32] target features f*, scaled.
     pub features: Tensor<3>,
+    /// [B, 512]: 1 on the active cells A*.
     pub feature_mask: Tensor<2>,
     /// μ and σ of the standardisation, [1, 1, L].
     pub feature_mean: Tensor<3>,
+    /// [1, 1, 32] the features' standard deviations (to undo the scaling for the decoder).
     pub feature_std: Tensor<3>,
+    /// The decoder's batch for the Chamfer term.
     pub prior: BatchTensors,
+    /// The rows of the active cells' tokens in the decoder's batch.
     pub token_rows: Tensor<1, Int>,
+    /// Tokens per object in the decoder's batch.
     pub tokens: usize,
+    /// The cell evidence (the cpu config).
     pub evidence: Option<CellEvidence>,
 }
 
 impl ReconTensors {
+    /// The batch's arrays on `device`.
     pub fn new(b: &ReconBatch, device: &Device) -> Self {
         let cells = b.occupancy.len() / b.batch.max(1);
         let width = b.features.len() / (b.batch * cells).max(1);
@@ -79,9 +93,13 @@ impl ReconTensors {
 
 /// The loss terms of one batch.
 pub struct ReconLoss {
+    /// The loss minimised.
     pub total: Tensor<1>,
+    /// SoftIoU of the occupancy.
     pub occupancy: Tensor<1>,
+    /// Feature L2 on the active cells.
     pub feature: Tensor<1>,
+    /// One-way Chamfer-L1 through the frozen decoder.
     pub chamfer: Tensor<1>,
 }
 

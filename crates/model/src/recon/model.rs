@@ -18,23 +18,32 @@ use super::trainer::TrainReconConfig;
 use crate::grid::LatentGrid;
 use crate::prior::{Latent, Prior, Provenance};
 
+/// The `kind` of a reconstructor's `model.toml`.
 pub const KIND: &str = "reconstructor";
 
 /// The sensor a model was trained for.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SensorRecord {
+    /// The sensor's name.
     pub name: String,
+    /// Its content hash.
     pub hash: String,
+    /// Its channels.
     pub channels: usize,
 }
 
 /// `model.toml` of a reconstructor.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ReconModelFile {
+    /// [`KIND`].
     pub kind: String,
+    /// The format's version (1).
     pub version: u32,
+    /// The network's sizes and switches.
     pub net: ReconNetConfig,
+    /// The latent grid it predicts on.
     pub grid: LatentGrid,
+    /// The sensor it was trained for.
     pub sensor: SensorRecord,
     /// SHA-256 of the weights of the shape prior whose latent it predicts.
     pub prior_sha256: String,
@@ -44,10 +53,12 @@ pub struct ReconModelFile {
     pub prior_latent_space: Option<String>,
     /// The network predicts (f − mean) / std per latent channel.
     pub feature_scale: FeatureScale,
+    /// SHA-256 of the weights file.
     pub weights_sha256: String,
     /// The range of view counts V it was trained on. Absent in older files.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trained_views: Option<[usize; 2]>,
+    /// How it was trained.
     pub training: Provenance,
 }
 
@@ -91,10 +102,18 @@ impl ReconModelFile {
     }
 }
 
+/// A reconstructor that could not be loaded or applied.
 #[derive(Debug, thiserror::Error)]
 pub enum ReconError {
+    /// A model file could not be read or written.
     #[error("{path}: {reason}")]
-    File { path: PathBuf, reason: String },
+    File {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The input does not suit the model (another sensor or prior, too many views).
     #[error("{0}")]
     Mismatch(String),
 }
@@ -112,8 +131,11 @@ pub const MAX_VIEWS: usize = 1024;
 
 /// A loaded reconstructor.
 pub struct Reconstructor {
+    /// Its `model.toml`.
     pub file: ReconModelFile,
+    /// The network.
     pub net: ReconNet,
+    /// The sensor it was trained for.
     pub sensor: SensingManifold,
     inputs: SensorInputs,
     device: Device,
@@ -128,6 +150,7 @@ pub struct Prediction {
 }
 
 impl Reconstructor {
+    /// Loads a reconstructor's folder (`model.toml`, `sensor.json`, `weights.safetensors`).
     pub fn load(dir: &Path) -> Result<Reconstructor, ReconError> {
         let mt = dir.join("model.toml");
         let text = std::fs::read_to_string(&mt).map_err(|e| ferr(&mt, e))?;
@@ -315,6 +338,7 @@ impl Reconstructor {
     }
 }
 
+/// The SHA-256 of a file, as hex.
 pub fn sha256_file(path: &Path) -> Result<String, ReconError> {
     use sha2::Digest;
     let bytes = std::fs::read(path).map_err(|e| ferr(path, e))?;

@@ -31,6 +31,7 @@ pub enum Aggregation {
 }
 
 impl Aggregation {
+    /// The switch's value in configs and tables.
     pub fn name(&self) -> &'static str {
         match self {
             Aggregation::Msa => "msa",
@@ -39,6 +40,7 @@ impl Aggregation {
         }
     }
 
+    /// The aggregation of a name (`msa`, `gat`, `full`).
     pub fn parse(s: &str) -> Option<Aggregation> {
         match s {
             "msa" => Some(Aggregation::Msa),
@@ -67,16 +69,22 @@ pub struct ReconNetConfig {
     /// d, the token width everywhere (384 in the paper).
     #[config(default = 384)]
     pub d_model: usize,
+    /// Attention heads.
     #[config(default = 6)]
     pub heads: usize,
+    /// MSA layers.
     #[config(default = 2)]
     pub msa_layers: usize,
+    /// Fusion transformer layers.
     #[config(default = 6)]
     pub fusion_layers: usize,
+    /// Cell decoder blocks.
     #[config(default = 4)]
     pub cell_layers: usize,
+    /// Learned shape tokens S.
     #[config(default = 8)]
     pub shape_tokens: usize,
+    /// Register tokens in front of the views.
     #[config(default = 4)]
     pub register_tokens: usize,
     /// Cells of the latent grid (8³).
@@ -91,8 +99,10 @@ pub struct ReconNetConfig {
     /// Positions are divided by this (m) to be of order one.
     #[config(default = 0.05)]
     pub position_scale: f64,
+    /// How channels exchange information (the ablation switch).
     #[config(default = "Aggregation::Msa")]
     pub aggregation: Aggregation,
+    /// The frame of the site descriptors χ.
     #[config(default = "SiteFrame::World")]
     pub site_frame: SiteFrame,
     /// Cell evidence (`evidence.rs`): each cell query also reads the mean channel
@@ -134,6 +144,7 @@ impl ReconNetConfig {
         }
     }
 
+    /// A network of this config with fresh, seeded weights.
     pub fn init(&self, device: &Device) -> ReconNet {
         let d = self.d_model;
         let ln = || LayerNormConfig::new(d).init(device);
@@ -317,6 +328,7 @@ impl Mlp2 {
         }
     }
 
+    /// ψ(x) on the last axis.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         let mut dims = x.dims();
         let rows = dims[..D - 1].iter().product::<usize>();
@@ -683,6 +695,7 @@ pub struct ReconOutput {
 }
 
 impl ReconNet {
+    /// The aggregation it was built with.
     pub fn aggregation(&self) -> Aggregation {
         if self.full {
             Aggregation::Full

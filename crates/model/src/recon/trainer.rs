@@ -27,30 +27,44 @@ use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkp
 /// Everything a reconstructor training run is made of (`config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct TrainReconConfig {
+    /// The network.
     pub net: ReconNetConfig,
+    /// The schedule, loss and noise.
     pub train: ReconSettings,
 }
 
+/// The schedule, loss and noise of a reconstructor training run.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct ReconSettings {
+    /// Seed of the initialisation and of every draw.
     pub seed: u64,
+    /// Steps to run.
     pub steps: usize,
     /// Objects per step.
     pub batch: usize,
     /// V per sample is drawn from [views_min, views_max] each step.
     pub views_min: usize,
+    /// (see `views_min`)
     pub views_max: usize,
     /// V of the validation batches.
     pub val_views: usize,
+    /// Peak learning rate.
     pub lr: f64,
+    /// AdamW's weight decay.
     pub weight_decay: f64,
+    /// Global gradient-norm clip.
     pub clip: f64,
+    /// Warm-up steps.
     pub warmup: usize,
+    /// λ of the loss terms.
     pub weights: LossWeights,
     /// Ground-truth surface points per object for the decoder term.
     pub surface_points: usize,
+    /// Noise on the training fields.
     pub noise: FieldNoise,
+    /// Steps between validations.
     pub val_every: usize,
+    /// Steps between checkpoints.
     pub checkpoint_every: usize,
 }
 
@@ -134,10 +148,18 @@ fn merge_known(base: &mut toml::Value, over: toml::Value, path: &str) -> Result<
     }
 }
 
+/// A reconstructor training run that could not go on.
 #[derive(Debug, thiserror::Error)]
 pub enum ReconTrainError {
+    /// A file of the run could not be read or written.
     #[error("{path}: {reason}")]
-    File { path: PathBuf, reason: String },
+    File {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The data can't be trained on.
     #[error("{0}")]
     Data(String),
 }
@@ -221,6 +243,7 @@ pub fn load_objects(
 pub struct ReconHistory {
     /// The next step to run.
     pub step: usize,
+    /// Every step's record.
     pub train: Vec<ReconStep>,
     /// The losses on the validation batches, at every validation.
     pub val: Vec<ReconVal>,
@@ -231,11 +254,17 @@ pub struct ReconHistory {
 /// One training step's record.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct ReconStep {
+    /// The step.
     pub step: usize,
+    /// The total loss.
     pub total: f32,
+    /// The SoftIoU term.
     pub occupancy: f32,
+    /// The feature term.
     pub feature: f32,
+    /// The decoder's Chamfer term.
     pub chamfer: f32,
+    /// The learning rate.
     pub lr: f64,
     /// The global gradient norm before clipping.
     pub grad_norm: f64,
