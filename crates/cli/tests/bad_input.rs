@@ -257,6 +257,18 @@ fn manifold_files_with_runaway_or_non_finite_values_are_refused() {
     std::fs::write(&h, v.to_string()).unwrap();
     let e = run_err(&["sensor", "info", s(&h)]);
     assert!(e.contains("sites[7]") && e.contains("wrong units"), "{e}");
+    // A body vertex far away is refused the same way.
+    let h2 = d.path().join("h2.json");
+    run_ok(&["sensor", "export", "hemisphere", "--out", s(&h2)]);
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&h2).unwrap()).unwrap();
+    v["surface"]["vertices"][3][2] = serde_json::json!(-1e30);
+    std::fs::write(&h2, v.to_string()).unwrap();
+    let e = run_err(&["sensor", "info", s(&h2)]);
+    assert!(
+        e.contains("surface vertex 3") && e.contains("wrong units"),
+        "{e}"
+    );
     let t = d.path().join("h.toml");
     run_ok(&["sensor", "export", "hemisphere", "--out", s(&t)]);
     let text = std::fs::read_to_string(&t).unwrap();
@@ -317,4 +329,41 @@ fn suspect_scans_are_warned_about_and_too_many_views_refused() {
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("trained on 16 to 96 views"), "{err}");
+}
+
+#[test]
+fn a_ground_truth_in_other_units_is_said_to_be_so_not_blamed_on_the_prediction() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, _) = shapes(d.path());
+    // A closed tetrahedron 1e-200 m across.
+    let tiny = obj(
+        d.path(),
+        "tiny.obj",
+        &[
+            [0., 0., 0.],
+            [1e-200, 0., 0.],
+            [0., 1e-200, 0.],
+            [0., 0., 1e-200],
+        ],
+        &[[1, 3, 2], [1, 2, 4], [1, 4, 3], [2, 3, 4]],
+    );
+    let e = run_err(&["metrics", "--pred", &a, "--gt", &tiny]);
+    assert!(
+        e.contains("not in the same units") && !e.contains("predicted mesh has no area"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_oracle_names_the_file_it_could_not_use() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, _) = shapes(d.path());
+    let bad = obj(
+        d.path(),
+        "flat.obj",
+        &[[0., 0., 0.], [1., 0., 0.], [2., 0., 0.]],
+        &[[1, 2, 3]],
+    );
+    let e = run_err(&["prior", "oracle", &a, &bad, "--resolution", "32"]);
+    assert!(e.contains("flat.obj"), "{e}");
 }

@@ -228,6 +228,19 @@ impl SensingManifold {
         if let Some(s) = &self.surface {
             s.validate()
                 .map_err(|e| bad("surface".into(), e.to_string()))?;
+            if let Some(k) = s
+                .vertices
+                .iter()
+                .position(|v| v.abs().max_element() > MAX_EXTENT)
+            {
+                return Err(bad(
+                    format!("surface vertex {k}"),
+                    format!(
+                        "{} m is more than {MAX_EXTENT} m from the sensor's origin (wrong units?)",
+                        s.vertices[k]
+                    ),
+                ));
+            }
         }
         let mut warnings = Vec::new();
         let comps = self.graph_components();

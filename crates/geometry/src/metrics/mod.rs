@@ -42,6 +42,10 @@ impl Default for MetricOptions {
     }
 }
 
+/// The farthest a prediction may reach in the ground truth's [-1, 1]
+/// normalisation before the pair is taken to be in different units.
+pub const MAX_PREDICTION_REACH: f64 = 1e6;
+
 /// The largest EMD cloud: the exact assignment works on a dense n × n matrix of
 /// f64 costs, 2 GiB at this size.
 pub const MAX_EMD_POINTS: usize = 16_384;
@@ -113,6 +117,10 @@ pub enum MetricError {
     /// The ground truth's bounding box has no extent to normalise by.
     #[error("the ground truth's bounding box is degenerate")]
     DegenerateGroundTruth,
+    /// The prediction reaches this far in the ground truth's [-1, 1]
+    /// normalisation: the two meshes are not in the same units.
+    #[error("the predicted mesh reaches {0:.3e} in the ground truth's [-1, 1] normalisation: the two meshes are not in the same units (or the ground truth is too small to measure against)")]
+    Scale(f64),
     /// The options are out of range.
     #[error("invalid options: {0}")]
     Options(String),
@@ -165,6 +173,12 @@ pub fn evaluate_detailed(
     let (mut p, mut g) = (pred.clone(), gt.clone());
     p.transform(&t);
     g.transform(&t);
+    // A prediction far larger than the ground truth, in its normalisation, is
+    // one in other units (or a ground truth too small to normalise by).
+    let reach = p.bbox().min.abs().max(p.bbox().max.abs()).max_element();
+    if !(reach.is_finite() && reach < MAX_PREDICTION_REACH) {
+        return Err(MetricError::Scale(reach));
+    }
     let (ap, ag) = (p.area(), g.area());
     if ag.is_nan() || ag <= 0.0 {
         return Err(MetricError::NoArea("ground-truth"));
