@@ -116,40 +116,21 @@ fn an_inside_out_mesh_round_trips_as_the_outward_one_does() {
 fn metric_options_past_their_bounds_are_refused() {
     let d = tempfile::tempdir().unwrap();
     let (a, b) = shapes(d.path());
-    let e = run_err(&[
-        "metrics",
-        "--pred",
-        &a,
-        "--gt",
-        &b,
-        "--points",
-        "16",
-        "--emd-points",
-        "100000",
-    ]);
-    assert!(e.contains("at most the 16 sampled points"), "{e}");
-    let e = run_err(&[
-        "metrics",
-        "--pred",
-        &a,
-        "--gt",
-        &b,
-        "--points",
-        "40000",
-        "--emd-points",
-        "20000",
-    ]);
-    assert!(e.contains("at most 16384 points"), "{e}");
-    let e = run_err(&[
-        "metrics",
-        "--pred",
-        &a,
-        "--gt",
-        &b,
-        "--fscore-fraction",
-        "NaN",
-    ]);
-    assert!(e.contains("F-score fraction"), "{e}");
+    let cases: [(&[&str], &str); 3] = [
+        (
+            &["--points", "16", "--emd-points", "100000"],
+            "at most the 16 sampled points",
+        ),
+        (
+            &["--points", "40000", "--emd-points", "20000"],
+            "at most 16384 points",
+        ),
+        (&["--fscore-fraction", "NaN"], "F-score fraction"),
+    ];
+    for (extra, want) in cases {
+        let e = run_err(&[&["metrics", "--pred", &a, "--gt", &b][..], extra].concat());
+        assert!(e.contains(want), "{extra:?}: {e}");
+    }
 }
 
 #[test]
