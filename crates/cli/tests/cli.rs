@@ -401,3 +401,58 @@ fn demo_runs_end_to_end_in_a_small_setting() {
         assert!(out.join(f).exists(), "{f}");
     }
 }
+
+#[test]
+fn reference_sensor_files_import_export_and_work_as_sensors() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    run_ok(&[
+        "sensor",
+        "export",
+        "palm",
+        "--reference",
+        "--out",
+        &p("ref.json"),
+    ]);
+    let text = std::fs::read_to_string(p("ref.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["schema_version"], 1);
+    assert_eq!(v["neighbors"].as_array().unwrap().len(), 100);
+    let j: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "sensor",
+        "import",
+        &p("ref.json"),
+        "--out",
+        &p("ours.toml"),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(j["channels"], 100);
+    assert_eq!(j["response_order_is_site_order"], true);
+    run_ok(&["sensor", "info", &p("ours.toml")]);
+    // The reference file itself works wherever a sensor is taken.
+    let (a, _) = shapes(d.path());
+    run_ok(&[
+        "simulate",
+        "--mesh",
+        &a,
+        "--sensor",
+        &p("ref.json"),
+        "--views",
+        "2",
+        "--out",
+        &p("s.safetensors"),
+    ]);
+    let out = bin()
+        .args([
+            "sensor",
+            "export",
+            "palm",
+            "--reference",
+            "--out",
+            &p("ref.toml"),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+}

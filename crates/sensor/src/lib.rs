@@ -8,6 +8,7 @@
 pub mod manifold;
 pub mod pose;
 pub mod presets;
+pub mod reference;
 
 pub use manifold::{ManifoldError, SensingManifold};
 pub use pose::{rho, rho_inverse, Pose, PoseError};

@@ -8,6 +8,7 @@ use glam::{DMat3, DVec3};
 use proximity3d_geometry::TriMesh;
 
 use crate::manifold::{ManifoldError, SensingManifold};
+use crate::reference;
 
 /// The built-in sensing manifolds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -330,15 +331,32 @@ fn outward(mut m: TriMesh) -> TriMesh {
 
 /// A sensor as users name it: a preset, or a manifold file.
 impl SensingManifold {
-    /// Loads a preset by name or a manifold file (.json or .toml).
+    /// Loads a preset by name or a manifold file (.json or .toml): proximity3d's
+    /// own format, or the reference's (a manifold JSON with `schema_version`, or
+    /// a sensor TOML naming its `manifold`), whose unitless positions are scaled
+    /// to the presets' 50 mm radius (`sensor import --radius` for another).
     pub fn load(spec: &str) -> Result<(SensingManifold, Vec<String>), ManifoldError> {
         if let Some(p) = Preset::from_name(spec) {
             return Ok((p.build(), Vec::new()));
         }
         let path = Path::new(spec);
-        match path.extension().and_then(|e| e.to_str()) {
-            Some("json") | Some("toml") => Self::read(path),
-            _ => Err(ManifoldError::Unknown(spec.into())),
+        let ext = path.extension().and_then(|e| e.to_str());
+        if !matches!(ext, Some("json") | Some("toml")) {
+            return Err(ManifoldError::Unknown(spec.into()));
         }
+        let text = std::fs::read_to_string(path).map_err(|source| ManifoldError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let reference = match ext {
+            Some("json") => reference::is_reference_manifold(&text),
+            _ => reference::is_reference_config(&text),
+        };
+        if reference {
+            let (m, _, _) = reference::load(path, reference::DEFAULT_RADIUS)?;
+            let warnings = m.validate(spec)?;
+            return Ok((m, warnings));
+        }
+        Self::read(path)
     }
 }

@@ -17,12 +17,39 @@ pub enum SensorCommand {
     Export {
         #[arg(default_value = "hemisphere")]
         sensor: String,
-        /// Output file (.json or .toml).
+        /// Output file (.json or .toml; .json with --reference).
         #[arg(long)]
         out: PathBuf,
         /// Also write the surface mesh (.ply, .obj or .glb).
         #[arg(long)]
         mesh: Option<PathBuf>,
+        /// Write the reference code's manifold schema instead (schema_version 1,
+        /// unitless positions: the sites divided by --radius).
+        #[arg(long)]
+        reference: bool,
+        /// The radius (m) the positions are divided by, with --reference.
+        #[arg(long, default_value_t = proximity3d_sensor::reference::DEFAULT_RADIUS)]
+        radius: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Convert a sensor from the reference code's files: its manifold JSON
+    /// (schema_version 1) or its sensor TOML (which names the manifold and holds
+    /// the response normalisation). Both are checked as the reference's loader
+    /// checks them, and the result is written in proximity3d's format.
+    Import {
+        /// The reference manifold (.json) or sensor config (.toml).
+        file: PathBuf,
+        /// A sensor config to check against the manifold (when FILE is the JSON).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The positions are unitless: they are scaled by this radius (m). The
+        /// files do not say it; 0.05 is the presets' dome.
+        #[arg(long, default_value_t = proximity3d_sensor::reference::DEFAULT_RADIUS)]
+        radius: f64,
+        /// Output manifold file (.json or .toml), in metres.
+        #[arg(long)]
+        out: PathBuf,
         #[arg(long)]
         json: bool,
     },
@@ -115,14 +142,30 @@ pub fn run(c: SensorCommand) -> Result<()> {
             sensor,
             out,
             mesh,
+            reference,
+            radius,
             json,
         } => {
-            super::check_output("--out", &out, super::Output::Ext(&["json", "toml"]))?;
+            let exts: &'static [&'static str] = if reference {
+                &["json"]
+            } else {
+                &["json", "toml"]
+            };
+            super::check_output("--out", &out, super::Output::Ext(exts))?;
             if let Some(p) = &mesh {
                 super::check_output("--mesh", p, super::Output::Mesh)?;
             }
+            anyhow::ensure!(
+                radius.is_finite() && radius > 0.0,
+                "--radius must be a positive length in metres"
+            );
             let m = super::load_sensor(&sensor)?;
-            m.write(&out)?;
+            if reference {
+                proximity3d_sensor::reference::ReferenceManifold::from_manifold(&m, radius, None)
+                    .write(&out)?;
+            } else {
+                m.write(&out)?;
+            }
             if let (Some(p), Some(s)) = (&mesh, &m.surface) {
                 proximity3d_geometry::write_mesh(p, s)?;
             }
@@ -132,6 +175,64 @@ pub fn run(c: SensorCommand) -> Result<()> {
                 );
             }
             println!("wrote {}", out.display());
+            Ok(())
+        }
+        SensorCommand::Import {
+            file,
+            config,
+            radius,
+            out,
+            json,
+        } => {
+            use proximity3d_sensor::reference::{load, ReferenceSensorConfig};
+            super::check_output("--out", &out, super::Output::Ext(&["json", "toml"]))?;
+            let (m, reference, mut cfg) = load(&file, radius)?;
+            if let Some(c) = &config {
+                let c2 = ReferenceSensorConfig::read(c)?;
+                c2.validate(&c.display().to_string(), Some(m.len()))?;
+                cfg = Some(c2);
+            }
+            for w in m.validate(&file.display().to_string())? {
+                eprintln!("warning: {w}");
+            }
+            let identity = reference
+                .response_channel_indices
+                .iter()
+                .enumerate()
+                .all(|(j, &k)| j == k);
+            if !identity {
+                eprintln!(
+                    "warning: {}: the response channels are not in site order; scans of raw captures must be reordered by response_channel_indices",
+                    file.display()
+                );
+            }
+            m.write(&out)?;
+            let degree = 2.0 * m.edges.len() as f64 / m.len() as f64;
+            if json {
+                return super::print_json(&serde_json::json!({
+                    "sensor": m.name, "channels": m.len(), "edges": m.edges.len(),
+                    "mean_degree": degree, "radius": radius, "hash": m.content_hash(),
+                    "response_order_is_site_order": identity,
+                    "active_channels": cfg.as_ref().map(|c| c.active_response_indices.len()),
+                    "raw_response_shape": cfg.as_ref().map(|c| c.raw_response_shape),
+                    "out": out,
+                }));
+            }
+            println!(
+                "wrote {} ({}: {} sites at radius {} m, {} edges, mean degree {:.2}{})",
+                out.display(),
+                m.name,
+                m.len(),
+                radius,
+                m.edges.len(),
+                degree,
+                cfg.map_or(String::new(), |c| format!(
+                    "; config: {} active of a {} × {} raw grid",
+                    c.active_response_indices.len(),
+                    c.raw_response_shape[0],
+                    c.raw_response_shape[1]
+                ))
+            );
             Ok(())
         }
         SensorCommand::Render {
