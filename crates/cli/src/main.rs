@@ -91,7 +91,20 @@ fn error_chain(e: &anyhow::Error) -> String {
     out
 }
 
+/// Output piped into a reader that stops early (`| head`) ends the program
+/// quietly, as other command-line tools do, instead of `println!` panicking on
+/// the broken pipe: Rust starts programs with SIGPIPE ignored.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: restores the default disposition of one signal before any thread
+    // starts; nothing else in the program handles SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() {
+    default_sigpipe();
     proximity3d_model::alloc::reuse_freed_memory();
     let cli = Cli::parse();
     if let Some(n) = cli.threads {

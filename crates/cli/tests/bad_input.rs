@@ -348,3 +348,27 @@ fn the_oracle_names_the_file_it_could_not_use() {
     let e = run_err(&["prior", "oracle", &a, &bad, "--resolution", "32"]);
     assert!(e.contains("flat.obj"), "{e}");
 }
+
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = common::bin()
+        .args(["sensor", "info", "hemisphere", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the program writes.
+    drop(child.stdout.take());
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(!err.contains("panicked"), "{err}");
+    assert_ne!(status.code(), Some(101), "{err}");
+}
