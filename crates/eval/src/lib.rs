@@ -7,7 +7,7 @@
 //!   has; the summary follows the layout of the paper's Table 1 (docs/eval.md).
 //! - [`prior_eval`]: the shape prior's round-trips (encode, refine, decode) beside
 //!   the extraction oracle and the sampling floor (docs/prior.md).
-//! - [`report`]: tables, CSV and markdown; [`gallery`]: pictures of truth beside
+//! - [`report`]: tables, CSV and markdown; [`gallery`](mod@gallery): pictures of truth beside
 //!   result, spread from the best object to the worst.
 //!
 //! Metrics are those of docs/metrics.md.
