@@ -350,23 +350,48 @@ impl SensingManifold {
     /// Writes a manifold file (JSON or TOML by extension), atomically.
     pub fn write(&self, path: &Path) -> Result<(), ManifoldError> {
         let f = ManifoldFile::from_manifold(self);
-        let text = match path.extension().and_then(|e| e.to_str()) {
-            Some("toml") => toml::to_string(&f).map_err(|e| ManifoldError::Parse {
-                path: path.into(),
-                reason: e.to_string(),
-            })?,
-            _ => serde_json::to_string_pretty(&f).map_err(|e| ManifoldError::Parse {
-                path: path.into(),
-                reason: e.to_string(),
-            })?,
-        };
-        proximity3d_geometry::io::atomic_write(path, text.as_bytes()).map_err(|source| {
-            ManifoldError::Io {
-                path: path.into(),
-                source,
-            }
-        })
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("toml") => write_text(path, toml::to_string(&f)),
+            _ => write_text(path, serde_json::to_string_pretty(&f)),
+        }
     }
+}
+
+/// Writes a serialised file atomically, or says why it could not be serialised.
+pub(crate) fn write_text<E: std::fmt::Display>(
+    path: &Path,
+    text: Result<String, E>,
+) -> Result<(), ManifoldError> {
+    let text = text.map_err(|e| ManifoldError::Parse {
+        path: path.into(),
+        reason: e.to_string(),
+    })?;
+    proximity3d_geometry::io::atomic_write(path, text.as_bytes()).map_err(|source| {
+        ManifoldError::Io {
+            path: path.into(),
+            source,
+        }
+    })
+}
+
+/// A matrix as its rows (the files' layout).
+pub(crate) fn mat_rows(r: &DMat3) -> [[f64; 3]; 3] {
+    let t = r.transpose();
+    [
+        t.x_axis.to_array(),
+        t.y_axis.to_array(),
+        t.z_axis.to_array(),
+    ]
+}
+
+/// A matrix from its rows.
+pub(crate) fn rows_mat(rows: &[[f64; 3]; 3]) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::from(rows[0]),
+        DVec3::from(rows[1]),
+        DVec3::from(rows[2]),
+    )
+    .transpose()
 }
 
 /// The manifold file format (JSON or TOML). Lengths are in `units` ("m" or "mm").
@@ -426,19 +451,7 @@ impl ManifoldFile {
             name: m.name.clone(),
             units: "m".into(),
             sites: m.sites.iter().map(|x| x.to_array()).collect(),
-            frames: Some(
-                m.frames
-                    .iter()
-                    .map(|r| {
-                        let t = r.transpose();
-                        [
-                            t.x_axis.to_array(),
-                            t.y_axis.to_array(),
-                            t.z_axis.to_array(),
-                        ]
-                    })
-                    .collect(),
-            ),
+            frames: Some(m.frames.iter().map(mat_rows).collect()),
             normals: None,
             warp: None,
             edges: m.edges.clone(),
@@ -469,17 +482,7 @@ impl ManifoldFile {
         };
         let sites: Vec<DVec3> = self.sites.iter().map(|x| DVec3::from(*x) * scale).collect();
         let frames: Vec<DMat3> = match (self.frames, self.normals, self.warp) {
-            (Some(f), None, None) => f
-                .iter()
-                .map(|rows| {
-                    DMat3::from_cols(
-                        DVec3::from(rows[0]),
-                        DVec3::from(rows[1]),
-                        DVec3::from(rows[2]),
-                    )
-                    .transpose()
-                })
-                .collect(),
+            (Some(f), None, None) => f.iter().map(rows_mat).collect(),
             (None, Some(n), Some(w)) => {
                 if n.len() != sites.len() || w.len() != sites.len() {
                     return Err(bad(

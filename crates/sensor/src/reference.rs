@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
-use crate::manifold::{ManifoldError, SensingManifold};
+use crate::manifold::{mat_rows, rows_mat, write_text, ManifoldError, SensingManifold};
 
 /// The only manifold schema version the reference defines.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -130,16 +130,7 @@ impl ReferenceManifold {
 
     /// Writes the file (pretty JSON), atomically.
     pub fn write(&self, path: &Path) -> Result<(), ManifoldError> {
-        let text = serde_json::to_string_pretty(self).map_err(|e| ManifoldError::Parse {
-            path: path.into(),
-            reason: e.to_string(),
-        })?;
-        proximity3d_geometry::io::atomic_write(path, text.as_bytes()).map_err(|source| {
-            ManifoldError::Io {
-                path: path.into(),
-                source,
-            }
-        })
+        write_text(path, serde_json::to_string_pretty(self))
     }
 
     /// The reference loader's checks: the schema version, a name, at least two
@@ -192,7 +183,7 @@ impl ReferenceManifold {
             }
         }
         for (j, f) in self.frames.iter().enumerate() {
-            let r = rows_to_mat(f);
+            let r = rows_mat(f);
             if !r.is_finite() {
                 return bad(format!("frames[{j}]"), "not finite".into());
             }
@@ -295,7 +286,7 @@ impl ReferenceManifold {
             frames: self
                 .frames
                 .iter()
-                .map(|f| orthonormalized(rows_to_mat(f)))
+                .map(|f| orthonormalized(rows_mat(f)))
                 .collect(),
             edges,
             grid: None,
@@ -326,32 +317,11 @@ impl ReferenceManifold {
             schema_version: SCHEMA_VERSION,
             name: m.name.clone(),
             positions: m.sites.iter().map(|x| (*x / radius).to_array()).collect(),
-            frames: m
-                .frames
-                .iter()
-                .map(|r| {
-                    let t = r.transpose();
-                    [
-                        t.x_axis.to_array(),
-                        t.y_axis.to_array(),
-                        t.z_axis.to_array(),
-                    ]
-                })
-                .collect(),
+            frames: m.frames.iter().map(mat_rows).collect(),
             neighbors,
             response_channel_indices: response_channel_indices.unwrap_or_else(|| (0..n).collect()),
         }
     }
-}
-
-/// A matrix from its rows.
-fn rows_to_mat(rows: &[[f64; 3]; 3]) -> DMat3 {
-    DMat3::from_cols(
-        DVec3::from(rows[0]),
-        DVec3::from(rows[1]),
-        DVec3::from(rows[2]),
-    )
-    .transpose()
 }
 
 /// The nearest rotation to a nearly orthonormal frame, keeping its normal
@@ -383,16 +353,7 @@ impl ReferenceSensorConfig {
 
     /// Writes the config (TOML), atomically.
     pub fn write(&self, path: &Path) -> Result<(), ManifoldError> {
-        let text = toml::to_string(self).map_err(|e| ManifoldError::Parse {
-            path: path.into(),
-            reason: e.to_string(),
-        })?;
-        proximity3d_geometry::io::atomic_write(path, text.as_bytes()).map_err(|source| {
-            ManifoldError::Io {
-                path: path.into(),
-                source,
-            }
-        })
+        write_text(path, toml::to_string(self))
     }
 
     /// The manifold file it names, resolved against the config's folder.
