@@ -319,7 +319,8 @@ fn metrics(a: &Args) -> Result<()> {
 /// issue) of one object with the hemisphere sensor, band search included.
 fn scan(a: &Args, mesh: TriMesh) -> Result<()> {
     use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, ScanConfig, Scanner, Scene};
-    let sensor = proximity3d_sensor::Preset::Hemisphere.build();
+    // The dome layout BENCHMARKS.md's figures were measured on.
+    let sensor = proximity3d_sensor::Preset::HemisphereGnomonic.build();
     let prior = GeometricPrior::new(GeometricPriorConfig::default());
     let faces = mesh.faces.len();
     let t = Instant::now();
@@ -361,7 +362,8 @@ fn prior(a: &Args, mesh: TriMesh) -> Result<()> {
     use proximity3d_sim::{
         GeometricPrior, GeometricPriorConfig, ResponseModel, ScanConfig, Scanner, Scene,
     };
-    let sensor = proximity3d_sensor::Preset::Hemisphere.build();
+    // The dome layout BENCHMARKS.md's figures were measured on.
+    let sensor = proximity3d_sensor::Preset::HemisphereGnomonic.build();
     let prior = GeometricPrior::new(GeometricPriorConfig::default());
     let scene = Scene::new(mesh.clone());
     let scanner = Scanner::new(&prior, &sensor, ScanConfig::default());
@@ -570,7 +572,8 @@ fn recon_step(a: &Args) -> Result<()> {
     let (b, v) = (a.points / 1000, a.points % 1000);
     let device = Device::flex().autodiff();
     device.seed(a.seed);
-    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")?.0;
+    // The dome layout BENCHMARKS.md's figures were measured on.
+    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere-gnomonic")?.0;
     let n = sensor.len();
     let inputs = SensorInputs::new(&sensor, cfg.position_scale, &device);
     let mut net = cfg.init(&device);
@@ -652,7 +655,8 @@ fn recon_latency(a: &Args, mesh: TriMesh) -> Result<()> {
     use proximity3d_model::recon::{ReconNetConfig, SensorInputs};
     let prior = Prior::load(&a.model)?;
     let z = prior.encode(&mesh)?;
-    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")?.0;
+    // The dome layout BENCHMARKS.md's figures were measured on.
+    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere-gnomonic")?.0;
     let scene = proximity3d_sim::response::Scene::new(mesh.clone());
     let gp = proximity3d_sim::response::GeometricPrior::new(Default::default());
     let scanner = proximity3d_sim::scanner::Scanner::new(&gp, &sensor, Default::default());

@@ -284,6 +284,9 @@ fn suspect_scans_are_warned_about_and_too_many_views_refused() {
         &a,
         "--poses",
         s(&pj),
+        // The layout the bundled reconstructor was trained on.
+        "--sensor",
+        "hemisphere-gnomonic",
         "--out",
         s(&scans),
         "--no-normalize",

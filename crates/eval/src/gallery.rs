@@ -68,11 +68,10 @@ pub fn gallery(
         .iter()
         .find(|m| m.name() == method)
         .ok_or_else(|| EvalError::Input(format!("no method {method}")))?;
-    let sensor_spec = DatasetManifest::read(&spec.data)
-        .map_err(|e| ferr(&spec.data, e))?
-        .sensor;
+    let manifest = DatasetManifest::read(&spec.data).map_err(|e| ferr(&spec.data, e))?;
     let (sensor, _) =
-        proximity3d_sensor::SensingManifold::load(&sensor_spec).map_err(|e| ferr(&spec.data, e))?;
+        proximity3d_sensor::SensingManifold::load_recorded(&manifest.sensor, &manifest.sensor_hash)
+            .map_err(|e| ferr(&spec.data, e))?;
     let mut meshes = Vec::new();
     for x in &pick {
         let sp = DatasetManifest::scans_path(&spec.data, &x.object);

@@ -250,8 +250,9 @@ pub fn run(
     if let Some(l) = spec.limit {
         plans.truncate(l);
     }
-    let (sensor, _) = proximity3d_sensor::SensingManifold::load(&manifest.sensor)
-        .map_err(|e| ferr(&spec.data, e))?;
+    let (sensor, _) =
+        proximity3d_sensor::SensingManifold::load_recorded(&manifest.sensor, &manifest.sensor_hash)
+            .map_err(|e| ferr(&spec.data, e))?;
     std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
     let mut results = Vec::new();
     let mut floors = Vec::new();

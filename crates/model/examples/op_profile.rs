@@ -28,7 +28,7 @@ fn time(name: &str, f: impl Fn() -> Tensor<3>) {
 fn main() {
     proximity3d_model::alloc::reuse_freed_memory();
     let device = Device::flex().autodiff();
-    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")
+    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere-gnomonic")
         .unwrap()
         .0;
     let s = SensorInputs::new(&sensor, 0.05, &device);

@@ -7,7 +7,7 @@ use std::time::Instant;
 fn main() {
     proximity3d_model::alloc::reuse_freed_memory();
     let device = Device::flex().autodiff();
-    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere")
+    let sensor = proximity3d_sensor::SensingManifold::load("hemisphere-gnomonic")
         .unwrap()
         .0;
     let cfg = ReconNetConfig::cpu();

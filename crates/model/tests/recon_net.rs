@@ -76,7 +76,7 @@ fn relative_pose_terms_belong_to_the_sensor_not_the_views() {
     // m_jk: one [N, K, d] tensor per layer, no batch or view axis, computed once
     // and reused by batches of any size and view count.
     let k = s.pad.dims()[2];
-    assert_eq!(k, 9, "8-neighbourhood plus the site itself");
+    assert_eq!(k, 5, "the woven 4-neighbourhood plus the site itself");
     for mk in &terms.m {
         assert_eq!(mk.as_ref().unwrap().dims(), [m.len(), k, 32]);
     }

@@ -13,8 +13,12 @@ use crate::reference;
 /// The built-in sensing manifolds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
-    /// A dome of radius 50 mm (docs/sensing.md).
+    /// The hardware's dome of radius 50 mm: a latitude–longitude grid with its
+    /// poles on the rim, and the woven 4-neighbourhood (docs/sensing.md).
     Hemisphere,
+    /// The earlier, guessed layout of the dome: a gnomonic grid over ±65° with
+    /// the 8-neighbourhood. The bundled reconstructors were trained on it.
+    HemisphereGnomonic,
     /// A patch of a shallow surface, the palm of a hand.
     Palm,
     /// A patch of a torus, the outer side of a robot arm's elbow.
@@ -23,6 +27,8 @@ pub enum Preset {
 
 /// Radius of the hemisphere dome.
 pub const HEMISPHERE_RADIUS: f64 = 0.05;
+/// The hardware dome's grid step along x on the unit sphere: x_i = (i − 4.5) · step.
+pub const HEMISPHERE_X_STEP: f64 = 0.1951447;
 /// Gnomonic grid angles: 10 values evenly in [−65°, 65°].
 pub const HEMISPHERE_HALF_ANGLE_DEG: f64 = 65.0;
 /// Palm patch (80 mm × 90 mm) and its principal radii.
@@ -38,12 +44,18 @@ const GRID: usize = 10;
 
 impl Preset {
     /// Every preset.
-    pub const ALL: [Preset; 3] = [Preset::Hemisphere, Preset::Palm, Preset::Elbow];
+    pub const ALL: [Preset; 4] = [
+        Preset::Hemisphere,
+        Preset::HemisphereGnomonic,
+        Preset::Palm,
+        Preset::Elbow,
+    ];
 
     /// The preset's name on the command line and in files.
     pub fn name(&self) -> &'static str {
         match self {
             Preset::Hemisphere => "hemisphere",
+            Preset::HemisphereGnomonic => "hemisphere-gnomonic",
             Preset::Palm => "palm",
             Preset::Elbow => "elbow",
         }
@@ -54,10 +66,18 @@ impl Preset {
         Preset::ALL.into_iter().find(|p| p.name() == s)
     }
 
+    /// The preset whose manifold has this content hash, if one has.
+    pub fn with_hash(hash: &str) -> Option<Preset> {
+        Preset::ALL
+            .into_iter()
+            .find(|p| p.build().content_hash() == hash)
+    }
+
     /// The manifold.
     pub fn build(&self) -> SensingManifold {
         match self {
             Preset::Hemisphere => hemisphere(),
+            Preset::HemisphereGnomonic => hemisphere_gnomonic(),
             Preset::Palm => palm(),
             Preset::Elbow => elbow(),
         }
@@ -76,6 +96,25 @@ pub fn grid_edges(warp: usize, weft: usize) -> Vec<[u32; 2]> {
                     let (p, q) = (id(a, b), id(a2 as usize, b2 as usize));
                     e.push([p.min(q), p.max(q)]);
                 }
+            }
+        }
+    }
+    e.sort_unstable();
+    e
+}
+
+/// 4-neighbourhood on a warp × weft grid (site = a · weft + b): the woven
+/// threads' neighbours, ±1 along each, no diagonals, no wraparound.
+pub fn grid4_edges(warp: usize, weft: usize) -> Vec<[u32; 2]> {
+    let id = |a: usize, b: usize| (a * weft + b) as u32;
+    let mut e = Vec::new();
+    for a in 0..warp {
+        for b in 0..weft {
+            if b + 1 < weft {
+                e.push([id(a, b), id(a, b + 1)]);
+            }
+            if a + 1 < warp {
+                e.push([id(a, b), id(a + 1, b)]);
             }
         }
     }
@@ -124,8 +163,36 @@ fn from_grid(
     }
 }
 
-/// The paper's main sensor: site(a, b) = R · normalize(tan α_a, tan β_b, 1).
+/// The paper's main sensor as the hardware's released layout has it: site
+/// 10 i + j at R · (x_i, r_i cos φ_j, r_i sin φ_j), x_i = (i − 4.5) · 0.1951447,
+/// r_i = √(1 − x_i²), φ_j = 9° + 18° j; frame [t¹, n × t¹, n] with n outward and
+/// t¹ the tangent along +x; the 4-neighbourhood (±1 in j, ±10 in i).
 fn hemisphere() -> SensingManifold {
+    let r = HEMISPHERE_RADIUS;
+    let (mut sites, mut frames) = (Vec::new(), Vec::new());
+    for i in 0..GRID {
+        let x = (i as f64 - 4.5) * HEMISPHERE_X_STEP;
+        let ri = (1.0 - x * x).sqrt();
+        for j in 0..GRID {
+            let phi = (9.0 + 18.0 * j as f64).to_radians();
+            let n = DVec3::new(x, ri * phi.cos(), ri * phi.sin());
+            let t1 = (DVec3::X - n * n.x).normalize();
+            sites.push(n * r);
+            frames.push(DMat3::from_cols(t1, n.cross(t1), n));
+        }
+    }
+    SensingManifold {
+        name: "hemisphere".into(),
+        sites,
+        frames,
+        edges: grid4_edges(GRID, GRID),
+        grid: Some([GRID, GRID]),
+        surface: Some(dome(r, 24, 64)),
+    }
+}
+
+/// The earlier layout: site(a, b) = R · normalize(tan α_a, tan β_b, 1).
+fn hemisphere_gnomonic() -> SensingManifold {
     let r = HEMISPHERE_RADIUS;
     let half = HEMISPHERE_HALF_ANGLE_DEG.to_radians();
     let f = |al: f64, be: f64| {
@@ -138,7 +205,7 @@ fn hemisphere() -> SensingManifold {
         (vn * r, du * r, dv * r)
     };
     let a: Vec<f64> = linspace(-half, half, GRID).collect();
-    from_grid("hemisphere", f, a.clone(), a, dome(r, 24, 64))
+    from_grid("hemisphere-gnomonic", f, a.clone(), a, dome(r, 24, 64))
 }
 
 /// A shallow concave patch, z = u²/2R₁ + v²/2R₂, sensing towards +z.
@@ -331,6 +398,39 @@ fn outward(mut m: TriMesh) -> TriMesh {
 
 /// A sensor as users name it: a preset, or a manifold file.
 impl SensingManifold {
+    /// The sensor a file recorded by name (`spec`) and content hash: `spec`
+    /// itself when its hash matches, or else the preset whose hash it is (a
+    /// layout renamed since, as the gnomonic dome once called `hemisphere`),
+    /// with a note saying so. Otherwise an error naming both.
+    pub fn load_recorded(
+        spec: &str,
+        hash: &str,
+    ) -> Result<(SensingManifold, Option<String>), ManifoldError> {
+        let loaded = Self::load(spec).map(|(m, _)| m);
+        if let Ok(m) = &loaded {
+            if m.content_hash() == hash {
+                return Ok((m.clone(), None));
+            }
+        }
+        if let Some(p) = Preset::with_hash(hash) {
+            let note = format!(
+                "recorded as sensor '{spec}', made with the layout now called '{}'",
+                p.name()
+            );
+            return Ok((p.build(), Some(note)));
+        }
+        let found = loaded?;
+        Err(ManifoldError::Invalid {
+            origin: spec.into(),
+            element: "content hash".into(),
+            reason: format!(
+                "recorded {}…, but '{spec}' is {}… now, and no preset has the recorded one",
+                &hash[..12.min(hash.len())],
+                &found.content_hash()[..12]
+            ),
+        })
+    }
+
     /// Loads a preset by name or a manifold file (.json or .toml): proximity3d's
     /// own format, or the reference's (a manifold JSON with `schema_version`, or
     /// a sensor TOML naming its `manifold`), whose unitless positions are scaled

@@ -24,7 +24,8 @@ fn presets_are_valid_grids_with_right_handed_frames() {
                 p.name()
             );
         }
-        // The adjacency is symmetric and 8-connected on the grid.
+        // The adjacency is symmetric and, on the grid, the woven 4-neighbourhood
+        // for the hardware dome and the 8-neighbourhood for the others.
         let nb = m.neighbours();
         for (j, l) in nb.iter().enumerate() {
             for &k in l {
@@ -32,9 +33,15 @@ fn presets_are_valid_grids_with_right_handed_frames() {
             }
         }
         let degrees: Vec<usize> = nb.iter().map(|l| l.len()).collect();
-        assert_eq!(degrees.iter().filter(|&&d| d == 3).count(), 4);
-        assert_eq!(degrees.iter().filter(|&&d| d == 8).count(), 64);
-        assert_eq!(m.edges.len(), 2 * 9 * 10 + 2 * 9 * 9);
+        if p == Preset::Hemisphere {
+            assert_eq!(degrees.iter().filter(|&&d| d == 2).count(), 4);
+            assert_eq!(degrees.iter().filter(|&&d| d == 4).count(), 64);
+            assert_eq!(m.edges.len(), 2 * 9 * 10);
+        } else {
+            assert_eq!(degrees.iter().filter(|&&d| d == 3).count(), 4);
+            assert_eq!(degrees.iter().filter(|&&d| d == 8).count(), 64);
+            assert_eq!(m.edges.len(), 2 * 9 * 10 + 2 * 9 * 9);
+        }
         // The surface is a closed, outward body with the sites on it.
         let s = m.surface.clone().unwrap();
         let r = s.report();
@@ -63,8 +70,8 @@ fn presets_are_valid_grids_with_right_handed_frames() {
 }
 
 #[test]
-fn hemisphere_is_the_gnomonic_grid() {
-    let m = Preset::Hemisphere.build();
+fn hemisphere_gnomonic_is_the_gnomonic_grid() {
+    let m = Preset::HemisphereGnomonic.build();
     let a = |i: usize| (-65.0 + 130.0 * i as f64 / 9.0f64).to_radians();
     for i in 0..10 {
         for k in 0..10 {
@@ -304,4 +311,67 @@ proptest! {
             prop_assert!(r.determinant() > 0.0);
         }
     }
+}
+
+/// The hemisphere preset is the hardware's layout: these positions (on the unit
+/// sphere) and frames are copied from the reference code's Hemisphere.json.
+#[test]
+fn the_hemisphere_preset_is_the_hardware_layout() {
+    let m = Preset::Hemisphere.build();
+    let r = proximity3d_sensor::presets::HEMISPHERE_RADIUS;
+    let positions: [(usize, [f64; 3]); 5] = [
+        (0, [-0.87815115, 0.472493583, 0.0748356317]),
+        (12, [-0.68300645, 0.51647952, 0.51647952]),
+        (31, [-0.29271705, 0.8519796411, 0.4341053096]),
+        (57, [0.09757235, -0.7037327748, 0.7037327748]),
+        (99, [0.87815115, -0.472493583, 0.0748356317]),
+    ];
+    for (k, p) in positions {
+        let s = m.sites[k] / r;
+        for a in 0..3 {
+            assert!((s[a] - p[a]).abs() < 1e-8, "site {k}: {s} vs {p:?}");
+        }
+    }
+    // Frames, row by row: column 0 along +x, column 2 the outward normal.
+    let frames: [(usize, [[f64; 3]; 3]); 2] = [
+        (
+            0,
+            [
+                [0.478383275, 0.0, -0.87815115],
+                [0.8673396521, 0.156434465, 0.472493583],
+                [0.1373731054, -0.9876883406, 0.0748356317],
+            ],
+        ),
+        (
+            11,
+            [
+                [0.7304123419, 0.0, -0.68300645],
+                [0.608563203, 0.4539904997, 0.650802162],
+                [0.3100784396, -0.8910065242, 0.3316002641],
+            ],
+        ),
+    ];
+    for (k, f) in frames {
+        for (row, want) in f.iter().enumerate() {
+            let got = m.frames[k].row(row);
+            for a in 0..3 {
+                assert!(
+                    (got[a] - want[a]).abs() < 1e-8,
+                    "frame {k} row {row}: {got} vs {want:?}"
+                );
+            }
+        }
+    }
+    // The woven 4-neighbourhood: ±1 in j, ±10 in i, no wraparound.
+    assert_eq!(m.edges.len(), 180);
+    assert!(m.edges.contains(&[0, 1]) && m.edges.contains(&[0, 10]));
+    assert!(!m.edges.contains(&[0, 11]) && !m.edges.contains(&[0, 9]));
+    // It reaches lower than the gnomonic grid: about 86° from the apex.
+    let lowest = m.sites.iter().map(|s| s.z / r).fold(1.0f64, f64::min);
+    let g = Preset::HemisphereGnomonic.build();
+    let g_lowest = g.sites.iter().map(|s| s.z / r).fold(1.0f64, f64::min);
+    assert!(
+        lowest.acos().to_degrees() > 85.0 && lowest < g_lowest,
+        "{lowest} {g_lowest}"
+    );
 }

@@ -230,3 +230,26 @@ fn json_scans_are_the_same_bytes_every_time() {
     b.write_json(&q).unwrap();
     assert_eq!(std::fs::read(&p).unwrap(), std::fs::read(&q).unwrap());
 }
+
+#[test]
+fn scans_of_a_renamed_preset_are_told_apart_and_found_by_their_hash() {
+    // Scans made with the gnomonic dome when it was still called `hemisphere`.
+    let old = Preset::HemisphereGnomonic.build();
+    let mut a = set();
+    a.sensor_name = "hemisphere".into();
+    a.sensor_hash = old.content_hash();
+    let e = a
+        .check_sensor(&Preset::Hemisphere.build())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("now called 'hemisphere-gnomonic'"), "{e}");
+    let (m, note) =
+        proximity3d_sensor::SensingManifold::load_recorded(&a.sensor_name, &a.sensor_hash).unwrap();
+    assert_eq!(m.content_hash(), old.content_hash());
+    assert!(note.unwrap().contains("hemisphere-gnomonic"));
+    // A hash no preset has is an error that names both.
+    let e = proximity3d_sensor::SensingManifold::load_recorded("hemisphere", "0123456789abcdef")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("0123456789ab") && e.contains("no preset"), "{e}");
+}

@@ -15,6 +15,9 @@ use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, ScanSet, Scene};
 use serde::Serialize;
 
+/// The sensor the demo simulates.
+const DEMO_SENSOR: &str = "hemisphere-gnomonic";
+
 #[derive(clap::Args)]
 pub struct Args {
     /// An object to scan (normalised to 0.10 m); default: a procedural shape.
@@ -55,7 +58,9 @@ struct Summary {
 
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
-    let sensor = super::load_sensor("hemisphere")?;
+    // The dome's layout the bundled reconstructor was trained on (the hardware
+    // layout, `hemisphere`, gets its model with the next training run).
+    let sensor = super::load_sensor(DEMO_SENSOR)?;
     let (name, mut mesh) = match &a.mesh {
         Some(p) => (p.display().to_string(), read_mesh(p)?),
         None => {
@@ -110,7 +115,7 @@ pub fn run(a: Args) -> Result<()> {
     let prior_dir = a.prior.folder().ok();
     let model_dir = match &a.model {
         Some(d) => Some(d.clone()),
-        None => super::bundled_model("recon-hemisphere").ok(),
+        None => super::bundled_model(&format!("recon-{DEMO_SENSOR}")).ok(),
     };
     let all: Vec<usize> = (0..scans.fields.len()).collect();
     let (recon, note): (Option<TriMesh>, Option<String>) = match (model_dir, prior_dir) {
@@ -232,7 +237,7 @@ pub fn run(a: Args) -> Result<()> {
         return super::print_json(&s);
     }
     println!(
-        "{} seen in {} simulated views by the hemisphere sensor:",
+        "{} seen in {} simulated views by the {DEMO_SENSOR} sensor:",
         s.object, s.views
     );
     if let Some(m) = &s.reconstruction {

@@ -123,6 +123,19 @@ pub fn load_sensor(spec: &str) -> anyhow::Result<proximity3d_sensor::SensingMani
     Ok(m)
 }
 
+/// The sensor a file recorded by name and hash (a renamed preset is found by its
+/// hash, with a warning that says so).
+pub fn recorded_sensor(
+    name: &str,
+    hash: &str,
+) -> anyhow::Result<proximity3d_sensor::SensingManifold> {
+    let (m, note) = proximity3d_sensor::SensingManifold::load_recorded(name, hash)?;
+    if let Some(n) = note {
+        eprintln!("warning: {n}");
+    }
+    Ok(m)
+}
+
 /// A progress bar on stderr (hidden when stderr is not a terminal).
 pub fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
     let pb = indicatif::ProgressBar::new(len);

@@ -264,10 +264,12 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let mdir = match &a.model {
         Some(p) => p.clone(),
         None => {
-            super::bundled_model(&format!("recon-{}", scans.sensor_name)).with_context(|| {
+            let sensor = super::recorded_sensor(&scans.sensor_name, &scans.sensor_hash)
+                .with_context(|| a.scans.display().to_string())?;
+            super::bundled_model(&format!("recon-{}", sensor.name)).with_context(|| {
                 format!(
                     "the scans come from sensor '{}', and no bundled model is made for it",
-                    scans.sensor_name
+                    sensor.name
                 )
             })?
         }
@@ -352,7 +354,11 @@ fn finish(
 
 fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
     use proximity3d_sim::hull::{hull_of_scans, HullOptions};
-    let sensor = super::load_sensor(a.sensor.as_deref().unwrap_or(&scans.sensor_name))?;
+    let sensor = match &a.sensor {
+        Some(s) => super::load_sensor(s)?,
+        None => super::recorded_sensor(&scans.sensor_name, &scans.sensor_hash)
+            .with_context(|| a.scans.display().to_string())?,
+    };
     scans
         .check_sensor(&sensor)
         .with_context(|| a.scans.display().to_string())?;

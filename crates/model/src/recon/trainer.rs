@@ -174,19 +174,8 @@ fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconTrainError {
 /// The dataset's sensor, checked against the hash the dataset recorded.
 pub fn dataset_sensor(dir: &Path) -> Result<(DatasetManifest, SensingManifold), ReconTrainError> {
     let m = DatasetManifest::read(dir).map_err(|e| ferr(dir, e))?;
-    let (sensor, _) = SensingManifold::load(&m.sensor).map_err(|e| ferr(dir, e))?;
-    if sensor.content_hash() != m.sensor_hash {
-        return Err(ferr(
-            dir,
-            format!(
-                "the dataset was built with sensor {} ({}), but '{}' now hashes to {}",
-                m.sensor,
-                &m.sensor_hash[..12.min(m.sensor_hash.len())],
-                m.sensor,
-                sensor.short_hash()
-            ),
-        ));
-    }
+    let (sensor, _) =
+        SensingManifold::load_recorded(&m.sensor, &m.sensor_hash).map_err(|e| ferr(dir, e))?;
     Ok((m, sensor))
 }
 
