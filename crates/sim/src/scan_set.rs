@@ -74,7 +74,7 @@ pub enum ScansError {
         reason: String,
     },
     /// The scans were made with another sensor.
-    #[error("the scans were made with sensor '{found}' ({found_hash}, {found_channels} channels), but this needs '{want}' ({want_hash}, {want_channels} channels){hint}")]
+    #[error("the scans were made with sensor '{found}' ({found_hash}, {found_channels} channels), but this needs '{want}' ({want_hash}, {want_channels} channels){}", renamed_hint(.renamed))]
     SensorMismatch {
         /// The scans' sensor.
         found: String,
@@ -88,8 +88,8 @@ pub enum ScansError {
         want_hash: String,
         /// Its channels.
         want_channels: usize,
-        /// Which preset the scans' sensor is, when it is one under another name now.
-        hint: String,
+        /// The preset the scans' sensor is, when it goes by another name now.
+        renamed: Option<proximity3d_sensor::Preset>,
     },
 }
 
@@ -157,14 +157,8 @@ impl ScanSet {
                 want: sensor.name.clone(),
                 want_hash: short(&hash),
                 want_channels: sensor.len(),
-                hint: proximity3d_sensor::Preset::with_hash(&self.sensor_hash)
-                    .filter(|p| p.name() != self.sensor_name)
-                    .map_or(String::new(), |p| {
-                        format!(
-                            "; that sensor is the preset now called '{}' (--sensor {0})",
-                            p.name()
-                        )
-                    }),
+                renamed: proximity3d_sensor::Preset::with_hash(&self.sensor_hash)
+                    .filter(|p| p.name() != self.sensor_name),
             });
         }
         Ok(())
@@ -570,6 +564,15 @@ fn check_units(units: &str) -> Result<(), String> {
             "'units' is '{units}'; poses must be in metres ('m')"
         ))
     }
+}
+
+fn renamed_hint(p: &Option<proximity3d_sensor::Preset>) -> String {
+    p.map_or(String::new(), |p| {
+        format!(
+            "; that sensor is the preset now called '{}' (--sensor {0})",
+            p.name()
+        )
+    })
 }
 
 fn short(h: &str) -> String {
