@@ -384,7 +384,7 @@ fn demo_runs_end_to_end_in_a_small_setting() {
     .unwrap();
     assert_eq!(v["views"], 8);
     assert!(v["hull"]["cd_l2"].as_f64().unwrap() > 0.0);
-    // The bundled reconstructor (models/recon-hemisphere) reconstructs.
+    // The bundled reconstructor (models/recon-hemisphere-gnomonic) reconstructs.
     assert!(v["reconstruction"]["cd_l2"].as_f64().unwrap() > 0.0, "{v}");
     for f in [
         "reconstruction.ply",
