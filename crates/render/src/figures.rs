@@ -339,3 +339,84 @@ pub fn gallery(pairs: &[GalleryPair], cols: usize, size: usize, colour: Rgb) -> 
     }
     grid(&panels, cols)
 }
+
+#[cfg(test)]
+mod tests {
+    use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+    use proximity3d_sensor::Preset;
+
+    use super::*;
+    use crate::WHITE;
+
+    fn sphere() -> TriMesh {
+        let o = ProceduralOptions {
+            resolution: 24,
+            size: 0.1,
+            rotate: false,
+        };
+        generate(Family::Sphere, 1, &o)
+    }
+
+    /// The share of pixels that are not the white background.
+    fn drawn(c: &Canvas) -> f64 {
+        c.pixels.iter().filter(|p| **p != WHITE).count() as f64 / c.pixels.len() as f64
+    }
+
+    #[test]
+    fn figures_have_the_asked_size_and_draw_something() {
+        let m = sphere();
+        let c = mesh(&m, [0.8, 0.5, 0.3], "sphere", 160, 120);
+        assert_eq!((c.width, c.height, c.pixels.len()), (160, 120, 160 * 120));
+        // A sphere fills a good part of its picture, not all of it.
+        let d = drawn(&c);
+        assert!((0.1..0.9).contains(&d), "{d}");
+        for p in [Preset::Hemisphere, Preset::Palm, Preset::Elbow] {
+            let c = sensor(&p.build(), 200, 150);
+            assert!(drawn(&c) > 0.05, "{}", p.name());
+        }
+        let pairs: Vec<GalleryPair> = (0..3)
+            .map(|i| GalleryPair {
+                truth: &m,
+                result: &m,
+                truth_caption: format!("truth {i}"),
+                result_caption: format!("result {i}"),
+            })
+            .collect();
+        let g = gallery(&pairs, 2, 100, [0.3, 0.5, 0.8]);
+        assert!(
+            g.width >= 200 && g.height >= 200,
+            "{} × {}",
+            g.width,
+            g.height
+        );
+        let curve = loss_curve(
+            &[
+                ("train", vec![(0.0, 1.0), (1.0, 0.5)]),
+                ("val", vec![(1.0, 0.6)]),
+            ],
+            "loss",
+            300,
+            200,
+        );
+        assert!(drawn(&curve) > 0.01);
+    }
+
+    #[test]
+    fn pngs_are_written_whole_with_their_size() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("m.png");
+        mesh(&sphere(), [0.8, 0.5, 0.3], "sphere", 64, 48)
+            .save_png(&p)
+            .unwrap();
+        let b = std::fs::read(&p).unwrap();
+        assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n");
+        assert_eq!(u32::from_be_bytes(b[16..20].try_into().unwrap()), 64);
+        assert_eq!(u32::from_be_bytes(b[20..24].try_into().unwrap()), 48);
+        // A folder that does not exist is an error naming the file.
+        let e = mesh(&sphere(), [0.8, 0.5, 0.3], "", 64, 48)
+            .save_png(&d.path().join("no/such/m.png"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("m.png"), "{e}");
+    }
+}
