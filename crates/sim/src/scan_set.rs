@@ -33,9 +33,9 @@ pub struct ScanSet {
     pub channels: usize,
     /// `geometric_prior`, or `measured` for hardware scans.
     pub response_model: String,
-    /// poses[i]: view i's (R̄, b), sensor frame → object frame.
+    /// poses\[i\]: view i's (R̄, b), sensor frame → object frame.
     pub poses: Vec<Pose>,
-    /// fields[i][j]: view i, channel j, in the sensor's channel order.
+    /// fields\[i\]\[j\]: view i, channel j, in the sensor's channel order.
     pub fields: Vec<Vec<f32>>,
     /// Everything else worth recording (prior and scan configs, seed, source
     /// mesh, normalisation), as JSON strings; sorted, so files are the same
@@ -109,14 +109,14 @@ pub struct ScansJson {
     pub units: String,
     /// One pose per view, as in POSES.json.
     pub poses: Vec<PoseJson>,
-    /// Normalised responses, [V][N].
+    /// Normalised responses, \[V\]\[N\].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fields: Option<Vec<Vec<f32>>>,
-    /// Or raw capacitances [V][N] with the per-channel baseline C₀ [N]:
+    /// Or raw capacitances \[V\]\[N\] with the per-channel baseline C₀ \[N\]:
     /// C = |C̃ − C₀| / scale.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub raw: Option<Vec<Vec<f64>>>,
-    /// C₀ [N], the per-channel baseline of `raw`.
+    /// C₀ \[N\], the per-channel baseline of `raw`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub baseline: Option<Vec<f64>>,
     /// The normalising scale: one number, one per channel, or (absent) the largest

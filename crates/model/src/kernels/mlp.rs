@@ -31,7 +31,7 @@ const TILE: usize = 256;
 /// Rows per block of the weight-gradient sums (fixed, for determinism).
 const BLOCK: usize = 8 * TILE;
 
-/// The backend operation: x [R, i], W₁ [i, h], b₁ [h], W₂ [h, o], b₂ [o] → [R, o].
+/// The backend operation: x [R, i], W₁ [i, h], b₁ \[h\], W₂ [h, o], b₂ \[o\] → [R, o].
 #[backend_extension(Flex, Autodiff)]
 pub trait MlpOps: burn::backend::Backend {
     /// ψ(x) = relu(x W₁ + b₁) W₂ + b₂, fused.

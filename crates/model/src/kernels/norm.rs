@@ -34,7 +34,7 @@ use super::{flex, fused_available, parent_ids, register_grads, sum_blocks, track
 /// Rows per block of the parameter-gradient sums (fixed, for determinism).
 const BLOCK: usize = 512;
 
-/// The backend operation: x [.., d], γ [d], β [d] → [.., d].
+/// The backend operation: x [.., d], γ \[d\], β \[d\] → [.., d].
 #[backend_extension(Flex, Autodiff)]
 pub trait LayerNormOps: burn::backend::Backend {
     /// The layer norm of x's rows, fused.

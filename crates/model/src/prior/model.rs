@@ -337,8 +337,8 @@ fn with_dummy_query(mut s: PriorSamples) -> PriorSamples {
 }
 
 impl Latent {
-    /// Writes the latent as safetensors: `cells` [A], `features` [A, width],
-    /// `state` [cells] (0 active, 1 outside, 2 inside), all F32.
+    /// Writes the latent as safetensors: `cells` \[A\], `features` [A, width],
+    /// `state` \[cells\] (0 active, 1 outside, 2 inside), all F32.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
         let cells: Vec<u8> = self
             .cells

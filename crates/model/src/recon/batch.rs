@@ -18,7 +18,7 @@ use crate::samples::PriorSamples;
 pub struct ReconObject {
     /// The object's id.
     pub name: String,
-    /// [views][N] proximity fields.
+    /// \[views\]\[N\] proximity fields.
     pub fields: Vec<Vec<f32>>,
     /// Its views' poses.
     pub poses: Vec<Pose>,
