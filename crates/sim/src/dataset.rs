@@ -448,7 +448,13 @@ fn record_text(dir: &Path, id: &str) -> Result<String, String> {
 fn check_record(dir: &Path, id: &str) -> Result<(), String> {
     let rp = DatasetManifest::record_path(dir, id);
     let want =
-        std::fs::read_to_string(&rp).map_err(|_| "not built (no content record)".to_string())?;
+        std::fs::read_to_string(&rp).map_err(|_| {
+            if DatasetManifest::scans_path(dir, id).exists() {
+                "no content record: built before datasets recorded them, or cut off before its record was written (running the same `dataset build` again checks the files and records them)".to_string()
+            } else {
+                "not built (no content record)".to_string()
+            }
+        })?;
     let have = record_text(dir, id)?;
     for (w, h) in want.lines().zip(have.lines()) {
         if w != h {
