@@ -192,7 +192,11 @@ impl Prior {
     /// The latent of a mesh already in the object frame (inside the workspace).
     pub fn encode(&self, mesh: &TriMesh) -> Result<Latent, ModelError> {
         let oriented = outward(mesh)?;
-        let mesh = oriented.as_ref().unwrap_or(mesh);
+        self.encode_outward(oriented.as_ref().unwrap_or(mesh))
+    }
+
+    /// [`Prior::encode`] of a mesh known to face outward.
+    pub(super) fn encode_outward(&self, mesh: &TriMesh) -> Result<Latent, ModelError> {
         let cfg = SampleConfig {
             near: 0,
             uniform: 0,

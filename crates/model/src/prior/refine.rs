@@ -56,8 +56,11 @@ impl Prior {
         mesh: &TriMesh,
         opts: &RefineOptions,
     ) -> Result<Latent, ModelError> {
-        let z = self.encode(mesh)?;
-        self.refine(mesh, &z, opts)
+        // Oriented once for both (the check builds a BVH of the mesh).
+        let oriented = super::model::outward(mesh)?;
+        let mesh = oriented.as_ref().unwrap_or(mesh);
+        let z = self.encode_outward(mesh)?;
+        self.refine_outward(mesh, &z, opts)
     }
 
     /// `z` fitted to the truncated signed distance of `mesh` by Adam on the
@@ -65,6 +68,20 @@ impl Prior {
     /// plus `anchor` · ‖z − z₀‖². The active cells and their states stay `z`'s.
     /// Deterministic: the queries and their order come from `opts.seed`.
     pub fn refine(
+        &self,
+        mesh: &TriMesh,
+        z: &Latent,
+        opts: &RefineOptions,
+    ) -> Result<Latent, ModelError> {
+        if opts.steps == 0 || z.cells.is_empty() {
+            return Ok(z.clone());
+        }
+        let oriented = super::model::outward(mesh)?;
+        self.refine_outward(oriented.as_ref().unwrap_or(mesh), z, opts)
+    }
+
+    /// [`Prior::refine`] of a mesh known to face outward.
+    fn refine_outward(
         &self,
         mesh: &TriMesh,
         z: &Latent,
@@ -93,8 +110,6 @@ impl Prior {
             uniform: opts.queries / 4,
             ..self.file.samples
         };
-        let oriented = super::model::outward(mesh)?;
-        let mesh = oriented.as_ref().unwrap_or(mesh);
         let mut s = prior_samples(mesh, &self.file.grid, &cfg, opts.seed)
             .map_err(|e| ModelError::Input(e.to_string()))?;
         // The latent's own structure (the samples' is the same for the same
