@@ -37,6 +37,9 @@ enum Command {
     Sensor(commands::sensor::SensorCommand),
     /// Simulate posed proximity fields of a mesh (valid views or given poses).
     Simulate(commands::simulate::Args),
+    /// Import hardware scans in the reference's units; inspect scans files.
+    #[command(subcommand)]
+    Scans(commands::scans::ScansCommand),
     /// Build, summarise and check training datasets.
     #[command(subcommand)]
     Dataset(commands::dataset::DatasetCommand),
@@ -122,6 +125,7 @@ fn main() {
         Command::Shapes(c) => commands::shapes::run(c),
         Command::Sensor(c) => commands::sensor::run(c),
         Command::Simulate(a) => commands::simulate::run(a),
+        Command::Scans(c) => commands::scans::run(c),
         Command::Dataset(c) => commands::dataset::run(c),
         Command::Render(c) => commands::render::run(c),
         Command::Prior(c) => commands::prior::run(c),

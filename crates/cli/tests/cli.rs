@@ -4,7 +4,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{bin, run_ok, shapes};
+use common::{bin, run_err, run_json, run_ok, shapes};
 
 #[test]
 fn metrics_json_has_the_contract_keys() {
@@ -455,4 +455,100 @@ fn reference_sensor_files_import_export_and_work_as_sensors() {
         .output()
         .unwrap();
     assert!(!out.status.success());
+}
+
+#[test]
+fn hardware_readouts_import_in_the_references_units_and_proximity_tools_refuse_them() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    run_ok(&[
+        "sensor",
+        "export",
+        "palm",
+        "--reference",
+        "--out",
+        &p("Palm.json"),
+    ]);
+    let indices: Vec<String> = (0..100).map(|k| k.to_string()).collect();
+    std::fs::write(
+        p("Palm.toml"),
+        format!(
+            "manifold = \"Palm.json\"\nraw_response_shape = [10, 10]\nactive_response_indices = [{}]\nresponse_multiplier = -0.04\nresponse_bias = -0.13\nresponse_mean = -0.2\nresponse_std = 0.007\n",
+            indices.join(", ")
+        ),
+    )
+    .unwrap();
+    let pose = serde_json::json!({"rotation": [[1,0,0],[0,1,0],[0,0,1]], "translation": [0,0,0.1]});
+    let readout: Vec<Vec<f64>> = (0..2)
+        .map(|i| {
+            (0..100)
+                .map(|k| 2.0 + 0.01 * (k * (i + 1)) as f64)
+                .collect()
+        })
+        .collect();
+    let raw = serde_json::json!({
+        "format": "proximity3d-scans", "version": 1, "response_model": "measured",
+        "units": "m", "poses": [pose.clone(), pose], "readout": readout,
+    });
+    std::fs::write(p("raw.json"), raw.to_string()).unwrap();
+    let j = run_json(&[
+        "scans",
+        "import",
+        &p("raw.json"),
+        "--sensor",
+        &p("Palm.toml"),
+        "--out",
+        &p("s.safetensors"),
+    ]);
+    let units = j["field_units"].as_str().unwrap().to_string();
+    assert!(units.starts_with("standardised:"), "{j}");
+    assert_eq!(j["views"], 2);
+    // (raw · −0.04 − 0.13 + 0.2) / 0.007: largest for the smallest readout
+    // (2.0, view 0 channel 0), smallest for the largest (3.98, view 1 channel 99).
+    let close = |a: &serde_json::Value, b: f64| (a.as_f64().unwrap() - b).abs() < 1e-3;
+    assert!(close(&j["field_max"], (2.0 * -0.04 + 0.07) / 0.007), "{j}");
+    assert!(close(&j["field_min"], (3.98 * -0.04 + 0.07) / 0.007), "{j}");
+    let info = run_json(&["scans", "info", &p("s.safetensors")]);
+    assert_eq!(info["field_units"], units.as_str());
+    assert_eq!(info["field_min"], j["field_min"]);
+    // The hull carves by proximity fields, and says so.
+    let e = run_err(&[
+        "reconstruct",
+        "--scans",
+        &p("s.safetensors"),
+        "--baseline",
+        "hull",
+        "--sensor",
+        &p("Palm.toml"),
+        "--out",
+        &p("h.ply"),
+    ]);
+    assert!(e.contains("standardised") && e.contains("carves"), "{e}");
+    // Without the config the readout is refused with what to do.
+    let e = run_err(&["scans", "info", &p("raw.json")]);
+    assert!(e.contains("scans import"), "{e}");
+    let e = run_err(&[
+        "scans",
+        "import",
+        &p("raw.json"),
+        "--sensor",
+        &p("Palm.json"),
+        "--out",
+        &p("t.safetensors"),
+    ]);
+    assert!(e.contains(".toml"), "{e}");
+    // Simulated scans are proximity fields.
+    let (a, _) = shapes(d.path());
+    run_ok(&[
+        "simulate",
+        "--mesh",
+        &a,
+        "--views",
+        "2",
+        "--out",
+        &p("sim.safetensors"),
+    ]);
+    let info = run_json(&["scans", "info", &p("sim.safetensors")]);
+    assert_eq!(info["field_units"], "proximity");
+    assert!(info["field_max"].as_f64().unwrap() <= 1.0);
 }

@@ -76,6 +76,27 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
     other.sensor_hash = "0".repeat(64);
     let e = a.reconstruct(&other, &views, &prior, 48).err().unwrap();
     assert!(e.to_string().contains("sensor"), "{e}");
+    // The model records the units it was trained on, and refuses others.
+    assert_eq!(
+        a.file.field_units,
+        proximity3d_sensor::FieldUnits::Proximity
+    );
+    let mut standardised = scans.clone();
+    standardised.field_units = proximity3d_sensor::FieldUnits::Standardised {
+        multiplier: 1.0,
+        bias: 0.0,
+        mean: vec![0.0; sensor.len()],
+        std: vec![1.0; sensor.len()],
+    };
+    let e = a
+        .reconstruct(&standardised, &views, &prior, 48)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("field units") && e.contains("standardised"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -125,6 +146,7 @@ fn a_model_accepts_the_priors_that_share_its_latent_space() {
         feature_scale: proximity3d_model::recon::FeatureScale::identity(8),
         weights_sha256: String::new(),
         trained_views: None,
+        field_units: Default::default(),
         training: Default::default(),
     };
     // Trained against the base prior: every prior of its latent space decodes it.

@@ -5,11 +5,13 @@
 
 #![warn(missing_docs)]
 
+pub mod field_units;
 pub mod manifold;
 pub mod pose;
 pub mod presets;
 pub mod reference;
 
+pub use field_units::FieldUnits;
 pub use manifold::{ManifoldError, SensingManifold};
 pub use pose::{rho, rho_inverse, Pose, PoseError};
 pub use presets::Preset;

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
+use crate::field_units::FieldUnits;
 use crate::manifold::{mat_rows, rows_mat, write_text, ManifoldError, SensingManifold};
 
 /// The only manifold schema version the reference defines.
@@ -464,6 +465,51 @@ impl ReferenceSensorConfig {
                     - pick(&self.response_mean, i))
                     / pick(&self.response_std, i)
             })
+            .collect())
+    }
+}
+
+impl ReferenceSensorConfig {
+    /// The raw channel (row-major in the readout grid) that each site of
+    /// `manifold` reads: site j reads active response `response_channel_indices[j]`,
+    /// which is raw channel `active_response_indices` of that.
+    pub fn site_channels(&self, manifold: &ReferenceManifold) -> Vec<usize> {
+        manifold
+            .response_channel_indices
+            .iter()
+            .map(|&k| self.active_response_indices[k])
+            .collect()
+    }
+
+    /// The field units this config's normalisation makes, per site of
+    /// `manifold` (the config checked against it).
+    pub fn field_units(&self, manifold: &ReferenceManifold) -> FieldUnits {
+        let pick = |v: &OneOrMany, i: usize| {
+            let vals = v.values();
+            vals[if vals.len() == 1 { 0 } else { i }]
+        };
+        let ch = self.site_channels(manifold);
+        FieldUnits::Standardised {
+            multiplier: self.response_multiplier,
+            bias: self.response_bias,
+            mean: ch.iter().map(|&c| pick(&self.response_mean, c)).collect(),
+            std: ch.iter().map(|&c| pick(&self.response_std, c)).collect(),
+        }
+    }
+
+    /// One raw readout (the rows × cols grid, row-major) as the fields of
+    /// `manifold`'s sites, in site order: normalised, the active channels
+    /// taken, and those put in the order `response_channel_indices` gives.
+    pub fn site_fields(
+        &self,
+        manifold: &ReferenceManifold,
+        raw: &[f64],
+    ) -> Result<Vec<f64>, String> {
+        let active = self.normalize(raw)?;
+        Ok(manifold
+            .response_channel_indices
+            .iter()
+            .map(|&k| active[k])
             .collect())
     }
 }

@@ -4,7 +4,7 @@
 use proximity3d_sensor::reference::{
     load, ReferenceManifold, ReferenceSensorConfig, DEFAULT_RADIUS,
 };
-use proximity3d_sensor::SensingManifold;
+use proximity3d_sensor::{FieldUnits, SensingManifold};
 use serde_json::{json, Value};
 
 /// A 10 × 10 latitude–longitude grid on the unit sphere whose poles lie on the
@@ -265,4 +265,40 @@ fn a_reference_sensor_config_is_checked_against_its_manifold_and_normalises() {
         let e = load(&p, DEFAULT_RADIUS).unwrap_err().to_string();
         assert!(e.contains(want), "case {k}: {e}");
     }
+}
+
+#[test]
+fn a_readout_becomes_site_fields_in_the_manifolds_channel_order() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "Hemisphere.json", &dome());
+    let cp = d.path().join("Hemisphere.toml");
+    std::fs::write(&cp, config("Hemisphere.json")).unwrap();
+    let (_, manifold, c) = load(&cp, DEFAULT_RADIUS).unwrap();
+    let c = c.unwrap();
+    // A readout that differs on every channel.
+    let raw: Vec<f64> = (0..100).map(|k| 1.0 + 0.01 * k as f64).collect();
+    let active = c.normalize(&raw).unwrap();
+    let sites = c.site_fields(&manifold, &raw).unwrap();
+    // The dome's channel order is reversed: site j reads response 99 − j.
+    for j in 0..100 {
+        assert_eq!(sites[j], active[99 - j], "site {j}");
+    }
+    // The record holds the same numbers per site, so it reproduces the fields.
+    let FieldUnits::Standardised {
+        multiplier,
+        bias,
+        mean,
+        std,
+    } = c.field_units(&manifold)
+    else {
+        panic!("a reference config standardises");
+    };
+    for j in 0..100 {
+        let r = raw[99 - j];
+        let f = (r * multiplier + bias - mean[j]) / std[j];
+        assert!((f - sites[j]).abs() < 1e-9, "site {j}: {f} vs {}", sites[j]);
+        assert!((mean[j] - 0.001 * (99 - j) as f64).abs() < 1e-12);
+    }
+    assert!(c.field_units(&manifold).validate(100).is_ok());
+    assert!(c.site_fields(&manifold, &raw[..80]).is_err());
 }

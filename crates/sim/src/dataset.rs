@@ -579,6 +579,21 @@ pub fn build(
     shard: (usize, usize),
     tick: &BuildTick<'_>,
 ) -> Result<BuildReport, DatasetError> {
+    build_splits(spec, sensor, out, shard, None, tick)
+}
+
+/// [`build`], of only the objects in `splits` (all when `None`): the plan is the
+/// whole dataset's, so the rest can be built into the same folder later, and
+/// each object is the same as in a whole build. Evaluating a new sensor needs
+/// only its test split.
+pub fn build_splits(
+    spec: &BuildSpec,
+    sensor: &SensingManifold,
+    out: &Path,
+    shard: (usize, usize),
+    splits: Option<&[String]>,
+    tick: &BuildTick<'_>,
+) -> Result<BuildReport, DatasetError> {
     let (i, n) = shard;
     if n == 0 || i >= n {
         return Err(DatasetError::Manifest {
@@ -601,7 +616,23 @@ pub fn build(
     } else {
         plan.write(out)?;
     }
-    let mine: Vec<&ObjectPlan> = plan.objects.iter().skip(i).step_by(n).collect();
+    if let Some(k) = splits
+        .into_iter()
+        .flatten()
+        .find(|k| !plan.objects.iter().any(|o| &o.split == *k))
+    {
+        return Err(DatasetError::Manifest {
+            path: out.into(),
+            reason: format!("the plan has no object in split '{k}'"),
+        });
+    }
+    let mine: Vec<&ObjectPlan> = plan
+        .objects
+        .iter()
+        .skip(i)
+        .step_by(n)
+        .filter(|o| splits.is_none_or(|s| s.contains(&o.split)))
+        .collect();
     let todo: Vec<&ObjectPlan> = mine
         .iter()
         .copied()

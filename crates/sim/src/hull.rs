@@ -68,7 +68,8 @@ enum Carve {
 /// The hull of views `views` of a scan set. The radius a zero response
 /// certifies is the d_max the scans were simulated with (their `prior`
 /// metadata); scans that record none (measured ones) use `opts.d_max`. An
-/// unreadable record, or a view index past the scans, is an error.
+/// unreadable record, a view index past the scans, or fields in other than
+/// proximity units is an error.
 pub fn hull_of_scans(
     sensor: &SensingManifold,
     scans: &ScanSet,
@@ -78,6 +79,10 @@ pub fn hull_of_scans(
     if let Some(&k) = views.iter().find(|&&k| k >= scans.views()) {
         return Err(format!("view {k} is past the {} views", scans.views()));
     }
+    // A zero field certifies free space only in proximity units.
+    scans
+        .check_field_units(&proximity3d_sensor::FieldUnits::Proximity)
+        .map_err(|e| format!("{e} (the hull carves by proximity fields)"))?;
     let d_max = scans.prior_config()?.map_or(opts.d_max, |p| p.d_max);
     let poses: Vec<Pose> = views.iter().map(|&k| scans.poses[k]).collect();
     let fields: Vec<Vec<f32>> = views.iter().map(|&k| scans.fields[k].clone()).collect();

@@ -10,5 +10,5 @@ pub mod scan_set;
 pub mod scanner;
 
 pub use response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene};
-pub use scan_set::{ScanSet, ScansError};
+pub use scan_set::{ReferenceSensor, ScanSet, ScansError};
 pub use scanner::{ScanConfig, Scanner, ViewResult};

@@ -8,7 +8,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use proximity3d_sensor::pose::PoseJson;
-use proximity3d_sensor::{Pose, SensingManifold};
+use proximity3d_sensor::reference::{ReferenceManifold, ReferenceSensorConfig};
+use proximity3d_sensor::{FieldUnits, Pose, SensingManifold};
 use safetensors::tensor::Dtype;
 
 use crate::response::GeometricPriorConfig;
@@ -33,6 +34,8 @@ pub struct ScanSet {
     pub channels: usize,
     /// `geometric_prior`, or `measured` for hardware scans.
     pub response_model: String,
+    /// The units of the fields: proximity in \[0, 1\] unless recorded otherwise.
+    pub field_units: FieldUnits,
     /// poses\[i\]: view i's (R̄, b), sensor frame → object frame.
     pub poses: Vec<Pose>,
     /// fields\[i\]\[j\]: view i, channel j, in the sensor's channel order.
@@ -101,8 +104,10 @@ pub struct ScansJson {
     pub format: String,
     /// [`VERSION`].
     pub version: u32,
-    /// The sensor the fields were made with.
-    pub sensor: SensorRef,
+    /// The sensor the fields were made with (may be left out with `readout`:
+    /// the importing sensor is then recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<SensorRef>,
     /// `geometric_prior`, or `measured` for hardware.
     pub response_model: String,
     /// `m`: poses are in metres.
@@ -123,9 +128,29 @@ pub struct ScansJson {
     /// |C̃ − C₀| of the whole scan.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<serde_json::Value>,
+    /// Or raw readouts in the reference code's grid, \[V\]\[rows · cols\]
+    /// row-major, to be standardised by its sensor config on import
+    /// (`proximity3d scans import FILE --sensor CONFIG.toml`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub readout: Option<Vec<Vec<f64>>>,
+    /// The units of `fields` (absent: proximity fields in \[0, 1\]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field_units: Option<FieldUnits>,
     /// Everything else worth recording, as strings.
     #[serde(default)]
     pub metadata: BTreeMap<String, String>,
+}
+
+/// The reference sensor a raw readout is imported with: its manifold file and
+/// its config (which holds the normalisation).
+#[derive(Debug, Clone, Copy)]
+pub struct ReferenceSensor<'a> {
+    /// The sensor, converted (its hash is recorded in the scans).
+    pub sensor: &'a SensingManifold,
+    /// The manifold file (its channel order).
+    pub manifold: &'a ReferenceManifold,
+    /// The config (the readout grid, the active channels, the normalisation).
+    pub config: &'a ReferenceSensorConfig,
 }
 
 /// Which sensor a JSON scans file was made with.
@@ -179,6 +204,8 @@ impl ScanSet {
         if self.poses.is_empty() {
             return Err(fmt("no views".into()));
         }
+        self.field_units.validate(self.channels).map_err(fmt)?;
+        let range = self.field_units.range();
         for (i, (p, f)) in self.poses.iter().zip(&self.fields).enumerate() {
             let view = |reason: String| ScansError::View {
                 path: path.into(),
@@ -196,11 +223,14 @@ impl ScanSet {
             if let Some(j) = f.iter().position(|v| !v.is_finite()) {
                 return Err(view(format!("channel {j} is not finite")));
             }
-            if let Some(j) = f.iter().position(|v| !(0.0..=1.0).contains(v)) {
-                return Err(view(format!(
-                    "channel {j} reads {}, outside the normalised range [0, 1]",
-                    f[j]
-                )));
+            if let Some((lo, hi)) = range {
+                if let Some(j) = f.iter().position(|v| !(lo..=hi).contains(v)) {
+                    return Err(view(format!(
+                        "channel {j} reads {}, outside the range [{lo}, {hi}] of {}",
+                        f[j],
+                        self.field_units.describe()
+                    )));
+                }
             }
             if p.translation.length() > MAX_POSE_DISTANCE {
                 return Err(view(format!(
@@ -237,7 +267,8 @@ impl ScanSet {
         w
     }
 
-    /// A scan set from its views, made with `sensor` by `response_model`.
+    /// A scan set from its views, made with `sensor` by `response_model`, in
+    /// proximity units (set `field_units` for others).
     pub fn from_views(
         sensor: &SensingManifold,
         response_model: &str,
@@ -250,6 +281,7 @@ impl ScanSet {
             sensor_hash: sensor.content_hash(),
             channels: sensor.len(),
             response_model: response_model.into(),
+            field_units: FieldUnits::Proximity,
             poses,
             fields,
             metadata,
@@ -265,6 +297,16 @@ impl ScanSet {
             Some(s) => serde_json::from_str(s)
                 .map(Some)
                 .map_err(|e| format!("metadata 'prior' is not a geometric prior's settings: {e}")),
+        }
+    }
+
+    /// Writes the file, atomically: JSON by the `.json` extension, safetensors
+    /// otherwise.
+    pub fn write(&self, path: &Path) -> Result<(), ScansError> {
+        if path.extension().and_then(|e| e.to_str()) == Some("json") {
+            self.write_json(path)
+        } else {
+            self.write_safetensors(path)
         }
     }
 
@@ -296,6 +338,12 @@ impl ScanSet {
         meta.insert("channels".into(), self.channels.to_string());
         meta.insert("response_model".into(), self.response_model.clone());
         meta.insert("units".into(), "m".into());
+        if self.field_units != FieldUnits::Proximity {
+            meta.insert(
+                "field_units".into(),
+                serde_json::to_string(&self.field_units).map_err(|e| fmt(e.to_string()))?,
+            );
+        }
         let bytes = encode_safetensors(
             &[
                 ("fields", vec![v, self.channels], &fields),
@@ -369,6 +417,11 @@ impl ScanSet {
             .parse()
             .map_err(|_| fmt("metadata 'channels' is not a number".into()))?;
         let response_model = take(&mut meta, "response_model")?;
+        let field_units = match meta.remove("field_units") {
+            None => FieldUnits::Proximity,
+            Some(t) => serde_json::from_str(&t)
+                .map_err(|e| fmt(format!("metadata 'field_units' is not readable: {e}")))?,
+        };
         for k in ["format", "version", "units"] {
             meta.remove(k);
         }
@@ -407,6 +460,7 @@ impl ScanSet {
             sensor_hash,
             channels,
             response_model,
+            field_units,
             poses: poses
                 .chunks_exact(12)
                 .map(|c| {
@@ -439,11 +493,11 @@ impl ScanSet {
         ScansJson {
             format: FORMAT.into(),
             version: VERSION,
-            sensor: SensorRef {
+            sensor: Some(SensorRef {
                 name: self.sensor_name.clone(),
                 hash: self.sensor_hash.clone(),
                 channels: self.channels,
-            },
+            }),
             response_model: self.response_model.clone(),
             units: "m".into(),
             poses: self.poses.iter().map(|p| p.to_json()).collect(),
@@ -451,6 +505,9 @@ impl ScanSet {
             raw: None,
             baseline: None,
             scale: None,
+            readout: None,
+            field_units: (self.field_units != FieldUnits::Proximity)
+                .then(|| self.field_units.clone()),
             metadata: self.metadata.clone(),
         }
     }
@@ -472,7 +529,22 @@ impl ScanSet {
     }
 
     /// Reads the JSON form, normalising raw capacitances if it carries them.
+    /// Raw readouts (`readout`) need their sensor's config: see [`ScanSet::import`].
     pub fn read_json(path: &Path) -> Result<ScanSet, ScansError> {
+        Self::from_json(path, Self::parse_json(path)?, None)
+    }
+
+    /// Imports a JSON scans file with a reference sensor: raw readouts are
+    /// standardised by its config and put in its channel order, and the
+    /// field units are recorded; fields already normalised are taken as they
+    /// are. The scans are recorded as made with `reference.sensor`.
+    pub fn import(path: &Path, reference: ReferenceSensor) -> Result<ScanSet, ScansError> {
+        let s = Self::from_json(path, Self::parse_json(path)?, Some(reference))?;
+        s.check_sensor(reference.sensor)?;
+        Ok(s)
+    }
+
+    fn parse_json(path: &Path) -> Result<ScansJson, ScansError> {
         let fmt = |reason: String| ScansError::Format {
             path: path.into(),
             reason,
@@ -490,52 +562,82 @@ impl ScanSet {
         }
         check_version(Some(j.version), &j.version.to_string()).map_err(fmt)?;
         check_units(&j.units).map_err(fmt)?;
-        let n = j.sensor.channels;
-        let fields = match (j.fields, j.raw, j.baseline) {
-            (Some(f), None, None) => f,
-            (None, Some(raw), Some(base)) => {
-                if base.len() != n {
-                    return Err(fmt(format!(
-                        "'baseline' has {} values for {n} channels",
-                        base.len()
-                    )));
+        Ok(j)
+    }
+
+    fn from_json(
+        path: &Path,
+        j: ScansJson,
+        reference: Option<ReferenceSensor>,
+    ) -> Result<ScanSet, ScansError> {
+        let fmt = |reason: String| ScansError::Format {
+            path: path.into(),
+            reason,
+        };
+        let view = |view: usize, reason: String| ScansError::View {
+            path: path.into(),
+            view,
+            reason,
+        };
+        if j.readout.is_some() && reference.is_none() {
+            return Err(fmt(READOUT_NEEDS_CONFIG.into()));
+        }
+        let sensor = match (&j.sensor, reference) {
+            (Some(s), _) => s.clone(),
+            (None, Some(r)) => SensorRef {
+                name: r.sensor.name.clone(),
+                hash: r.sensor.content_hash(),
+                channels: r.sensor.len(),
+            },
+            (None, None) => return Err(fmt("'sensor' is missing".into())),
+        };
+        let n = sensor.channels;
+        let recorded = j.field_units.is_some();
+        let mut field_units = j.field_units.unwrap_or_default();
+        let fields = match (j.fields, j.raw, j.baseline, j.readout) {
+            (Some(f), None, None, None) => f,
+            (None, Some(raw), Some(base), None) => {
+                if field_units != FieldUnits::Proximity {
+                    return Err(fmt(
+                        "'raw' with 'baseline' makes proximity fields; leave 'field_units' out"
+                            .into(),
+                    ));
                 }
-                let mut diff: Vec<Vec<f64>> = Vec::with_capacity(raw.len());
-                for (i, r) in raw.iter().enumerate() {
-                    if r.len() != n {
-                        return Err(ScansError::View {
-                            path: path.into(),
-                            view: i,
-                            reason: format!("{} raw values for {n} channels", r.len()),
-                        });
-                    }
-                    diff.push(r.iter().zip(&base).map(|(c, c0)| (c - c0).abs()).collect());
-                }
-                let scale: Vec<f64> = match &j.scale {
-                    None => {
-                        let m = diff.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
-                        vec![if m > 0.0 { m } else { 1.0 }; n]
-                    }
-                    Some(serde_json::Value::Number(x)) => vec![x.as_f64().unwrap_or(1.0); n],
-                    Some(serde_json::Value::Array(a)) if a.len() == n => {
-                        a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()
-                    }
-                    Some(_) => return Err(fmt(format!("'scale' must be a number or {n} numbers"))),
-                };
-                if let Some(k) = scale.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
-                    return Err(fmt(format!("'scale' for channel {k} must be positive")));
-                }
-                diff.iter()
-                    .map(|d| d.iter().zip(&scale).map(|(x, s)| (x / s) as f32).collect())
-                    .collect()
+                proximity_fields(&raw, &base, j.scale.as_ref(), n, path)?
             }
-            _ => return Err(fmt("give either 'fields', or 'raw' with 'baseline'".into())),
+            (None, None, None, Some(readout)) => {
+                let r = reference.ok_or_else(|| fmt(READOUT_NEEDS_CONFIG.into()))?;
+                if recorded {
+                    return Err(fmt(
+                        "'readout' is standardised by the sensor config on import; leave 'field_units' out".into(),
+                    ));
+                }
+                field_units = r.config.field_units(r.manifold);
+                let mut fields = Vec::with_capacity(readout.len());
+                for (i, raw) in readout.iter().enumerate() {
+                    if let Some(k) = raw.iter().position(|x| !x.is_finite()) {
+                        return Err(view(i, format!("readout channel {k} is not finite")));
+                    }
+                    let f = r
+                        .config
+                        .site_fields(r.manifold, raw)
+                        .map_err(|e| view(i, e))?;
+                    fields.push(f.into_iter().map(|x| x as f32).collect());
+                }
+                fields
+            }
+            _ => {
+                return Err(fmt(
+                    "give one of 'fields', 'raw' with 'baseline', or 'readout'".into(),
+                ))
+            }
         };
         let s = ScanSet {
-            sensor_name: j.sensor.name,
-            sensor_hash: j.sensor.hash,
+            sensor_name: sensor.name,
+            sensor_hash: sensor.hash,
             channels: n,
             response_model: j.response_model,
+            field_units,
             poses: j.poses.iter().map(Pose::from_json).collect(),
             fields,
             metadata: j.metadata,
@@ -543,6 +645,69 @@ impl ScanSet {
         s.check(path)?;
         Ok(s.orthonormalized())
     }
+
+    /// Refuses scans in other units than `want` (a model's), saying which.
+    pub fn check_field_units(&self, want: &FieldUnits) -> Result<(), String> {
+        if self.field_units.id() == want.id() {
+            return Ok(());
+        }
+        Err(format!(
+            "the scans' fields are in {}, but this needs {}",
+            self.field_units.describe(),
+            want.describe()
+        ))
+    }
+}
+
+const READOUT_NEEDS_CONFIG: &str = "'readout' holds raw readouts, which need their sensor's config: import the file with `proximity3d scans import FILE --sensor CONFIG.toml`";
+
+/// Proximity fields |C̃ − C₀| / scale from raw capacitances and their baseline.
+fn proximity_fields(
+    raw: &[Vec<f64>],
+    base: &[f64],
+    scale: Option<&serde_json::Value>,
+    n: usize,
+    path: &Path,
+) -> Result<Vec<Vec<f32>>, ScansError> {
+    let fmt = |reason: String| ScansError::Format {
+        path: path.into(),
+        reason,
+    };
+    if base.len() != n {
+        return Err(fmt(format!(
+            "'baseline' has {} values for {n} channels",
+            base.len()
+        )));
+    }
+    let mut diff: Vec<Vec<f64>> = Vec::with_capacity(raw.len());
+    for (i, r) in raw.iter().enumerate() {
+        if r.len() != n {
+            return Err(ScansError::View {
+                path: path.into(),
+                view: i,
+                reason: format!("{} raw values for {n} channels", r.len()),
+            });
+        }
+        diff.push(r.iter().zip(base).map(|(c, c0)| (c - c0).abs()).collect());
+    }
+    let scale: Vec<f64> = match scale {
+        None => {
+            let m = diff.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
+            vec![if m > 0.0 { m } else { 1.0 }; n]
+        }
+        Some(serde_json::Value::Number(x)) => vec![x.as_f64().unwrap_or(1.0); n],
+        Some(serde_json::Value::Array(a)) if a.len() == n => {
+            a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()
+        }
+        Some(_) => return Err(fmt(format!("'scale' must be a number or {n} numbers"))),
+    };
+    if let Some(k) = scale.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(fmt(format!("'scale' for channel {k} must be positive")));
+    }
+    Ok(diff
+        .iter()
+        .map(|d| d.iter().zip(&scale).map(|(x, s)| (x / s) as f32).collect())
+        .collect())
 }
 
 /// Accepts the versions this build reads (`parsed` is `text` as a number).

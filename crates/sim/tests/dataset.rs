@@ -144,3 +144,57 @@ fn build_refuses_the_open_mesh_that_verify_would_refuse() {
         "{r:?}"
     );
 }
+
+#[test]
+fn a_split_alone_builds_the_same_objects_as_the_whole_build() {
+    use proximity3d_sim::dataset::build_splits;
+    let d = tempfile::tempdir().unwrap();
+    let sensor = Preset::Hemisphere.build();
+    let s = BuildSpec {
+        procedural_test: 0.5,
+        ..spec(vec![], 4)
+    };
+    let (whole, part) = (d.path().join("whole"), d.path().join("part"));
+    build(&s, &sensor, &whole, (0, 1), &|_, _, _| {}).unwrap();
+    let test = vec!["test".to_string()];
+    let r = build_splits(&s, &sensor, &part, (0, 1), Some(&test), &|_, _, _| {}).unwrap();
+    let m = DatasetManifest::read(&part).unwrap();
+    let tests: Vec<_> = m.objects.iter().filter(|o| o.split == "test").collect();
+    assert!(!tests.is_empty() && tests.len() < m.objects.len());
+    assert_eq!(
+        (r.objects, r.built),
+        (m.objects.len(), tests.len()),
+        "{r:?}"
+    );
+    for o in &m.objects {
+        let p = DatasetManifest::scans_path(&part, &o.id);
+        if o.split == "test" {
+            let w = DatasetManifest::scans_path(&whole, &o.id);
+            assert_eq!(
+                std::fs::read(&p).unwrap(),
+                std::fs::read(&w).unwrap(),
+                "{}",
+                o.id
+            );
+        } else {
+            assert!(!p.exists(), "{} is not in the asked split", o.id);
+        }
+    }
+    // The rest builds into the same folder later.
+    let r = build(&s, &sensor, &part, (0, 1), &|_, _, _| {}).unwrap();
+    assert_eq!(
+        (r.built, r.skipped_existing),
+        (m.objects.len() - tests.len(), tests.len())
+    );
+    let e = build_splits(
+        &s,
+        &sensor,
+        &part,
+        (0, 1),
+        Some(&["tset".to_string()]),
+        &|_, _, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("no object in split 'tset'"), "{e}");
+}

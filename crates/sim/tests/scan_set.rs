@@ -253,3 +253,171 @@ fn scans_of_a_renamed_preset_are_told_apart_and_found_by_their_hash() {
         .to_string();
     assert!(e.contains("0123456789ab") && e.contains("no preset"), "{e}");
 }
+
+/// A reference sensor made from the hemisphere preset: its manifold file with
+/// the channel order reversed, and a config over a 10 × 10 readout with
+/// per-channel means and one standard deviation.
+fn reference() -> (
+    proximity3d_sensor::SensingManifold,
+    proximity3d_sensor::reference::ReferenceManifold,
+    proximity3d_sensor::reference::ReferenceSensorConfig,
+) {
+    use proximity3d_sensor::reference::{OneOrMany, ReferenceManifold, ReferenceSensorConfig};
+    let r = ReferenceManifold::from_manifold(
+        &Preset::Hemisphere.build(),
+        0.05,
+        Some((0..100).rev().collect()),
+    );
+    let c = ReferenceSensorConfig {
+        manifold: "Hemisphere.json".into(),
+        raw_response_shape: [10, 10],
+        active_response_indices: (0..100).collect(),
+        response_multiplier: -0.5,
+        response_bias: 0.25,
+        response_mean: OneOrMany::Many((0..100).map(|k| 0.001 * k as f64).collect()),
+        response_std: OneOrMany::One(0.01),
+    };
+    (r.to_manifold(0.05).unwrap(), r, c)
+}
+
+fn readout_json(sensor: Option<serde_json::Value>, readout: &[Vec<f64>]) -> serde_json::Value {
+    let pose = serde_json::json!({"rotation": [[1,0,0],[0,1,0],[0,0,1]], "translation": [0,0,0.1]});
+    let mut j = serde_json::json!({
+        "format": "proximity3d-scans", "version": 1,
+        "response_model": "measured", "units": "m",
+        "poses": vec![pose; readout.len()],
+        "readout": readout,
+    });
+    if let Some(s) = sensor {
+        j["sensor"] = s;
+    }
+    j
+}
+
+#[test]
+fn raw_readouts_are_standardised_on_import_and_the_units_are_recorded() {
+    use proximity3d_sensor::FieldUnits;
+    use proximity3d_sim::ReferenceSensor;
+    let d = tempfile::tempdir().unwrap();
+    let (m, r, c) = reference();
+    let refs = ReferenceSensor {
+        sensor: &m,
+        manifold: &r,
+        config: &c,
+    };
+    let readout: Vec<Vec<f64>> = (0..3)
+        .map(|i| (0..100).map(|k| 1.0 + 0.01 * (k + i) as f64).collect())
+        .collect();
+    let p = d.path().join("raw.json");
+    std::fs::write(&p, readout_json(None, &readout).to_string()).unwrap();
+
+    // Without the config the readout cannot be read, and the error says how.
+    let e = ScanSet::read(&p).unwrap_err().to_string();
+    assert!(e.contains("raw.json") && e.contains("scans import"), "{e}");
+
+    let set = ScanSet::import(&p, refs).unwrap();
+    assert_eq!(set.sensor_hash, m.content_hash());
+    assert_eq!(set.field_units, c.field_units(&r));
+    for (view, raw) in readout.iter().enumerate() {
+        // Site j reads raw channel 99 − j: (raw · m + b − mean) / std.
+        for j in [0usize, 7, 99] {
+            let k = 99 - j;
+            let want = (raw[k] * -0.5 + 0.25 - 0.001 * k as f64) / 0.01;
+            let got = set.fields[view][j] as f64;
+            assert!(
+                (got - want).abs() < 1e-3 * want.abs().max(1.0),
+                "view {view} site {j}: {got} vs {want}"
+            );
+        }
+    }
+    // Far outside [0, 1], which is legal in these units.
+    assert!(set.fields[0][0] < -50.0);
+
+    // The record survives both file forms.
+    for name in ["s.safetensors", "s.json"] {
+        let q = d.path().join(name);
+        set.write(&q).unwrap();
+        let back = ScanSet::read(&q).unwrap();
+        assert_eq!(back.field_units, set.field_units, "{name}");
+        assert_eq!(back.fields, set.fields, "{name}");
+    }
+    // Proximity consumers refuse these units, naming both.
+    let e = set.check_field_units(&FieldUnits::Proximity).unwrap_err();
+    assert!(e.contains("standardised") && e.contains("[0, 1]"), "{e}");
+    let e =
+        proximity3d_sim::hull::hull_of_scans(&m, &set, &[0, 1], &Default::default()).unwrap_err();
+    assert!(e.contains("carves"), "{e}");
+    // Files that record nothing are proximity fields, as before.
+    assert_eq!(field_units_of_old_file(), FieldUnits::Proximity);
+}
+
+fn field_units_of_old_file() -> proximity3d_sensor::FieldUnits {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("old.safetensors");
+    set().write_safetensors(&p).unwrap();
+    ScanSet::read(&p).unwrap().field_units
+}
+
+#[test]
+fn bad_readouts_name_the_view_and_the_sensor() {
+    use proximity3d_sim::ReferenceSensor;
+    let d = tempfile::tempdir().unwrap();
+    let (m, r, c) = reference();
+    let refs = ReferenceSensor {
+        sensor: &m,
+        manifold: &r,
+        config: &c,
+    };
+    let good: Vec<f64> = vec![1.0; 100];
+    let cases: Vec<(serde_json::Value, &str)> = vec![
+        (
+            readout_json(None, &[good.clone(), vec![1.0; 80]]),
+            "view 1: 80 raw values for a 100-channel readout",
+        ),
+        (
+            readout_json(None, &[good.clone(), good.clone()]).tap(|j| {
+                j["poses"].as_array_mut().unwrap().pop();
+            }),
+            "1 poses but 2 fields",
+        ),
+        (
+            readout_json(
+                Some(
+                    serde_json::json!({"name": "palm", "hash": Preset::Palm.build().content_hash(), "channels": 100}),
+                ),
+                std::slice::from_ref(&good),
+            ),
+            "'palm'",
+        ),
+        (
+            readout_json(None, std::slice::from_ref(&good)).tap(|j| {
+                j["field_units"] = serde_json::json!({"kind": "proximity"});
+            }),
+            "leave 'field_units' out",
+        ),
+        (
+            readout_json(None, std::slice::from_ref(&good)).tap(|j| {
+                j["fields"] = serde_json::json!([vec![0.0; 100]]);
+            }),
+            "give one of",
+        ),
+    ];
+    for (k, (j, want)) in cases.into_iter().enumerate() {
+        let p = d.path().join(format!("bad{k}.json"));
+        std::fs::write(&p, j.to_string()).unwrap();
+        let e = ScanSet::import(&p, refs).unwrap_err().to_string();
+        assert!(e.contains(want), "case {k}: {e}");
+    }
+}
+
+/// Edits a JSON value in place and hands it back.
+trait Tap {
+    fn tap(self, f: impl FnOnce(&mut Self)) -> Self;
+}
+
+impl Tap for serde_json::Value {
+    fn tap(mut self, f: impl FnOnce(&mut Self)) -> Self {
+        f(&mut self);
+        self
+    }
+}

@@ -80,6 +80,10 @@ pub struct BuildArgs {
     /// Build only objects i, i + n, i + 2n, ... (as i/n).
     #[arg(long, value_name = "I/N")]
     shard: Option<String>,
+    /// Build only the objects of these splits (comma separated, e.g. `test`);
+    /// the rest of the plan can be built into the same folder later.
+    #[arg(long, value_name = "SPLIT,...", value_delimiter = ',')]
+    splits: Option<Vec<String>>,
     #[arg(long)]
     json: bool,
 }
@@ -177,21 +181,25 @@ fn build(a: BuildArgs) -> Result<()> {
         anyhow::ensure!(d.is_dir(), "--meshes {}: not a folder", d.display());
     }
     let pb = super::progress(0, "objects");
-    let report =
-        proximity3d_sim::dataset::build(&spec, &sensor, &a.out, (shard, shards), &|o, todo, r| {
-            match r {
-                None => {
-                    pb.set_length(todo as u64);
-                    pb.set_message(o.id.chars().take(24).collect::<String>());
-                }
-                Some(r) => {
-                    if let Err(e) = r {
-                        pb.suspend(|| eprintln!("error: {e}"));
-                    }
-                    pb.inc(1);
-                }
+    let report = proximity3d_sim::dataset::build_splits(
+        &spec,
+        &sensor,
+        &a.out,
+        (shard, shards),
+        a.splits.as_deref(),
+        &|o, todo, r| match r {
+            None => {
+                pb.set_length(todo as u64);
+                pb.set_message(o.id.chars().take(24).collect::<String>());
             }
-        })?;
+            Some(r) => {
+                if let Err(e) = r {
+                    pb.suspend(|| eprintln!("error: {e}"));
+                }
+                pb.inc(1);
+            }
+        },
+    )?;
     pb.finish_and_clear();
     let s = BuildSummary {
         out: a.out.clone(),

@@ -6,6 +6,7 @@ pub mod metrics;
 pub mod prior;
 pub mod recon;
 pub mod render;
+pub mod scans;
 pub mod sensor;
 pub mod shapes;
 pub mod simulate;

@@ -201,11 +201,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let set = ScanSet::from_views(&sensor, prior.name(), poses, fields, metadata);
-    if a.out.extension().and_then(|e| e.to_str()) == Some("json") {
-        set.write_json(&a.out)?;
-    } else {
-        set.write_safetensors(&a.out)?;
-    }
+    set.write(&a.out)?;
     if let Some(p) = &a.save_mesh {
         write_mesh(p, scene.mesh())?;
     }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
 use proximity3d_geometry::TriMesh;
-use proximity3d_sensor::SensingManifold;
+use proximity3d_sensor::{FieldUnits, SensingManifold};
 use proximity3d_sim::scan_set::ScanSet;
 use serde::{Deserialize, Serialize};
 
@@ -58,6 +58,11 @@ pub struct ReconModelFile {
     /// The range of view counts V it was trained on. Absent in older files.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trained_views: Option<[usize; 2]>,
+    /// The units of the fields it reads (docs/sensing.md): proximity fields in
+    /// \[0, 1\], the units of every simulated dataset. Absent in older files,
+    /// which were trained on those.
+    #[serde(default)]
+    pub field_units: FieldUnits,
     /// How it was trained.
     pub training: Provenance,
 }
@@ -88,6 +93,8 @@ impl ReconModelFile {
             feature_scale,
             weights_sha256: String::new(),
             trained_views: Some([cfg.train.views_min, cfg.train.views_max]),
+            // The trainer takes proximity fields only (`load_objects` checks).
+            field_units: FieldUnits::Proximity,
             training,
         }
     }
@@ -215,12 +222,15 @@ impl Reconstructor {
             .map_err(|e| ferr(dir, e))
     }
 
-    /// Refuses scans from another sensor and a prior this model was not trained for
+    /// Refuses scans from another sensor or in other units, and a prior this model was not trained for
     /// (one with the same latent space, a decoder fine-tune, is accepted).
     pub fn check(&self, scans: &ScanSet, prior: &Prior) -> Result<(), ReconError> {
         scans
             .check_sensor(&self.sensor)
             .map_err(|e| ReconError::Mismatch(format!("the model's sensor: {e}")))?;
+        scans
+            .check_field_units(&self.file.field_units)
+            .map_err(|e| ReconError::Mismatch(format!("the model's field units: {e}")))?;
         if !self.file.accepts(prior) {
             let short = |h: &str| h.chars().take(12).collect::<String>();
             let space = self

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use proximity3d_geometry::{read_mesh, sample_surface};
-use proximity3d_sensor::SensingManifold;
+use proximity3d_sensor::{FieldUnits, SensingManifold};
 use proximity3d_sim::dataset::DatasetManifest;
 use proximity3d_sim::scan_set::ScanSet;
 use rand::{Rng, SeedableRng};
@@ -194,6 +194,14 @@ pub fn load_objects(
         .map(|o| {
             let sp = DatasetManifest::scans_path(dir, &o.id);
             let scans = ScanSet::read(&sp).map_err(|e| ferr(&sp, e))?;
+            scans
+                .check_field_units(&FieldUnits::Proximity)
+                .map_err(|e| {
+                    ferr(
+                        &sp,
+                        format!("{e} (the trainer learns from proximity fields)"),
+                    )
+                })?;
             if scans.channels != m.channels {
                 return Err(ferr(
                     &sp,
