@@ -552,3 +552,59 @@ fn hardware_readouts_import_in_the_references_units_and_proximity_tools_refuse_t
     assert_eq!(info["field_units"], "proximity");
     assert!(info["field_max"].as_f64().unwrap() <= 1.0);
 }
+
+#[test]
+fn demo_takes_a_sensor_and_render_grid_draws_the_comparison() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("demo");
+    // The hardware dome has no bundled reconstructor yet: the hull alone, and
+    // the note says for which sensor.
+    let v = run_json(&[
+        "demo",
+        "--sensor",
+        "hemisphere",
+        "--views",
+        "8",
+        "--resolution",
+        "32",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(v["sensor"], "hemisphere");
+    assert!(v["reconstruction"].is_null(), "{v}");
+    assert!(
+        v["reconstruction_note"]
+            .as_str()
+            .unwrap()
+            .contains("'hemisphere'"),
+        "{v}"
+    );
+    let o = |f: &str| out.join(f).to_str().unwrap().to_string();
+    let png = d.path().join("grid.png");
+    run_ok(&[
+        "render",
+        "grid",
+        "--row",
+        &format!("{}=object,{}=hull", o("object.ply"), o("hull.ply")),
+        "--row",
+        &o("hull.ply"),
+        "--size",
+        "120",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    let img = std::fs::read(&png).unwrap();
+    assert_eq!(&img[1..4], b"PNG");
+    // Width and height from the IHDR chunk: two columns, two rows.
+    let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+    assert_eq!((be(&img[16..20]), be(&img[20..24])), (240, 240));
+    let e = run_err(&[
+        "render",
+        "grid",
+        "--row",
+        &format!("{},missing.ply", o("object.ply")),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(e.contains("missing.ply") && e.contains("--row 1"), "{e}");
+}

@@ -208,6 +208,33 @@ pub fn mesh(m: &TriMesh, colour: Rgb, title: &str, width: usize, height: usize) 
     cv
 }
 
+/// Rows of captioned meshes, each row drawn from one camera framed on its
+/// first mesh, so that results sit at the scale of the object they stand
+/// beside; the first column grey (the ground truth), the rest `colour`; panels
+/// `size` pixels square, short rows padded.
+pub fn mesh_rows(rows: &[Vec<(&TriMesh, String)>], size: usize, colour: Rgb) -> Canvas {
+    let cols = rows.iter().map(Vec::len).max().unwrap_or(1).max(1);
+    let mut panels = Vec::new();
+    for row in rows {
+        let Some((first, _)) = row.first() else {
+            continue;
+        };
+        let (c, r) = bounds_ball(first.vertices.iter().copied());
+        let cam = Camera::framing(c, r, VIEW_DIR, DVec3::Z, size, size);
+        for (i, (m, caption)) in row.iter().enumerate() {
+            let mut cv = Canvas::new(size, size, WHITE);
+            let col = if i == 0 { [0.7, 0.7, 0.72] } else { colour };
+            cv.draw_mesh(&cam, m, &|_| col);
+            cv.text(10, 10, caption, BLACK, 1);
+            panels.push(cv);
+        }
+        for _ in row.len()..cols {
+            panels.push(Canvas::new(size, size, WHITE));
+        }
+    }
+    grid(&panels, cols)
+}
+
 /// Panels side by side in rows of `cols`.
 pub fn grid(panels: &[Canvas], cols: usize) -> Canvas {
     let cols = cols.max(1);
@@ -360,6 +387,37 @@ mod tests {
     /// The share of pixels that are not the white background.
     fn drawn(c: &Canvas) -> f64 {
         c.pixels.iter().filter(|p| **p != WHITE).count() as f64 / c.pixels.len() as f64
+    }
+
+    #[test]
+    fn mesh_rows_frame_each_row_on_its_first_mesh() {
+        let m = sphere();
+        let mut half = m.clone();
+        for v in &mut half.vertices {
+            *v *= 0.5;
+        }
+        let rows = vec![
+            vec![(&m, "truth".to_string()), (&half, "half".to_string())],
+            vec![(&half, "alone".to_string())],
+        ];
+        let c = mesh_rows(&rows, 100, [0.3, 0.5, 0.8]);
+        assert_eq!((c.width, c.height), (200, 200));
+        let share = |x0: usize, y0: usize| {
+            let mut n = 0;
+            for y in y0..y0 + 100 {
+                for x in x0..x0 + 100 {
+                    n += usize::from(c.pixels[y * c.width + x] != WHITE);
+                }
+            }
+            n as f64 / 1e4
+        };
+        // The half-size sphere beside its truth covers about a quarter as much;
+        // alone in its row it is framed as large as the truth.
+        let (truth, beside, alone) = (share(0, 0), share(100, 0), share(0, 100));
+        assert!(beside < 0.45 * truth, "{beside} vs {truth}");
+        assert!((alone - truth).abs() < 0.1 * truth, "{alone} vs {truth}");
+        // The padded panel is empty.
+        assert_eq!(share(100, 100), 0.0);
     }
 
     #[test]

@@ -15,7 +15,9 @@ use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, ScanSet, Scene};
 use serde::Serialize;
 
-/// The sensor the demo simulates.
+/// The sensor the demo simulates by default: the dome's layout the bundled
+/// hemisphere reconstructor was trained on (the hardware layout, `hemisphere`,
+/// gets its model with the next training run).
 const DEMO_SENSOR: &str = "hemisphere-gnomonic";
 
 #[derive(clap::Args)]
@@ -31,7 +33,12 @@ pub struct Args {
     /// Views to simulate and reconstruct from.
     #[arg(long, default_value_t = 64)]
     views: usize,
-    /// A reconstructor (default: the bundled hemisphere model).
+    /// The sensor that scans the object: hemisphere-gnomonic, palm or elbow
+    /// (each has a bundled reconstructor), another preset, or a manifold file
+    /// (with --model).
+    #[arg(long, default_value = DEMO_SENSOR)]
+    sensor: String,
+    /// A reconstructor (default: the bundled one for the sensor, `models/recon-SENSOR`).
     #[arg(long)]
     model: Option<PathBuf>,
     #[command(flatten)]
@@ -47,6 +54,7 @@ pub struct Args {
 #[derive(Serialize)]
 struct Summary {
     object: String,
+    sensor: String,
     views: usize,
     out: PathBuf,
     files: Vec<PathBuf>,
@@ -58,9 +66,7 @@ struct Summary {
 
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
-    // The dome's layout the bundled reconstructor was trained on (the hardware
-    // layout, `hemisphere`, gets its model with the next training run).
-    let sensor = super::load_sensor(DEMO_SENSOR)?;
+    let sensor = super::load_sensor(&a.sensor)?;
     let (name, mut mesh) = match &a.mesh {
         Some(p) => (p.display().to_string(), read_mesh(p)?),
         None => {
@@ -115,7 +121,7 @@ pub fn run(a: Args) -> Result<()> {
     let prior_dir = a.prior.folder().ok();
     let model_dir = match &a.model {
         Some(d) => Some(d.clone()),
-        None => super::bundled_model(&format!("recon-{DEMO_SENSOR}")).ok(),
+        None => super::bundled_model(&format!("recon-{}", sensor.name)).ok(),
     };
     let all: Vec<usize> = (0..scans.fields.len()).collect();
     let (recon, note): (Option<TriMesh>, Option<String>) = match (model_dir, prior_dir) {
@@ -131,7 +137,10 @@ pub fn run(a: Args) -> Result<()> {
         }
         _ => (
             None,
-            Some("no bundled reconstructor or prior found: showing the proximity hull only".into()),
+            Some(format!(
+                "no bundled reconstructor for sensor '{}' or no prior found: showing the proximity hull only",
+                sensor.name
+            )),
         ),
     };
     let recon_metrics = match &recon {
@@ -221,6 +230,7 @@ pub fn run(a: Args) -> Result<()> {
     ]);
     let s = Summary {
         object: name,
+        sensor: sensor.name.clone(),
         views: scans.fields.len(),
         out: a.out.clone(),
         files,
@@ -237,8 +247,8 @@ pub fn run(a: Args) -> Result<()> {
         return super::print_json(&s);
     }
     println!(
-        "{} seen in {} simulated views by the {DEMO_SENSOR} sensor:",
-        s.object, s.views
+        "{} seen in {} simulated views by the {} sensor:",
+        s.object, s.views, s.sensor
     );
     if let Some(m) = &s.reconstruction {
         println!(

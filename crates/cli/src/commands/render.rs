@@ -33,6 +33,20 @@ pub enum RenderCommand {
         #[arg(long, default_value_t = 640)]
         height: usize,
     },
+    /// Meshes in rows, for comparison figures: each row is drawn from one camera
+    /// framed on its first mesh (the ground truth, in grey), so the others show
+    /// at its scale; e.g. `--row truth.ply=object,a.ply=palm,b.ply=elbow`.
+    Grid {
+        /// One row: comma-separated MESH or MESH=CAPTION (repeatable, one row each;
+        /// captions cannot hold commas).
+        #[arg(long = "row", required = true)]
+        rows: Vec<String>,
+        /// Panel size in pixels (square).
+        #[arg(long, default_value_t = 360)]
+        size: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 pub fn run(c: RenderCommand) -> Result<()> {
@@ -85,6 +99,32 @@ pub fn run(c: RenderCommand) -> Result<()> {
             let m = proximity3d_geometry::read_mesh(&mesh)?;
             let title = format!("{} ({} faces)", mesh.display(), m.faces.len());
             figures::mesh(&m, [0.85, 0.55, 0.35], &title, width, height).save_png(&out)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+        RenderCommand::Grid { rows, size, out } => {
+            super::check_output("--out", &out, super::Output::Png)?;
+            anyhow::ensure!(
+                (64..=4096).contains(&size),
+                "--size must be within 64..=4096"
+            );
+            let mut meshes = Vec::new();
+            for (r, row) in rows.iter().enumerate() {
+                let mut cells = Vec::new();
+                for cell in row.split(',').map(str::trim).filter(|c| !c.is_empty()) {
+                    let (path, caption) = cell.split_once('=').unwrap_or((cell, cell));
+                    let m = proximity3d_geometry::read_mesh(std::path::Path::new(path))
+                        .with_context(|| format!("--row {}", r + 1))?;
+                    cells.push((m, caption.to_string()));
+                }
+                anyhow::ensure!(!cells.is_empty(), "--row {}: no mesh", r + 1);
+                meshes.push(cells);
+            }
+            let refs: Vec<Vec<(&proximity3d_geometry::TriMesh, String)>> = meshes
+                .iter()
+                .map(|row| row.iter().map(|(m, c)| (m, c.clone())).collect())
+                .collect();
+            figures::mesh_rows(&refs, size, [0.35, 0.55, 0.85]).save_png(&out)?;
             println!("wrote {}", out.display());
             Ok(())
         }
