@@ -504,6 +504,60 @@ pub fn generate(family: Family, seed: u64, opts: &ProceduralOptions) -> TriMesh 
     mesh_sdf(&sdf, opts.resolution, opts.size)
 }
 
+/// A hand-like shape (longest side about 1, before rotation): a rounded palm,
+/// four fingers of varied length fanning slightly from its top edge and a thumb
+/// from its side, joined with fillets. Not a family: no dataset cycles through
+/// it, so it is never a training object, and figures can use it as one that no
+/// model has seen.
+pub fn hand_sdf(seed: u64) -> Sdf {
+    let r = &mut ChaCha8Rng::seed_from_u64(seed ^ 0x4A4E_D5EE_D000_0001);
+    let palm = Sdf::RoundBox {
+        h: DVec3::new(0.2, 0.06, 0.22),
+        r: 0.05,
+    };
+    let mut hand = palm;
+    let finger_r = 0.04;
+    for (k, x) in [-0.165, -0.055, 0.055, 0.165].into_iter().enumerate() {
+        // The middle fingers longest, as on a hand, each varied by ±10 %.
+        let len = [0.3, 0.36, 0.34, 0.26][k] * u(r, 0.9, 1.1);
+        let spread: f64 = x + u(r, -0.02, 0.02);
+        let base = DVec3::new(x, 0.0, 0.2);
+        let dir = DVec3::new(spread.sin(), 0.0, spread.cos());
+        let finger = Sdf::Capsule {
+            a: base,
+            b: base + dir * len,
+            r: finger_r,
+        };
+        hand = Sdf::SmoothUnion {
+            a: Box::new(hand),
+            b: Box::new(finger),
+            k: 0.03,
+        };
+    }
+    let angle = u(r, 0.7, 1.0);
+    let base = DVec3::new(-0.2, 0.0, -0.05);
+    let thumb = Sdf::Capsule {
+        a: base,
+        b: base + DVec3::new(-angle.sin(), 0.0, angle.cos()) * 0.22,
+        r: 0.05,
+    };
+    Sdf::SmoothUnion {
+        a: Box::new(hand),
+        b: Box::new(thumb),
+        k: 0.03,
+    }
+}
+
+/// The closed, outward-wound mesh of [`hand_sdf`], the same for the same seed.
+pub fn generate_hand(seed: u64, opts: &ProceduralOptions) -> TriMesh {
+    let mut sdf = hand_sdf(seed);
+    if opts.rotate {
+        let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0x4A4E_D5EE_D000_0002);
+        sdf = sdf.at(random_rotation(&mut r), DVec3::ZERO);
+    }
+    mesh_sdf(&sdf, opts.resolution, opts.size)
+}
+
 /// Wall thickness of the thin-walled shapes, relative to a longest side of about 1:
 /// 1–3 mm at 0.10 m, as the plates, bowls and book holders of the corpus's val split.
 pub const THIN_WALL: (f64, f64) = (0.01, 0.03);

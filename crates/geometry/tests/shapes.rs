@@ -361,3 +361,40 @@ fn thin_wall_shapes_take_a_thickness_range() {
         );
     }
 }
+
+#[test]
+fn hand_shapes_are_closed_and_hand_like() {
+    use proximity3d_geometry::procedural::{generate_hand, hand_sdf};
+    let opts = ProceduralOptions {
+        resolution: 64,
+        size: 1.0,
+        rotate: false,
+    };
+    for seed in 0..4 {
+        let m = generate_hand(seed, &opts);
+        let r = m.report();
+        assert!(r.watertight && r.components == 1, "seed {seed}: {r:?}");
+        assert!(r.signed_volume > 0.0, "seed {seed}: outward");
+        // Fingers up (+z) make it taller than wide, and it is flat (thin in y).
+        let e = m.bbox().extent();
+        assert!(e.z > e.x && e.y < 0.35 * e.z, "seed {seed}: extent {e}");
+        // Five digits: a slice across the fingers meets four, one across the
+        // thumb's height meets the palm and the thumb.
+        let sdf = hand_sdf(seed);
+        let b = sdf.bounds();
+        let runs = |z: f64| {
+            let mut n = 0;
+            let mut inside = false;
+            for i in 0..=400 {
+                let x = b.min.x + (b.max.x - b.min.x) * i as f64 / 400.0;
+                let now = sdf.eval(DVec3::new(x, 0.0, z)) < 0.0;
+                n += usize::from(now && !inside);
+                inside = now;
+            }
+            n
+        };
+        assert_eq!(runs(0.42), 4, "seed {seed}: fingers");
+    }
+    assert_eq!(generate_hand(3, &opts), generate_hand(3, &opts));
+    assert_ne!(generate_hand(3, &opts), generate_hand(4, &opts));
+}

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use proximity3d_geometry::metrics::{evaluate, MetricOptions, Metrics};
-use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::procedural::{generate, generate_hand, Family, ProceduralOptions};
 use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::Reconstructor;
@@ -25,7 +25,7 @@ pub struct Args {
     /// An object to scan (normalised to 0.10 m); default: a procedural shape.
     #[arg(long)]
     mesh: Option<PathBuf>,
-    /// The procedural family when no --mesh is given (`shapes list`).
+    /// The procedural family when no --mesh is given (`shapes list`), or `hand`.
     #[arg(long, default_value = "branched")]
     family: String,
     #[arg(long, default_value_t = 3)]
@@ -69,6 +69,17 @@ pub fn run(a: Args) -> Result<()> {
     let sensor = super::load_sensor(&a.sensor)?;
     let (name, mut mesh) = match &a.mesh {
         Some(p) => (p.display().to_string(), read_mesh(p)?),
+        None if a.family == "hand" => {
+            let opts = ProceduralOptions {
+                resolution: 96,
+                size: 0.1,
+                rotate: true,
+            };
+            (
+                format!("procedural hand (seed {})", a.seed),
+                generate_hand(a.seed, &opts),
+            )
+        }
         None => {
             let f = Family::ALL
                 .iter()

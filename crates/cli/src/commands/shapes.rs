@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use proximity3d_geometry::procedural::{
-    generate, generate_thin_wall, Family, ProceduralOptions, THIN_WALL_RESOLUTION,
+    generate, generate_hand, generate_thin_wall, Family, ProceduralOptions, THIN_WALL_RESOLUTION,
 };
 use proximity3d_geometry::write_mesh;
 use serde::Serialize;
@@ -16,9 +16,10 @@ pub enum ShapesCommand {
     },
     /// Write seeded procedural meshes: closed, outward-wound, longest side SIZE.
     Generate {
-        /// A family name, "all" to cycle through every family, or "thin_wall" for
+        /// A family name, "all" to cycle through every family, "thin_wall" for
         /// the shape prior's thin-walled training shapes (plates, bowls, trays, bent
-        /// sheets with 1–3 mm walls at 0.10 m; not used in datasets).
+        /// sheets with 1–3 mm walls at 0.10 m; not used in datasets), or "hand"
+        /// for a hand-like shape (palm, four fingers, a thumb; in no dataset).
         #[arg(long, default_value = "all")]
         family: String,
         /// How many shapes.
@@ -90,7 +91,8 @@ pub fn run(c: ShapesCommand) -> Result<()> {
                 size > 0.0 && size.is_finite(),
                 "--size must be a positive length in metres"
             );
-            let fixed: Option<Family> = if family == "all" || thin {
+            let hand = family == "hand";
+            let fixed: Option<Family> = if family == "all" || thin || hand {
                 None
             } else {
                 Some(family.parse().map_err(anyhow::Error::msg)?)
@@ -107,6 +109,8 @@ pub fn run(c: ShapesCommand) -> Result<()> {
                 let s = seed.wrapping_add(i);
                 let (name, m) = if thin {
                     ("thin_wall", generate_thin_wall(s, &opts))
+                } else if hand {
+                    ("hand", generate_hand(s, &opts))
                 } else {
                     (f.name(), generate(f, s, &opts))
                 };
