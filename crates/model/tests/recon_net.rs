@@ -253,3 +253,88 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
         .map(|(x, y)| (x - y).abs())
         .fold(0.0f32, f32::max)
 }
+
+#[test]
+fn cells_talk_to_each_other_only_with_cell_self_attention() {
+    let device = Device::flex();
+    let (b, cells, d) = (1, 512, 32);
+    device.seed(9);
+    let x = Tensor::<3>::random(
+        [b, cells, d],
+        burn::tensor::Distribution::Uniform(-1.0, 1.0),
+        &device,
+    );
+    let shape = Tensor::<3>::random(
+        [b, 8, d],
+        burn::tensor::Distribution::Uniform(-1.0, 1.0),
+        &device,
+    );
+    // Change cell 7's query alone (not by a constant, which LayerNorm removes).
+    let bump = Tensor::<3>::zeros([b, cells, d], &device).slice_assign(
+        [0..1, 7..8, 0..d],
+        Tensor::<3>::random(
+            [1, 1, d],
+            burn::tensor::Distribution::Uniform(-1.0, 1.0),
+            &device,
+        ),
+    );
+    for (self_attention, cells_coupled) in [(false, false), (true, true)] {
+        device.seed(1);
+        let net = tiny(Aggregation::Msa)
+            .with_cell_self_attention(self_attention)
+            .init(&device);
+        let a = host(net.decode_cells(x.clone(), shape.clone()).features);
+        let c = host(
+            net.decode_cells(x.clone() + bump.clone(), shape.clone())
+                .features,
+        );
+        let latent = 32;
+        let own = max_abs_diff(&a[7 * latent..8 * latent], &c[7 * latent..8 * latent]);
+        let others = max_abs_diff(
+            &[&a[..7 * latent], &a[8 * latent..]].concat(),
+            &[&c[..7 * latent], &c[8 * latent..]].concat(),
+        );
+        assert!(own > 1e-3, "cell 7's own features moved by {own}");
+        if cells_coupled {
+            assert!(
+                others > 1e-5,
+                "with self-attention the others moved by {others}"
+            );
+        } else {
+            assert_eq!(others, 0.0, "without self-attention the others moved");
+        }
+    }
+}
+
+#[test]
+fn the_reference_switches_keep_the_output_shapes_and_the_view_order_invariance() {
+    let device = Device::flex();
+    let m = sensor();
+    let s = SensorInputs::new(&m, 0.05, &device);
+    device.seed(4);
+    let net = tiny(Aggregation::Msa)
+        .with_cell_self_attention(true)
+        .with_shape_projection(true)
+        .with_fusion_post_norm(true)
+        .with_fourier(10)
+        .with_evidence(false)
+        .init(&device);
+    let terms = net.sensor_terms(&s);
+    let (f, xi) = inputs(2, 5, m.len(), 6, &device);
+    let a = net.forward(f.clone(), xi.clone(), &s, &terms, None);
+    assert_eq!(a.occupancy.dims(), [2, 512]);
+    assert_eq!(a.features.dims(), [2, 512, 32]);
+    let idx = Tensor::<1, Int>::from_data(TensorData::new(vec![4i64, 2, 0, 3, 1], [5]), &device);
+    let b = net.forward(
+        f.select(1, idx.clone()),
+        xi.select(1, idx),
+        &s,
+        &terms,
+        None,
+    );
+    let worst = max_abs_diff(&host(a.features), &host(b.features));
+    assert!(
+        worst < 1e-4,
+        "permuting the views changed the features by {worst}"
+    );
+}

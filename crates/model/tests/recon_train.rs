@@ -49,6 +49,7 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
         &sensor,
         &prior,
         proximity3d_model::recon::FeatureScale::of(&objs),
+        None,
         Default::default(),
     );
     Reconstructor::save(&cpu, file, &sensor, &dir.join("model")).unwrap();
@@ -144,6 +145,7 @@ fn a_model_accepts_the_priors_that_share_its_latent_space() {
         prior_sha256: prior.file.weights_sha256.clone(),
         prior_latent_space: space,
         feature_scale: proximity3d_model::recon::FeatureScale::identity(8),
+        input_scale: None,
         weights_sha256: String::new(),
         trained_views: None,
         field_units: Default::default(),

@@ -23,8 +23,9 @@ pub struct ReconArgs {
     data: PathBuf,
     #[command(flatten)]
     prior: super::PriorArg,
-    /// `cpu` (small, for two CPU cores), `paper` (d = 384, docs/recon.md) or a TOML
-    /// file with any of the fields of a run's config.toml (the rest keep the cpu
+    /// `cpu` (small, for two CPU cores), `paper` (d = 384), `reference` (the
+    /// reference code's recipe at the cpu width; docs/recon.md) or a TOML file
+    /// with any of the fields of a run's config.toml (the rest keep the cpu
     /// preset's values; an unknown field is an error).
     #[arg(long, default_value = "cpu")]
     config: String,
@@ -73,14 +74,14 @@ struct TrainSummary {
 
 pub fn train(a: ReconArgs) -> Result<()> {
     let t0 = Instant::now();
-    let mut cfg = match a.config.as_str() {
-        "cpu" => TrainReconConfig::cpu(),
-        "paper" => TrainReconConfig::paper(),
-        f => TrainReconConfig::from_toml_over(
+    let mut cfg = match TrainReconConfig::preset(&a.config) {
+        Some(c) => c,
+        None => TrainReconConfig::from_toml_over(
             &TrainReconConfig::cpu(),
-            &std::fs::read_to_string(f).with_context(|| format!("reading config {f}"))?,
+            &std::fs::read_to_string(&a.config)
+                .with_context(|| format!("reading config {}", a.config))?,
         )
-        .map_err(|e| anyhow::anyhow!("config {f}: {e}"))?,
+        .map_err(|e| anyhow::anyhow!("config {}: {e}", a.config))?,
     };
     if let Some(s) = a.steps {
         cfg.train.steps = s;
@@ -145,6 +146,9 @@ pub fn train(a: ReconArgs) -> Result<()> {
         &sensor,
         &prior,
         proximity3d_model::recon::FeatureScale::of(&train_objs),
+        cfg.net
+            .standardise_inputs
+            .then(|| proximity3d_model::recon::InputScale::of(&train_objs)),
         Provenance {
             command: std::env::args().collect::<Vec<_>>().join(" "),
             data: vec![a.data.display().to_string()],

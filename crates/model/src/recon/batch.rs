@@ -39,6 +39,18 @@ pub struct FieldNoise {
     pub noise: f64,
     /// Probability that a channel reads zero.
     pub drop: f64,
+    /// The offset is drawn once per sample and shared by all its views (the
+    /// reference code's), not once per view. Absent in older files: per view.
+    #[serde(default)]
+    pub offset_per_sample: bool,
+    /// Pose jitter: each view's rotation turned by up to this angle (rad) about
+    /// a random axis. Absent in older files: none.
+    #[serde(default)]
+    pub pose_rotation: f64,
+    /// Pose jitter: each view's position moved by up to this (m) along each
+    /// axis. Absent in older files: none.
+    #[serde(default)]
+    pub pose_translation: f64,
 }
 
 impl Default for FieldNoise {
@@ -48,6 +60,9 @@ impl Default for FieldNoise {
             offset: 0.01,
             noise: 0.01,
             drop: 0.02,
+            offset_per_sample: false,
+            pose_rotation: 0.0,
+            pose_translation: 0.0,
         }
     }
 }
@@ -98,6 +113,55 @@ impl FeatureScale {
     }
 }
 
+/// Per-channel standardisation of the fields the network reads (the reference
+/// code's): (C_j − μ_j) / σ, a mean per channel and one standard deviation.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct InputScale {
+    /// μ_j, per channel.
+    pub mean: Vec<f32>,
+    /// σ, over all channels (at least 1e-6).
+    pub std: f32,
+}
+
+impl InputScale {
+    /// From every view of `objects`.
+    pub fn of(objects: &[ReconObject]) -> InputScale {
+        let n = objects
+            .first()
+            .and_then(|o| o.fields.first())
+            .map_or(0, Vec::len);
+        let mut sum = vec![0f64; n];
+        let mut count = 0usize;
+        for f in objects.iter().flat_map(|o| &o.fields) {
+            for (s, &x) in sum.iter_mut().zip(f) {
+                *s += x as f64;
+            }
+            count += 1;
+        }
+        let mean: Vec<f64> = sum.iter().map(|s| s / count.max(1) as f64).collect();
+        let mut sq = 0f64;
+        for f in objects.iter().flat_map(|o| &o.fields) {
+            for (m, &x) in mean.iter().zip(f) {
+                sq += (x as f64 - m).powi(2);
+            }
+        }
+        let std = (sq / (count * n).max(1) as f64).sqrt().max(1e-6);
+        InputScale {
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std: std as f32,
+        }
+    }
+
+    /// Standardises views of N channels in place (`fields` is \[V·N\]).
+    pub fn apply(&self, fields: &mut [f32]) {
+        for view in fields.chunks_mut(self.mean.len().max(1)) {
+            for (x, m) in view.iter_mut().zip(&self.mean) {
+                *x = (*x - m) / self.std;
+            }
+        }
+    }
+}
+
 /// ξ_i = [b_i / scale, ρ(R̄_i)].
 pub fn pose_input(p: &Pose, scale: f64) -> [f32; 9] {
     let b = p.translation / scale;
@@ -108,6 +172,19 @@ pub fn pose_input(p: &Pose, scale: f64) -> [f32; 9] {
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
     let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A pose as a tracker would report it: turned by up to `pose_rotation` about a
+/// random axis and moved by up to `pose_translation` along each axis.
+fn jittered(p: &Pose, nz: &FieldNoise, rng: &mut ChaCha8Rng) -> Pose {
+    let axis = DVec3::new(normal(rng), normal(rng), normal(rng)).normalize_or(DVec3::Z);
+    let angle = nz.pose_rotation * (2.0 * rng.random::<f64>() - 1.0);
+    let mut u = || nz.pose_translation * (2.0 * rng.random::<f64>() - 1.0);
+    let shift = DVec3::new(u(), u(), u());
+    Pose::new(
+        glam::DMat3::from_axis_angle(axis, angle) * p.rotation,
+        p.translation + shift,
+    )
 }
 
 /// A batch on the host.
@@ -150,6 +227,8 @@ pub struct BatchSpec<'a> {
     pub feature_scale: &'a FeatureScale,
     /// The sensor and τ, d_max when the network reads cell evidence.
     pub evidence: Option<(&'a SensingManifold, EvidenceOptions)>,
+    /// The fields' standardisation, when the network reads standardised fields.
+    pub input_scale: Option<&'a InputScale>,
 }
 
 /// Builds a batch from objects and the views chosen for each (`noise` with its
@@ -179,13 +258,27 @@ pub fn make_batch(
     let mut samples = Vec::with_capacity(b);
     let mut poses = Vec::with_capacity(b * v);
     for (i, (o, vs)) in objects.iter().zip(views).enumerate() {
+        let sample_offset = match noise.as_mut() {
+            Some((nz, rng)) if nz.offset_per_sample => nz.offset * normal(rng),
+            _ => 0.0,
+        };
         for &k in vs {
-            poses.push(o.poses[k]);
             let f = &o.fields[k];
+            let pose = match noise.as_mut() {
+                Some((nz, rng)) if nz.pose_rotation > 0.0 || nz.pose_translation > 0.0 => {
+                    jittered(&o.poses[k], nz, rng)
+                }
+                _ => o.poses[k],
+            };
+            poses.push(pose);
             match noise.as_mut() {
                 Some((nz, rng)) => {
                     let gain = 1.0 + nz.gain * (2.0 * rng.random::<f64>() - 1.0);
-                    let off = nz.offset * normal(rng);
+                    let off = if nz.offset_per_sample {
+                        sample_offset
+                    } else {
+                        nz.offset * normal(rng)
+                    };
                     for &c in f {
                         let x = if rng.random::<f64>() < nz.drop {
                             0.0
@@ -197,7 +290,7 @@ pub fn make_batch(
                 }
                 None => fields.extend_from_slice(f),
             }
-            xi.extend_from_slice(&pose_input(&o.poses[k], scale));
+            xi.extend_from_slice(&pose_input(&pose, scale));
         }
         for (t, &c) in o.target.cells.iter().enumerate() {
             occupancy[i * cells + c] = 1.0;
@@ -230,9 +323,13 @@ pub fn make_batch(
             token_rows.push((i * cells + cells_i.get(t).copied().unwrap_or(0)) as i64);
         }
     }
+    // Evidence reads proximity fields; the network may read standardised ones.
     let evidence = spec
         .evidence
         .map(|(sensor, opts)| cell_evidence(sensor, grid, &fields, &poses, b, &opts));
+    if let Some(s) = spec.input_scale {
+        s.apply(&mut fields);
+    }
     ReconBatch {
         evidence,
         batch: b,

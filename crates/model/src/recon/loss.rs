@@ -20,6 +20,23 @@ pub struct LossWeights {
     pub feature: f64,
     /// λ_D, the decoder Chamfer term's weight.
     pub chamfer: f64,
+    /// The units of the feature term. Absent in older files: standardised.
+    #[serde(default)]
+    pub feature_units: FeatureUnits,
+}
+
+/// How the feature term measures ‖f̂_ℓ − f*_ℓ‖².
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FeatureUnits {
+    /// In standardised units, averaged over the channels: every channel weighs
+    /// the same, and the term is of the SoftIoU's order.
+    #[default]
+    Standardised,
+    /// In the latent's raw units, summed over the channels (the reference
+    /// code's): channel c weighs σ_c², and the term outweighs the SoftIoU by
+    /// orders of magnitude, so the loss is mostly the latent's.
+    Raw,
 }
 
 impl Default for LossWeights {
@@ -28,6 +45,7 @@ impl Default for LossWeights {
             occupancy: 1.0,
             feature: 1.0,
             chamfer: 0.1,
+            feature_units: FeatureUnits::Standardised,
         }
     }
 }
@@ -113,6 +131,28 @@ pub fn soft_iou(prob: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
         .mean()
 }
 
+/// The feature term: the mean over the true active cells (`mask` [B, cells])
+/// of ‖f̂_ℓ − f*_ℓ‖², with predictions and targets [B, cells, L] in
+/// standardised units and `std` [1, 1, L] their scale: averaged over the
+/// channels in those units, or summed over them in raw units ((f̂ − f*) σ).
+pub fn feature_term(
+    pred: Tensor<3>,
+    target: Tensor<3>,
+    mask: Tensor<2>,
+    std: Tensor<3>,
+    units: FeatureUnits,
+) -> Tensor<1> {
+    let [b, cells, _] = pred.dims();
+    let delta = pred - target;
+    let diff = match units {
+        FeatureUnits::Standardised => delta.powf_scalar(2.0).mean_dim(2),
+        FeatureUnits::Raw => (delta * std).powf_scalar(2.0).sum_dim(2),
+    };
+    (diff.reshape([b, cells]) * mask.clone())
+        .sum()
+        .div(mask.sum().add_scalar(1e-6))
+}
+
 impl ReconNet {
     /// The loss of a batch. `decoder` is the frozen prior's decoder (its
     /// parameters get no updates: only the reconstructor's are optimised).
@@ -132,16 +172,16 @@ impl ReconNet {
             t.evidence.as_ref(),
         );
         let occupancy = soft_iou(sigmoid(out.occupancy.clone()), t.occupancy.clone());
-        // mean over ℓ ∈ A* of ‖f̂_ℓ − f*_ℓ‖², in standardised units and averaged
-        // over the channels (docs/recon.md: the plain sum drowned the SoftIoU).
-        let diff = (out.features.clone() - t.features.clone())
-            .powf_scalar(2.0)
-            .mean_dim(2);
+        // mean over ℓ ∈ A* of ‖f̂_ℓ − f*_ℓ‖²: in standardised units averaged over
+        // the channels, or in raw units ((f̂ − f*) σ) summed over them.
         let [b, cells, width] = out.features.dims();
-        let mask = t.feature_mask.clone();
-        let feature = (diff.reshape([b, cells]) * mask.clone())
-            .sum()
-            .div(mask.sum().add_scalar(1e-6));
+        let feature = feature_term(
+            out.features.clone(),
+            t.features.clone(),
+            t.feature_mask.clone(),
+            t.feature_std.clone(),
+            w.feature_units,
+        );
         // D(ẑ) on the true structure with the predicted features, at surface points:
         // |SDF| there is the distance from the ground truth to the decoded surface.
         let z = (out.features.clone() * t.feature_std.clone() + t.feature_mean.clone())

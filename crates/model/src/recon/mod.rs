@@ -9,9 +9,9 @@ pub mod net;
 pub mod trainer;
 
 pub use crate::kernels::nbhd::{neighbourhood_attention, Neighbourhood};
-pub use batch::{make_batch, FeatureScale, FieldNoise, ReconBatch, ReconObject};
+pub use batch::{make_batch, FeatureScale, FieldNoise, InputScale, ReconBatch, ReconObject};
 pub use evidence::{cell_evidence, CellEvidence, EvidenceHost, EvidenceOptions};
-pub use loss::{LossWeights, ReconLoss, ReconTensors};
+pub use loss::{FeatureUnits, LossWeights, ReconLoss, ReconTensors};
 pub use model::{Prediction, ReconModelFile, Reconstructor};
 pub use net::{
     dense_attention, posed_sites, Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs,

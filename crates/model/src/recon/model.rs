@@ -11,7 +11,7 @@ use proximity3d_sensor::{FieldUnits, SensingManifold};
 use proximity3d_sim::scan_set::ScanSet;
 use serde::{Deserialize, Serialize};
 
-use super::batch::{pose_input, FeatureScale};
+use super::batch::{pose_input, FeatureScale, InputScale};
 use super::evidence::{cell_evidence, CellEvidence};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use super::trainer::TrainReconConfig;
@@ -40,6 +40,7 @@ pub struct ReconModelFile {
     /// The format's version (1).
     pub version: u32,
     /// The network's sizes and switches.
+    #[serde(deserialize_with = "super::net::net_config_with_defaults")]
     pub net: ReconNetConfig,
     /// The latent grid it predicts on.
     pub grid: LatentGrid,
@@ -53,6 +54,10 @@ pub struct ReconModelFile {
     pub prior_latent_space: Option<String>,
     /// The network predicts (f − mean) / std per latent channel.
     pub feature_scale: FeatureScale,
+    /// The fields' standardisation, when the network reads standardised
+    /// fields (`net.standardise_inputs`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_scale: Option<InputScale>,
     /// SHA-256 of the weights file.
     pub weights_sha256: String,
     /// The range of view counts V it was trained on. Absent in older files.
@@ -70,12 +75,14 @@ pub struct ReconModelFile {
 impl ReconModelFile {
     /// The record of a network trained with `cfg` on `sensor` against `prior`,
     /// its latent features scaled by `feature_scale` (the weights' hash is
-    /// filled in when it is saved).
+    /// filled in when it is saved), reading fields standardised by
+    /// `input_scale` when the config asks for it.
     pub fn new(
         cfg: &TrainReconConfig,
         sensor: &SensingManifold,
         prior: &Prior,
         feature_scale: FeatureScale,
+        input_scale: Option<InputScale>,
         training: Provenance,
     ) -> Self {
         ReconModelFile {
@@ -91,6 +98,7 @@ impl ReconModelFile {
             prior_sha256: prior.file.weights_sha256.clone(),
             prior_latent_space: Some(prior.latent_space().to_string()),
             feature_scale,
+            input_scale,
             weights_sha256: String::new(),
             trained_views: Some([cfg.train.views_min, cfg.train.views_max]),
             // The trainer takes proximity fields only (`load_objects` checks).
@@ -181,6 +189,28 @@ impl Reconstructor {
                     file.net.latent
                 ),
             ));
+        }
+        match (&file.input_scale, file.net.standardise_inputs) {
+            (None, true) => {
+                return Err(ferr(
+                    &mt,
+                    "net.standardise_inputs is set but input_scale is missing",
+                ))
+            }
+            (Some(s), _)
+                if s.mean.len() != file.sensor.channels
+                    || s.mean.iter().any(|m| !m.is_finite())
+                    || !(s.std.is_finite() && s.std > 0.0) =>
+            {
+                return Err(ferr(
+                    &mt,
+                    format!(
+                        "input_scale needs {} finite means and a positive standard deviation",
+                        file.sensor.channels
+                    ),
+                ))
+            }
+            _ => {}
         }
         let sp = dir.join("sensor.json");
         let (sensor, _) = SensingManifold::read(&sp).map_err(|e| ferr(&sp, e))?;
@@ -275,6 +305,14 @@ impl Reconstructor {
             let host = cell_evidence(&self.sensor, &g, &fields, &poses, 1, &opts);
             CellEvidence::new(&host, 1, g.cells(), &self.device)
         });
+        if let Some(s) = self
+            .file
+            .input_scale
+            .as_ref()
+            .filter(|_| self.file.net.standardise_inputs)
+        {
+            s.apply(&mut fields);
+        }
         let f = Tensor::<3>::from_data(TensorData::new(fields, [1, v, n]), &self.device);
         let x = Tensor::<3>::from_data(TensorData::new(xi, [1, v, 9]), &self.device);
         let terms = self.net.sensor_terms(&self.inputs);

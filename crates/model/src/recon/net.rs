@@ -115,6 +115,42 @@ pub struct ReconNetConfig {
     /// d_max (m) of docs/sensing.md, to place the felt points.
     #[config(default = 0.03)]
     pub d_max: f64,
+    /// Cells talk to each other: each cell block self-attends over the 512
+    /// cells before it reads the shape tokens (the reference code's decoder).
+    /// Without it, neighbouring cells predict their features independently.
+    #[config(default = false)]
+    pub cell_self_attention: bool,
+    /// A final LayerNorm and a linear projection on the shape tokens S before
+    /// the cells read them (the reference code's).
+    #[config(default = false)]
+    pub shape_projection: bool,
+    /// Post-norm fusion layers with a ReLU feed-forward (the reference code's);
+    /// otherwise pre-norm with GELU.
+    #[config(default = false)]
+    pub fusion_post_norm: bool,
+    /// The fields are standardised per channel before the network reads them,
+    /// (C_j − μ_j) / σ with the training fields' statistics (the reference
+    /// code's; recorded in model.toml as `input_scale`).
+    #[config(default = false)]
+    pub standardise_inputs: bool,
+}
+
+/// Deserialises a `[net]` table in which fields added after it was written may
+/// be missing: they take [`ReconNetConfig::new`]'s defaults, the behaviour
+/// before they existed (burn's `Config` derive gives serde no defaults).
+pub fn net_config_with_defaults<'de, D>(d: D) -> Result<ReconNetConfig, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    use serde::de::Error;
+    use serde::Deserialize;
+    let given = toml::Value::deserialize(d)?;
+    let mut base = toml::Value::try_from(ReconNetConfig::new()).map_err(D::Error::custom)?;
+    match (&mut base, given) {
+        (toml::Value::Table(b), toml::Value::Table(g)) => b.extend(g),
+        _ => return Err(D::Error::custom("[net] must be a table")),
+    }
+    base.try_into().map_err(D::Error::custom)
 }
 
 impl ReconNetConfig {
@@ -167,13 +203,24 @@ impl ReconNetConfig {
             tokens: param([1, self.shape_tokens + self.register_tokens, d], device),
             fusion: TransformerEncoderConfig::new(d, 4 * d, self.heads, self.fusion_layers)
                 .with_dropout(0.0)
-                .with_norm_first(true)
+                .with_norm_first(!self.fusion_post_norm)
+                .with_activation(if self.fusion_post_norm {
+                    burn::nn::activation::ActivationConfig::Relu
+                } else {
+                    burn::nn::activation::ActivationConfig::Gelu
+                })
                 .init(device),
+            shape_norm: self.shape_projection.then(ln),
+            shape_proj: self
+                .shape_projection
+                .then(|| LinearConfig::new(d, d).init(device)),
             cell_queries: param([1, self.cells, d], device),
             cell_pos: LinearConfig::new(POS_DIM, d).init(device),
             psi_e: self.evidence.then(|| Mlp2::new(d + 2, d, d, device)),
             cell: (0..self.cell_layers)
                 .map(|_| CrossBlock {
+                    self_norm: self.cell_self_attention.then(ln),
+                    self_attn: self.cell_self_attention.then(|| mha(d, self.heads, device)),
                     norm1: ln(),
                     attn: mha(d, self.heads, device),
                     norm2: ln(),
@@ -634,9 +681,12 @@ impl QueryPool {
     }
 }
 
-/// Pre-norm cross-attention block: the cell queries read the shape tokens S.
+/// Pre-norm cell block: with cell self-attention the cells first attend to
+/// each other, then the cell queries read the shape tokens S, then an FFN.
 #[derive(Module, Debug)]
 pub struct CrossBlock {
+    self_norm: Option<LayerNorm>,
+    self_attn: Option<MultiHeadAttention>,
     norm1: LayerNorm,
     attn: MultiHeadAttention,
     norm2: LayerNorm,
@@ -645,6 +695,13 @@ pub struct CrossBlock {
 
 impl CrossBlock {
     fn forward(&self, x: Tensor<3>, s: Tensor<3>) -> Tensor<3> {
+        let x = match (&self.self_norm, &self.self_attn) {
+            (Some(norm), Some(attn)) => {
+                let y = norm.forward(x.clone());
+                x + attn.forward(MhaInput::self_attn(y)).context
+            }
+            _ => x,
+        };
         let y = self.norm1.forward(x.clone());
         let x = x + self.attn.forward(MhaInput::new(y, s.clone(), s)).context;
         let y = self.norm2.forward(x.clone());
@@ -668,6 +725,9 @@ pub struct ReconNet {
     psi_t: Mlp2,
     tokens: Param<Tensor<3>>,
     fusion: TransformerEncoder,
+    /// The final norm and projection of the shape tokens (`shape_projection`).
+    shape_norm: Option<LayerNorm>,
+    shape_proj: Option<Linear>,
     cell_queries: Param<Tensor<3>>,
     /// The cell centre's sinusoidal encoding, added to its learned query so that
     /// the 512 queries differ from the first step.
@@ -819,7 +879,10 @@ impl ReconNet {
         let lead = self.tokens.val().dims()[1];
         let tok = Tensor::cat(vec![self.tokens.val().expand([b, lead, d]), views], 1);
         let out = self.fusion.forward(TransformerEncoderInput::new(tok));
-        let shape = out.slice([0..b, 0..self.shape_tokens, 0..d]);
+        let mut shape = out.slice([0..b, 0..self.shape_tokens, 0..d]);
+        if let (Some(norm), Some(proj)) = (&self.shape_norm, &self.shape_proj) {
+            shape = proj.forward(norm.forward(shape));
+        }
         // 512 cell queries cross-attend to S.
         let cells = self.cell_queries.val().dims()[1];
         let pos = self.cell_pos.forward(cell_positions(cells, &device));
@@ -827,6 +890,14 @@ impl ReconNet {
         if let Some(e) = e {
             x = x + e;
         }
+        self.decode_cells(x, shape)
+    }
+
+    /// The cell decoder: cell queries x [B, cells, d] (with their positions and
+    /// evidence) read the shape tokens S [B, S, d] through the cell blocks, and
+    /// each cell gives its occupancy logit and features.
+    pub fn decode_cells(&self, mut x: Tensor<3>, shape: Tensor<3>) -> ReconOutput {
+        let [b, cells, _] = x.dims();
         for blk in &self.cell {
             x = blk.forward(x, shape.clone());
         }

@@ -17,8 +17,10 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::batch::{make_batch, pick_views, BatchSpec, FeatureScale, FieldNoise, ReconObject};
-use super::loss::{LossWeights, ReconTensors};
+use super::batch::{
+    make_batch, pick_views, BatchSpec, FeatureScale, FieldNoise, InputScale, ReconObject,
+};
+use super::loss::{FeatureUnits, LossWeights, ReconTensors};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::prior::net::ShapePrior;
 use crate::prior::Prior;
@@ -28,6 +30,7 @@ use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkp
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct TrainReconConfig {
     /// The network.
+    #[serde(deserialize_with = "super::net::net_config_with_defaults")]
     pub net: ReconNetConfig,
     /// The schedule, loss and noise.
     pub train: ReconSettings,
@@ -66,6 +69,19 @@ pub struct ReconSettings {
     pub val_every: usize,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
+    /// The cosine schedule decays to this share of the peak learning rate.
+    /// Absent in older files: 0.05.
+    #[serde(default = "default_lr_floor")]
+    pub lr_floor: f64,
+    /// Two-split views (the reference code's): each sample's V views are split
+    /// at s drawn from [lo, hi] into two forward passes whose losses are
+    /// averaged, so one step sees two view counts. Absent: one pass.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_views: Option<[usize; 2]>,
+}
+
+fn default_lr_floor() -> f64 {
+    0.05
 }
 
 impl TrainReconConfig {
@@ -89,6 +105,8 @@ impl TrainReconConfig {
                 noise: FieldNoise::default(),
                 val_every: 500,
                 checkpoint_every: 250,
+                lr_floor: default_lr_floor(),
+                split_views: None,
             },
         }
     }
@@ -113,6 +131,60 @@ impl TrainReconConfig {
         }
     }
 
+    /// The reference code's recipe where two cores allow (docs/recon.md,
+    /// `reference`): cell self-attention, the raw-unit summed feature loss, the
+    /// shape tokens' norm and projection, post-norm ReLU fusion layers, the pose
+    /// encoded by 10 frequencies, per-channel input standardisation, a per-sample
+    /// field offset and pose jitter, 128 views split at s ∈ [32, 96] into two
+    /// passes, weight decay 1e-6 and a cosine decay to 0.1×; no cell evidence
+    /// (the cells see only the shape tokens) and no decoder Chamfer term (off in
+    /// the reference's config). Width and steps are the cpu preset's.
+    pub fn reference() -> Self {
+        let c = Self::cpu();
+        TrainReconConfig {
+            net: c
+                .net
+                .clone()
+                .with_evidence(false)
+                .with_cell_self_attention(true)
+                .with_shape_projection(true)
+                .with_fusion_post_norm(true)
+                .with_fourier(10)
+                .with_standardise_inputs(true),
+            train: ReconSettings {
+                views_min: 128,
+                views_max: 128,
+                val_views: 64,
+                weight_decay: 1e-6,
+                lr_floor: 0.1,
+                split_views: Some([32, 96]),
+                weights: LossWeights {
+                    occupancy: 1.0,
+                    feature: 1.0,
+                    chamfer: 0.0,
+                    feature_units: FeatureUnits::Raw,
+                },
+                noise: FieldNoise {
+                    offset_per_sample: true,
+                    pose_rotation: 1f64.to_radians(),
+                    pose_translation: 2.0 / 120.0 * c.net.position_scale,
+                    ..c.train.noise
+                },
+                ..c.train
+            },
+        }
+    }
+
+    /// A preset by name: `cpu`, `paper` or `reference`.
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "cpu" => Some(Self::cpu()),
+            "paper" => Some(Self::paper()),
+            "reference" => Some(Self::reference()),
+            _ => None,
+        }
+    }
+
     /// A config file over `preset`: the fields it leaves out keep the preset's
     /// values, and a field the config does not have is an error that names it.
     pub fn from_toml_over(preset: &TrainReconConfig, text: &str) -> Result<Self, String> {
@@ -122,6 +194,9 @@ impl TrainReconConfig {
         base.try_into().map_err(|e: toml::de::Error| e.to_string())
     }
 }
+
+/// Fields a preset may leave out (TOML has no "none"), which a file may still set.
+const OPTIONAL_FIELDS: &[&str] = &["train.split_views"];
 
 /// Writes `over` into `base`; keys `base` lacks are refused (a misspelt field
 /// would otherwise be ignored without a word).
@@ -136,6 +211,9 @@ fn merge_known(base: &mut toml::Value, over: toml::Value, path: &str) -> Result<
                 };
                 match b.get_mut(&k) {
                     Some(slot) => merge_known(slot, v, &here)?,
+                    None if OPTIONAL_FIELDS.contains(&here.as_str()) => {
+                        b.insert(k, v);
+                    }
                     None => return Err(format!("unknown field `{here}`")),
                 }
             }
@@ -304,14 +382,39 @@ fn step_inputs(
     (which, views, rng)
 }
 
+/// The view subsets of one step's passes: all views in one pass, or with
+/// `split` = [lo, hi] every sample's views cut at one s drawn from [lo, hi]
+/// (kept inside 1..V) into two passes.
+pub fn split_passes(
+    views: Vec<Vec<usize>>,
+    split: Option<[usize; 2]>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<Vec<usize>>> {
+    let v = views.first().map_or(0, Vec::len);
+    match split {
+        Some([lo, hi]) if v >= 2 => {
+            let lo = lo.clamp(1, v - 1);
+            let s = rng.random_range(lo..=hi.clamp(lo, v - 1));
+            let (a, b) = views
+                .iter()
+                .map(|vs| (vs[..s].to_vec(), vs[s..].to_vec()))
+                .unzip();
+            vec![a, b]
+        }
+        _ => vec![views],
+    }
+}
+
 /// How the batches of a run are built.
 pub fn batch_spec<'a>(
     cfg: &TrainReconConfig,
     grid: &'a crate::LatentGrid,
     scale: &'a FeatureScale,
     sensor: &'a SensingManifold,
+    input_scale: Option<&'a InputScale>,
 ) -> BatchSpec<'a> {
     BatchSpec {
+        input_scale,
         grid,
         position_scale: cfg.net.position_scale,
         queries: cfg.train.surface_points,
@@ -418,17 +521,43 @@ pub fn train_recon(
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
     // Targets are standardised by the training objects' statistics (the same on resume).
     let scale = FeatureScale::of(train);
-    let spec = batch_spec(cfg, grid, &scale, sensor);
+    let input_scale = cfg.net.standardise_inputs.then(|| InputScale::of(train));
+    let spec = batch_spec(cfg, grid, &scale, sensor, input_scale.as_ref());
     let val_batches = validation_batches(val, cfg, &spec, &device);
     while hist.step < t.steps {
         let step = hist.step;
         let (which, views, mut rng) = step_inputs(train, cfg, step);
         let refs: Vec<&ReconObject> = which.iter().map(|&i| &train[i]).collect();
-        let b = make_batch(&refs, &views, &spec, Some((&t.noise, &mut rng)));
-        let bt = ReconTensors::new(&b, &device);
+        let v_total = views.first().map_or(0, Vec::len);
+        let passes = split_passes(views, t.split_views, &mut rng);
         // ψ_g, ψ_s and m_jk once per batch: they depend on the sensor alone.
         let terms = net.sensor_terms(&inputs);
-        let (loss, _) = net.loss(&bt, &inputs, &terms, &prior.decoder, &t.weights);
+        // The loss terms, averaged over the passes.
+        let mut sums: Option<[Tensor<1>; 4]> = None;
+        for vs in &passes {
+            let b = make_batch(&refs, vs, &spec, Some((&t.noise, &mut rng)));
+            let bt = ReconTensors::new(&b, &device);
+            let (l, _) = net.loss(&bt, &inputs, &terms, &prior.decoder, &t.weights);
+            let cur = [l.total, l.occupancy, l.feature, l.chamfer];
+            sums = Some(match sums {
+                None => cur,
+                Some(acc) => {
+                    let [a, b, c, d] = acc;
+                    let [e, f, g, h] = cur;
+                    [a + e, b + f, c + g, d + h]
+                }
+            });
+        }
+        let Some(sums) = sums else {
+            return Err(ReconTrainError::Data(format!("step {step}: no views")));
+        };
+        let [total, occupancy, feature, chamfer] = sums.map(|x| x.div_scalar(passes.len() as f64));
+        let loss = super::loss::ReconLoss {
+            total,
+            occupancy,
+            feature,
+            chamfer,
+        };
         let vals = [&loss.total, &loss.occupancy, &loss.feature, &loss.chamfer]
             .map(|x| x.clone().into_scalar::<f32>());
         if !vals[0].is_finite() {
@@ -439,7 +568,7 @@ pub fn train_recon(
         }
         let mut grads = GradientsParams::from_grads(loss.total.backward(), &net);
         let gnorm = clip_global_norm(&net, &mut grads, t.clip);
-        let lr = learning_rate(step, t.lr, t.warmup, t.steps, 0.05);
+        let lr = learning_rate(step, t.lr, t.warmup, t.steps, t.lr_floor);
         net = opt.step(lr, net, grads);
         hist.train.push(ReconStep {
             step,
@@ -449,7 +578,7 @@ pub fn train_recon(
             chamfer: vals[3],
             lr,
             grad_norm: gnorm,
-            views: b.views,
+            views: v_total,
         });
         hist.step = step + 1;
         let last = hist.step == t.steps;

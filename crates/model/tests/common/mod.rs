@@ -142,6 +142,8 @@ pub fn tiny_config(steps: usize) -> TrainReconConfig {
             noise: FieldNoise::default(),
             val_every: 1_000_000,
             checkpoint_every: 1_000_000,
+            lr_floor: 0.05,
+            split_views: None,
         },
     }
 }
