@@ -331,14 +331,20 @@ fn eval_writes_the_table_results_and_galleries_and_a_rerun_reuses_them() {
     let with = ["--model", s(&f.recon), "--baseline", "hull"];
     let first = eval(f, &report, &with);
     assert_eq!(first["objects"], 2);
-    assert_eq!(first["computed"], 8, "{first}");
-    assert_eq!(first["rows"].as_array().unwrap().len(), 4);
+    // msa, msa+refine and the hull, at two view counts, on two objects.
+    assert_eq!(first["computed"], 12, "{first}");
+    assert_eq!(first["rows"].as_array().unwrap().len(), 6);
+    assert!(first["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|r| r["method"] == "msa+refine"));
     files_exist(
         &report,
         &["report.md", "table.md", "results.csv", "summary.json"],
     );
     let csv = std::fs::read_to_string(report.join("results.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 9);
+    assert_eq!(csv.lines().count(), 13);
     assert!(csv.contains("hull,2,"));
     let md = std::fs::read_to_string(report.join("report.md")).unwrap();
     assert!(
@@ -349,9 +355,15 @@ fn eval_writes_the_table_results_and_galleries_and_a_rerun_reuses_them() {
     assert!(md.contains("gallery_hull_v2.png"), "{md}");
     files_exist(&report, &["gallery_hull_v2.png"]);
     let again = eval(f, &report, &with);
-    assert_eq!(again["reused"], 8);
+    assert_eq!(again["reused"], 12);
     assert_eq!(again["computed"], 0);
     assert_eq!(again["rows"], first["rows"]);
+    // --refine 0: the network alone, from the cache.
+    let alone = eval(f, &report, &[&with[..], &["--refine", "0"]].concat());
+    assert_eq!(
+        (alone["reused"].clone(), alone["computed"].clone()),
+        (8.into(), 0.into())
+    );
 }
 
 #[test]

@@ -8,7 +8,7 @@ use proximity3d_geometry::metrics::{evaluate, sampling_floor, MetricOptions, Met
 use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::batch::pick_views;
-use proximity3d_model::recon::Reconstructor;
+use proximity3d_model::recon::{Reconstructor, RefineConfig};
 use proximity3d_sim::dataset::DatasetManifest;
 use proximity3d_sim::hull::{hull_of_scans, HullOptions};
 use proximity3d_sim::scan_set::ScanSet;
@@ -21,10 +21,13 @@ use crate::{ferr, EvalError};
 pub enum Method {
     /// A trained reconstructor (its name: its aggregation, `msa`, `gat` or `full`).
     Model {
-        /// The aggregation it was trained with (`msa`, `gat` or `full`).
+        /// The aggregation it was trained with (`msa`, `gat` or `full`), with
+        /// `+refine` when refined.
         name: String,
-        /// The loaded reconstructor.
-        model: Box<Reconstructor>,
+        /// The loaded reconstructor (shared by its refined and unrefined rows).
+        model: std::sync::Arc<Reconstructor>,
+        /// The measurement-consistent refinement, when asked for.
+        refine: Option<RefineConfig>,
     },
     /// The proximity hull.
     Hull,
@@ -43,11 +46,17 @@ impl Method {
     /// than the one it was trained with (a decoder fine-tune) names that prior too.
     fn key(&self, spec: &EvalSpec, prior: &Prior) -> String {
         match self {
-            Method::Model { model, .. } => {
+            Method::Model { model, refine, .. } => {
                 let mut k = format!(
                     "model {} prior-res {}",
                     model.file.weights_sha256, spec.resolution
                 );
+                if let Some(r) = refine.filter(|r| r.steps > 0) {
+                    k += &format!(
+                        " refine {} lr {} rays {} seed {} lattice {} anchor {} hinge {} huber {}",
+                        r.steps, r.lr, r.rays, r.ray_seed, r.lattice, r.anchor, r.hinge, r.huber
+                    );
+                }
                 if prior.file.weights_sha256 != model.file.prior_sha256 {
                     k += &format!(" prior {}", prior.file.weights_sha256);
                 }
@@ -305,6 +314,21 @@ pub fn run(
                 }
                 let t0 = std::time::Instant::now();
                 let mesh: Result<TriMesh, String> = match method {
+                    Method::Model {
+                        model,
+                        refine: Some(r),
+                        ..
+                    } => model
+                        .reconstruct_refined(
+                            &scans,
+                            &views,
+                            prior,
+                            spec.resolution,
+                            r,
+                            &mut |_, _| {},
+                        )
+                        .map(|(m, _, _)| m)
+                        .map_err(|e| e.to_string()),
                     Method::Model { model, .. } => model
                         .reconstruct(&scans, &views, prior, spec.resolution)
                         .map(|(m, _)| m)

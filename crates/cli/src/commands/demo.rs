@@ -8,7 +8,7 @@ use proximity3d_geometry::metrics::{evaluate, MetricOptions, Metrics};
 use proximity3d_geometry::procedural::{generate, generate_hand, Family, ProceduralOptions};
 use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
 use proximity3d_model::prior::Prior;
-use proximity3d_model::recon::Reconstructor;
+use proximity3d_model::recon::{Reconstructor, RefineConfig, RefineReport};
 use proximity3d_render::figures;
 use proximity3d_sim::hull::{hull_of_scans, HullOptions};
 use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
@@ -45,6 +45,10 @@ pub struct Args {
     prior: super::PriorArg,
     #[command(flatten)]
     resolution: super::ResolutionArg,
+    /// Refinement steps after the network (docs/recon.md, "Refinement"); 0
+    /// shows the network alone.
+    #[arg(long, default_value_t = RefineConfig::default().steps)]
+    refine: usize,
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     #[arg(long)]
@@ -58,7 +62,12 @@ struct Summary {
     views: usize,
     out: PathBuf,
     files: Vec<PathBuf>,
+    /// The reconstruction shown: refined unless --refine 0.
     reconstruction: Option<Metrics>,
+    /// The network alone, when the reconstruction is refined.
+    network: Option<Metrics>,
+    /// What the refinement did.
+    refine: Option<RefineReport>,
     hull: Metrics,
     reconstruction_note: Option<String>,
     seconds: f64,
@@ -135,6 +144,8 @@ pub fn run(a: Args) -> Result<()> {
         None => super::bundled_model(&format!("recon-{}", sensor.name)).ok(),
     };
     let all: Vec<usize> = (0..scans.fields.len()).collect();
+    let mut network = None;
+    let mut refine_report = None;
     let (recon, note): (Option<TriMesh>, Option<String>) = match (model_dir, prior_dir) {
         (Some(md), Some(pd)) => {
             let model = Reconstructor::load(&md)?;
@@ -142,6 +153,24 @@ pub fn run(a: Args) -> Result<()> {
             let (m, _) = model.reconstruct(&scans, &all, &prior, a.resolution.voxels)?;
             if m.faces.is_empty() {
                 (None, Some("the model found no occupied cell".into()))
+            } else if a.refine > 0 {
+                let cfg = RefineConfig {
+                    steps: a.refine,
+                    ..RefineConfig::default()
+                };
+                let pb = super::progress(a.refine as u64, "refining");
+                let (r, _, report) = model.reconstruct_refined(
+                    &scans,
+                    &all,
+                    &prior,
+                    a.resolution.voxels,
+                    &cfg,
+                    &mut |step, _| pb.set_position(step as u64 + 1),
+                )?;
+                pb.finish_and_clear();
+                network = Some(m);
+                refine_report = Some(report);
+                (Some(r), None)
             } else {
                 (Some(m), None)
             }
@@ -153,6 +182,14 @@ pub fn run(a: Args) -> Result<()> {
                 sensor.name
             )),
         ),
+    };
+    let network_metrics = match &network {
+        Some(m) => {
+            write_mesh(p("network.ply"), m)?;
+            files.push(p("network.ply"));
+            Some(evaluate(m, &mesh, &opts)?)
+        }
+        None => None,
     };
     let recon_metrics = match &recon {
         Some(m) => {
@@ -223,7 +260,19 @@ pub fn run(a: Args) -> Result<()> {
             truth: &mesh,
             result: r,
             truth_caption: "ground truth".into(),
-            result_caption: format!("network: {}", caption(m)),
+            result_caption: if network.is_some() {
+                format!("refined: {}", caption(m))
+            } else {
+                format!("network: {}", caption(m))
+            },
+        });
+    }
+    if let (Some(r), Some(m)) = (&network, &network_metrics) {
+        pairs.push(figures::GalleryPair {
+            truth: &mesh,
+            result: r,
+            truth_caption: "ground truth".into(),
+            result_caption: format!("network alone: {}", caption(m)),
         });
     }
     pairs.push(figures::GalleryPair {
@@ -246,6 +295,8 @@ pub fn run(a: Args) -> Result<()> {
         out: a.out.clone(),
         files,
         reconstruction: recon_metrics,
+        network: network_metrics,
+        refine: refine_report,
         hull: hull_metrics,
         reconstruction_note: note,
         seconds: t0.elapsed().as_secs_f64(),
@@ -261,20 +312,27 @@ pub fn run(a: Args) -> Result<()> {
         "{} seen in {} simulated views by the {} sensor:",
         s.object, s.views, s.sensor
     );
-    if let Some(m) = &s.reconstruction {
+    let row = |label: &str, m: &Metrics| {
         println!(
-            "  network reconstruction  CD-L2² {:.4}  EMD {:.4}  surface error {:.4}",
+            "  {label:<23} CD-L2² {:.4}  EMD {:.4}  surface error {:.4}",
             m.cd_l2, m.emd, m.surface_error
-        );
+        )
+    };
+    if let Some(m) = &s.reconstruction {
+        let label = if s.network.is_some() {
+            "refined reconstruction"
+        } else {
+            "network reconstruction"
+        };
+        row(label, m);
+    }
+    if let Some(m) = &s.network {
+        row("network alone", m);
     }
     if let Some(n) = &s.reconstruction_note {
         println!("  ({n})");
     }
-    let h = &s.hull;
-    println!(
-        "  proximity hull          CD-L2² {:.4}  EMD {:.4}  surface error {:.4}",
-        h.cd_l2, h.emd, h.surface_error
-    );
+    row("proximity hull", &s.hull);
     println!("  (TouchSDF [-1, 1] units; docs/metrics.md)");
     for f in &s.files {
         println!("  {}", f.display());

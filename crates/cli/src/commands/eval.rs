@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use proximity3d_eval::{gallery, write_report, EvalSpec, Method};
 use proximity3d_geometry::metrics::MetricOptions;
-use proximity3d_model::recon::Reconstructor;
+use proximity3d_model::recon::{Reconstructor, RefineConfig};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -52,6 +52,10 @@ pub struct Args {
     /// Keep every reconstructed mesh (PLY) under results/.
     #[arg(long)]
     keep_meshes: bool,
+    /// Refinement steps (docs/recon.md, "Refinement"): each model is evaluated
+    /// refined too, as a row of its own (`msa+refine`); 0 for the network alone.
+    #[arg(long, default_value_t = RefineConfig::default().steps)]
+    refine: usize,
     #[arg(long)]
     json: bool,
 }
@@ -75,9 +79,21 @@ pub fn run(a: Args) -> Result<()> {
             name = format!("{base}-{k}");
             k += 1;
         }
+        let model = std::sync::Arc::new(model);
+        if a.refine > 0 {
+            methods.push(Method::Model {
+                name: format!("{name}+refine"),
+                model: model.clone(),
+                refine: Some(RefineConfig {
+                    steps: a.refine,
+                    ..RefineConfig::default()
+                }),
+            });
+        }
         methods.push(Method::Model {
             name,
-            model: Box::new(model),
+            model,
+            refine: None,
         });
     }
     if let Some(b) = &a.baseline {

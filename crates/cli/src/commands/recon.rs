@@ -11,7 +11,7 @@ use proximity3d_model::recon::trainer::{
     dataset_sensor, final_net, frozen_prior, load_objects, train_recon, ReconHistory,
     TrainReconConfig,
 };
-use proximity3d_model::recon::Reconstructor;
+use proximity3d_model::recon::{Reconstructor, RefineConfig, RefineReport};
 use proximity3d_model::train::RunFolder;
 use proximity3d_sim::scan_set::ScanSet;
 use serde::Serialize;
@@ -236,6 +236,11 @@ pub struct ReconstructArgs {
     /// The sensor for `--baseline` (a preset or a manifold file).
     #[arg(long)]
     sensor: Option<String>,
+    /// Refinement steps: the network's latent is fitted further until the
+    /// decoded shape explains the measured fields (docs/recon.md,
+    /// "Refinement"); 0 gives the network alone.
+    #[arg(long, default_value_t = RefineConfig::default().steps)]
+    refine: usize,
     #[arg(long)]
     json: bool,
 }
@@ -245,6 +250,9 @@ struct ReconstructSummary {
     out: PathBuf,
     views: usize,
     active_cells: usize,
+    /// What the refinement did (absent for the hull and for --refine 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    refine: Option<RefineReport>,
     vertices: usize,
     faces: usize,
     watertight: bool,
@@ -285,9 +293,25 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
         eprintln!("warning: {w}");
     }
     let views: Vec<usize> = (0..v).collect();
-    let (mesh, p) = model
-        .reconstruct(&scans, &views, &prior, a.resolution.voxels)
+    let cfg = RefineConfig {
+        steps: a.refine,
+        ..RefineConfig::default()
+    };
+    let pb = super::progress(a.refine as u64, "refining");
+    let (mesh, p, report) = model
+        .reconstruct_refined(
+            &scans,
+            &views,
+            &prior,
+            a.resolution.voxels,
+            &cfg,
+            &mut |step, misfit| {
+                pb.set_position(step as u64 + 1);
+                pb.set_message(format!("misfit {misfit:.2e}"));
+            },
+        )
         .with_context(|| format!("{} with the model in {}", a.scans.display(), mdir.display()))?;
+    pb.finish_and_clear();
     if mesh.faces.is_empty() {
         bail!(
             "the model found no occupied cell in {} ({} views): nothing to mesh",
@@ -300,6 +324,7 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
         &mesh,
         v,
         p.latent.cells.len(),
+        (a.refine > 0).then_some(report),
         &format!("reconstruction from {v} views"),
         t0,
     )
@@ -324,6 +349,7 @@ fn finish(
     mesh: &TriMesh,
     v: usize,
     active_cells: usize,
+    refine: Option<RefineReport>,
     title: &str,
     t0: Instant,
 ) -> Result<()> {
@@ -337,6 +363,7 @@ fn finish(
         out: a.out.clone(),
         views: v,
         active_cells,
+        refine,
         vertices: r.vertices,
         faces: r.faces,
         watertight: r.watertight,
@@ -344,6 +371,12 @@ fn finish(
     };
     if a.json {
         return super::print_json(&s);
+    }
+    if let Some(r) = &s.refine {
+        println!(
+            "refined for {} steps: field misfit {:.3e} → {:.3e} (decode {:.2} s, rays {:.2} s, backward {:.2} s)",
+            r.steps, r.misfit[0], r.misfit[1], r.decode_s, r.rays_s, r.backward_s
+        );
     }
     println!(
         "{}: {} ({} faces, watertight {}) in {:.2} s",
@@ -384,5 +417,13 @@ fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
     if mesh.faces.is_empty() {
         bail!("the views carved the whole workspace: nothing is left to mesh");
     }
-    finish(a, &mesh, v, 0, &format!("proximity hull of {v} views"), t0)
+    finish(
+        a,
+        &mesh,
+        v,
+        0,
+        None,
+        &format!("proximity hull of {v} views"),
+        t0,
+    )
 }

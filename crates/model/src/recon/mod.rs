@@ -6,6 +6,7 @@ pub mod evidence;
 pub mod loss;
 pub mod model;
 pub mod net;
+pub mod refine;
 pub mod trainer;
 
 pub use crate::kernels::nbhd::{neighbourhood_attention, Neighbourhood};
@@ -17,3 +18,4 @@ pub use net::{
     dense_attention, posed_sites, Aggregation, ReconNet, ReconNetConfig, ReconOutput, SensorInputs,
     SensorTerms, SiteFrame,
 };
+pub use refine::{RefineConfig, RefineReport};

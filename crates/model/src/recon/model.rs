@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::batch::{pose_input, FeatureScale, InputScale};
 use super::evidence::{cell_evidence, CellEvidence};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
+use super::refine::{refine, Measured, RefineConfig, RefineReport};
 use super::trainer::TrainReconConfig;
 use crate::grid::LatentGrid;
 use crate::prior::{Latent, Prior, Provenance};
@@ -376,6 +377,15 @@ impl Reconstructor {
                 scans.views()
             )));
         }
+        if views
+            .iter()
+            .all(|&k| scans.fields[k].iter().all(|&g| g == 0.0))
+        {
+            return Err(ReconError::Mismatch(format!(
+                "every reading of the {} views is zero: the sensor felt nothing within reach, so there is no shape to reconstruct",
+                views.len()
+            )));
+        }
         let p = self.predict(scans, views);
         let mesh = if p.latent.cells.is_empty() {
             TriMesh::default()
@@ -383,6 +393,61 @@ impl Reconstructor {
             prior.decode(&p.latent, resolution)
         };
         Ok((mesh, p))
+    }
+
+    /// [`Self::reconstruct`], then the latent refined against the measured
+    /// fields (`recon::refine`; `cfg.steps` = 0 is the network alone). The ray
+    /// reach is the scans' recorded d_max when they record one. `progress` is
+    /// told each step and the misfit.
+    pub fn reconstruct_refined(
+        &self,
+        scans: &ScanSet,
+        views: &[usize],
+        prior: &Prior,
+        resolution: usize,
+        cfg: &RefineConfig,
+        progress: &mut dyn FnMut(usize, f64),
+    ) -> Result<(TriMesh, Prediction, RefineReport), ReconError> {
+        let (mesh, p) = self.reconstruct(scans, views, prior, resolution)?;
+        if cfg.steps == 0 || p.latent.cells.is_empty() {
+            return Ok((mesh, p, RefineReport::default()));
+        }
+        let d_max = scans
+            .prior_config()
+            .map_err(ReconError::Mismatch)?
+            .map_or(cfg.d_max, |c| c.d_max);
+        let poses: Vec<_> = views.iter().map(|&k| scans.poses[k]).collect();
+        let fields: Vec<_> = views.iter().map(|&k| scans.fields[k].clone()).collect();
+        // The misfit in the network's input units.
+        let scale = match (&self.file.input_scale, self.file.net.standardise_inputs) {
+            (Some(s), true) => s.std as f64,
+            _ => 1.0,
+        };
+        let measured = Measured {
+            sensor: &self.sensor,
+            poses: &poses,
+            fields: &fields,
+            scale,
+        };
+        let cfg = RefineConfig { d_max, ..*cfg };
+        let (latent, report) = refine(
+            prior,
+            &p.latent,
+            &self.file.feature_scale.std,
+            &measured,
+            &cfg,
+            progress,
+        )
+        .map_err(|e| ReconError::Mismatch(e.to_string()))?;
+        let mesh = prior.decode(&latent, resolution);
+        Ok((
+            mesh,
+            Prediction {
+                latent,
+                occupancy: p.occupancy,
+            },
+            report,
+        ))
     }
 }
 

@@ -1,0 +1,686 @@
+//! Measurement-consistent refinement (docs/recon.md, "Refinement"): the
+//! network's latent ẑ is an amortised guess; a few Adam steps on the latent make
+//! the decoded shape explain the fields the sensor measured.
+//!
+//! Each step decodes the truncated SDF on a lattice over the latent's support
+//! (the fused host decoder, no gradient), casts the geometric prior's rays on its
+//! trilinear interpolant (K cosine-weighted rays per site, first hits clipped at
+//! d_max, as the simulator), and takes the gradient of the misfit with respect
+//! to the lattice values by the implicit-surface rule ∂t/∂f = −1 / (∇f · r) at
+//! each hit. One autodiff pass of the decoder over the lattice vertices that
+//! received a gradient carries it back to the latent. The march and the
+//! gradient are written by hand: no crate casts rays through a learned field and
+//! differentiates the hits.
+//!
+//! The objective is
+//!   mean_ij ρ_δ((ĝ_ij − g_ij) / σ) + λ mean ‖(z − ẑ) / σ_f‖² + μ hinge,
+//! with ρ_δ the Huber loss (robust to dead channels, gain spread and noise), σ
+//! the network's input scale (1 for proximity inputs), σ_f the latent's
+//! per-channel scale, and the hinge the depth of decoded matter inside the
+//! free space that zero readings certify.
+
+use std::time::Instant;
+
+use burn::prelude::*;
+use glam::{DMat3, DVec3};
+use proximity3d_sensor::{Pose, SensingManifold};
+use proximity3d_sim::response::hemisphere_directions;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::grid::{CellState, LatentGrid};
+use crate::prior::batch::PriorBatch;
+use crate::prior::model::{Latent, Prior};
+use crate::prior::net::BatchTensors;
+use crate::samples::PriorSamples;
+use crate::train::learning_rate;
+
+/// How the refinement runs. The defaults are the ones chosen on the val split
+/// (docs/recon.md).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct RefineConfig {
+    /// Adam steps (0: the network's latent as it is).
+    pub steps: usize,
+    /// Peak Adam step in standardised latent units (cosine decay to 10 %).
+    pub lr: f64,
+    /// K, rays per site (fewer than the simulator's 512: the misfit averages
+    /// over sites and views, and the rays differ from the simulator's).
+    pub rays: usize,
+    /// Seed of the ray directions.
+    pub ray_seed: u64,
+    /// Lattice vertices per workspace side (a multiple of the latent grid's).
+    pub lattice: usize,
+    /// λ, the weight of ‖(z − ẑ) / σ_f‖² (mean over the latent's entries).
+    pub anchor: f64,
+    /// μ, the weight of the free-space hinge.
+    pub hinge: f64,
+    /// δ of the Huber loss, in the network's input units.
+    pub huber: f64,
+    /// d_max (m), the reach of a ray; the scans' own when they record one.
+    pub d_max: f64,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        RefineConfig {
+            steps: 30,
+            lr: 0.05,
+            rays: 48,
+            ray_seed: 17,
+            lattice: 32,
+            anchor: 1e-4,
+            hinge: 1.0,
+            huber: 0.05,
+            d_max: 0.03,
+        }
+    }
+}
+
+/// What one refinement did.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct RefineReport {
+    /// Steps taken.
+    pub steps: usize,
+    /// The field misfit (Huber per felt reading) before and after.
+    pub misfit: [f64; 2],
+    /// The hinge before and after.
+    pub hinge: [f64; 2],
+    /// Seconds in the forward model: decoding the lattice.
+    pub decode_s: f64,
+    /// Seconds in the forward model: casting the rays and their gradient.
+    pub rays_s: f64,
+    /// Seconds in the decoder's backward pass.
+    pub backward_s: f64,
+    /// Seconds in the optimiser.
+    pub optimiser_s: f64,
+}
+
+/// The decoded truncated SDF on a regular lattice over the workspace: decoded
+/// at the vertices of the support cells, ±τ elsewhere by the cell's state.
+pub struct SdfLattice {
+    /// Vertices per side (`res + 1`).
+    pub n: usize,
+    /// Spacing (m).
+    pub h: f64,
+    /// The lattice's first vertex (m).
+    pub origin: DVec3,
+    /// Values at the vertices, x fastest.
+    pub values: Vec<f32>,
+    /// The indices of the decoded vertices (the rest are constants).
+    pub decoded: Vec<usize>,
+    /// The box around the decoded vertices: past d_max from it nothing is felt.
+    pub bounds: (DVec3, DVec3),
+}
+
+/// A trilinear sample: the value, its gradient, and the 8 corners with weights.
+pub struct Sample {
+    /// f(p).
+    pub value: f64,
+    /// ∇f(p).
+    pub grad: DVec3,
+    /// The corners' vertex indices.
+    pub corners: [usize; 8],
+    /// Their trilinear weights.
+    pub weights: [f64; 8],
+}
+
+impl SdfLattice {
+    /// The vertices to decode for latent `z` on a lattice of `res` cells per
+    /// side, and the constant value of every other vertex.
+    pub fn layout(grid: &LatentGrid, z: &Latent, res: usize, tau: f64) -> SdfLattice {
+        let n = res + 1;
+        let h = grid.workspace / res as f64;
+        let origin = DVec3::splat(-0.5 * grid.workspace);
+        let mut active = vec![false; grid.cells()];
+        for &c in &z.cells {
+            active[c] = true;
+        }
+        let support = grid.support(&active);
+        let g = grid.res;
+        let per = res as f64 / g as f64;
+        // The latent cells a vertex index touches along one axis.
+        let touch = |a: usize| -> (usize, usize) {
+            let hi = ((a as f64 / per).floor() as usize).min(g - 1);
+            let lo = if a > 0 {
+                (((a - 1) as f64 / per).floor() as usize).min(g - 1)
+            } else {
+                0
+            };
+            (lo, hi)
+        };
+        let mut values = vec![tau as f32; n * n * n];
+        let mut decoded = Vec::new();
+        let (mut lo, mut hi) = (DVec3::splat(f64::MAX), DVec3::splat(f64::MIN));
+        for c in 0..n {
+            let (k0, k1) = touch(c);
+            for b in 0..n {
+                let (j0, j1) = touch(b);
+                for a in 0..n {
+                    let (i0, i1) = touch(a);
+                    let idx = a + n * (b + n * c);
+                    let mut any = false;
+                    for k in k0..=k1 {
+                        for j in j0..=j1 {
+                            for i in i0..=i1 {
+                                any |= support[grid.index(i, j, k)];
+                            }
+                        }
+                    }
+                    if any {
+                        decoded.push(idx);
+                        let p = origin + h * DVec3::new(a as f64, b as f64, c as f64);
+                        lo = lo.min(p);
+                        hi = hi.max(p);
+                    } else if z.state.get(grid.index(i1, j1, k1)) == Some(&CellState::Inside) {
+                        values[idx] = -tau as f32;
+                    }
+                }
+            }
+        }
+        SdfLattice {
+            n,
+            h,
+            origin,
+            values,
+            decoded,
+            bounds: (lo, hi),
+        }
+    }
+
+    /// The position of vertex `idx`.
+    pub fn vertex(&self, idx: usize) -> DVec3 {
+        let n = self.n;
+        let (a, b, c) = (idx % n, (idx / n) % n, idx / (n * n));
+        self.origin + self.h * DVec3::new(a as f64, b as f64, c as f64)
+    }
+
+    /// The trilinear sample at `p`; `None` outside the lattice.
+    pub fn sample(&self, p: DVec3) -> Option<Sample> {
+        let q = (p - self.origin) / self.h;
+        let m = (self.n - 1) as f64;
+        if q.min_element() < 0.0 || q.max_element() > m {
+            return None;
+        }
+        let base = q.floor().min(DVec3::splat(m - 1.0));
+        let (u, v, w) = (q.x - base.x, q.y - base.y, q.z - base.z);
+        let (a, b, c) = (base.x as usize, base.y as usize, base.z as usize);
+        let n = self.n;
+        let mut corners = [0usize; 8];
+        let mut weights = [0f64; 8];
+        let mut vals = [0f64; 8];
+        for (k, (corner, (weight, val))) in corners
+            .iter_mut()
+            .zip(weights.iter_mut().zip(vals.iter_mut()))
+            .enumerate()
+        {
+            let (dx, dy, dz) = (k & 1, (k >> 1) & 1, k >> 2);
+            *corner = (a + dx) + n * ((b + dy) + n * (c + dz));
+            let wx = if dx == 1 { u } else { 1.0 - u };
+            let wy = if dy == 1 { v } else { 1.0 - v };
+            let wz = if dz == 1 { w } else { 1.0 - w };
+            *weight = wx * wy * wz;
+            *val = self.values[*corner] as f64;
+        }
+        let value = weights.iter().zip(&vals).map(|(w, v)| w * v).sum();
+        // ∂/∂u of the trilinear form, then the same for v and w.
+        let lerp = |x0: f64, x1: f64, t: f64| x0 + (x1 - x0) * t;
+        let gx = lerp(
+            lerp(vals[1] - vals[0], vals[3] - vals[2], v),
+            lerp(vals[5] - vals[4], vals[7] - vals[6], v),
+            w,
+        );
+        let gy = lerp(
+            lerp(vals[2] - vals[0], vals[3] - vals[1], u),
+            lerp(vals[6] - vals[4], vals[7] - vals[5], u),
+            w,
+        );
+        let gz = lerp(
+            lerp(vals[4] - vals[0], vals[5] - vals[1], u),
+            lerp(vals[6] - vals[2], vals[7] - vals[3], u),
+            v,
+        );
+        Some(Sample {
+            value,
+            grad: DVec3::new(gx, gy, gz) / self.h,
+            corners,
+            weights,
+        })
+    }
+
+    /// f(p), with points off the lattice outside the object.
+    fn value(&self, p: DVec3, far: f64) -> f64 {
+        self.sample(p).map_or(far, |s| s.value)
+    }
+}
+
+/// One ray's first hit on the lattice: its distance, and ∂t/∂f at the corners
+/// of the hit (empty for a miss or a site inside the shape).
+pub struct RayHit {
+    /// The clipped first-hit distance (m).
+    pub t: f64,
+    /// (vertex, ∂t/∂value).
+    pub dt: Vec<(usize, f64)>,
+}
+
+/// The geometric prior on a decoded lattice, for the views of one scan.
+pub struct LatticeForward {
+    /// Per view, the posed sites and frames (object frame).
+    pub sites: Vec<Vec<(DVec3, DMat3)>>,
+    /// Unit directions in the site frame (z = the normal).
+    pub directions: Vec<DVec3>,
+    /// d_max (m).
+    pub d_max: f64,
+    /// The far value (τ) off the lattice.
+    pub far: f64,
+}
+
+/// The smallest |∇f · r| the implicit rule divides by: a grazing hit moves
+/// without bound as f changes, so its gradient is capped.
+const MIN_SLOPE: f64 = 0.1;
+
+/// The bound on |∇f| the march relies on (the same as mesh extraction's).
+const LIPSCHITZ: f64 = 1.5;
+
+impl LatticeForward {
+    /// The forward model for `poses` of `sensor`, with `rays` directions from `seed`.
+    pub fn new(
+        sensor: &SensingManifold,
+        poses: &[Pose],
+        rays: usize,
+        seed: u64,
+        d_max: f64,
+        far: f64,
+    ) -> Self {
+        LatticeForward {
+            sites: poses
+                .iter()
+                .map(|p| {
+                    sensor
+                        .sites
+                        .iter()
+                        .zip(&sensor.frames)
+                        .map(|(x, r)| (p.apply(*x), p.rotation * *r))
+                        .collect()
+                })
+                .collect(),
+            directions: hemisphere_directions(rays.max(1), seed),
+            d_max,
+            far,
+        }
+    }
+
+    /// Whether a site at `x` can feel anything decoded at all.
+    fn in_reach(&self, lat: &SdfLattice, x: DVec3) -> bool {
+        let (lo, hi) = lat.bounds;
+        let d = (lo - x).max(x - hi).max(DVec3::ZERO).length();
+        lo.x <= hi.x && d <= self.d_max
+    }
+
+    /// The first hit of the ray from `o` along `dir`: marched at half the
+    /// lattice spacing to the first sign change, refined by regula falsi.
+    pub fn cast(&self, lat: &SdfLattice, o: DVec3, dir: DVec3) -> RayHit {
+        let miss = RayHit {
+            t: self.d_max,
+            dt: Vec::new(),
+        };
+        let f = |t: f64| lat.value(o + dir * t, self.far);
+        let f0 = f(0.0);
+        if f0 <= 0.0 {
+            return RayHit {
+                t: 0.0,
+                dt: Vec::new(),
+            };
+        }
+        let step = 0.5 * lat.h;
+        let (mut ta, mut fa) = (0.0, f0);
+        loop {
+            if ta >= self.d_max {
+                return miss;
+            }
+            // No zero lies within f / L of a point where the value is f (the
+            // decoded distance changes at most L = 1.5 times as fast as a
+            // true one, as in mesh extraction), and none is skipped at half
+            // the lattice spacing (trilinear zeros are that far apart).
+            let tb = (ta + step.max(fa / LIPSCHITZ)).min(self.d_max);
+            let fb = f(tb);
+            if fb <= 0.0 {
+                let (mut a, mut b, mut va, mut vb) = (ta, tb, fa, fb);
+                let mut t = a + (b - a) * va / (va - vb);
+                for _ in 0..4 {
+                    let vt = f(t);
+                    if vt > 0.0 {
+                        (a, va) = (t, vt);
+                    } else {
+                        (b, vb) = (t, vt);
+                    }
+                    t = a + (b - a) * va / (va - vb).max(1e-12);
+                }
+                let Some(s) = lat.sample(o + dir * t) else {
+                    return RayHit { t, dt: Vec::new() };
+                };
+                let slope = s.grad.dot(dir).min(-MIN_SLOPE);
+                let dt = s
+                    .corners
+                    .iter()
+                    .zip(&s.weights)
+                    .filter(|(_, &w)| w > 0.0)
+                    .map(|(&c, &w)| (c, -w / slope))
+                    .collect();
+                return RayHit { t, dt };
+            }
+            (ta, fa) = (tb, fb);
+        }
+    }
+
+    /// The predicted fields, [views][N].
+    pub fn fields(&self, lat: &SdfLattice) -> Vec<Vec<f32>> {
+        self.sites
+            .par_iter()
+            .map(|view| {
+                view.iter()
+                    .map(|(x, r)| self.site(lat, *x, r, false).0 as f32)
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// g at one site, and ∂g/∂f per vertex when `grad`.
+    fn site(&self, lat: &SdfLattice, x: DVec3, r: &DMat3, grad: bool) -> (f64, Vec<(usize, f64)>) {
+        if !self.in_reach(lat, x) {
+            return (0.0, Vec::new());
+        }
+        let (mut num, mut den) = (0.0, 0.0);
+        let mut dg = Vec::new();
+        for d in &self.directions {
+            let w = d.z;
+            let hit = self.cast(lat, x, *r * *d);
+            num += w * (1.0 - hit.t / self.d_max);
+            den += w;
+            if grad {
+                dg.extend(hit.dt.into_iter().map(|(c, v)| (c, -w * v / self.d_max)));
+            }
+        }
+        for g in &mut dg {
+            g.1 /= den;
+        }
+        (num / den, dg)
+    }
+
+    /// The hinge of one site whose zero reading certifies free space: the
+    /// depth −f / d_max of decoded matter, averaged over the march samples of
+    /// its rays, and its gradient.
+    fn hinge(&self, lat: &SdfLattice, x: DVec3, r: &DMat3) -> (f64, Vec<(usize, f64)>) {
+        if !self.in_reach(lat, x) {
+            return (0.0, Vec::new());
+        }
+        let step = 0.5 * lat.h;
+        let samples = (self.d_max / step).ceil() as usize;
+        let (mut sum, mut grad) = (0.0, Vec::new());
+        for d in &self.directions {
+            let dir = *r * *d;
+            for s in 0..=samples {
+                let p = x + dir * (s as f64 * step).min(self.d_max);
+                if let Some(smp) = lat.sample(p).filter(|s| s.value < 0.0) {
+                    sum -= smp.value / self.d_max;
+                    grad.extend(
+                        smp.corners
+                            .iter()
+                            .zip(&smp.weights)
+                            .map(|(&c, &w)| (c, -w / self.d_max)),
+                    );
+                }
+            }
+        }
+        let norm = (self.directions.len() * (samples + 1)) as f64;
+        for g in &mut grad {
+            g.1 /= norm;
+        }
+        (sum / norm, grad)
+    }
+}
+
+/// Which readings certify free space: a zero reading (below `1e-4`) whose
+/// graph neighbours mostly read zero too, so that a dead channel inside the
+/// object's footprint certifies nothing.
+pub fn certified_free(sensor: &SensingManifold, field: &[f32]) -> Vec<bool> {
+    let zero = |j: usize| field.get(j).is_none_or(|&g| g < 1e-4);
+    let mut nb = vec![Vec::new(); sensor.len()];
+    for &[a, b] in &sensor.edges {
+        nb[a as usize].push(b as usize);
+        nb[b as usize].push(a as usize);
+    }
+    (0..sensor.len())
+        .map(|j| zero(j) && 2 * nb[j].iter().filter(|&&k| !zero(k)).count() < nb[j].len().max(1))
+        .collect()
+}
+
+/// One view's misfit, hinge and sparse gradient.
+type ViewTerms = (f64, f64, Vec<(usize, f64)>);
+
+/// The misfit of a lattice against measured fields: (Huber per felt reading,
+/// hinge per felt reading, the
+/// gradient of `huber + μ · hinge` per decoded vertex, summed in view order so
+/// the result is the same at any thread count).
+pub fn objective(
+    fwd: &LatticeForward,
+    lat: &SdfLattice,
+    measured: &[Vec<f32>],
+    free: &[Vec<bool>],
+    scale: f64,
+    cfg: &RefineConfig,
+) -> (f64, f64, Vec<f64>) {
+    // Per felt reading: most readings of a scan are zero and stay zero, and
+    // averaging over them would make the misfit's scale depend on how much of
+    // the dome faces away from the object.
+    let readings: usize = measured
+        .iter()
+        .flatten()
+        .filter(|&&g| g >= 1e-4)
+        .count()
+        .max(1);
+    let per_view: Vec<ViewTerms> = fwd
+        .sites
+        .par_iter()
+        .zip(measured.par_iter().zip(free))
+        .map(|(view, (meas, free))| {
+            let (mut fit, mut hinge, mut grad) = (0.0, 0.0, Vec::new());
+            for (j, (x, r)) in view.iter().enumerate() {
+                let (g, dg) = fwd.site(lat, *x, r, true);
+                let res = (g - meas[j] as f64) / scale;
+                let d = cfg.huber;
+                fit += if res.abs() <= d {
+                    0.5 * res * res
+                } else {
+                    d * (res.abs() - 0.5 * d)
+                };
+                let w = res.clamp(-d, d) / scale / readings as f64;
+                grad.extend(dg.into_iter().map(|(c, v)| (c, w * v)));
+                if free[j] && cfg.hinge > 0.0 {
+                    let (hs, hg) = fwd.hinge(lat, *x, r);
+                    hinge += hs;
+                    let k = cfg.hinge / readings as f64;
+                    grad.extend(hg.into_iter().map(|(c, v)| (c, k * v)));
+                }
+            }
+            (fit, hinge, grad)
+        })
+        .collect();
+    let mut total = vec![0f64; lat.values.len()];
+    let (mut fit, mut hinge) = (0.0, 0.0);
+    for (f, h, g) in per_view {
+        fit += f;
+        hinge += h;
+        for (c, v) in g {
+            total[c] += v;
+        }
+    }
+    (fit / readings as f64, hinge / readings as f64, total)
+}
+
+/// An input that refinement cannot use.
+#[derive(Debug, thiserror::Error)]
+pub enum RefineError {
+    /// The latent does not fit the prior, or the fields do not fit the sensor.
+    #[error("refinement: {0}")]
+    Input(String),
+}
+
+/// The measurements one refinement fits.
+pub struct Measured<'a> {
+    /// The sensor.
+    pub sensor: &'a SensingManifold,
+    /// The views' poses (object frame).
+    pub poses: &'a [Pose],
+    /// The views' proximity fields, [views][N].
+    pub fields: &'a [Vec<f32>],
+    /// The network's input scale σ (1 for proximity inputs).
+    pub scale: f64,
+}
+
+/// Refines `z` (the network's ẑ) against `m` through `prior`'s frozen decoder.
+/// `feature_std` is σ_f per latent channel. `progress` is told each step.
+/// Deterministic: nothing is drawn at random, and sums run in a fixed order.
+pub fn refine(
+    prior: &Prior,
+    z: &Latent,
+    feature_std: &[f32],
+    m: &Measured,
+    cfg: &RefineConfig,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<(Latent, RefineReport), RefineError> {
+    let grid = prior.file.grid;
+    if z.grid != grid || z.features.len() != z.cells.len() * z.width || feature_std.len() != z.width
+    {
+        return Err(RefineError::Input(format!(
+            "the latent ({} cells × {} features, {} scales) does not fit this prior",
+            z.cells.len(),
+            z.width,
+            feature_std.len()
+        )));
+    }
+    if m.poses.len() != m.fields.len() || m.fields.iter().any(|f| f.len() != m.sensor.len()) {
+        return Err(RefineError::Input(format!(
+            "{} poses and {} fields for a sensor of {} channels",
+            m.poses.len(),
+            m.fields.len(),
+            m.sensor.len()
+        )));
+    }
+    if cfg.lattice == 0 || !cfg.lattice.is_multiple_of(grid.res) {
+        return Err(RefineError::Input(format!(
+            "the lattice ({}) must be a multiple of the latent grid's {} cells per side",
+            cfg.lattice, grid.res
+        )));
+    }
+    let mut report = RefineReport::default();
+    if cfg.steps == 0 || z.cells.is_empty() {
+        return Ok((z.clone(), report));
+    }
+    let tau = prior.model.decoder.truncation();
+    let fwd = LatticeForward::new(m.sensor, m.poses, cfg.rays, cfg.ray_seed, cfg.d_max, tau);
+    let free: Vec<Vec<bool>> = m
+        .fields
+        .iter()
+        .map(|f| certified_free(m.sensor, f))
+        .collect();
+    let mut lat = SdfLattice::layout(&grid, z, cfg.lattice, tau);
+    let points: Vec<DVec3> = lat.decoded.iter().map(|&i| lat.vertex(i)).collect();
+    let device = &prior.device;
+    let (a, width) = (z.cells.len(), z.width);
+    let z0 = Tensor::<3>::from_data(TensorData::new(z.features.clone(), [1, a, width]), device);
+    let sigma =
+        Tensor::<3>::from_data(TensorData::new(feature_std.to_vec(), [1, 1, width]), device);
+    let mut zt = z0.clone();
+    let (mut m1, mut m2) = (z0.zeros_like(), z0.zeros_like());
+    let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+    let mut latent = z.clone();
+    for step in 0..=cfg.steps {
+        let t0 = Instant::now();
+        latent.features = host(zt.clone());
+        let shape = prior.decoded(&latent);
+        for (&i, v) in lat.decoded.iter().zip(shape.distances(&points)) {
+            lat.values[i] = v as f32;
+        }
+        report.decode_s += t0.elapsed().as_secs_f64();
+        let t0 = Instant::now();
+        let (fit, hinge, grad) = objective(&fwd, &lat, m.fields, &free, m.scale, cfg);
+        report.rays_s += t0.elapsed().as_secs_f64();
+        if step == 0 {
+            report.misfit[0] = fit;
+            report.hinge[0] = hinge;
+        }
+        report.misfit[1] = fit;
+        report.hinge[1] = hinge;
+        if step == cfg.steps {
+            break;
+        }
+        progress(step, fit);
+        // The decoder once over the vertices that got a gradient: Σ f_v · ∂L/∂f_v
+        // has the misfit's gradient in the latent.
+        let t1 = Instant::now();
+        let touched: Vec<usize> = lat
+            .decoded
+            .iter()
+            .copied()
+            .filter(|&i| grad[i] != 0.0)
+            .collect();
+        let zg = zt.clone().autodiff().require_grad();
+        let anchor = ((zg.clone() - z0.clone()) / sigma.clone())
+            .powf_scalar(2.0)
+            .mean()
+            .mul_scalar(cfg.anchor);
+        let loss = if touched.is_empty() {
+            anchor
+        } else {
+            let q: Vec<DVec3> = touched.iter().map(|&i| lat.vertex(i)).collect();
+            let g: Vec<f32> = touched.iter().map(|&i| grad[i] as f32).collect();
+            let t = decoder_inputs(&grid, &latent, q, device);
+            let dense = prior.model.decoder.cell_features(zg.clone(), &t);
+            let pred = prior.model.decoder.query(dense, &t);
+            let gt = Tensor::<2>::from_data(TensorData::new(g, [1, touched.len()]), device);
+            (pred * gt).sum() + anchor
+        };
+        let grads = loss.backward();
+        let g = zg
+            .grad(&grads)
+            .ok_or_else(|| RefineError::Input("no gradient reached the latent".into()))?;
+        report.backward_s += t1.elapsed().as_secs_f64();
+        // Adam on the one tensor, in standardised units (steps scaled by σ_f).
+        let t2 = Instant::now();
+        m1 = m1.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
+        m2 = m2.mul_scalar(b2) + g.powf_scalar(2.0).mul_scalar(1.0 - b2);
+        let k = step as i32 + 1;
+        let mh = m1.clone().div_scalar(1.0 - b1.powi(k));
+        let vh = m2.clone().div_scalar(1.0 - b2.powi(k));
+        let lr = learning_rate(step, cfg.lr, 0, cfg.steps, 0.1);
+        zt = zt - (mh / vh.sqrt().add_scalar(eps) * sigma.clone()).mul_scalar(lr);
+        report.optimiser_s += t2.elapsed().as_secs_f64();
+        report.steps = step + 1;
+    }
+    Ok((latent, report))
+}
+
+/// The decoder's inputs for latent `z`'s layout and query points `q`.
+fn decoder_inputs(grid: &LatentGrid, z: &Latent, q: Vec<DVec3>, device: &Device) -> BatchTensors {
+    let mut active = vec![false; grid.cells()];
+    for &c in &z.cells {
+        active[c] = true;
+    }
+    let s = PriorSamples {
+        surface_points: vec![grid.centre(z.cells.first().copied().unwrap_or(0))],
+        surface_normals: vec![DVec3::Z],
+        sdf: vec![0.0; q.len()],
+        query_points: q,
+        active,
+        state: z.state.clone(),
+    };
+    let b = PriorBatch::new(grid, &[&s], 0.0, 1.0);
+    BatchTensors::new(&b, device)
+}
+
+fn host(t: Tensor<3>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap_or_default()
+}

@@ -1,0 +1,307 @@
+//! Measurement-consistent refinement: the lattice against brute force, the
+//! forward model against the simulator and its own finite differences, and a
+//! refinement of the bundled network's latent on perturbed fields.
+
+use glam::DVec3;
+use proximity3d_geometry::metrics::{evaluate, MetricOptions};
+use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::TriMesh;
+use proximity3d_model::prior::model::Prior;
+use proximity3d_model::recon::refine::{
+    certified_free, objective, refine, LatticeForward, Measured, RefineConfig, SdfLattice,
+};
+use proximity3d_model::recon::Reconstructor;
+use proximity3d_sensor::{Pose, SensingManifold};
+use proximity3d_sim::response::{GeometricPrior, GeometricPriorConfig, Scene};
+use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
+
+/// A lattice holding the truncated SDF of a sphere of radius `r` at the origin.
+fn sphere_lattice(res: usize, r: f64, tau: f64) -> SdfLattice {
+    let n = res + 1;
+    let h = 0.14 / res as f64;
+    let origin = DVec3::splat(-0.07);
+    let mut values = Vec::with_capacity(n * n * n);
+    for c in 0..n {
+        for b in 0..n {
+            for a in 0..n {
+                let p = origin + h * DVec3::new(a as f64, b as f64, c as f64);
+                values.push(((p.length() - r).clamp(-tau, tau)) as f32);
+            }
+        }
+    }
+    SdfLattice {
+        n,
+        h,
+        origin,
+        decoded: (0..n * n * n).collect(),
+        values,
+        bounds: (origin, -origin),
+    }
+}
+
+#[test]
+fn the_trilinear_sample_interpolates_the_vertices_and_its_gradient_is_the_derivative() {
+    let lat = sphere_lattice(16, 0.04, 0.02);
+    // At a vertex the sample is the vertex's value.
+    let idx = 5 + 17 * (7 + 17 * 9);
+    let s = lat.sample(lat.vertex(idx)).unwrap();
+    assert!((s.value - lat.values[idx] as f64).abs() < 1e-6);
+    // Inside a cell, the gradient is the central difference of the sample.
+    let p = DVec3::new(0.013, -0.021, 0.027);
+    let s = lat.sample(p).unwrap();
+    let e = 1e-6;
+    for k in 0..3 {
+        let d = DVec3::from_array(std::array::from_fn(|i| if i == k { e } else { 0.0 }));
+        let fd = (lat.sample(p + d).unwrap().value - lat.sample(p - d).unwrap().value) / (2.0 * e);
+        assert!(
+            (fd - s.grad[k]).abs() < 1e-4,
+            "axis {k}: {fd} against {}",
+            s.grad[k]
+        );
+    }
+    assert!((s.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    assert!(lat.sample(DVec3::splat(0.08)).is_none());
+}
+
+#[test]
+fn the_lattice_forward_model_matches_the_simulator_on_a_sphere() {
+    let (r, tau) = (0.035, 0.0175);
+    let lat = sphere_lattice(96, r, tau);
+    let mut mesh = generate(
+        Family::Sphere,
+        0,
+        &ProceduralOptions {
+            resolution: 96,
+            ..Default::default()
+        },
+    );
+    mesh.normalize(2.0 * r).unwrap();
+    let scene = Scene::new(mesh);
+    let sensor = SensingManifold::load("hemisphere").unwrap().0;
+    // The dome looking at the sphere from 5–25 mm away, from two sides.
+    let poses: Vec<Pose> = [0.012, 0.025]
+        .iter()
+        .map(|&gap| Pose::new(glam::DMat3::IDENTITY, DVec3::new(0.0, 0.0, -r - gap - 0.05)))
+        .collect();
+    let fwd = LatticeForward::new(&sensor, &poses, 256, 3, 0.03, tau);
+    let sim = GeometricPrior::new(GeometricPriorConfig::default());
+    let pred = fwd.fields(&lat);
+    let mut worst = 0f64;
+    let mut felt = 0;
+    for (v, p) in poses.iter().enumerate() {
+        let truth = sim.respond_serial(&scene, &sensor, p);
+        for (a, b) in pred[v].iter().zip(&truth) {
+            worst = worst.max((a - b).abs() as f64);
+            felt += (*b > 0.01) as usize;
+        }
+    }
+    assert!(felt > 10, "only {felt} sites felt the sphere");
+    assert!(
+        worst < 0.03,
+        "lattice fields differ from the simulator's by up to {worst}"
+    );
+}
+
+#[test]
+fn the_misfit_gradient_is_its_finite_difference() {
+    let tau = 0.0175;
+    let lat = sphere_lattice(32, 0.035, tau);
+    let sensor = SensingManifold::load("hemisphere").unwrap().0;
+    let poses = vec![Pose::new(
+        glam::DMat3::IDENTITY,
+        DVec3::new(0.0, 0.0, -0.035 - 0.015 - 0.05),
+    )];
+    let fwd = LatticeForward::new(&sensor, &poses, 16, 1, 0.03, tau);
+    let measured = vec![vec![0.2f32; sensor.len()]];
+    let free = vec![vec![false; sensor.len()]];
+    let cfg = RefineConfig {
+        huber: 10.0,
+        hinge: 0.0,
+        ..RefineConfig::default()
+    };
+    let (f0, _, grad) = objective(&fwd, &lat, &measured, &free, 1.0, &cfg);
+    // The vertices with the largest gradients, moved one at a time.
+    let mut order: Vec<usize> = (0..grad.len()).filter(|&i| grad[i] != 0.0).collect();
+    assert!(order.len() > 20, "{} vertices got a gradient", order.len());
+    order.sort_by(|&a, &b| grad[b].abs().total_cmp(&grad[a].abs()));
+    let mut checked = 0;
+    for &i in order.iter().take(8) {
+        let e = 1e-5;
+        let mut up = sphere_lattice(32, 0.035, tau);
+        up.values[i] += e as f32;
+        let mut down = sphere_lattice(32, 0.035, tau);
+        down.values[i] -= e as f32;
+        let fu = objective(&fwd, &up, &measured, &free, 1.0, &cfg).0;
+        let fdn = objective(&fwd, &down, &measured, &free, 1.0, &cfg).0;
+        let fd = (fu - fdn) / (2.0 * e);
+        assert!(
+            (fd - grad[i]).abs() < 0.1 * grad[i].abs() + 1e-6,
+            "vertex {i}: finite difference {fd} against {} (misfit {f0})",
+            grad[i]
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 8);
+}
+
+#[test]
+fn zero_readings_certify_free_space_unless_their_neighbours_felt_something() {
+    let sensor = SensingManifold::load("hemisphere").unwrap().0;
+    let mut field = vec![0.0f32; sensor.len()];
+    // Site 55 and its four woven neighbours feel something; 44 is far away.
+    for j in [45, 54, 56, 65] {
+        field[j] = 0.3;
+    }
+    let free = certified_free(&sensor, &field);
+    assert!(!free[55], "a dead channel amid felt ones certifies nothing");
+    assert!(!free[45], "a felt site is not free");
+    assert!(free[11], "a zero among zeros is free");
+}
+
+fn bundled(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models")
+        .join(name)
+}
+
+/// A capsule scanned by the bundled model's sensor with 64 views, and the
+/// same fields perturbed as a real sensor would (gain spread, noise, dead
+/// channels) with jittered poses.
+fn scanned(sensor: &SensingManifold) -> (TriMesh, Vec<Pose>, Vec<Vec<f32>>) {
+    let mut mesh = generate(
+        Family::Capsule,
+        4,
+        &ProceduralOptions {
+            resolution: 64,
+            ..Default::default()
+        },
+    );
+    mesh.normalize(0.10).unwrap();
+    let gp = GeometricPrior::new(GeometricPriorConfig::default());
+    let scanner = Scanner::new(&gp, sensor, ScanConfig::default());
+    let views = scanner
+        .scan(&Scene::new(mesh.clone()), 0, object_key(&mesh), 64)
+        .unwrap();
+    // Gain ×(1 ± 0.1) per channel, N(0, 0.01²) per reading, 2 % dead
+    // channels, and the poses told to the refinement off by 1° and 1 mm.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let n = sensor.len();
+    let gain: Vec<f64> = (0..n).map(|_| 1.0 + rng.random_range(-0.1..0.1)).collect();
+    let dead: Vec<bool> = (0..n).map(|_| rng.random::<f64>() < 0.02).collect();
+    let mut normal = || {
+        let (u, v): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let fields = views
+        .iter()
+        .map(|v| {
+            v.field
+                .iter()
+                .enumerate()
+                .map(|(j, &g)| {
+                    let x = g as f64 * gain[j] + 0.01 * normal();
+                    if dead[j] {
+                        0.0
+                    } else {
+                        x.clamp(0.0, 1.0) as f32
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let poses = views
+        .iter()
+        .map(|v| {
+            let axis = DVec3::new(normal(), normal(), normal()).normalize();
+            let turn = glam::DMat3::from_axis_angle(axis, 1f64.to_radians());
+            let shift = DVec3::new(normal(), normal(), normal()).normalize() * 0.001;
+            Pose::new(turn * v.pose.rotation, v.pose.translation + shift)
+        })
+        .collect();
+    (mesh, poses, fields)
+}
+
+#[test]
+fn refinement_lowers_the_misfit_and_the_chamfer_distance_and_is_deterministic() {
+    let prior = Prior::load(&bundled("prior")).unwrap();
+    let model = Reconstructor::load(&bundled("recon-hemisphere-gnomonic")).unwrap();
+    let sensor = model.sensor.clone();
+    let (mesh, poses, fields) = scanned(&sensor);
+    let scans = proximity3d_sim::scan_set::ScanSet::from_views(
+        &sensor,
+        "prior",
+        poses.clone(),
+        fields.clone(),
+        Default::default(),
+    );
+    let views: Vec<usize> = (0..poses.len()).collect();
+    let z = model.predict(&scans, &views).latent;
+    let m = Measured {
+        sensor: &sensor,
+        poses: &poses,
+        fields: &fields,
+        scale: 1.0,
+    };
+    let opts = MetricOptions::default();
+    let before = evaluate(&prior.decode(&z, 96), &mesh, &opts).unwrap().cd_l2;
+    let cfg = RefineConfig::default();
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                refine(
+                    &prior,
+                    &z,
+                    &model.file.feature_scale.std,
+                    &m,
+                    &cfg,
+                    &mut |_, _| {},
+                )
+                .unwrap()
+            })
+    };
+    let (zr, report) = run(2);
+    let after = evaluate(&prior.decode(&zr, 96), &mesh, &opts)
+        .unwrap()
+        .cd_l2;
+    eprintln!("refine: {report:?}; CD {before} → {after}");
+    assert!(report.misfit[1] < 0.9 * report.misfit[0], "{report:?}");
+    assert!(after < 0.85 * before, "CD {before} → {after}");
+    // The same latent at one thread, and again.
+    let (z1, _) = run(1);
+    assert_eq!(z1.features, zr.features);
+    assert_eq!(run(2).0.features, zr.features);
+}
+
+#[test]
+fn a_scan_that_felt_nothing_is_refused_not_hallucinated() {
+    let prior = Prior::load(&bundled("prior")).unwrap();
+    let model = Reconstructor::load(&bundled("recon-hemisphere-gnomonic")).unwrap();
+    let sensor = model.sensor.clone();
+    let (_, poses, fields) = scanned(&sensor);
+    let zeros = vec![vec![0.0f32; sensor.len()]; fields.len()];
+    let scans = proximity3d_sim::scan_set::ScanSet::from_views(
+        &sensor,
+        "prior",
+        poses,
+        zeros,
+        Default::default(),
+    );
+    let views: Vec<usize> = (0..scans.views()).collect();
+    let e = model
+        .reconstruct_refined(
+            &scans,
+            &views,
+            &prior,
+            64,
+            &RefineConfig::default(),
+            &mut |_, _| {},
+        )
+        .err()
+        .expect("all-zero fields are refused")
+        .to_string();
+    assert!(e.contains("felt nothing"), "{e}");
+}
