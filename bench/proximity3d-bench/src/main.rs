@@ -104,6 +104,7 @@ fn main() -> Result<()> {
         "decode" => decode(&a, mesh),
         "encode" => encode(&a, mesh),
         "recon-latency" => recon_latency(&a, mesh),
+        "refine" => refine_latency(&a, mesh),
         c => bail!("unknown benchmark {c}"),
     }
 }
@@ -709,6 +710,73 @@ fn recon_latency(a: &Args, mesh: TriMesh) -> Result<()> {
             "decode_64_s": a64,
             "total_128_s": ns + a128,
             "total_64_s": ns + a64,
+        })
+    );
+    Ok(())
+}
+
+/// The measurement-consistent refinement at V = `--points` views (64 in
+/// BENCHMARKS.md) with the bundled gnomonic reconstructor: seconds per object
+/// and the per-step breakdown (lattice decode, rays, decoder backward,
+/// optimiser), the median of `--repeats` runs after a warm-up, with the CD-L2²
+/// before and after.
+fn refine_latency(a: &Args, mesh: TriMesh) -> Result<()> {
+    use proximity3d_geometry::metrics::{evaluate, MetricOptions};
+    use proximity3d_model::prior::Prior;
+    use proximity3d_model::recon::{Reconstructor, RefineConfig};
+    let prior = Prior::load(&a.model)?;
+    let recon = Reconstructor::load(std::path::Path::new("models/recon-hemisphere-gnomonic"))?;
+    let sensor = recon.sensor.clone();
+    let scene = proximity3d_sim::response::Scene::new(mesh.clone());
+    let gp = proximity3d_sim::response::GeometricPrior::new(Default::default());
+    let scanner = proximity3d_sim::scanner::Scanner::new(&gp, &sensor, Default::default());
+    let v = a.points.clamp(1, 512);
+    let views = scanner.scan(&scene, 0, 1, v)?;
+    let meta = std::collections::BTreeMap::from([(
+        "prior".to_string(),
+        serde_json::to_string(&gp.config)?,
+    )]);
+    let scans = proximity3d_sim::scan_set::ScanSet::from_views(
+        &sensor,
+        "prior",
+        views.iter().map(|x| x.pose).collect(),
+        views.iter().map(|x| x.field.clone()).collect(),
+        meta,
+    );
+    let idx: Vec<usize> = (0..v).collect();
+    let cfg = RefineConfig::default();
+    let mut runs = Vec::new();
+    let mut out = None;
+    for _ in 0..a.repeats.max(1) + 1 {
+        let t0 = Instant::now();
+        let (m, _, r) =
+            recon.reconstruct_refined(&scans, &idx, &prior, 128, &cfg, &mut |_, _| {})?;
+        runs.push((t0.elapsed().as_secs_f64(), r.clone()));
+        out = Some((m, r));
+    }
+    let (refined, _) = out.context("no run")?;
+    let (network, _) = recon.reconstruct(&scans, &idx, &prior, 128)?;
+    let opts = MetricOptions::default();
+    let warm = &runs[1..];
+    let med = |f: &dyn Fn(&(f64, proximity3d_model::recon::RefineReport)) -> f64| {
+        median(&warm.iter().map(f).collect::<Vec<_>>())
+    };
+    let steps = cfg.steps as f64;
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "refine",
+            "mesh": a.mesh,
+            "views": v,
+            "threads": a.threads,
+            "steps": cfg.steps,
+            "total_s": med(&|r| r.0),
+            "per_step_decode_s": med(&|r| r.1.decode_s) / steps,
+            "per_step_rays_s": med(&|r| r.1.rays_s) / steps,
+            "per_step_backward_s": med(&|r| r.1.backward_s) / steps,
+            "per_step_optimiser_s": med(&|r| r.1.optimiser_s) / steps,
+            "cd_l2_network": evaluate(&network, &mesh, &opts)?.cd_l2,
+            "cd_l2_refined": evaluate(&refined, &mesh, &opts)?.cd_l2,
         })
     );
     Ok(())

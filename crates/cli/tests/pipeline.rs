@@ -372,6 +372,30 @@ fn eval_of_the_hull_alone_and_of_a_missing_split() {
     let d = tempfile::tempdir().unwrap();
     let v = eval(f, &d.path().join("hull"), &["--baseline", "hull"]);
     assert_eq!(v["computed"], 4, "{v}");
+    // Perturbed scans (gain, noise, dead channels, pose error) are other inputs:
+    // computed afresh, with other figures.
+    let p = eval(
+        f,
+        &d.path().join("hull"),
+        &["--baseline", "hull", "--perturbed"],
+    );
+    assert_eq!(p["computed"], 4, "{p}");
+    assert_ne!(p["rows"], v["rows"]);
+    // A refinement config with a misspelt field is refused.
+    let bad = d.path().join("refine.toml");
+    std::fs::write(&bad, "anchr = 0.1\n").unwrap();
+    let e = run_err(&[
+        "eval",
+        "--model",
+        s(&f.recon),
+        "--refine-config",
+        s(&bad),
+        "--data",
+        s(&f.ds),
+        "--out",
+        s(&d.path().join("y")),
+    ]);
+    assert!(e.contains("not a refinement config") && e.contains("anchr"), "{e}");
     let e = run_err(&[
         "eval",
         "--baseline",

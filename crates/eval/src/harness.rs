@@ -11,6 +11,7 @@ use proximity3d_model::recon::batch::pick_views;
 use proximity3d_model::recon::{Reconstructor, RefineConfig};
 use proximity3d_sim::dataset::DatasetManifest;
 use proximity3d_sim::hull::{hull_of_scans, HullOptions};
+use proximity3d_sim::perturb::Perturbation;
 use proximity3d_sim::scan_set::ScanSet;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -69,6 +70,9 @@ impl Method {
 
 /// What to evaluate.
 pub struct EvalSpec {
+    /// Fields and poses perturbed as a real sensor's (`--perturbed`), the same
+    /// for every method.
+    pub perturb: Option<Perturbation>,
     /// The dataset folder.
     pub data: PathBuf,
     /// The split to evaluate (`test` by default).
@@ -268,6 +272,10 @@ pub fn run(
     for o in &plans {
         let sp = DatasetManifest::scans_path(&spec.data, &o.id);
         let scans = ScanSet::read(&sp).map_err(|e| ferr(&sp, e))?;
+        let scans = match &spec.perturb {
+            Some(p) => p.apply(&scans, spec.seed ^ fnv(&o.id)),
+            None => scans,
+        };
         let mp = DatasetManifest::mesh_path(&spec.data, &o.id);
         let gt = read_mesh(&mp).map_err(|e| ferr(&mp, e))?;
         let floor = sampling_floor(&gt, &spec.metrics).map_err(|e| ferr(&mp, e))?;
@@ -296,8 +304,11 @@ pub fn run(
                     .join(format!("v{v}"));
                 let file = dir.join(format!("{}.json", o.id));
                 let key = format!(
-                    "{} seed {} points {} emd {} views {:?}",
+                    "{}{} seed {} points {} emd {} views {:?}",
                     method.key(spec, prior),
+                    spec.perturb
+                        .map(|p| format!(" perturbed {p:?}"))
+                        .unwrap_or_default(),
                     spec.seed,
                     spec.metrics.points,
                     spec.metrics.emd_points,

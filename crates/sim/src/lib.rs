@@ -5,6 +5,7 @@
 
 pub mod dataset;
 pub mod hull;
+pub mod perturb;
 pub mod response;
 pub mod scan_set;
 pub mod scanner;

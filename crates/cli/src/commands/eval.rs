@@ -52,10 +52,20 @@ pub struct Args {
     /// Keep every reconstructed mesh (PLY) under results/.
     #[arg(long)]
     keep_meshes: bool,
+    /// Perturb every scan as a real sensor would before any method sees it:
+    /// gain ×(1 ± 0.1) per channel, N(0, 0.01²) per reading, 2 % dead
+    /// channels, poses told 1° and 1 mm off (docs/metrics.md). Use its own --out.
+    #[arg(long)]
+    perturbed: bool,
     /// Refinement steps (docs/recon.md, "Refinement"): each model is evaluated
     /// refined too, as a row of its own (`msa+refine`); 0 for the network alone.
     #[arg(long, default_value_t = RefineConfig::default().steps)]
     refine: usize,
+    /// The refinement's other settings: a TOML file with any fields of
+    /// `RefineConfig` (lr, rays, ray_seed, lattice, anchor, hinge, huber;
+    /// docs/recon.md), the rest at their defaults.
+    #[arg(long, value_name = "FILE")]
+    refine_config: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -86,7 +96,7 @@ pub fn run(a: Args) -> Result<()> {
                 model: model.clone(),
                 refine: Some(RefineConfig {
                     steps: a.refine,
-                    ..RefineConfig::default()
+                    ..super::refine_config(a.refine_config.as_deref())?
                 }),
             });
         }
@@ -101,6 +111,9 @@ pub fn run(a: Args) -> Result<()> {
         methods.push(Method::Hull);
     }
     let spec = EvalSpec {
+        perturb: a
+            .perturbed
+            .then(proximity3d_sim::perturb::Perturbation::default),
         data: a.data.clone(),
         split: a.split.clone(),
         views: a.views.clone(),

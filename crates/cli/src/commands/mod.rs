@@ -137,6 +137,22 @@ pub fn recorded_sensor(
     Ok(m)
 }
 
+/// The refinement settings of `--refine-config FILE` over the defaults.
+pub fn refine_config(
+    file: Option<&std::path::Path>,
+) -> anyhow::Result<proximity3d_model::recon::RefineConfig> {
+    use anyhow::Context;
+    match file {
+        None => Ok(Default::default()),
+        Some(f) => {
+            let text =
+                std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("{}: not a refinement config", f.display()))
+        }
+    }
+}
+
 /// A progress bar on stderr (hidden when stderr is not a terminal).
 pub fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
     let pb = indicatif::ProgressBar::new(len);

@@ -241,6 +241,10 @@ pub struct ReconstructArgs {
     /// "Refinement"); 0 gives the network alone.
     #[arg(long, default_value_t = RefineConfig::default().steps)]
     refine: usize,
+    /// The refinement's other settings: a TOML file with any fields of
+    /// `RefineConfig` (docs/recon.md), the rest at their defaults.
+    #[arg(long, value_name = "FILE")]
+    refine_config: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -295,7 +299,7 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let views: Vec<usize> = (0..v).collect();
     let cfg = RefineConfig {
         steps: a.refine,
-        ..RefineConfig::default()
+        ..super::refine_config(a.refine_config.as_deref())?
     };
     let pb = super::progress(a.refine as u64, "refining");
     let (mesh, p, report) = model

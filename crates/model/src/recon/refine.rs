@@ -38,6 +38,7 @@ use crate::train::learning_rate;
 /// How the refinement runs. The defaults are the ones chosen on the val split
 /// (docs/recon.md).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
 pub struct RefineConfig {
     /// Adam steps (0: the network's latent as it is).
     pub steps: usize,
