@@ -57,6 +57,9 @@ impl Method {
                         " refine {} lr {} rays {} seed {} lattice {} anchor {} hinge {} huber {}",
                         r.steps, r.lr, r.rays, r.ray_seed, r.lattice, r.anchor, r.hinge, r.huber
                     );
+                    if r.pull > 0.0 {
+                        k += &format!(" pull {}", r.pull);
+                    }
                 }
                 if prior.file.weights_sha256 != model.file.prior_sha256 {
                     k += &format!(" prior {}", prior.file.weights_sha256);

@@ -57,6 +57,10 @@ pub struct RefineConfig {
     pub hinge: f64,
     /// δ of the Huber loss, in the network's input units.
     pub huber: f64,
+    /// The weight of the pull of missing rays at sites that read more than
+    /// the decoded shape explains (0: off): the misfit has no gradient
+    /// through a ray that hits nothing, so without it a hole stays a hole.
+    pub pull: f64,
     /// d_max (m), the reach of a ray; the scans' own when they record one.
     pub d_max: f64,
 }
@@ -72,6 +76,7 @@ impl Default for RefineConfig {
             anchor: 1e-4,
             hinge: 1.0,
             huber: 0.05,
+            pull: 0.0,
             d_max: 0.03,
         }
     }
@@ -261,6 +266,9 @@ pub struct RayHit {
     pub t: f64,
     /// (vertex, ∂t/∂value).
     pub dt: Vec<(usize, f64)>,
+    /// For a miss, the trilinear weights at the march sample nearest to the
+    /// surface (the smallest f), where a pull would make it hit.
+    pub nearest: Vec<(usize, f64)>,
 }
 
 /// The geometric prior on a decoded lattice, for the views of one scan.
@@ -273,6 +281,18 @@ pub struct LatticeForward {
     pub d_max: f64,
     /// The far value (τ) off the lattice.
     pub far: f64,
+}
+
+/// One site's response and its derivatives.
+#[derive(Default)]
+struct SiteTerms {
+    /// g.
+    g: f64,
+    /// ∂g/∂f per vertex through the hits.
+    dg: Vec<(usize, f64)>,
+    /// The pull of the rays that missed: ∂g/∂f as if each had hit at its
+    /// sample nearest to the surface, with ∂t/∂f = 1.
+    pull: Vec<(usize, f64)>,
 }
 
 /// The smallest |∇f · r| the implicit rule divides by: a grazing hit moves
@@ -320,23 +340,38 @@ impl LatticeForward {
     /// The first hit of the ray from `o` along `dir`: marched at half the
     /// lattice spacing to the first sign change, refined by regula falsi.
     pub fn cast(&self, lat: &SdfLattice, o: DVec3, dir: DVec3) -> RayHit {
-        let miss = RayHit {
-            t: self.d_max,
-            dt: Vec::new(),
-        };
         let f = |t: f64| lat.value(o + dir * t, self.far);
         let f0 = f(0.0);
         if f0 <= 0.0 {
             return RayHit {
                 t: 0.0,
                 dt: Vec::new(),
+                nearest: Vec::new(),
             };
         }
         let step = 0.5 * lat.h;
         let (mut ta, mut fa) = (0.0, f0);
+        let mut closest = (f0, 0.0);
         loop {
             if ta >= self.d_max {
-                return miss;
+                // Only decoded values can be pulled (the rest are constants).
+                let nearest = lat
+                    .sample(o + dir * closest.1)
+                    .filter(|_| closest.0 < 0.999 * self.far)
+                    .map(|s| {
+                        s.corners
+                            .iter()
+                            .zip(&s.weights)
+                            .filter(|(_, &w)| w > 0.0)
+                            .map(|(&c, &w)| (c, w))
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                return RayHit {
+                    t: self.d_max,
+                    dt: Vec::new(),
+                    nearest,
+                };
             }
             // No zero lies within f / L of a point where the value is f (the
             // decoded distance changes at most L = 1.5 times as fast as a
@@ -357,7 +392,11 @@ impl LatticeForward {
                     t = a + (b - a) * va / (va - vb).max(1e-12);
                 }
                 let Some(s) = lat.sample(o + dir * t) else {
-                    return RayHit { t, dt: Vec::new() };
+                    return RayHit {
+                        t,
+                        dt: Vec::new(),
+                        nearest: Vec::new(),
+                    };
                 };
                 let slope = s.grad.dot(dir).min(-MIN_SLOPE);
                 let dt = s
@@ -367,7 +406,14 @@ impl LatticeForward {
                     .filter(|(_, &w)| w > 0.0)
                     .map(|(&c, &w)| (c, -w / slope))
                     .collect();
-                return RayHit { t, dt };
+                return RayHit {
+                    t,
+                    dt,
+                    nearest: Vec::new(),
+                };
+            }
+            if fb < closest.0 {
+                closest = (fb, tb);
             }
             (ta, fa) = (tb, fb);
         }
@@ -379,32 +425,36 @@ impl LatticeForward {
             .par_iter()
             .map(|view| {
                 view.iter()
-                    .map(|(x, r)| self.site(lat, *x, r, false).0 as f32)
+                    .map(|(x, r)| self.site(lat, *x, r, false).g as f32)
                     .collect()
             })
             .collect()
     }
 
-    /// g at one site, and ∂g/∂f per vertex when `grad`.
-    fn site(&self, lat: &SdfLattice, x: DVec3, r: &DMat3, grad: bool) -> (f64, Vec<(usize, f64)>) {
+    /// g at one site, and when `grad` its derivatives per vertex.
+    fn site(&self, lat: &SdfLattice, x: DVec3, r: &DMat3, grad: bool) -> SiteTerms {
+        let mut out = SiteTerms::default();
         if !self.in_reach(lat, x) {
-            return (0.0, Vec::new());
+            return out;
         }
         let (mut num, mut den) = (0.0, 0.0);
-        let mut dg = Vec::new();
         for d in &self.directions {
             let w = d.z;
             let hit = self.cast(lat, x, *r * *d);
             num += w * (1.0 - hit.t / self.d_max);
             den += w;
             if grad {
-                dg.extend(hit.dt.into_iter().map(|(c, v)| (c, -w * v / self.d_max)));
+                out.dg
+                    .extend(hit.dt.into_iter().map(|(c, v)| (c, -w * v / self.d_max)));
+                out.pull
+                    .extend(hit.nearest.into_iter().map(|(c, v)| (c, -w * v / self.d_max)));
             }
         }
-        for g in &mut dg {
+        for g in out.dg.iter_mut().chain(out.pull.iter_mut()) {
             g.1 /= den;
         }
-        (num / den, dg)
+        out.g = num / den;
+        out
     }
 
     /// The hinge of one site whose zero reading certifies free space: the
@@ -486,7 +536,7 @@ pub fn objective(
         .map(|(view, (meas, free))| {
             let (mut fit, mut hinge, mut grad) = (0.0, 0.0, Vec::new());
             for (j, (x, r)) in view.iter().enumerate() {
-                let (g, dg) = fwd.site(lat, *x, r, true);
+                let SiteTerms { g, dg, pull } = fwd.site(lat, *x, r, true);
                 let res = (g - meas[j] as f64) / scale;
                 let d = cfg.huber;
                 fit += if res.abs() <= d {
@@ -496,6 +546,11 @@ pub fn objective(
                 };
                 let w = res.clamp(-d, d) / scale / readings as f64;
                 grad.extend(dg.into_iter().map(|(c, v)| (c, w * v)));
+                // A site that read more than the shape gives: its missing rays
+                // pull the nearest decoded surface towards them.
+                if res < 0.0 && cfg.pull > 0.0 {
+                    grad.extend(pull.into_iter().map(|(c, v)| (c, cfg.pull * w * v)));
+                }
                 if free[j] && cfg.hinge > 0.0 {
                     let (hs, hg) = fwd.hinge(lat, *x, r);
                     hinge += hs;
