@@ -397,9 +397,33 @@ fn demo_runs_end_to_end_in_a_small_setting() {
         "fields.png",
         "compare.png",
         "metrics.json",
+        "network.ply",
     ] {
         assert!(out.join(f).exists(), "{f}");
     }
+    // The default refines the network's latent, and says what it did.
+    assert!(v["network"]["cd_l2"].as_f64().unwrap() > 0.0, "{v}");
+    assert_eq!(v["refine"]["steps"], 30, "{v}");
+    // reconstruct refines as many steps as asked, and --refine 0 not at all.
+    let scans = out.join("scans.safetensors");
+    let rec = |steps: &str| {
+        run_json(&[
+            "reconstruct",
+            "--scans",
+            scans.to_str().unwrap(),
+            "--refine",
+            steps,
+            "--resolution",
+            "32",
+            "--out",
+            d.path().join("r.ply").to_str().unwrap(),
+        ])
+    };
+    let r = rec("3");
+    assert_eq!(r["refine"]["steps"], 3, "{r}");
+    let m = &r["refine"]["misfit"];
+    assert!(m[1].as_f64().unwrap() <= m[0].as_f64().unwrap(), "{r}");
+    assert!(rec("0").get("refine").is_none());
 }
 
 #[test]

@@ -395,7 +395,10 @@ fn eval_of_the_hull_alone_and_of_a_missing_split() {
         "--out",
         s(&d.path().join("y")),
     ]);
-    assert!(e.contains("not a refinement config") && e.contains("anchr"), "{e}");
+    assert!(
+        e.contains("not a refinement config") && e.contains("anchr"),
+        "{e}"
+    );
     let e = run_err(&[
         "eval",
         "--baseline",

@@ -17,7 +17,11 @@ fn scans() -> ScanSet {
         })
         .collect();
     let fields = (0..40)
-        .map(|i| (0..sensor.len()).map(|j| ((i + j) % 7) as f32 / 10.0).collect())
+        .map(|i| {
+            (0..sensor.len())
+                .map(|j| ((i + j) % 7) as f32 / 10.0)
+                .collect()
+        })
         .collect();
     ScanSet::from_views(&sensor, "prior", poses, fields, Default::default())
 }

@@ -446,8 +446,11 @@ impl LatticeForward {
             if grad {
                 out.dg
                     .extend(hit.dt.into_iter().map(|(c, v)| (c, -w * v / self.d_max)));
-                out.pull
-                    .extend(hit.nearest.into_iter().map(|(c, v)| (c, -w * v / self.d_max)));
+                out.pull.extend(
+                    hit.nearest
+                        .into_iter()
+                        .map(|(c, v)| (c, -w * v / self.d_max)),
+                );
             }
         }
         for g in out.dg.iter_mut().chain(out.pull.iter_mut()) {
