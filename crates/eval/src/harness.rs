@@ -144,6 +144,12 @@ pub struct Row {
     pub fscore: f64,
     /// Mean seconds per reconstruction.
     pub seconds: f64,
+    /// Mean number of connected components of the predictions.
+    #[serde(default)]
+    pub components: f64,
+    /// Mean share of a prediction's area in its largest component.
+    #[serde(default)]
+    pub largest_component: f64,
 }
 
 /// Everything an evaluation produced.
@@ -243,6 +249,8 @@ fn mean_row(method: &str, views: usize, rs: &[&ObjectResult]) -> Row {
         surface_error: m(&|x| x.surface_error),
         fscore: m(&|x| x.fscore),
         seconds: rs.iter().map(|r| r.seconds).sum::<f64>() / rs.len().max(1) as f64,
+        components: m(&|x| x.components as f64),
+        largest_component: m(&|x| x.largest_component),
     }
 }
 
@@ -306,8 +314,9 @@ pub fn run(
                     .join(method.name())
                     .join(format!("v{v}"));
                 let file = dir.join(format!("{}.json", o.id));
+                // "metrics 2": results with the components figures.
                 let key = format!(
-                    "{}{} seed {} points {} emd {} views {:?}",
+                    "{}{} metrics 2 seed {} points {} emd {} views {:?}",
                     method.key(spec, prior),
                     spec.perturb
                         .map(|p| format!(" perturbed {p:?}"))

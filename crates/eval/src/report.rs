@@ -125,6 +125,30 @@ pub fn sweep_markdown(r: &EvalReport) -> String {
             " |".repeat(views.len().saturating_sub(1))
         );
     }
+    // One piece or many: a one-part object should come back as one component.
+    s += "\nPieces by V, all objects (mean components / mean share of the area in the largest):\n\n| method |";
+    for v in &views {
+        s += &format!(" V = {v} |");
+    }
+    s += "\n|---|";
+    s += &"---|".repeat(views.len());
+    s += "\n";
+    for m in &methods {
+        s += &format!("| {} |", label(m));
+        for v in &views {
+            match r.rows.iter().find(|x| x.method == *m && x.views == *v) {
+                Some(x) if x.failures < x.objects => {
+                    s += &format!(
+                        " {:.1} / {:.0} % |",
+                        x.components,
+                        100.0 * x.largest_component
+                    )
+                }
+                _ => s += " – |",
+            }
+        }
+        s += "\n";
+    }
     s
 }
 
@@ -142,6 +166,8 @@ pub fn results_csv(r: &EvalReport) -> String {
         "fscore",
         "hausdorff",
         "area_error",
+        "components",
+        "largest_component",
         "faces",
         "seconds",
         "error",
@@ -163,6 +189,8 @@ pub fn results_csv(r: &EvalReport) -> String {
             f(m.map(|m| m.fscore), 4),
             f(m.map(|m| m.hausdorff), 5),
             f(m.map(|m| m.area_error), 3),
+            m.map_or(String::new(), |m| m.components.to_string()),
+            f(m.map(|m| m.largest_component), 4),
             x.faces.to_string(),
             format!("{:.3}", x.seconds),
             x.error.clone().unwrap_or_default(),
@@ -291,6 +319,11 @@ mod tests {
         let row = rd.records().next().unwrap().unwrap();
         assert_eq!(&row[2], "a,b");
         assert_eq!(&row[3], "");
-        assert_eq!(&row[12], "no surface, \"empty\"");
+        assert_eq!(
+            (&row[10], &row[11]),
+            ("", ""),
+            "no components for a failed result"
+        );
+        assert_eq!(&row[14], "no surface, \"empty\"");
     }
 }

@@ -106,6 +106,26 @@ pub struct Metrics {
     pub points: usize,
     /// Points per cloud for the EMD.
     pub emd_points: usize,
+    /// Connected components of the prediction (faces sharing a vertex).
+    /// Absent in results written before it existed: 0.
+    #[serde(default)]
+    pub components: usize,
+    /// The share of the prediction's area in its largest component (1 for one
+    /// piece). Absent in older results: 0.
+    #[serde(default)]
+    pub largest_component: f64,
+}
+
+/// The prediction's components and the share of its area in the largest.
+fn pieces(m: &TriMesh) -> (usize, f64) {
+    let (label, n) = m.components();
+    let mut area = vec![0f64; n];
+    for (f, &l) in label.iter().enumerate() {
+        area[l as usize] += m.face_area(f);
+    }
+    let total: f64 = area.iter().sum();
+    let largest = area.iter().copied().fold(0.0, f64::max);
+    (n, if total > 0.0 { largest / total } else { 0.0 })
 }
 
 /// Why the metrics could not be computed.
@@ -179,6 +199,7 @@ pub fn evaluate_detailed(
     if !(reach.is_finite() && reach < MAX_PREDICTION_REACH) {
         return Err(MetricError::Scale(reach));
     }
+    let (components, largest_component) = pieces(&p);
     let (ap, ag) = (p.area(), g.area());
     if ag.is_nan() || ag <= 0.0 {
         return Err(MetricError::NoArea("ground-truth"));
@@ -221,6 +242,8 @@ pub fn evaluate_detailed(
         fscore_threshold: tau,
         points: opts.points,
         emd_points: opts.emd_points,
+        components,
+        largest_component,
     };
     let samples = EvalSamples {
         pred_points: sp.points,
