@@ -188,3 +188,38 @@ pub fn load_checkpoint<M: Module, H: serde::de::DeserializeOwned>(
         .map_err(|e| format!("optimizer.bpk: {e:?}"))?;
     Ok((model, opt.load_record(rec), hist))
 }
+
+/// Adam on one tensor (burn's optimisers step modules, not tensors): the latent
+/// refinements of the prior and of the reconstructor.
+pub struct TensorAdam {
+    m: burn::prelude::Tensor<3>,
+    v: burn::prelude::Tensor<3>,
+    k: i32,
+}
+
+impl TensorAdam {
+    const B1: f64 = 0.9;
+    const B2: f64 = 0.999;
+    const EPS: f64 = 1e-8;
+
+    /// Moments of zero, shaped like `like`.
+    pub fn new(like: &burn::prelude::Tensor<3>) -> Self {
+        TensorAdam {
+            m: like.zeros_like(),
+            v: like.zeros_like(),
+            k: 0,
+        }
+    }
+
+    /// The bias-corrected step direction m̂ / (√v̂ + ε) for gradient `g` (the
+    /// caller scales it by the learning rate).
+    pub fn direction(&mut self, g: burn::prelude::Tensor<3>) -> burn::prelude::Tensor<3> {
+        let (b1, b2) = (Self::B1, Self::B2);
+        self.m = self.m.clone().mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
+        self.v = self.v.clone().mul_scalar(b2) + g.powf_scalar(2.0).mul_scalar(1.0 - b2);
+        self.k += 1;
+        let mh = self.m.clone().div_scalar(1.0 - b1.powi(self.k));
+        let vh = self.v.clone().div_scalar(1.0 - b2.powi(self.k));
+        mh / vh.sqrt().add_scalar(Self::EPS)
+    }
+}

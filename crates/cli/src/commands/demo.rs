@@ -150,7 +150,7 @@ pub fn run(a: Args) -> Result<()> {
         (Some(md), Some(pd)) => {
             let model = Reconstructor::load(&md)?;
             let prior = Prior::load(&pd)?;
-            let (m, _) = model.reconstruct(&scans, &all, &prior, a.resolution.voxels)?;
+            let (m, pred) = model.reconstruct(&scans, &all, &prior, a.resolution.voxels)?;
             if m.faces.is_empty() {
                 (None, Some("the model found no occupied cell".into()))
             } else if a.refine > 0 {
@@ -159,10 +159,11 @@ pub fn run(a: Args) -> Result<()> {
                     ..RefineConfig::default()
                 };
                 let pb = super::progress(a.refine as u64, "refining");
-                let (r, _, report) = model.reconstruct_refined(
+                let (r, _, report) = model.refine_prediction(
                     &scans,
                     &all,
                     &prior,
+                    &pred,
                     a.resolution.voxels,
                     &cfg,
                     &mut |step, _| pb.set_position(step as u64 + 1),

@@ -15,7 +15,7 @@ use super::model::{Latent, ModelError, Prior};
 use super::net::BatchTensors;
 use super::trainer::TrainSettings;
 use crate::samples::{prior_samples, PriorSamples, SampleConfig};
-use crate::train::learning_rate;
+use crate::train::{learning_rate, TensorAdam};
 
 /// How far to refine a latent.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -129,8 +129,7 @@ impl Prior {
             &self.device,
         );
         let mut zt = z0.clone();
-        let (mut m, mut v) = (z0.zeros_like(), z0.zeros_like());
-        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+        let mut adam = TensorAdam::new(&z0);
         let tau = self.model.decoder.truncation();
         // The training loss's near-surface weighting (its defaults).
         let (near_weight, near_sigma) = {
@@ -168,14 +167,8 @@ impl Prior {
             let g = zg
                 .grad(&grads)
                 .ok_or_else(|| ModelError::Input("latent refinement: no gradient".into()))?;
-            // Adam on the one tensor (burn's optimisers step modules, not tensors).
-            m = m.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
-            v = v.mul_scalar(b2) + g.powf_scalar(2.0).mul_scalar(1.0 - b2);
-            let k = step as i32 + 1;
-            let mh = m.clone().div_scalar(1.0 - b1.powi(k));
-            let vh = v.clone().div_scalar(1.0 - b2.powi(k));
             let lr = learning_rate(step, opts.lr, 0, opts.steps, 0.05);
-            zt = zt - (mh / vh.sqrt().add_scalar(eps)).mul_scalar(lr);
+            zt = zt - adam.direction(g).mul_scalar(lr);
         }
         let features: Vec<f32> = zt
             .into_data()

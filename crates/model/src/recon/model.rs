@@ -412,6 +412,22 @@ impl Reconstructor {
         if cfg.steps == 0 || p.latent.cells.is_empty() {
             return Ok((mesh, p, RefineReport::default()));
         }
+        self.refine_prediction(scans, views, prior, &p, resolution, cfg, progress)
+    }
+
+    /// The refinement of a prediction `p` already made from these scans and
+    /// views (so a caller that shows the network alone too runs it once).
+    #[allow(clippy::too_many_arguments)]
+    pub fn refine_prediction(
+        &self,
+        scans: &ScanSet,
+        views: &[usize],
+        prior: &Prior,
+        p: &Prediction,
+        resolution: usize,
+        cfg: &RefineConfig,
+        progress: &mut dyn FnMut(usize, f64),
+    ) -> Result<(TriMesh, Prediction, RefineReport), ReconError> {
         let d_max = scans
             .prior_config()
             .map_err(ReconError::Mismatch)?
@@ -444,7 +460,7 @@ impl Reconstructor {
             mesh,
             Prediction {
                 latent,
-                occupancy: p.occupancy,
+                occupancy: p.occupancy.clone(),
             },
             report,
         ))

@@ -33,7 +33,7 @@ use crate::prior::batch::PriorBatch;
 use crate::prior::model::{Latent, Prior};
 use crate::prior::net::BatchTensors;
 use crate::samples::PriorSamples;
-use crate::train::learning_rate;
+use crate::train::{learning_rate, TensorAdam};
 
 /// How the refinement runs. The defaults are the ones chosen on the val split
 /// (docs/recon.md).
@@ -650,8 +650,7 @@ pub fn refine(
     let sigma =
         Tensor::<3>::from_data(TensorData::new(feature_std.to_vec(), [1, 1, width]), device);
     let mut zt = z0.clone();
-    let (mut m1, mut m2) = (z0.zeros_like(), z0.zeros_like());
-    let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+    let mut adam = TensorAdam::new(&z0);
     let mut latent = z.clone();
     for step in 0..=cfg.steps {
         let t0 = Instant::now();
@@ -706,13 +705,8 @@ pub fn refine(
         report.backward_s += t1.elapsed().as_secs_f64();
         // Adam on the one tensor, in standardised units (steps scaled by σ_f).
         let t2 = Instant::now();
-        m1 = m1.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
-        m2 = m2.mul_scalar(b2) + g.powf_scalar(2.0).mul_scalar(1.0 - b2);
-        let k = step as i32 + 1;
-        let mh = m1.clone().div_scalar(1.0 - b1.powi(k));
-        let vh = m2.clone().div_scalar(1.0 - b2.powi(k));
         let lr = learning_rate(step, cfg.lr, 0, cfg.steps, 0.1);
-        zt = zt - (mh / vh.sqrt().add_scalar(eps) * sigma.clone()).mul_scalar(lr);
+        zt = zt - (adam.direction(g) * sigma.clone()).mul_scalar(lr);
         report.optimiser_s += t2.elapsed().as_secs_f64();
         report.steps = step + 1;
     }
