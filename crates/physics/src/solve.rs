@@ -1,0 +1,185 @@
+//! The Maxwell capacitance matrix by collocation.
+//!
+//! Unknowns are the panels' charges, uniform over each flat triangle; the potential
+//! is matched at every panel's centroid. Collocation rather than Galerkin: one
+//! surface integral per matrix entry instead of two, and the exact single integral
+//! ([`crate::kernel::triangle_integral`]) handles the singular self terms, so the
+//! near field needs no special double quadrature. Its matrix is slightly asymmetric;
+//! the asymmetry is reported, and the capacitance matrix symmetrised.
+
+use faer::prelude::*;
+use faer::Mat;
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::conductor::Conductor;
+use crate::kernel::PanelGeometry;
+use crate::{PhysicsError, EPSILON_0};
+
+/// A Maxwell capacitance matrix: Q = C V for the conductors' charges Q and
+/// potentials V.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Capacitance {
+    /// C (F), row-major, symmetrised: positive diagonal, negative off-diagonal.
+    pub matrix: Vec<Vec<f64>>,
+    /// Panels of each conductor.
+    pub panels: Vec<usize>,
+    /// max |C_ij − C_ji| / max C_ii of the collocation solution, before symmetrising.
+    pub asymmetry: f64,
+    /// The largest relative residual ‖K q − v‖ / ‖v‖ of the solves.
+    pub residual: f64,
+}
+
+/// The single-layer matrix K_ij = mean over panel j of 1/|x_i − r'| (1/m), x_i the
+/// targets: the potential at x_i of unit charge on panel j is K_ij / (4π ε).
+pub fn single_layer(targets: &[DVec3], sources: &[PanelGeometry]) -> Mat<f64> {
+    let m = targets.len();
+    let mut data = vec![0.0; m * sources.len()];
+    if m > 0 {
+        data.par_chunks_mut(m)
+            .zip(sources.par_iter())
+            .for_each(|(col, panel)| {
+                for (k, x) in col.iter_mut().zip(targets) {
+                    *k = panel.mean_inverse_distance(*x);
+                }
+            });
+    }
+    MatRef::from_column_major_slice(&data, m, sources.len()).to_owned()
+}
+
+/// The Maxwell capacitance matrix of `conductors` in a homogeneous medium of relative
+/// permittivity `eps_r`. Checks nothing about the conductors' placement: see
+/// [`crate::conductor::check_apart`].
+pub fn maxwell(conductors: &[Conductor], eps_r: f64) -> Result<Capacitance, PhysicsError> {
+    if !(eps_r.is_finite() && eps_r >= 1.0) {
+        return Err(PhysicsError::Setting {
+            name: "eps_r",
+            value: format!("{eps_r}"),
+            reason: "the relative permittivity must be finite and ≥ 1".into(),
+        });
+    }
+    let panels: Vec<PanelGeometry> = conductors
+        .iter()
+        .flat_map(|c| c.panels.iter().copied())
+        .collect();
+    let owner: Vec<usize> = conductors
+        .iter()
+        .enumerate()
+        .flat_map(|(i, c)| std::iter::repeat_n(i, c.panels.len()))
+        .collect();
+    let targets: Vec<DVec3> = panels.iter().map(|p| p.centroid).collect();
+    let k = single_layer(&targets, &panels);
+    let n = conductors.len();
+    // One right-hand side per conductor: 1 V on it, 0 V on the others.
+    let v = Mat::from_fn(
+        panels.len(),
+        n,
+        |i, j| if owner[i] == j { 1.0 } else { 0.0 },
+    );
+    let lu = k.partial_piv_lu();
+    check_pivots(lu.U())?;
+    let q = lu.solve(&v);
+    let residual = relative_residual(&k, &q, &v)?;
+    // C_ij = charge on i with 1 V on j, in units of 4π ε.
+    let scale = 4.0 * std::f64::consts::PI * EPSILON_0 * eps_r;
+    let mut raw = vec![vec![0.0; n]; n];
+    for (p, &i) in owner.iter().enumerate() {
+        for (j, c) in raw[i].iter_mut().enumerate() {
+            *c += q[(p, j)] * scale;
+        }
+    }
+    let diag = (0..n).map(|i| raw[i][i]).fold(0.0, f64::max);
+    let mut asymmetry: f64 = 0.0;
+    let mut matrix = raw.clone();
+    for i in 0..n {
+        for j in 0..n {
+            asymmetry = asymmetry.max((raw[i][j] - raw[j][i]).abs() / diag);
+            matrix[i][j] = 0.5 * (raw[i][j] + raw[j][i]);
+        }
+    }
+    Ok(Capacitance {
+        matrix,
+        panels: conductors.iter().map(|c| c.panels.len()).collect(),
+        asymmetry,
+        residual,
+    })
+}
+
+/// Refuses a factorisation whose smallest pivot is negligible beside its largest
+/// (coincident panels, or a conductor given twice): its solution would be noise.
+pub(crate) fn check_pivots(u: MatRef<'_, f64>) -> Result<(), PhysicsError> {
+    let d: Vec<f64> = (0..u.nrows()).map(|i| u[(i, i)].abs()).collect();
+    let max = d.iter().copied().fold(0.0, f64::max);
+    let (at, min) =
+        d.iter().copied().enumerate().fold(
+            (0, f64::INFINITY),
+            |a, (i, x)| {
+                if x < a.1 {
+                    (i, x)
+                } else {
+                    a
+                }
+            },
+        );
+    if !(min.is_finite() && max.is_finite()) || min <= 1e-10 * max {
+        return Err(PhysicsError::Singular {
+            reason: format!("pivot {at} is {min:.3e} against a largest {max:.3e}"),
+        });
+    }
+    Ok(())
+}
+
+/// ‖K q − v‖ / ‖v‖, column by column, refusing non-finite or large residuals.
+pub(crate) fn relative_residual(
+    k: &Mat<f64>,
+    q: &Mat<f64>,
+    v: &Mat<f64>,
+) -> Result<f64, PhysicsError> {
+    let r = k * q - v;
+    let mut worst: f64 = 0.0;
+    for j in 0..v.ncols() {
+        let num = r.col(j).norm_l2();
+        let den = v.col(j).norm_l2().max(f64::MIN_POSITIVE);
+        worst = worst.max(num / den);
+    }
+    if !worst.is_finite() || worst > 1e-6 {
+        return Err(PhysicsError::Singular {
+            reason: format!("relative residual {worst:.3e} after LU"),
+        });
+    }
+    Ok(worst)
+}
+
+impl Capacitance {
+    /// The capacitance matrix of the other conductors when those in `floating` carry
+    /// no net charge at an unknown potential: with Q_L = 0, V_L = −C_LL⁻¹ C_LF V_F, so
+    /// C' = C_FF − C_FL C_LL⁻¹ C_LF (the Schur complement).
+    pub fn with_floating(&self, floating: &[usize]) -> Result<Capacitance, PhysicsError> {
+        let n = self.matrix.len();
+        if let Some(&bad) = floating.iter().find(|&&f| f >= n) {
+            return Err(PhysicsError::Setting {
+                name: "floating",
+                value: bad.to_string(),
+                reason: format!("there are {n} conductors, numbered from 0"),
+            });
+        }
+        let fixed: Vec<usize> = (0..n).filter(|i| !floating.contains(i)).collect();
+        let lone: Vec<usize> = (0..n).filter(|i| floating.contains(i)).collect();
+        let c = |rows: &[usize], cols: &[usize]| {
+            Mat::from_fn(rows.len(), cols.len(), |i, j| self.matrix[rows[i]][cols[j]])
+        };
+        let c_ll = c(&lone, &lone);
+        let c_lf = c(&lone, &fixed);
+        let x = c_ll.partial_piv_lu().solve(&c_lf);
+        relative_residual(&c_ll, &x, &c_lf)?;
+        let reduced = c(&fixed, &fixed) - c(&fixed, &lone) * &x;
+        Ok(Capacitance {
+            matrix: (0..fixed.len())
+                .map(|i| (0..fixed.len()).map(|j| reduced[(i, j)]).collect())
+                .collect(),
+            panels: fixed.iter().map(|&i| self.panels[i]).collect(),
+            asymmetry: self.asymmetry,
+            residual: self.residual,
+        })
+    }
+}
