@@ -35,6 +35,9 @@ enum Command {
     /// Sensing manifolds: describe, export or draw a preset or a manifold file.
     #[command(subcommand)]
     Sensor(commands::sensor::SensorCommand),
+    /// Electrostatics: capacitance matrices of meshes, and the solver's validation.
+    #[command(subcommand)]
+    Physics(commands::physics::PhysicsCommand),
     /// Simulate posed proximity fields of a mesh (valid views or given poses).
     Simulate(commands::simulate::Args),
     /// Import hardware scans in the reference's units; inspect scans files.
@@ -133,6 +136,7 @@ fn main() {
         Command::Reconstruct(a) => commands::recon::reconstruct(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Demo(a) => commands::demo::run(a),
+        Command::Physics(c) => commands::physics::run(c),
     };
     if let Err(e) = result {
         eprintln!("error: {}", error_chain(&e));

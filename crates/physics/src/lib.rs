@@ -7,6 +7,8 @@
 //!
 //! - [`kernel`]: the exact potential integral of a uniformly charged flat triangle;
 //! - [`conductor`]: conductors as panel sets, checked (closed, apart, finite);
+//! - [`electrodes`]: the woven sensor's weft and warp strips, from its manifold;
+//! - [`response`]: each site's mutual capacitance, with and without an object;
 //! - [`solve`]: the Maxwell capacitance matrix by collocation, dense LU (faer), and
 //!   floating conductors by elimination;
 //! - [`shapes`]: the meshes of the analytic validation cases;
@@ -16,8 +18,11 @@
 
 pub mod check;
 pub mod conductor;
+pub mod electrodes;
 pub mod error;
 pub mod kernel;
+pub mod panelize;
+pub mod response;
 pub mod shapes;
 pub mod solve;
 

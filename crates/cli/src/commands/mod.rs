@@ -3,6 +3,7 @@ pub mod demo;
 pub mod eval;
 pub mod mesh;
 pub mod metrics;
+pub mod physics;
 pub mod prior;
 pub mod recon;
 pub mod render;
