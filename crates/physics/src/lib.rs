@@ -11,6 +11,7 @@
 //! - [`response`]: each site's mutual capacitance, with and without an object;
 //! - [`solve`]: the Maxwell capacitance matrix by collocation, dense LU (faer), and
 //!   floating conductors by elimination;
+//! - [`view`]: per-view solves that reuse the sensor's and the object's factorisations;
 //! - [`shapes`]: the meshes of the analytic validation cases;
 //! - [`check`]: the validation table (`proximity3d physics check`).
 //!
@@ -25,6 +26,7 @@ pub mod panelize;
 pub mod response;
 pub mod shapes;
 pub mod solve;
+pub mod view;
 
 pub use conductor::Conductor;
 pub use error::PhysicsError;

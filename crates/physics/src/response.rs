@@ -55,7 +55,10 @@ pub fn site_capacitances(
         .site_weft
         .iter()
         .zip(&electrodes.site_warp)
-        .map(|(&w, &s)| -c.matrix[w][s])
+        // The readout drives the weft and integrates the warp's charge: the raw
+        // collocation entry of that drive (it and its transpose differ by the
+        // collocation asymmetry, ~0.3 % of a mutual term).
+        .map(|(&w, &s)| -c.raw[s][w])
         .collect();
     Ok(SiteCapacitances {
         sites,

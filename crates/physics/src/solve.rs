@@ -22,6 +22,9 @@ use crate::{PhysicsError, EPSILON_0};
 pub struct Capacitance {
     /// C (F), row-major, symmetrised: positive diagonal, negative off-diagonal.
     pub matrix: Vec<Vec<f64>>,
+    /// The collocation solution before symmetrising: column j is the charges with
+    /// 1 V on conductor j (a driven electrode and the charges it induces).
+    pub raw: Vec<Vec<f64>>,
     /// Panels of each conductor.
     pub panels: Vec<usize>,
     /// max |C_ij − C_ji| / max C_ii of the collocation solution, before symmetrising.
@@ -99,6 +102,7 @@ pub fn maxwell(conductors: &[Conductor], eps_r: f64) -> Result<Capacitance, Phys
     }
     Ok(Capacitance {
         matrix,
+        raw,
         panels: conductors.iter().map(|c| c.panels.len()).collect(),
         asymmetry,
         residual,
@@ -165,18 +169,22 @@ impl Capacitance {
         }
         let fixed: Vec<usize> = (0..n).filter(|i| !floating.contains(i)).collect();
         let lone: Vec<usize> = (0..n).filter(|i| floating.contains(i)).collect();
-        let c = |rows: &[usize], cols: &[usize]| {
-            Mat::from_fn(rows.len(), cols.len(), |i, j| self.matrix[rows[i]][cols[j]])
-        };
-        let c_ll = c(&lone, &lone);
-        let c_lf = c(&lone, &fixed);
-        let x = c_ll.partial_piv_lu().solve(&c_lf);
-        relative_residual(&c_ll, &x, &c_lf)?;
-        let reduced = c(&fixed, &fixed) - c(&fixed, &lone) * &x;
-        Ok(Capacitance {
-            matrix: (0..fixed.len())
+        let schur = |m: &[Vec<f64>]| -> Result<Vec<Vec<f64>>, PhysicsError> {
+            let c = |rows: &[usize], cols: &[usize]| {
+                Mat::from_fn(rows.len(), cols.len(), |i, j| m[rows[i]][cols[j]])
+            };
+            let c_ll = c(&lone, &lone);
+            let c_lf = c(&lone, &fixed);
+            let x = c_ll.partial_piv_lu().solve(&c_lf);
+            relative_residual(&c_ll, &x, &c_lf)?;
+            let reduced = c(&fixed, &fixed) - c(&fixed, &lone) * &x;
+            Ok((0..fixed.len())
                 .map(|i| (0..fixed.len()).map(|j| reduced[(i, j)]).collect())
-                .collect(),
+                .collect())
+        };
+        Ok(Capacitance {
+            matrix: schur(&self.matrix)?,
+            raw: schur(&self.raw)?,
             panels: fixed.iter().map(|&i| self.panels[i]).collect(),
             asymmetry: self.asymmetry,
             residual: self.residual,

@@ -87,3 +87,51 @@ fn a_grounded_sphere_lowers_the_nearest_sites_most_and_less_with_distance() {
         );
     }
 }
+
+#[test]
+fn per_view_reuse_matches_the_dense_solve_grounded_and_floating() {
+    use proximity3d_physics::view::{ObjectSystem, SensorSystem};
+    let m = Preset::Hemisphere.build();
+    let e = layout(&m, &ElectrodeSettings::default()).unwrap();
+    let sensor = SensorSystem::new(e.clone(), 1.0).unwrap();
+    let dense0 = site_capacitances(&e, None, ObjectCase::Grounded, 1.0).unwrap();
+    for (a, b) in sensor.baseline.iter().zip(&dense0.sites) {
+        assert!((a - b).abs() < 1e-9 * b, "baseline {a} against {b}");
+    }
+    // The ball in its own frame at the origin, placed 8 mm off site 37.
+    let radius = 0.012;
+    let ball = Conductor::closed("ball", icosphere(DVec3::ZERO, radius, 2), 0).unwrap();
+    let object = ObjectSystem::new(&ball).unwrap();
+    let j = 37;
+    let centre = m.sites[j] + m.frames[j].col(2) * (0.008 + radius);
+    let rotation = glam::DMat3::from_rotation_z(0.3) * glam::DMat3::from_rotation_x(1.1);
+    for case in [ObjectCase::Grounded, ObjectCase::Floating] {
+        let view = sensor.view(&object, rotation, centre, case).unwrap();
+        let placed = Conductor::closed(
+            "ball",
+            {
+                let mut b = ball.mesh.clone();
+                for v in &mut b.vertices {
+                    *v = rotation * *v + centre;
+                }
+                b
+            },
+            0,
+        )
+        .unwrap();
+        let dense = site_capacitances(&e, Some(&placed), case, 1.0).unwrap();
+        let worst = view
+            .sites
+            .iter()
+            .zip(&dense.sites)
+            .zip(&dense0.sites)
+            .map(|((v, d), c0)| (v - d).abs() / (c0 - d).abs().max(1e-3 * c0))
+            .fold(0.0, f64::max);
+        println!(
+            "{case:?}: {} sweeps, worst ΔC error {:.2e} of ΔC",
+            view.sweeps, worst
+        );
+        assert!(worst < 1e-5, "{case:?}: ΔC differs by {worst:.2e}");
+        assert!(view.sweeps < 30);
+    }
+}

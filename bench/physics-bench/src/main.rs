@@ -1,0 +1,101 @@
+//! `cargo run --release -p physics-bench -- [VIEWS] [PANELS] [DENSE_VIEWS]`
+//!
+//! One view of the hemisphere sensor (all sites, every weft driven) against a
+//! procedural object decimated to PANELS panels: the per-sensor and per-object
+//! factorisations once, then VIEWS views by reuse (block Gauss–Seidel on the factored
+//! blocks), side by side with DENSE_VIEWS views solved densely from scratch, the
+//! naive peer. Prints one JSON object.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use glam::{DMat3, DVec3};
+use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_physics::conductor::Conductor;
+use proximity3d_physics::electrodes::{layout, ElectrodeSettings};
+use proximity3d_physics::panelize::to_budget;
+use proximity3d_physics::response::{site_capacitances, ObjectCase};
+use proximity3d_physics::view::{ObjectSystem, SensorSystem};
+use proximity3d_sensor::Preset;
+
+fn main() -> Result<()> {
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse())
+        .collect::<Result<_, _>>()?;
+    let views = args.first().copied().unwrap_or(8);
+    let budget = args.get(1).copied().unwrap_or(2000);
+    let dense_views = args.get(2).copied().unwrap_or(1);
+    let m = Preset::Hemisphere.build();
+    let e = layout(&m, &ElectrodeSettings::default())?;
+    let t = Instant::now();
+    let sensor = SensorSystem::new(e.clone(), 1.0)?;
+    let sensor_s = t.elapsed().as_secs_f64();
+    // A 60 mm capsule-like procedural object, centred on its own origin.
+    let opts = ProceduralOptions {
+        size: 0.06,
+        ..ProceduralOptions::default()
+    };
+    let mesh = generate(Family::RoundedBox, 3, &opts);
+    let raw_faces = mesh.faces.len();
+    let t = Instant::now();
+    let mesh = to_budget(&mesh, budget)?;
+    let ball = Conductor::closed("object", mesh, 0)?;
+    let object = ObjectSystem::new(&ball)?;
+    let object_s = t.elapsed().as_secs_f64();
+    // Views: the object 4 to 20 mm above the apex region, turning.
+    let apex = DVec3::Z * 0.05;
+    let poses: Vec<(DMat3, DVec3)> = (0..views)
+        .map(|i| {
+            let f = i as f64 / views.max(1) as f64;
+            let r = DMat3::from_rotation_z(2.0 * f) * DMat3::from_rotation_x(1.3 * f);
+            let lowest = ball
+                .mesh
+                .vertices
+                .iter()
+                .map(|v| (r * *v).z)
+                .fold(f64::INFINITY, f64::min);
+            (
+                r,
+                apex + DVec3::new(0.004 * f, -0.003 * f, 0.004 + 0.016 * f - lowest),
+            )
+        })
+        .collect();
+    let mut per_view = Vec::new();
+    let mut sweeps = Vec::new();
+    for &(r, t0) in &poses {
+        let t = Instant::now();
+        let v = sensor.view(&object, r, t0, ObjectCase::Grounded)?;
+        per_view.push(t.elapsed().as_secs_f64());
+        sweeps.push(v.sweeps);
+    }
+    let mut dense = Vec::new();
+    for &(r, t0) in poses.iter().take(dense_views) {
+        let mut placed = ball.mesh.clone();
+        for v in &mut placed.vertices {
+            *v = r * *v + t0;
+        }
+        let c = Conductor::closed("object", placed, 0)?;
+        let t = Instant::now();
+        site_capacitances(&e, Some(&c), ObjectCase::Grounded, 1.0)?;
+        dense.push(t.elapsed().as_secs_f64());
+    }
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len().max(1) as f64;
+    let out = serde_json::json!({
+        "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
+        "electrode_panels": sensor.panels(),
+        "object_panels": object.panels(),
+        "object_faces_before": raw_faces,
+        "sites": m.len(),
+        "sensor_setup_s": sensor_s,
+        "object_setup_s": object_s,
+        "views": views,
+        "view_s_mean": mean(&per_view),
+        "view_s": per_view,
+        "sweeps": sweeps,
+        "dense_view_s_mean": mean(&dense),
+        "dense_over_reuse": mean(&dense) / mean(&per_view),
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}

@@ -1,0 +1,89 @@
+//! `proximity3d physics`: the validation table and capacitance matrices of mesh
+//! files, and the errors for meshes that cannot be conductors.
+
+mod common;
+use common::{run_err, run_json};
+use glam::DVec3;
+use proximity3d_geometry::write_mesh;
+use proximity3d_physics::shapes::icosphere;
+
+#[test]
+fn physics_check_passes_and_reports_every_row() {
+    let v = run_json(&["physics", "check"]);
+    assert_eq!(v["passed"], true);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 9);
+    assert!(rows.iter().all(|r| r["passed"] == true));
+}
+
+#[test]
+fn capacitance_of_sphere_files_grounded_and_floating() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.ply");
+    let b = dir.path().join("b.ply");
+    write_mesh(&a, &icosphere(DVec3::ZERO, 0.01, 3)).unwrap();
+    write_mesh(&b, &icosphere(DVec3::X * 0.03, 0.01, 3)).unwrap();
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let one = run_json(&["physics", "capacitance", "--mesh", a]);
+    let c = one["capacitance"][0][0].as_f64().unwrap();
+    // 4π ε₀ · 1 cm = 1.1127 pF; flat panels at level 3 give 0.33 % less.
+    assert!((c / 1.1127e-12 - 0.9967).abs() < 0.001, "{c}");
+    assert_eq!(one["panels"][0], 1280);
+    let two = run_json(&["physics", "capacitance", "--mesh", a, "--mesh", b]);
+    let m = &two["capacitance"];
+    assert!(m[0][1].as_f64().unwrap() < 0.0);
+    assert!((m[0][1].as_f64().unwrap() - m[1][0].as_f64().unwrap()).abs() < 1e-24);
+    let f = run_json(&[
+        "physics",
+        "capacitance",
+        "--mesh",
+        a,
+        "--mesh",
+        b,
+        "--floating",
+        "1",
+    ]);
+    assert_eq!(f["conductors"], serde_json::json!([0]));
+    let cf = f["capacitance"][0][0].as_f64().unwrap();
+    assert!(cf > c && cf < m[0][0].as_f64().unwrap());
+    // A budget below the mesh's faces decimates it.
+    let small = run_json(&["physics", "capacitance", "--mesh", a, "--panels", "320"]);
+    assert!(small["panels"][0].as_u64().unwrap() <= 336);
+    let cs = small["capacitance"][0][0].as_f64().unwrap();
+    assert!((cs / c - 1.0).abs() < 0.02, "{cs} against {c}");
+}
+
+#[test]
+fn meshes_that_cannot_be_conductors_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.ply");
+    let overlapping = dir.path().join("overlap.ply");
+    let open = dir.path().join("open.ply");
+    write_mesh(&a, &icosphere(DVec3::ZERO, 0.01, 2)).unwrap();
+    write_mesh(&overlapping, &icosphere(DVec3::X * 0.015, 0.01, 2)).unwrap();
+    let mut o = icosphere(DVec3::ZERO, 0.01, 2);
+    o.faces.pop();
+    write_mesh(&open, &o).unwrap();
+    let (a, ov, op) = (
+        a.to_str().unwrap(),
+        overlapping.to_str().unwrap(),
+        open.to_str().unwrap(),
+    );
+    let e = run_err(&["physics", "capacitance", "--mesh", op]);
+    assert!(
+        e.contains("open.ply") && e.contains("not a closed surface"),
+        "{e}"
+    );
+    // As a sheet it is accepted.
+    run_json(&["physics", "capacitance", "--mesh", op, "--sheet", "0"]);
+    let e = run_err(&["physics", "capacitance", "--mesh", a, "--mesh", ov]);
+    assert!(e.contains("touch or intersect"), "{e}");
+    let e = run_err(&["physics", "capacitance", "--mesh", a, "--panels", "5"]);
+    assert!(e.contains("panel budget 5"), "{e}");
+    let e = run_err(&["physics", "capacitance", "--mesh", a, "--floating", "0"]);
+    assert!(e.contains("must not float"), "{e}");
+    let e = run_err(&["physics", "capacitance", "--mesh", a, "--floating", "2"]);
+    assert!(e.contains("conductor 2 does not exist"), "{e}");
+    let e = run_err(&["physics", "capacitance", "--mesh", a, "--eps-r", "0.5"]);
+    assert!(e.contains("eps_r"), "{e}");
+}
