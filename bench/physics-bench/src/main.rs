@@ -61,13 +61,56 @@ fn main() -> Result<()> {
             )
         })
         .collect();
+    if std::env::var("MIX").is_ok() {
+        use proximity3d_physics::kernel::{FAR_CENTROID, FAR_QUADRATURE};
+        let (r, t0) = poses[0];
+        let ep: Vec<_> = e.conductors.iter().flat_map(|c| c.panels.iter().copied()).collect();
+        let op: Vec<DVec3> = ball.panels.iter().map(|p| r * p.centroid + t0).collect();
+        let mut mix = [0usize; 3];
+        for p in &ep {
+            for c in &op {
+                let d = (*c - p.centroid).length() / p.diameter;
+                mix[if d > FAR_CENTROID { 0 } else if d > FAR_QUADRATURE { 1 } else { 2 }] += 1;
+            }
+        }
+        let ed: f64 = ep.iter().map(|p| p.diameter).sum::<f64>() / ep.len() as f64;
+        let od: f64 = ball.panels.iter().map(|p| p.diameter).sum::<f64>() / ball.panels.len() as f64;
+        eprintln!("K_OE centroid/3pt/exact {mix:?}; mean diameters electrode {ed:.4} object {od:.4}");
+        for _ in 0..3 {
+            let t = Instant::now();
+            let k = proximity3d_physics::solve::single_layer(&op, &ep);
+            eprintln!("single_layer {}x{}: {:.3} s", k.nrows(), k.ncols(), t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            let mut acc = 0.0;
+            for p in &ep {
+                for c in &op {
+                    acc += 1.0 / (*c - p.centroid).length();
+                }
+            }
+            eprintln!("plain centroid loop, 1 thread: {:.3} s ({acc:.3e})", t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            let z = faer::Mat::<f64>::zeros(op.len(), ep.len());
+            eprintln!("zeros: {:.3} s {}", t.elapsed().as_secs_f64(), z.nrows());
+            let t = Instant::now();
+            let mut sum = 0.0;
+            for p in &ep {
+                for c in &op {
+                    sum += p.mean_inverse_distance(*c);
+                }
+            }
+            eprintln!("mean_inverse_distance loop, 1 thread: {:.3} s ({sum:.3e})", t.elapsed().as_secs_f64());
+        }
+    }
     let mut per_view = Vec::new();
     let mut sweeps = Vec::new();
+    let (mut assemble, mut sweep) = (Vec::new(), Vec::new());
     for &(r, t0) in &poses {
         let t = Instant::now();
         let v = sensor.view(&object, r, t0, ObjectCase::Grounded)?;
         per_view.push(t.elapsed().as_secs_f64());
-        sweeps.push(v.sweeps);
+        sweeps.push(v.iterations);
+        assemble.push(v.assemble_s);
+        sweep.push(v.solve_s);
     }
     let mut dense = Vec::new();
     for &(r, t0) in poses.iter().take(dense_views) {
@@ -92,7 +135,9 @@ fn main() -> Result<()> {
         "views": views,
         "view_s_mean": mean(&per_view),
         "view_s": per_view,
-        "sweeps": sweeps,
+        "iterations": sweeps,
+        "assemble_s_mean": mean(&assemble),
+        "solve_s_mean": mean(&sweep),
         "dense_view_s_mean": mean(&dense),
         "dense_over_reuse": mean(&dense) / mean(&per_view),
     });

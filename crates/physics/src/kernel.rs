@@ -17,48 +17,73 @@ pub const FAR_QUADRATURE: f64 = 4.0;
 /// "Potential integrals for uniform and linear source distributions on polygonal and
 /// polyhedral domains"). Metres; finite everywhere, including on the triangle.
 pub fn triangle_integral(p: DVec3, tri: &[DVec3; 3]) -> f64 {
-    let [a, b, c] = *tri;
-    let n = (b - a).cross(c - a);
-    let twice_area = n.length();
-    if twice_area == 0.0 {
-        return 0.0;
+    match Edges::new(tri) {
+        Some(e) => e.integral(p),
+        None => 0.0,
     }
-    let n = n / twice_area;
-    let d = (p - a).dot(n);
-    let ad = d.abs();
-    let rho = p - d * n;
-    let mut sum = 0.0;
-    for (s, e) in [(a, b), (b, c), (c, a)] {
-        let edge = e - s;
-        let len = edge.length();
-        let t_hat = edge / len;
-        // In-plane outward normal of the edge (the triangle turns counter-clockwise
-        // about n, so the interior lies on n × t̂).
-        let u = t_hat.cross(n);
-        let l_minus = (s - rho).dot(t_hat);
-        let l_plus = (e - rho).dot(t_hat);
-        // Signed distance from the projected point to the edge's line, > 0 inside.
-        let t0 = (s - rho).dot(u);
-        let r0_sq = t0 * t0 + d * d;
-        let r_minus = (s - p).length();
-        let r_plus = (e - p).length();
-        if t0.abs() > 1e-14 * len {
-            // ln((R⁺ + l⁺)/(R⁻ + l⁻)), in whichever of its two equal forms avoids
-            // cancellation ((R + l)(R − l) = R0² along an edge).
-            let log = if l_plus + l_minus >= 0.0 {
-                ((r_plus + l_plus) / (r_minus + l_minus)).ln()
-            } else {
-                ((r_minus - l_minus) / (r_plus - l_plus)).ln()
-            };
-            sum += t0 * log;
+}
+
+/// What the closed form needs of a triangle, computed once per panel.
+#[derive(Debug, Clone, Copy)]
+struct Edges {
+    /// Unit normal (the corners turn counter-clockwise about it).
+    normal: DVec3,
+    /// A corner on the plane.
+    origin: DVec3,
+    /// Each edge's start and end corner, unit tangent t̂, in-plane outward normal
+    /// u = t̂ × n, and length.
+    edges: [(DVec3, DVec3, DVec3, DVec3, f64); 3],
+}
+
+impl Edges {
+    fn new(tri: &[DVec3; 3]) -> Option<Self> {
+        let [a, b, c] = *tri;
+        let n = (b - a).cross(c - a);
+        let twice_area = n.length();
+        if twice_area == 0.0 {
+            return None;
         }
-        if ad > 1e-14 * len {
-            sum -= ad
-                * ((t0 * l_plus / (r0_sq + ad * r_plus)).atan()
-                    - (t0 * l_minus / (r0_sq + ad * r_minus)).atan());
-        }
+        let normal = n / twice_area;
+        let edge = |s: DVec3, e: DVec3| {
+            let len = (e - s).length();
+            let t_hat = (e - s) / len;
+            // The interior lies on n × t̂, so t̂ × n points out of the triangle.
+            (s, e, t_hat, t_hat.cross(normal), len)
+        };
+        Some(Edges { normal, origin: a, edges: [edge(a, b), edge(b, c), edge(c, a)] })
     }
-    sum
+
+    fn integral(&self, p: DVec3) -> f64 {
+        let d = (p - self.origin).dot(self.normal);
+        let ad = d.abs();
+        let rho = p - d * self.normal;
+        let mut sum = 0.0;
+        for &(s, e, t_hat, u, len) in &self.edges {
+            let l_minus = (s - rho).dot(t_hat);
+            let l_plus = (e - rho).dot(t_hat);
+            // Signed distance from the projected point to the edge's line, > 0 inside.
+            let t0 = (s - rho).dot(u);
+            let r0_sq = t0 * t0 + d * d;
+            let r_minus = (s - p).length();
+            let r_plus = (e - p).length();
+            if t0.abs() > 1e-14 * len {
+                // ln((R⁺ + l⁺)/(R⁻ + l⁻)), in whichever of its two equal forms avoids
+                // cancellation ((R + l)(R − l) = R0² along an edge).
+                let log = if l_plus + l_minus >= 0.0 {
+                    ((r_plus + l_plus) / (r_minus + l_minus)).ln()
+                } else {
+                    ((r_minus - l_minus) / (r_plus - l_plus)).ln()
+                };
+                sum += t0 * log;
+            }
+            if ad > 1e-14 * len {
+                sum -= ad
+                    * ((t0 * l_plus / (r0_sq + ad * r_plus)).atan()
+                        - (t0 * l_minus / (r0_sq + ad * r_minus)).atan());
+            }
+        }
+        sum
+    }
 }
 
 /// A panel's geometry as the assembly needs it.
@@ -72,17 +97,24 @@ pub struct PanelGeometry {
     pub area: f64,
     /// The longest edge (m): the panel's size for the near/far test.
     pub diameter: f64,
+    /// The three-point rule's points.
+    points: [DVec3; 3],
+    /// The closed form's per-panel part (`None` for a degenerate triangle).
+    edges: Option<Edges>,
 }
 
 impl PanelGeometry {
     /// The geometry of the triangle `corners`.
     pub fn new(corners: [DVec3; 3]) -> Self {
         let [a, b, c] = corners;
+        let at = |u: f64, v: f64| a * (1.0 - u - v) + b * u + c * v;
         PanelGeometry {
             corners,
             centroid: (a + b + c) / 3.0,
             area: 0.5 * (b - a).cross(c - a).length(),
             diameter: (b - a).length().max((c - b).length()).max((a - c).length()),
+            points: [at(1.0 / 6.0, 1.0 / 6.0), at(2.0 / 3.0, 1.0 / 6.0), at(1.0 / 6.0, 2.0 / 3.0)],
+            edges: Edges::new(&corners),
         }
     }
 
@@ -94,14 +126,9 @@ impl PanelGeometry {
             1.0 / r
         } else if r > FAR_QUADRATURE * self.diameter {
             // Strang–Fix three-point rule, exact for quadratics.
-            let [a, b, c] = self.corners;
-            let q = |u: f64, v: f64| {
-                let x = a * (1.0 - u - v) + b * u + c * v;
-                1.0 / (p - x).length()
-            };
-            (q(1.0 / 6.0, 1.0 / 6.0) + q(2.0 / 3.0, 1.0 / 6.0) + q(1.0 / 6.0, 2.0 / 3.0)) / 3.0
+            self.points.iter().map(|x| 1.0 / (p - *x).length()).sum::<f64>() / 3.0
         } else {
-            triangle_integral(p, &self.corners) / self.area
+            self.edges.map_or(0.0, |e| e.integral(p)) / self.area
         }
     }
 }

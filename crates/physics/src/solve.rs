@@ -36,18 +36,26 @@ pub struct Capacitance {
 /// The single-layer matrix K_ij = mean over panel j of 1/|x_i − r'| (1/m), x_i the
 /// targets: the potential at x_i of unit charge on panel j is K_ij / (4π ε).
 pub fn single_layer(targets: &[DVec3], sources: &[PanelGeometry]) -> Mat<f64> {
-    let m = targets.len();
-    let mut data = vec![0.0; m * sources.len()];
-    if m > 0 {
-        data.par_chunks_mut(m)
-            .zip(sources.par_iter())
-            .for_each(|(col, panel)| {
-                for (k, x) in col.iter_mut().zip(targets) {
-                    *k = panel.mean_inverse_distance(*x);
-                }
-            });
+    let mut k = Mat::<f64>::zeros(targets.len(), sources.len());
+    single_layer_into(&mut k, targets, sources);
+    k
+}
+
+/// [`single_layer`] into `k`, reshaped as needed: a view reuses its buffers, because
+/// allocating and zeroing a fresh 50 MB block costs more than filling it.
+pub fn single_layer_into(k: &mut Mat<f64>, targets: &[DVec3], sources: &[PanelGeometry]) {
+    if k.nrows() != targets.len() || k.ncols() != sources.len() {
+        *k = Mat::zeros(targets.len(), sources.len());
     }
-    MatRef::from_column_major_slice(&data, m, sources.len()).to_owned()
+    if targets.is_empty() {
+        return;
+    }
+    k.as_mut().par_col_chunks_mut(1).zip(sources.par_iter()).for_each(|(col, panel)| {
+        let col = col.col_mut(0).try_as_col_major_mut().expect("a Mat's columns are contiguous");
+        for (k, x) in col.as_slice_mut().iter_mut().zip(targets) {
+            *k = panel.mean_inverse_distance(*x);
+        }
+    });
 }
 
 /// The Maxwell capacitance matrix of `conductors` in a homogeneous medium of relative

@@ -11,13 +11,14 @@
 //! ```
 //!
 //! with v_O = 0 for a grounded object, or v_O = V_f 1 with 1ᵀ q_O = 0 for a floating
-//! one. It iterates block Gauss–Seidel on the factored diagonal blocks:
-//! q_O ← K_OO⁻¹ (v_O − K_OE q_E), then q_E ← X − K_EE⁻¹ K_EO q_O, where X = K_EE⁻¹ v_E
-//! are the no-object charges (the baseline, computed once per sensor). The coupling
-//! of an object a few millimetres from the strips is weak beside the blocks' own,
-//! so it converges in a few sweeps; the count is reported.
+//! one. Eliminating q_E = X − K_EE⁻¹ K_EO q_O, where X = K_EE⁻¹ v_E are the no-object
+//! charges (the baseline, computed once per sensor), leaves a system for q_O alone,
+//! preconditioned by the factored K_OO: y − T y = b with T = K_OO⁻¹ K_OE K_EE⁻¹ K_EO
+//! (block Gauss–Seidel's iteration operator). GMRES solves it; the coupling of an
+//! object a few millimetres from the strips is weak beside the blocks' own, so it
+//! converges in a few iterations, and the count is reported.
 
-use faer::linalg::solvers::PartialPivLu;
+use faer::linalg::solvers::DenseSolveCore;
 use faer::prelude::*;
 use faer::Mat;
 use glam::{DMat3, DVec3};
@@ -26,14 +27,14 @@ use crate::conductor::Conductor;
 use crate::electrodes::Electrodes;
 use crate::kernel::PanelGeometry;
 use crate::response::ObjectCase;
-use crate::solve::{check_pivots, single_layer};
+use crate::solve::{check_pivots, single_layer, single_layer_into};
 use crate::{PhysicsError, EPSILON_0};
 
-/// The most sweeps before a view is refused as not converging.
-pub const MAX_SWEEPS: usize = 200;
-/// A view stops when a sweep changes the weft charges by less than this, relative to
-/// the baseline charges (ΔC is then good to about 1e-6 of itself; tests/sensor.rs).
-pub const TOLERANCE: f64 = 1e-8;
+/// The most GMRES iterations before a view is refused as not converging.
+pub const MAX_ITERATIONS: usize = 100;
+/// A view stops when every weft's relative residual is below this (ΔC then agrees
+/// with the dense solve to about 1e-6 of itself; tests/sensor.rs).
+pub const TOLERANCE: f64 = 1e-6;
 
 /// The sensor's factored electrode block and its no-object solution.
 pub struct SensorSystem {
@@ -41,18 +42,23 @@ pub struct SensorSystem {
     pub electrodes: Electrodes,
     panels: Vec<PanelGeometry>,
     owner: Vec<usize>,
-    lu: PartialPivLu<f64>,
+    /// K_EE⁻¹, explicit: applying it is a matrix product, several times faster than
+    /// two triangular solves over a few columns.
+    inverse: Mat<f64>,
     /// X = K_EE⁻¹ v_E: one column per weft, 1 V on it and 0 V elsewhere.
     baseline_charges: Mat<f64>,
     /// C0_j: each site's mutual capacitance with no object (F).
     pub baseline: Vec<f64>,
     scale: f64,
+    /// The coupling blocks' buffers, K_EO and K_OE, reused from view to view.
+    buffers: std::sync::Mutex<Vec<(Mat<f64>, Mat<f64>)>>,
 }
 
 /// An object's factored block, in its own frame.
 pub struct ObjectSystem {
     panels: Vec<PanelGeometry>,
-    lu: PartialPivLu<f64>,
+    /// K_OO⁻¹, explicit.
+    inverse: Mat<f64>,
     /// K_OO⁻¹ 1 and its sum, for the floating constraint.
     ones: Mat<f64>,
     ones_sum: f64,
@@ -63,10 +69,14 @@ pub struct ObjectSystem {
 pub struct View {
     /// C̃_j: each site's mutual capacitance with the object (F).
     pub sites: Vec<f64>,
-    /// Block Gauss–Seidel sweeps taken.
-    pub sweeps: usize,
-    /// Relative change of the last sweep.
-    pub change: f64,
+    /// GMRES iterations taken (each one application of the coupling to all wefts).
+    pub iterations: usize,
+    /// The largest final relative residual over the wefts.
+    pub residual: f64,
+    /// Seconds spent building the coupling blocks.
+    pub assemble_s: f64,
+    /// Seconds spent solving.
+    pub solve_s: f64,
 }
 
 impl SensorSystem {
@@ -94,15 +104,17 @@ impl SensorSystem {
             |i, w| if owner[i] == w { 1.0 } else { 0.0 },
         );
         let baseline_charges = lu.solve(&v);
+        let inverse = lu.inverse();
         let scale = 4.0 * std::f64::consts::PI * EPSILON_0 * eps_r;
         let mut s = SensorSystem {
             electrodes,
             panels,
             owner,
-            lu,
+            inverse,
             baseline_charges,
             baseline: Vec::new(),
             scale,
+            buffers: std::sync::Mutex::new(Vec::new()),
         };
         s.baseline = s.site_capacitances(&s.baseline_charges);
         Ok(s)
@@ -140,6 +152,7 @@ impl SensorSystem {
         translation: DVec3,
         case: ObjectCase,
     ) -> Result<View, PhysicsError> {
+        let clock = std::time::Instant::now();
         let placed: Vec<PanelGeometry> = object
             .panels
             .iter()
@@ -147,47 +160,45 @@ impl SensorSystem {
             .collect();
         let e_centroids: Vec<DVec3> = self.panels.iter().map(|p| p.centroid).collect();
         let o_centroids: Vec<DVec3> = placed.iter().map(|p| p.centroid).collect();
-        let k_eo = single_layer(&e_centroids, &placed);
-        let k_oe = single_layer(&o_centroids, &self.panels);
-        let x = &self.baseline_charges;
-        let x_norm = x.norm_l2();
-        let mut q_e = x.clone();
-        let (mut sweeps, mut change) = (0, f64::INFINITY);
-        while change > TOLERANCE {
-            if sweeps == MAX_SWEEPS {
-                return Err(PhysicsError::Singular {
-                    reason: format!(
-                        "the view did not converge in {MAX_SWEEPS} sweeps (change {change:.2e}); \
-                         is the object touching the sensor?"
-                    ),
-                });
-            }
-            let r = &k_oe * &q_e;
-            let mut q_o = object.lu.solve(&r);
+        let (mut k_eo, mut k_oe) = self
+            .buffers
+            .lock()
+            .map(|mut b| b.pop())
+            .ok()
+            .flatten()
+            .unwrap_or_else(|| (Mat::new(), Mat::new()));
+        single_layer_into(&mut k_eo, &e_centroids, &placed);
+        single_layer_into(&mut k_oe, &o_centroids, &self.panels);
+        let assemble_s = clock.elapsed().as_secs_f64();
+        // y = −q_O. The object's side of one sweep: K_OO⁻¹ r, projected onto
+        // 1ᵀ q_O = 0 when the object floats (q_O = V_f K_OO⁻¹1 − K_OO⁻¹ r).
+        let object_side = |r: Mat<f64>| {
+            let mut y = &object.inverse * r;
             if case == ObjectCase::Floating {
-                // V_f per column from 1ᵀ q_O = 0: q_O = V_f K_OO⁻¹1 − K_OO⁻¹ r.
-                for w in 0..q_o.ncols() {
-                    let v_f = q_o.col(w).sum() / object.ones_sum;
-                    for i in 0..q_o.nrows() {
-                        q_o[(i, w)] -= v_f * object.ones[(i, 0)];
+                for w in 0..y.ncols() {
+                    let v_f = y.col(w).sum() / object.ones_sum;
+                    for i in 0..y.nrows() {
+                        y[(i, w)] -= v_f * object.ones[(i, 0)];
                     }
                 }
             }
-            // q_O solved for +r; the object's charge is its negative.
-            let next = x + self.lu.solve(&k_eo * &q_o);
-            change = (&next - &q_e).norm_l2() / x_norm;
-            if !change.is_finite() {
-                return Err(PhysicsError::Singular {
-                    reason: "a view's charges are not finite".into(),
-                });
-            }
-            q_e = next;
-            sweeps += 1;
+            y
+        };
+        let x = &self.baseline_charges;
+        let b = object_side(&k_oe * x);
+        // (I − T) y = b with T y = object_side(K_OE K_EE⁻¹ K_EO y).
+        let operator = |y: &Mat<f64>| y - object_side(&k_oe * (&self.inverse * (&k_eo * y)));
+        let (y, iterations, residual) = gmres(operator, &b, TOLERANCE, MAX_ITERATIONS)?;
+        let q_e = x + &self.inverse * (&k_eo * &y);
+        if let Ok(mut b) = self.buffers.lock() {
+            b.push((k_eo, k_oe));
         }
         Ok(View {
             sites: self.site_capacitances(&q_e),
-            sweeps,
-            change,
+            iterations,
+            residual,
+            assemble_s,
+            solve_s: clock.elapsed().as_secs_f64() - assemble_s,
         })
     }
 }
@@ -202,9 +213,10 @@ impl ObjectSystem {
         check_pivots(lu.U())?;
         let ones = lu.solve(Mat::<f64>::from_fn(panels.len(), 1, |_, _| 1.0));
         let ones_sum = ones.col(0).sum();
+        let inverse = lu.inverse();
         Ok(ObjectSystem {
             panels,
-            lu,
+            inverse,
             ones,
             ones_sum,
         })
@@ -214,4 +226,112 @@ impl ObjectSystem {
     pub fn panels(&self) -> usize {
         self.panels.len()
     }
+}
+
+/// Solves `operator(y) = b` for every column of `b` by GMRES from y = 0, the columns
+/// in lockstep so that the operator is applied to all of them at once (one pass over
+/// the coupling blocks per iteration). Without restarts: a view converges in far
+/// fewer than `max_iterations` steps, and the basis stays small (steps × n × columns).
+///
+/// Hand-written: faer has CG, BiCGSTAB and LSMR but no GMRES, and the lockstep
+/// application over columns is what makes it fast here.
+fn gmres(
+    operator: impl Fn(&Mat<f64>) -> Mat<f64>,
+    b: &Mat<f64>,
+    tol: f64,
+    max_iterations: usize,
+) -> Result<(Mat<f64>, usize, f64), PhysicsError> {
+    let (n, cols) = (b.nrows(), b.ncols());
+    let beta: Vec<f64> = (0..cols).map(|j| b.col(j).norm_l2()).collect();
+    // Per column: the Krylov basis, the Hessenberg columns after Givens rotations,
+    // the rotations, and the rotated right-hand side g.
+    let mut basis: Vec<Mat<f64>> = vec![Mat::from_fn(n, cols, |i, j| {
+        if beta[j] > 0.0 {
+            b[(i, j)] / beta[j]
+        } else {
+            0.0
+        }
+    })];
+    let mut h: Vec<Vec<Vec<f64>>> = vec![Vec::new(); cols];
+    let mut rot: Vec<Vec<(f64, f64)>> = vec![Vec::new(); cols];
+    let mut g: Vec<Vec<f64>> = beta.iter().map(|&be| vec![be]).collect();
+    let mut done: Vec<bool> = beta.iter().map(|&be| be == 0.0).collect();
+    let mut steps = vec![0usize; cols];
+    let residual = |g: &[f64], be: f64| g.last().map_or(0.0, |r| r.abs()) / be;
+    let mut k = 0;
+    while done.iter().any(|d| !d) {
+        if k == max_iterations {
+            let worst = (0..cols).filter(|&j| !done[j]).map(|j| residual(&g[j], beta[j])).fold(0.0, f64::max);
+            return Err(PhysicsError::Singular {
+                reason: format!(
+                    "a view did not converge in {max_iterations} iterations (residual {worst:.2e}); \
+                     is the object touching the sensor?"
+                ),
+            });
+        }
+        let mut w = operator(&basis[k]);
+        let active: Vec<usize> = (0..cols).filter(|&j| !done[j]).collect();
+        for j in active {
+            // Modified Gram–Schmidt against the column's basis.
+            let mut hk = Vec::with_capacity(k + 2);
+            for v in basis.iter() {
+                let d: f64 = (0..n).map(|i| w[(i, j)] * v[(i, j)]).sum();
+                for i in 0..n {
+                    w[(i, j)] -= d * v[(i, j)];
+                }
+                hk.push(d);
+            }
+            let norm = w.col(j).norm_l2();
+            hk.push(norm);
+            for i in 0..n {
+                w[(i, j)] = if norm > 0.0 { w[(i, j)] / norm } else { 0.0 };
+            }
+            // Apply the earlier rotations, then one that zeroes the new subdiagonal.
+            for (i, &(c, s)) in rot[j].iter().enumerate() {
+                let (a, bb) = (hk[i], hk[i + 1]);
+                hk[i] = c * a + s * bb;
+                hk[i + 1] = -s * a + c * bb;
+            }
+            let (a, bb) = (hk[k], hk[k + 1]);
+            let r = a.hypot(bb);
+            let (c, s) = if r > 0.0 { (a / r, bb / r) } else { (1.0, 0.0) };
+            hk[k] = r;
+            hk[k + 1] = 0.0;
+            rot[j].push((c, s));
+            let gk = g[j][k];
+            g[j][k] = c * gk;
+            g[j].push(-s * gk);
+            h[j].push(hk);
+            steps[j] = k + 1;
+            let res = residual(&g[j], beta[j]);
+            if !res.is_finite() {
+                return Err(PhysicsError::Singular { reason: "a view's residual is not finite".into() });
+            }
+            if res < tol || norm == 0.0 {
+                done[j] = true;
+            }
+        }
+        basis.push(w);
+        k += 1;
+    }
+    // y = V z with H z = g (upper triangular), per column.
+    let mut y = Mat::<f64>::zeros(n, cols);
+    let mut worst: f64 = 0.0;
+    for j in 0..cols {
+        let m = steps[j];
+        let mut z = vec![0.0; m];
+        for i in (0..m).rev() {
+            let s: f64 = (i + 1..m).map(|l| h[j][l][i] * z[l]).sum();
+            z[i] = (g[j][i] - s) / h[j][i][i];
+        }
+        for (l, zl) in z.iter().enumerate() {
+            for i in 0..n {
+                y[(i, j)] += zl * basis[l][(i, j)];
+            }
+        }
+        if beta[j] > 0.0 {
+            worst = worst.max(residual(&g[j], beta[j]));
+        }
+    }
+    Ok((y, steps.iter().copied().max().unwrap_or(0), worst))
 }

@@ -128,10 +128,10 @@ fn per_view_reuse_matches_the_dense_solve_grounded_and_floating() {
             .map(|((v, d), c0)| (v - d).abs() / (c0 - d).abs().max(1e-3 * c0))
             .fold(0.0, f64::max);
         println!(
-            "{case:?}: {} sweeps, worst ΔC error {:.2e} of ΔC",
-            view.sweeps, worst
+            "{case:?}: {} iterations, worst ΔC error {:.2e} of ΔC",
+            view.iterations, worst
         );
         assert!(worst < 1e-5, "{case:?}: ΔC differs by {worst:.2e}");
-        assert!(view.sweeps < 30);
+        assert!(view.iterations < 20);
     }
 }
