@@ -5,6 +5,10 @@
 //! factorisations once, then VIEWS views by reuse (block Gauss–Seidel on the factored
 //! blocks), side by side with DENSE_VIEWS views solved densely from scratch, the
 //! naive peer. Prints one JSON object.
+//!
+//! `cargo run --release -p physics-bench -- convergence`: C0 and ΔC of hemisphere
+//! site 44 with a grounded 10 mm ball 5 and 10 mm off it, against the electrode
+//! mesh (panels along and across a strip) and the ball's panels (docs/physics.md).
 
 use std::time::Instant;
 
@@ -19,6 +23,9 @@ use proximity3d_physics::view::{ObjectSystem, SensorSystem};
 use proximity3d_sensor::Preset;
 
 fn main() -> Result<()> {
+    if std::env::args().nth(1).as_deref() == Some("convergence") {
+        return convergence();
+    }
     let args: Vec<usize> = std::env::args()
         .skip(1)
         .map(|a| a.parse())
@@ -64,22 +71,40 @@ fn main() -> Result<()> {
     if std::env::var("MIX").is_ok() {
         use proximity3d_physics::kernel::{FAR_CENTROID, FAR_QUADRATURE};
         let (r, t0) = poses[0];
-        let ep: Vec<_> = e.conductors.iter().flat_map(|c| c.panels.iter().copied()).collect();
+        let ep: Vec<_> = e
+            .conductors
+            .iter()
+            .flat_map(|c| c.panels.iter().copied())
+            .collect();
         let op: Vec<DVec3> = ball.panels.iter().map(|p| r * p.centroid + t0).collect();
         let mut mix = [0usize; 3];
         for p in &ep {
             for c in &op {
                 let d = (*c - p.centroid).length() / p.diameter;
-                mix[if d > FAR_CENTROID { 0 } else if d > FAR_QUADRATURE { 1 } else { 2 }] += 1;
+                mix[if d > FAR_CENTROID {
+                    0
+                } else if d > FAR_QUADRATURE {
+                    1
+                } else {
+                    2
+                }] += 1;
             }
         }
         let ed: f64 = ep.iter().map(|p| p.diameter).sum::<f64>() / ep.len() as f64;
-        let od: f64 = ball.panels.iter().map(|p| p.diameter).sum::<f64>() / ball.panels.len() as f64;
-        eprintln!("K_OE centroid/3pt/exact {mix:?}; mean diameters electrode {ed:.4} object {od:.4}");
+        let od: f64 =
+            ball.panels.iter().map(|p| p.diameter).sum::<f64>() / ball.panels.len() as f64;
+        eprintln!(
+            "K_OE centroid/3pt/exact {mix:?}; mean diameters electrode {ed:.4} object {od:.4}"
+        );
         for _ in 0..3 {
             let t = Instant::now();
             let k = proximity3d_physics::solve::single_layer(&op, &ep);
-            eprintln!("single_layer {}x{}: {:.3} s", k.nrows(), k.ncols(), t.elapsed().as_secs_f64());
+            eprintln!(
+                "single_layer {}x{}: {:.3} s",
+                k.nrows(),
+                k.ncols(),
+                t.elapsed().as_secs_f64()
+            );
             let t = Instant::now();
             let mut acc = 0.0;
             for p in &ep {
@@ -87,7 +112,10 @@ fn main() -> Result<()> {
                     acc += 1.0 / (*c - p.centroid).length();
                 }
             }
-            eprintln!("plain centroid loop, 1 thread: {:.3} s ({acc:.3e})", t.elapsed().as_secs_f64());
+            eprintln!(
+                "plain centroid loop, 1 thread: {:.3} s ({acc:.3e})",
+                t.elapsed().as_secs_f64()
+            );
             let t = Instant::now();
             let z = faer::Mat::<f64>::zeros(op.len(), ep.len());
             eprintln!("zeros: {:.3} s {}", t.elapsed().as_secs_f64(), z.nrows());
@@ -98,7 +126,10 @@ fn main() -> Result<()> {
                     sum += p.mean_inverse_distance(*c);
                 }
             }
-            eprintln!("mean_inverse_distance loop, 1 thread: {:.3} s ({sum:.3e})", t.elapsed().as_secs_f64());
+            eprintln!(
+                "mean_inverse_distance loop, 1 thread: {:.3} s ({sum:.3e})",
+                t.elapsed().as_secs_f64()
+            );
         }
     }
     let mut per_view = Vec::new();
@@ -142,5 +173,59 @@ fn main() -> Result<()> {
         "dense_over_reuse": mean(&dense) / mean(&per_view),
     });
     println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+/// C0 and ΔC at site 44 against the meshes' refinement, one JSON line per row.
+fn convergence() -> Result<()> {
+    let m = Preset::Hemisphere.build();
+    let j = 44;
+    let n = m.frames[j].col(2);
+    let radius = 0.01;
+    let rows: Vec<(usize, usize, u32)> = vec![
+        (2, 2, 3),
+        (3, 2, 3),
+        (4, 2, 3),
+        (6, 2, 3),
+        (8, 2, 3),
+        (4, 3, 3),
+        (4, 4, 3),
+        (4, 2, 1),
+        (4, 2, 2),
+        (4, 2, 4),
+    ];
+    for (along, across, level) in rows {
+        let s = ElectrodeSettings {
+            along,
+            across,
+            ..ElectrodeSettings::default()
+        };
+        let sensor = SensorSystem::new(layout(&m, &s)?, 1.0)?;
+        let ball = Conductor::closed(
+            "ball",
+            proximity3d_physics::shapes::icosphere(DVec3::ZERO, radius, level),
+            0,
+        )?;
+        let object = ObjectSystem::new(&ball)?;
+        let mut deltas = Vec::new();
+        for gap in [0.005, 0.01] {
+            let v = sensor.view(
+                &object,
+                DMat3::IDENTITY,
+                m.sites[j] + n * (gap + radius),
+                ObjectCase::Grounded,
+            )?;
+            deltas.push(sensor.baseline[j] - v.sites[j]);
+        }
+        println!(
+            "{}",
+            serde_json::json!({
+                "along": along, "across": across, "ball_level": level,
+                "electrode_panels": sensor.panels(), "ball_panels": object.panels(),
+                "c0_pf": sensor.baseline[j] * 1e12,
+                "delta_5mm_ff": deltas[0] * 1e15, "delta_10mm_ff": deltas[1] * 1e15,
+            })
+        );
+    }
     Ok(())
 }

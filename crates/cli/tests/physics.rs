@@ -87,3 +87,75 @@ fn meshes_that_cannot_be_conductors_are_refused() {
     let e = run_err(&["physics", "capacitance", "--mesh", a, "--eps-r", "0.5"]);
     assert!(e.contains("eps_r"), "{e}");
 }
+
+#[test]
+fn simulate_with_physics_keeps_the_raw_capacitances() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("ball.ply");
+    write_mesh(&mesh, &icosphere(DVec3::ZERO, 0.04, 3)).unwrap();
+    let out = dir.path().join("phys.safetensors");
+    let (m, o) = (mesh.to_str().unwrap(), out.to_str().unwrap());
+    let v = run_json(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "3",
+        "--response",
+        "physics",
+        "--out",
+        o,
+    ]);
+    assert_eq!(v["response_model"], "physics");
+    let set = proximity3d_sim::ScanSet::read(&out).unwrap();
+    assert_eq!(set.response_model, "physics");
+    let raw = set.raw.as_ref().expect("physics scans keep C̃ and C0");
+    for (f, c) in set.fields.iter().zip(&raw.capacitance) {
+        for ((g, c), c0) in f.iter().zip(c).zip(&raw.baseline) {
+            assert!((*g as f64 - ((c - c0).abs() / c0).min(1.0)).abs() < 1e-5);
+        }
+    }
+    // A grounded ball lowers every site's capacitance, most where it is nearest.
+    assert!(raw
+        .capacitance
+        .iter()
+        .flatten()
+        .zip(raw.baseline.iter().cycle())
+        .all(|(c, c0)| c < c0));
+    assert!(set.metadata["physics_solver"].contains("collocation"));
+    // The JSON form keeps them too.
+    let json = dir.path().join("phys.json");
+    set.write(&json).unwrap();
+    let back = proximity3d_sim::ScanSet::read(&json).unwrap();
+    assert_eq!(back.raw.as_ref().unwrap().baseline.len(), 100);
+
+    let cfg = dir.path().join("p.toml");
+    std::fs::write(&cfg, "object_panels = 500\n[electrodes]\nwidht = 0.002\n").unwrap();
+    let c = cfg.to_str().unwrap();
+    let e = run_err(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "1",
+        "--response",
+        "physics",
+        "--physics",
+        c,
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("p.toml") && e.contains("widht"), "{e}");
+    let e = run_err(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "1",
+        "--physics",
+        c,
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("--physics needs --response physics"), "{e}");
+}

@@ -50,7 +50,11 @@ impl Edges {
             // The interior lies on n × t̂, so t̂ × n points out of the triangle.
             (s, e, t_hat, t_hat.cross(normal), len)
         };
-        Some(Edges { normal, origin: a, edges: [edge(a, b), edge(b, c), edge(c, a)] })
+        Some(Edges {
+            normal,
+            origin: a,
+            edges: [edge(a, b), edge(b, c), edge(c, a)],
+        })
     }
 
     fn integral(&self, p: DVec3) -> f64 {
@@ -113,7 +117,11 @@ impl PanelGeometry {
             centroid: (a + b + c) / 3.0,
             area: 0.5 * (b - a).cross(c - a).length(),
             diameter: (b - a).length().max((c - b).length()).max((a - c).length()),
-            points: [at(1.0 / 6.0, 1.0 / 6.0), at(2.0 / 3.0, 1.0 / 6.0), at(1.0 / 6.0, 2.0 / 3.0)],
+            points: [
+                at(1.0 / 6.0, 1.0 / 6.0),
+                at(2.0 / 3.0, 1.0 / 6.0),
+                at(1.0 / 6.0, 2.0 / 3.0),
+            ],
             edges: Edges::new(&corners),
         }
     }
@@ -126,7 +134,11 @@ impl PanelGeometry {
             1.0 / r
         } else if r > FAR_QUADRATURE * self.diameter {
             // Strang–Fix three-point rule, exact for quadratics.
-            self.points.iter().map(|x| 1.0 / (p - *x).length()).sum::<f64>() / 3.0
+            self.points
+                .iter()
+                .map(|x| 1.0 / (p - *x).length())
+                .sum::<f64>()
+                / 3.0
         } else {
             self.edges.map_or(0.0, |e| e.integral(p)) / self.area
         }

@@ -50,12 +50,18 @@ pub fn single_layer_into(k: &mut Mat<f64>, targets: &[DVec3], sources: &[PanelGe
     if targets.is_empty() {
         return;
     }
-    k.as_mut().par_col_chunks_mut(1).zip(sources.par_iter()).for_each(|(col, panel)| {
-        let col = col.col_mut(0).try_as_col_major_mut().expect("a Mat's columns are contiguous");
-        for (k, x) in col.as_slice_mut().iter_mut().zip(targets) {
-            *k = panel.mean_inverse_distance(*x);
-        }
-    });
+    k.as_mut()
+        .par_col_chunks_mut(1)
+        .zip(sources.par_iter())
+        .for_each(|(col, panel)| {
+            let col = col
+                .col_mut(0)
+                .try_as_col_major_mut()
+                .expect("a Mat's columns are contiguous");
+            for (k, x) in col.as_slice_mut().iter_mut().zip(targets) {
+                *k = panel.mean_inverse_distance(*x);
+            }
+        });
 }
 
 /// The Maxwell capacitance matrix of `conductors` in a homogeneous medium of relative

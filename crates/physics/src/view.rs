@@ -261,7 +261,10 @@ fn gmres(
     let mut k = 0;
     while done.iter().any(|d| !d) {
         if k == max_iterations {
-            let worst = (0..cols).filter(|&j| !done[j]).map(|j| residual(&g[j], beta[j])).fold(0.0, f64::max);
+            let worst = (0..cols)
+                .filter(|&j| !done[j])
+                .map(|j| residual(&g[j], beta[j]))
+                .fold(0.0, f64::max);
             return Err(PhysicsError::Singular {
                 reason: format!(
                     "a view did not converge in {max_iterations} iterations (residual {worst:.2e}); \
@@ -305,7 +308,9 @@ fn gmres(
             steps[j] = k + 1;
             let res = residual(&g[j], beta[j]);
             if !res.is_finite() {
-                return Err(PhysicsError::Singular { reason: "a view's residual is not finite".into() });
+                return Err(PhysicsError::Singular {
+                    reason: "a view's residual is not finite".into(),
+                });
             }
             if res < tol || norm == 0.0 {
                 done[j] = true;

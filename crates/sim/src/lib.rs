@@ -6,10 +6,11 @@
 pub mod dataset;
 pub mod hull;
 pub mod perturb;
+pub mod physics;
 pub mod response;
 pub mod scan_set;
 pub mod scanner;
 
 pub use response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene};
-pub use scan_set::{ReferenceSensor, ScanSet, ScansError};
+pub use scan_set::{RawCapacitance, ReferenceSensor, ScanSet, ScansError};
 pub use scanner::{ScanConfig, Scanner, ViewResult};

@@ -59,6 +59,9 @@ impl Perturbation {
             .collect();
         let dead: Vec<bool> = (0..n).map(|_| rng.random::<f64>() < self.dead).collect();
         let mut out = scans.clone();
+        // The departures apply to the normalised fields; raw capacitances would no
+        // longer match them.
+        out.raw = None;
         for (field, pose) in out.fields.iter_mut().zip(out.poses.iter_mut()) {
             for (j, g) in field.iter_mut().enumerate() {
                 let x = *g as f64 * gain[j] + self.noise * normal(&mut rng);

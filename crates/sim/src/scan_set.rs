@@ -44,6 +44,19 @@ pub struct ScanSet {
     /// mesh, normalisation), as JSON strings; sorted, so files are the same
     /// byte for byte from run to run.
     pub metadata: BTreeMap<String, String>,
+    /// The raw capacitances the fields were normalised from, when the scans have
+    /// them (physics simulation, or hardware scans imported from `raw`).
+    pub raw: Option<RawCapacitance>,
+}
+
+/// Raw capacitances: C̃ per view and channel, and the no-object baseline C₀ per
+/// channel, in farads. The fields are |C̃ − C₀| / scale.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawCapacitance {
+    /// C̃ \[V\]\[N\] (F).
+    pub capacitance: Vec<Vec<f64>>,
+    /// C₀ \[N\] (F).
+    pub baseline: Vec<f64>,
 }
 
 /// A scans file that could not be read or written, or scans for another sensor.
@@ -204,6 +217,26 @@ impl ScanSet {
         if self.poses.is_empty() {
             return Err(fmt("no views".into()));
         }
+        if let Some(r) = &self.raw {
+            if r.capacitance.len() != self.fields.len()
+                || r.baseline.len() != self.channels
+                || r.capacitance.iter().any(|c| c.len() != self.channels)
+            {
+                return Err(fmt(format!(
+                    "raw capacitances are not {} views × {} channels with a baseline per channel",
+                    self.fields.len(),
+                    self.channels
+                )));
+            }
+            if r.capacitance
+                .iter()
+                .flatten()
+                .chain(&r.baseline)
+                .any(|c| !c.is_finite())
+            {
+                return Err(fmt("a raw capacitance is not finite".into()));
+            }
+        }
         self.field_units.validate(self.channels).map_err(fmt)?;
         let range = self.field_units.range();
         for (i, (p, f)) in self.poses.iter().zip(&self.fields).enumerate() {
@@ -285,6 +318,7 @@ impl ScanSet {
             poses,
             fields,
             metadata,
+            raw: None,
         }
     }
 
@@ -344,14 +378,28 @@ impl ScanSet {
                 serde_json::to_string(&self.field_units).map_err(|e| fmt(e.to_string()))?,
             );
         }
-        let bytes = encode_safetensors(
-            &[
-                ("fields", vec![v, self.channels], &fields),
-                ("poses", vec![v, 3, 4], &poses),
-            ],
-            &meta,
-        )
-        .map_err(fmt)?;
+        let f32_bytes = |x: &mut dyn Iterator<Item = f64>| -> Vec<u8> {
+            x.flat_map(|c| (c as f32).to_le_bytes()).collect()
+        };
+        let (capacitance, baseline) = match &self.raw {
+            Some(r) => {
+                meta.insert("capacitance_units".into(), "F".into());
+                (
+                    f32_bytes(&mut r.capacitance.iter().flatten().copied()),
+                    f32_bytes(&mut r.baseline.iter().copied()),
+                )
+            }
+            None => (Vec::new(), Vec::new()),
+        };
+        let mut tensors = vec![
+            ("fields", vec![v, self.channels], &fields[..]),
+            ("poses", vec![v, 3, 4], &poses[..]),
+        ];
+        if self.raw.is_some() {
+            tensors.push(("capacitance", vec![v, self.channels], &capacitance[..]));
+            tensors.push(("baseline", vec![self.channels], &baseline[..]));
+        }
+        let bytes = encode_safetensors(&tensors, &meta).map_err(fmt)?;
         proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|source| ScansError::Io {
             path: path.into(),
             source,
@@ -422,7 +470,7 @@ impl ScanSet {
             Some(t) => serde_json::from_str(&t)
                 .map_err(|e| fmt(format!("metadata 'field_units' is not readable: {e}")))?,
         };
-        for k in ["format", "version", "units"] {
+        for k in ["format", "version", "units", "capacitance_units"] {
             meta.remove(k);
         }
         let read_f32 = |name: &str, shape: &[usize]| -> Result<Vec<f32>, ScansError> {
@@ -455,6 +503,20 @@ impl ScanSet {
             .unwrap_or(0);
         let fields = read_f32("fields", &[v, channels])?;
         let poses = read_f32("poses", &[v, 3, 4])?;
+        let raw = match st.tensor("capacitance") {
+            Err(_) => None,
+            Ok(_) => {
+                let c = read_f32("capacitance", &[v, channels])?;
+                let b = read_f32("baseline", &[channels])?;
+                Some(RawCapacitance {
+                    capacitance: c
+                        .chunks_exact(channels.max(1))
+                        .map(|r| r.iter().map(|&x| x as f64).collect())
+                        .collect(),
+                    baseline: b.iter().map(|&x| x as f64).collect(),
+                })
+            }
+        };
         let s = ScanSet {
             sensor_name,
             sensor_hash,
@@ -476,6 +538,7 @@ impl ScanSet {
                 .map(|c| c.to_vec())
                 .collect(),
             metadata: meta,
+            raw,
         };
         s.check(path)?;
         Ok(s.orthonormalized())
@@ -502,8 +565,8 @@ impl ScanSet {
             units: "m".into(),
             poses: self.poses.iter().map(|p| p.to_json()).collect(),
             fields: Some(self.fields.clone()),
-            raw: None,
-            baseline: None,
+            raw: self.raw.as_ref().map(|r| r.capacitance.clone()),
+            baseline: self.raw.as_ref().map(|r| r.baseline.clone()),
             scale: None,
             readout: None,
             field_units: (self.field_units != FieldUnits::Proximity)
@@ -594,8 +657,18 @@ impl ScanSet {
         let n = sensor.channels;
         let recorded = j.field_units.is_some();
         let mut field_units = j.field_units.unwrap_or_default();
+        let mut kept_raw = None;
         let fields = match (j.fields, j.raw, j.baseline, j.readout) {
             (Some(f), None, None, None) => f,
+            // Fields with the raw capacitances they were normalised from (as this
+            // writes physics scans): both kept.
+            (Some(f), Some(raw), Some(base), None) => {
+                kept_raw = Some(RawCapacitance {
+                    capacitance: raw,
+                    baseline: base,
+                });
+                f
+            }
             (None, Some(raw), Some(base), None) => {
                 if field_units != FieldUnits::Proximity {
                     return Err(fmt(
@@ -603,7 +676,12 @@ impl ScanSet {
                             .into(),
                     ));
                 }
-                proximity_fields(&raw, &base, j.scale.as_ref(), n, path)?
+                let f = proximity_fields(&raw, &base, j.scale.as_ref(), n, path)?;
+                kept_raw = Some(RawCapacitance {
+                    capacitance: raw,
+                    baseline: base,
+                });
+                f
             }
             (None, None, None, Some(readout)) => {
                 let r = reference.ok_or_else(|| fmt(READOUT_NEEDS_CONFIG.into()))?;
@@ -641,6 +719,7 @@ impl ScanSet {
             poses: j.poses.iter().map(Pose::from_json).collect(),
             fields,
             metadata: j.metadata,
+            raw: kept_raw,
         };
         s.check(path)?;
         Ok(s.orthonormalized())

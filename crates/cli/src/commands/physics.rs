@@ -64,6 +64,36 @@ struct CapacitanceOutput {
     seconds: f64,
 }
 
+/// The physics settings from a TOML file (every field optional), or the defaults.
+pub fn load_config(
+    path: Option<&std::path::Path>,
+) -> Result<proximity3d_sim::physics::PhysicsConfig> {
+    let Some(path) = path else {
+        return Ok(Default::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let cfg: proximity3d_sim::physics::PhysicsConfig = toml::from_str(&text)
+        .with_context(|| format!("{}: not physics settings", path.display()))?;
+    cfg.electrodes
+        .validate()
+        .with_context(|| format!("{}: [electrodes]", path.display()))?;
+    anyhow::ensure!(
+        cfg.object_panels >= proximity3d_physics::panelize::MIN_PANELS,
+        "{}: object_panels = {} is below the {} a closed object needs",
+        path.display(),
+        cfg.object_panels,
+        proximity3d_physics::panelize::MIN_PANELS
+    );
+    anyhow::ensure!(
+        cfg.eps_r.is_finite() && cfg.eps_r >= 1.0,
+        "{}: eps_r = {} must be finite and at least 1",
+        path.display(),
+        cfg.eps_r
+    );
+    Ok(cfg)
+}
+
 pub fn run(c: PhysicsCommand) -> Result<()> {
     match c {
         PhysicsCommand::Capacitance(a) => capacitance(a),

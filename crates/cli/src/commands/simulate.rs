@@ -41,9 +41,17 @@ pub struct Args {
     /// Keep the mesh exactly as given (its coordinates must be metres).
     #[arg(long)]
     no_normalize: bool,
-    /// The response model.
-    #[arg(long, default_value = "prior")]
+    /// The response model: `prior`, the geometric prior, or `physics`, the
+    /// electrostatic solver at the same poses (valid views are still found by the
+    /// prior; docs/physics.md). Physics fields are |C̃ − C0| / C0 per site, and the
+    /// scans file keeps C̃ and C0.
+    #[arg(long, default_value = "prior", value_parser = ["prior", "physics"])]
     response: String,
+    /// The physics settings (TOML: [electrodes] width, separation, lead, along,
+    /// across; object_panels, object = "grounded" | "floating", eps_r); defaults
+    /// in docs/physics.md.
+    #[arg(long, value_name = "FILE.toml")]
+    physics: Option<PathBuf>,
     /// Rays per site (K).
     #[arg(long, default_value_t = 512)]
     k: usize,
@@ -83,7 +91,7 @@ struct Summary {
     sensor_hash: String,
     channels: usize,
     views: usize,
-    response_model: &'static str,
+    response_model: String,
     normalization: Option<Similarity>,
     mean_active_channels: f64,
     max_response: f32,
@@ -93,12 +101,11 @@ struct Summary {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    if a.response != "prior" {
-        bail!(
-            "--response '{}' is not available (the geometric prior 'prior' is)",
-            a.response
-        );
-    }
+    let physics = match (a.response.as_str(), &a.physics) {
+        ("physics", file) => Some(super::physics::load_config(file.as_deref())?),
+        (_, Some(_)) => bail!("--physics needs --response physics"),
+        _ => None,
+    };
     anyhow::ensure!(
         a.k > 0 && a.d_max > 0.0 && a.d_max.is_finite(),
         "--k and --d-max must be positive"
@@ -200,7 +207,33 @@ pub fn run(a: Args) -> Result<()> {
             metadata.insert("seed".into(), a.seed.to_string());
         }
     }
-    let set = ScanSet::from_views(&sensor, prior.name(), poses, fields, metadata);
+    let mut response_model = prior.name().to_string();
+    let mut fields = fields;
+    let mut raw = None;
+    if let Some(cfg) = physics {
+        let model = proximity3d_sim::physics::PhysicsModel::new(&sensor, cfg)
+            .with_context(|| format!("the {} sensor's electrodes", sensor.name))?;
+        let pb = super::progress(poses.len() as u64, "physics views");
+        let pf = model
+            .fields(scene.mesh(), &poses, &|| pb.inc(1))
+            .with_context(|| format!("physics fields of {}", a.mesh.display()))?;
+        pb.finish_and_clear();
+        fields = pf.fields;
+        raw = Some(pf.raw);
+        response_model = "physics".into();
+        metadata.insert("physics".into(), serde_json::to_string(&cfg)?);
+        metadata.insert(
+            "physics_solver".into(),
+            proximity3d_sim::physics::SOLVER.into(),
+        );
+        metadata.insert("physics_object_panels".into(), pf.object_panels.to_string());
+        metadata.insert(
+            "normalisation".into(),
+            "|C - C0| / C0 per site, at most 1".into(),
+        );
+    }
+    let mut set = ScanSet::from_views(&sensor, &response_model, poses, fields, metadata);
+    set.raw = raw;
     set.write(&a.out)?;
     if let Some(p) = &a.save_mesh {
         write_mesh(p, scene.mesh())?;
@@ -221,7 +254,7 @@ pub fn run(a: Args) -> Result<()> {
         sensor_hash: set.sensor_hash.clone(),
         channels: set.channels,
         views: set.views(),
-        response_model: prior.name(),
+        response_model: set.response_model.clone(),
         normalization,
         mean_active_channels: active,
         max_response: set.fields.iter().flatten().fold(0.0f32, |x, &y| x.max(y)),
