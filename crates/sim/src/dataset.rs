@@ -16,6 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::physics::{PhysicsConfig, PhysicsModel, SOLVER};
 use crate::response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene};
 use crate::scan_set::ScanSet;
 use crate::scanner::{ScanConfig, Scanner};
@@ -92,6 +93,13 @@ pub struct DatasetManifest {
     pub augment: Augment,
     /// The mesh folders and procedural counts the objects came from.
     pub sources: Vec<String>,
+    /// The physics settings when the fields are electrostatic (`response_model`
+    /// `physics`); the prior then only chooses the views.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physics: Option<PhysicsConfig>,
+    /// The solver and its version, with `physics`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physics_solver: Option<String>,
     /// Every object, in build order.
     pub objects: Vec<ObjectPlan>,
 }
@@ -151,6 +159,8 @@ pub struct BuildSpec {
     pub scan: ScanConfig,
     /// Size and rotation augmentation.
     pub augment: Augment,
+    /// Electrostatic fields at the prior's valid views, instead of the prior's.
+    pub physics: Option<PhysicsConfig>,
 }
 
 fn hex(d: &[u8]) -> String {
@@ -292,7 +302,12 @@ impl DatasetManifest {
             sensor: sensor.name.clone(),
             sensor_hash: sensor.content_hash(),
             channels: sensor.len(),
-            response_model: "geometric_prior".into(),
+            response_model: if spec.physics.is_some() {
+                "physics"
+            } else {
+                "geometric_prior"
+            }
+            .into(),
             seed: spec.seed,
             views_per_object: spec.views,
             procedural_resolution: spec.procedural_resolution,
@@ -300,6 +315,8 @@ impl DatasetManifest {
             scan: spec.scan,
             augment: spec.augment,
             sources,
+            physics: spec.physics,
+            physics_solver: spec.physics.map(|_| SOLVER.to_string()),
             objects: plans,
         })
     }
@@ -470,12 +487,16 @@ fn check_record(dir: &Path, id: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// Builds one object: the mesh and `views_per_object` valid views, written atomically.
+/// Builds one object: the mesh and `views_per_object` valid views, written
+/// atomically. With `physics` (the manifest's, built once for the sensor) the fields
+/// are electrostatic, and the scans keep the prior's fields and the raw
+/// capacitances beside them.
 pub fn build_object(
     m: &DatasetManifest,
     dir: &Path,
     o: &ObjectPlan,
     sensor: &SensingManifold,
+    physics: Option<&PhysicsModel>,
 ) -> Result<(), DatasetError> {
     let err = |reason: String| DatasetError::Object {
         id: o.id.clone(),
@@ -503,13 +524,29 @@ pub fn build_object(
         serde_json::to_string(&m.scan).unwrap_or_default(),
     );
     metadata.insert("seed".to_string(), m.seed.to_string());
-    let set = ScanSet::from_views(
-        sensor,
-        prior.name(),
-        views.iter().map(|v| v.pose).collect(),
-        views.into_iter().map(|v| v.field).collect(),
-        metadata,
-    );
+    let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
+    let prior_fields: Vec<Vec<f32>> = views.into_iter().map(|v| v.field).collect();
+    let set = match physics {
+        None => ScanSet::from_views(sensor, prior.name(), poses, prior_fields, metadata),
+        Some(model) => {
+            let pf = model
+                .fields(scene.mesh(), &poses, &|| {})
+                .map_err(|e| err(e.to_string()))?;
+            metadata.insert(
+                "physics".to_string(),
+                serde_json::to_string(&model.config).unwrap_or_default(),
+            );
+            metadata.insert("physics_solver".to_string(), SOLVER.to_string());
+            metadata.insert(
+                "physics_object_panels".to_string(),
+                pf.object_panels.to_string(),
+            );
+            let mut set = ScanSet::from_views(sensor, "physics", poses, pf.fields, metadata);
+            set.raw = Some(pf.raw);
+            set.prior_fields = Some(prior_fields);
+            set
+        }
+    };
     std::fs::create_dir_all(dir.join("objects")).map_err(|source| DatasetError::Io {
         path: dir.join("objects"),
         source,
@@ -639,10 +676,22 @@ pub fn build_splits(
         .filter(|o| !DatasetManifest::is_built(out, &o.id) && !adopt_unrecorded(out, o))
         .collect();
     let mut failed = Vec::new();
+    // The sensor's electrodes are factored once for the whole build.
+    let physics = match (&plan.physics, todo.is_empty()) {
+        (Some(cfg), false) => {
+            Some(
+                PhysicsModel::new(sensor, *cfg).map_err(|e| DatasetError::Manifest {
+                    path: out.into(),
+                    reason: format!("physics: {e}"),
+                })?,
+            )
+        }
+        _ => None,
+    };
     // Objects one after another, each object's views in parallel.
     for o in &todo {
         tick(o, todo.len(), None);
-        let r = build_object(&plan, out, o, sensor);
+        let r = build_object(&plan, out, o, sensor, physics.as_ref());
         tick(o, todo.len(), Some(r.as_ref().map(|_| ())));
         if let Err(e) = r {
             failed.push(Problem {
@@ -697,8 +746,21 @@ pub fn verify_object(m: &DatasetManifest, dir: &Path, o: &ObjectPlan) -> Result<
             m.views_per_object
         ));
     }
+    if m.physics.is_some() && (s.raw.is_none() || s.prior_fields.is_none()) {
+        return Err(
+            "a physics dataset's scans must keep the raw capacitances and the prior's fields"
+                .into(),
+        );
+    }
+    // The band is the prior's: physics fields are checked by their prior fields.
     let [lo, hi] = m.scan.band;
-    for (i, f) in s.fields.iter().enumerate() {
+    for (i, f) in s
+        .prior_fields
+        .as_ref()
+        .unwrap_or(&s.fields)
+        .iter()
+        .enumerate()
+    {
         let g = f.iter().cloned().fold(0.0f32, f32::max) as f64;
         if g < lo - 1e-6 || g > hi + 1e-6 {
             return Err(format!(

@@ -62,6 +62,7 @@ impl Perturbation {
         // The departures apply to the normalised fields; raw capacitances would no
         // longer match them.
         out.raw = None;
+        out.prior_fields = None;
         for (field, pose) in out.fields.iter_mut().zip(out.poses.iter_mut()) {
             for (j, g) in field.iter_mut().enumerate() {
                 let x = *g as f64 * gain[j] + self.noise * normal(&mut rng);

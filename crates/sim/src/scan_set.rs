@@ -47,6 +47,9 @@ pub struct ScanSet {
     /// The raw capacitances the fields were normalised from, when the scans have
     /// them (physics simulation, or hardware scans imported from `raw`).
     pub raw: Option<RawCapacitance>,
+    /// The geometric prior's field g at the same poses, when the fields are another
+    /// model's (physics): the condition a surrogate learns p(C | g) from.
+    pub prior_fields: Option<Vec<Vec<f32>>>,
 }
 
 /// Raw capacitances: C̃ per view and channel, and the no-object baseline C₀ per
@@ -149,6 +152,10 @@ pub struct ScansJson {
     /// The units of `fields` (absent: proximity fields in \[0, 1\]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub field_units: Option<FieldUnits>,
+    /// The geometric prior's fields at the same poses, \[V\]\[N\], when `fields`
+    /// are another model's (physics).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_fields: Option<Vec<Vec<f32>>>,
     /// Everything else worth recording, as strings.
     #[serde(default)]
     pub metadata: BTreeMap<String, String>,
@@ -319,6 +326,7 @@ impl ScanSet {
             fields,
             metadata,
             raw: None,
+            prior_fields: None,
         }
     }
 
@@ -398,6 +406,16 @@ impl ScanSet {
         if self.raw.is_some() {
             tensors.push(("capacitance", vec![v, self.channels], &capacitance[..]));
             tensors.push(("baseline", vec![self.channels], &baseline[..]));
+        }
+        let prior: Vec<u8> = self
+            .prior_fields
+            .iter()
+            .flatten()
+            .flatten()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        if self.prior_fields.is_some() {
+            tensors.push(("prior_fields", vec![v, self.channels], &prior[..]));
         }
         let bytes = encode_safetensors(&tensors, &meta).map_err(fmt)?;
         proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|source| ScansError::Io {
@@ -517,6 +535,15 @@ impl ScanSet {
                 })
             }
         };
+        let prior_fields = match st.tensor("prior_fields") {
+            Err(_) => None,
+            Ok(_) => Some(
+                read_f32("prior_fields", &[v, channels])?
+                    .chunks_exact(channels.max(1))
+                    .map(|c| c.to_vec())
+                    .collect(),
+            ),
+        };
         let s = ScanSet {
             sensor_name,
             sensor_hash,
@@ -539,6 +566,7 @@ impl ScanSet {
                 .collect(),
             metadata: meta,
             raw,
+            prior_fields,
         };
         s.check(path)?;
         Ok(s.orthonormalized())
@@ -569,6 +597,7 @@ impl ScanSet {
             baseline: self.raw.as_ref().map(|r| r.baseline.clone()),
             scale: None,
             readout: None,
+            prior_fields: self.prior_fields.clone(),
             field_units: (self.field_units != FieldUnits::Proximity)
                 .then(|| self.field_units.clone()),
             metadata: self.metadata.clone(),
@@ -720,6 +749,7 @@ impl ScanSet {
             fields,
             metadata: j.metadata,
             raw: kept_raw,
+            prior_fields: j.prior_fields,
         };
         s.check(path)?;
         Ok(s.orthonormalized())

@@ -28,6 +28,7 @@ fn spec(mesh_dirs: Vec<(PathBuf, String)>, procedural: usize) -> BuildSpec {
             size_max: 0.1,
             rotate: true,
         },
+        physics: None,
     }
 }
 
@@ -197,4 +198,58 @@ fn a_split_alone_builds_the_same_objects_as_the_whole_build() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("no object in split 'tset'"), "{e}");
+}
+
+#[test]
+fn a_physics_dataset_keeps_the_prior_fields_and_raw_capacitances_and_verifies() {
+    use proximity3d_physics::electrodes::ElectrodeSettings;
+    use proximity3d_sim::physics::PhysicsConfig;
+    let d = tempfile::tempdir().unwrap();
+    let sensor = Preset::Hemisphere.build();
+    let physics = PhysicsConfig {
+        electrodes: ElectrodeSettings {
+            along: 2,
+            ..ElectrodeSettings::default()
+        },
+        object_panels: 200,
+        ..PhysicsConfig::default()
+    };
+    let s = BuildSpec {
+        views: 2,
+        physics: Some(physics),
+        ..spec(vec![], 2)
+    };
+    let r = build(&s, &sensor, d.path(), (0, 1), &|_, _, _| {}).unwrap();
+    assert!(r.failed.is_empty(), "{:?}", r.failed);
+    assert_eq!(r.built, 2);
+    let m = DatasetManifest::read(d.path()).unwrap();
+    assert_eq!(m.response_model, "physics");
+    assert_eq!(m.physics, Some(physics));
+    assert!(m.physics_solver.as_deref().unwrap().contains("collocation"));
+    assert!(problems(d.path()).is_empty(), "{:?}", problems(d.path()));
+    for o in &m.objects {
+        let set =
+            proximity3d_sim::ScanSet::read(&DatasetManifest::scans_path(d.path(), &o.id)).unwrap();
+        assert_eq!(set.response_model, "physics");
+        let g = set.prior_fields.as_ref().unwrap();
+        let raw = set.raw.as_ref().unwrap();
+        // The prior's band holds for g; the physics fields differ from it.
+        for (gf, cf) in g.iter().zip(&set.fields) {
+            let peak = gf.iter().cloned().fold(0.0f32, f32::max) as f64;
+            assert!((s.scan.band[0]..=s.scan.band[1]).contains(&peak));
+            assert!(gf != cf);
+        }
+        assert_eq!(raw.capacitance.len(), 2);
+    }
+    // Resuming builds nothing; another physics setting is another plan.
+    let again = build(&s, &sensor, d.path(), (0, 1), &|_, _, _| {}).unwrap();
+    assert_eq!((again.built, again.skipped_existing), (0, 2));
+    let other = BuildSpec {
+        physics: Some(PhysicsConfig {
+            object_panels: 300,
+            ..physics
+        }),
+        ..s.clone()
+    };
+    assert!(build(&other, &sensor, d.path(), (0, 1), &|_, _, _| {}).is_err());
 }

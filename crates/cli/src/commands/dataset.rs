@@ -17,7 +17,7 @@ pub enum DatasetCommand {
     /// atomically and is the same for the same seed), so an interrupted build can
     /// simply be run again. `--shard i/n` builds every n-th object, for several
     /// machines writing into one folder.
-    Build(BuildArgs),
+    Build(Box<BuildArgs>),
     /// Summarise a dataset: settings, splits, how much is built.
     Info {
         dir: PathBuf,
@@ -71,6 +71,14 @@ pub struct BuildArgs {
     /// Keep the source orientation (no random rotation).
     #[arg(long)]
     no_rotate: bool,
+    /// The response model: `prior`, or `physics` (electrostatic fields at the
+    /// prior's valid views; the scans also keep the prior's fields and the raw
+    /// capacitances; docs/physics.md).
+    #[arg(long, default_value = "prior", value_parser = ["prior", "physics"])]
+    response: String,
+    /// The physics settings (TOML; see `simulate --physics`).
+    #[arg(long, value_name = "FILE.toml")]
+    physics: Option<PathBuf>,
     /// Rays per site (K).
     #[arg(long, default_value_t = 512)]
     k: usize,
@@ -129,7 +137,7 @@ struct BuildSummary {
 
 pub fn run(c: DatasetCommand) -> Result<()> {
     match c {
-        DatasetCommand::Build(a) => build(a),
+        DatasetCommand::Build(a) => build(*a),
         DatasetCommand::Info { dir, json } => info(&dir, json),
         DatasetCommand::Verify { dir, json } => verify(&dir, json),
     }
@@ -175,6 +183,11 @@ fn build(a: BuildArgs) -> Result<()> {
             size_min: a.size_min,
             size_max: a.size_max,
             rotate: !a.no_rotate,
+        },
+        physics: match (a.response.as_str(), &a.physics) {
+            ("physics", file) => Some(super::physics::load_config(file.as_deref())?),
+            (_, Some(_)) => anyhow::bail!("--physics needs --response physics"),
+            _ => None,
         },
     };
     for (d, _) in &spec.mesh_dirs {

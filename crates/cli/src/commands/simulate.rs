@@ -210,6 +210,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut response_model = prior.name().to_string();
     let mut fields = fields;
     let mut raw = None;
+    let mut prior_fields = None;
     if let Some(cfg) = physics {
         let model = proximity3d_sim::physics::PhysicsModel::new(&sensor, cfg)
             .with_context(|| format!("the {} sensor's electrodes", sensor.name))?;
@@ -218,7 +219,7 @@ pub fn run(a: Args) -> Result<()> {
             .fields(scene.mesh(), &poses, &|| pb.inc(1))
             .with_context(|| format!("physics fields of {}", a.mesh.display()))?;
         pb.finish_and_clear();
-        fields = pf.fields;
+        prior_fields = Some(std::mem::replace(&mut fields, pf.fields));
         raw = Some(pf.raw);
         response_model = "physics".into();
         metadata.insert("physics".into(), serde_json::to_string(&cfg)?);
@@ -234,6 +235,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let mut set = ScanSet::from_views(&sensor, &response_model, poses, fields, metadata);
     set.raw = raw;
+    set.prior_fields = prior_fields;
     set.write(&a.out)?;
     if let Some(p) = &a.save_mesh {
         write_mesh(p, scene.mesh())?;
