@@ -102,6 +102,19 @@ pub fn field(
     width: usize,
     height: usize,
 ) -> Canvas {
+    field_labelled(s, values, vmax, title, "g", width, height)
+}
+
+/// [`field`] with the colour bar labelled `label` (`C` for physics fields).
+pub fn field_labelled(
+    s: &SensingManifold,
+    values: &[f32],
+    vmax: f64,
+    title: &str,
+    label: &str,
+    width: usize,
+    height: usize,
+) -> Canvas {
     let mut cv = Canvas::new(width, height, WHITE);
     let bar = 70usize;
     let (c, r) = bounds_ball(sensor_points(s).into_iter());
@@ -143,7 +156,7 @@ pub fn field(
     cv.colour_bar(
         [(width - bar + 12) as i64, 40, 14, height as i64 - 80],
         (0.0, vmax),
-        "g",
+        label,
     );
     cv
 }

@@ -293,6 +293,38 @@ pub fn picture(
     let peak = |i: usize| set.fields[i].iter().fold(0.0f32, |a, &b| a.max(b));
     order.sort_by(|&a, &b| peak(b).total_cmp(&peak(a)).then(a.cmp(&b)));
     let vmax = peak(order[0]) as f64;
+    if let Some(prior) = &set.prior_fields {
+        // Physics beside the geometric prior, view by view.
+        let gmax = order
+            .iter()
+            .take(3)
+            .map(|&i| prior[i].iter().fold(0.0f32, |a, &b| a.max(b)))
+            .fold(0.0f32, f32::max);
+        let mut panels = Vec::new();
+        for &i in order.iter().take(3) {
+            panels.push(figures::field_labelled(
+                sensor,
+                &set.fields[i],
+                vmax,
+                &format!("view {i}, physics: max C = {:.3}", peak(i)),
+                "C",
+                640,
+                520,
+            ));
+            panels.push(figures::field(
+                sensor,
+                &prior[i],
+                gmax as f64,
+                &format!(
+                    "view {i}, geometric prior: max g = {:.3}",
+                    prior[i].iter().fold(0.0f32, |a, &b| a.max(b))
+                ),
+                640,
+                520,
+            ));
+        }
+        return figures::grid(&panels, 2);
+    }
     let mut panels = vec![figures::scan_set(
         mesh,
         sensor,
