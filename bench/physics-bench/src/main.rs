@@ -6,6 +6,9 @@
 //! blocks), side by side with DENSE_VIEWS views solved densely from scratch, the
 //! naive peer. Prints one JSON object.
 //!
+//! `cargo run --release -p physics-bench -- export DIR`: the meshes of the FastCap2
+//! comparison (bench/physics_vs_fastcap.py), as OBJ files in metres.
+//!
 //! `cargo run --release -p physics-bench -- convergence`: C0 and ΔC of hemisphere
 //! site 44 with a grounded 10 mm ball 5 and 10 mm off it, against the electrode
 //! mesh (panels along and across a strip) and the ball's panels (docs/physics.md).
@@ -25,6 +28,10 @@ use proximity3d_sensor::Preset;
 fn main() -> Result<()> {
     if std::env::args().nth(1).as_deref() == Some("convergence") {
         return convergence();
+    }
+    if std::env::args().nth(1).as_deref() == Some("export") {
+        let dir = std::env::args().nth(2).unwrap_or_else(|| "bench/out/fastcap".into());
+        return export(std::path::Path::new(&dir));
     }
     let args: Vec<usize> = std::env::args()
         .skip(1)
@@ -227,5 +234,62 @@ fn convergence() -> Result<()> {
             })
         );
     }
+    Ok(())
+}
+
+/// A flat strip `length` × `width` centred on `centre`, along `along`, in the plane
+/// with normal +z, `n_along` × 2 cells.
+fn strip(centre: DVec3, along: DVec3, length: f64, width: f64, n_along: usize) -> proximity3d_geometry::TriMesh {
+    let side = DVec3::Z.cross(along).normalize();
+    let mut vertices = Vec::new();
+    for i in 0..=n_along {
+        let u = (i as f64 / n_along as f64 - 0.5) * length;
+        for k in 0..=2 {
+            let w = (k as f64 / 2.0 - 0.5) * width;
+            vertices.push(centre + along * u + side * w);
+        }
+    }
+    let mut faces = Vec::new();
+    for i in 0..n_along as u32 {
+        for k in 0..2u32 {
+            let a = i * 3 + k;
+            faces.push([a, a + 3, a + 4]);
+            faces.push([a, a + 4, a + 1]);
+        }
+    }
+    proximity3d_geometry::TriMesh { vertices, faces }
+}
+
+/// Writes the comparison's meshes: a unit plate, two crossing strips, hemisphere
+/// site 44's weft and warp with a 10 mm ball 5, 10 and 20 mm off the site, and a
+/// whole view (all 20 strips and the 2,000-panel procedural object of the timing
+/// runs) for the speed comparison.
+fn export(dir: &std::path::Path) -> Result<()> {
+    use proximity3d_geometry::write_mesh;
+    std::fs::create_dir_all(dir)?;
+    write_mesh(dir.join("plate.obj"), &proximity3d_physics::shapes::plate(1.0, 24, true))?;
+    write_mesh(dir.join("strip_a.obj"), &strip(DVec3::ZERO, DVec3::X, 0.03, 0.0015, 40))?;
+    write_mesh(dir.join("strip_b.obj"), &strip(DVec3::Z * -0.0005, DVec3::Y, 0.03, 0.0015, 40))?;
+    let m = Preset::Hemisphere.build();
+    let e = layout(&m, &ElectrodeSettings::default())?;
+    let j = 44;
+    write_mesh(dir.join("site_weft.obj"), &e.conductors[e.site_weft[j]].mesh)?;
+    write_mesh(dir.join("site_warp.obj"), &e.conductors[e.site_warp[j]].mesh)?;
+    let n = m.frames[j].col(2);
+    for gap in [5, 10, 20] {
+        let c = m.sites[j] + n * (gap as f64 * 1e-3 + 0.01);
+        write_mesh(dir.join(format!("ball_{gap}mm.obj")), &proximity3d_physics::shapes::icosphere(c, 0.01, 3))?;
+    }
+    for (i, c) in e.conductors.iter().enumerate() {
+        write_mesh(dir.join(format!("view_strip_{i:02}.obj")), &c.mesh)?;
+    }
+    let opts = ProceduralOptions { size: 0.06, ..ProceduralOptions::default() };
+    let mut object = to_budget(&generate(Family::RoundedBox, 3, &opts), 2000)?;
+    let lowest = object.vertices.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+    for v in &mut object.vertices {
+        *v += DVec3::Z * (0.05 + 0.008 - lowest);
+    }
+    write_mesh(dir.join("view_object.obj"), &object)?;
+    println!("{}", serde_json::json!({"dir": dir, "site": j, "wefts": e.wefts, "strips": e.conductors.len()}));
     Ok(())
 }
