@@ -9,6 +9,11 @@
 //! `cargo run --release -p physics-bench -- export DIR`: the meshes of the FastCap2
 //! comparison (bench/physics_vs_fastcap.py), as OBJ files in metres.
 //!
+//! `cargo run --release -p physics-bench -- sanity OUT.png`: a grounded and a floating
+//! 20 mm ball moved out along site normals of each preset, with the physics field
+//! C and the prior's g of the nearest site and of a neighbour; a JSON line per
+//! distance, and the plot (docs/physics.md).
+//!
 //! `cargo run --release -p physics-bench -- convergence`: C0 and ΔC of hemisphere
 //! site 44 with a grounded 10 mm ball 5 and 10 mm off it, against the electrode
 //! mesh (panels along and across a strip) and the ball's panels (docs/physics.md).
@@ -28,6 +33,10 @@ use proximity3d_sensor::Preset;
 fn main() -> Result<()> {
     if std::env::args().nth(1).as_deref() == Some("convergence") {
         return convergence();
+    }
+    if std::env::args().nth(1).as_deref() == Some("sanity") {
+        let out = std::env::args().nth(2).unwrap_or_else(|| "bench/out/physics_distance.png".into());
+        return sanity(std::path::Path::new(&out));
     }
     if std::env::args().nth(1).as_deref() == Some("export") {
         let dir = std::env::args().nth(2).unwrap_or_else(|| "bench/out/fastcap".into());
@@ -291,5 +300,69 @@ fn export(dir: &std::path::Path) -> Result<()> {
     }
     write_mesh(dir.join("view_object.obj"), &object)?;
     println!("{}", serde_json::json!({"dir": dir, "site": j, "wefts": e.wefts, "strips": e.conductors.len()}));
+    Ok(())
+}
+
+/// Physics (grounded and floating) against the prior as a ball moves away from a
+/// site of each preset.
+fn sanity(out: &std::path::Path) -> Result<()> {
+    use proximity3d_sim::physics::{PhysicsConfig, PhysicsModel};
+    use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, Scene};
+    let prior = GeometricPrior::new(GeometricPriorConfig::default());
+    let radius = 0.02;
+    let ball = proximity3d_physics::shapes::icosphere(DVec3::ZERO, radius, 3);
+    let scene = Scene::new(ball.clone());
+    let gaps: Vec<f64> = (0..15).map(|i| 0.002 + 0.002 * i as f64).collect();
+    let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for preset in [Preset::Hemisphere, Preset::Palm, Preset::Elbow] {
+        let m = preset.build();
+        let [_, nb] = m.grid.expect("presets are grids");
+        // The middle site and its neighbour along the weft.
+        let j = (m.grid.unwrap()[0] / 2) * nb + nb / 2;
+        let k = j + 1;
+        let mut curves = vec![Vec::new(); 5];
+        for case in [ObjectCase::Grounded, ObjectCase::Floating] {
+            let model = PhysicsModel::new(&m, PhysicsConfig { object: case, ..PhysicsConfig::default() })?;
+            for &gap in &gaps {
+                // The ball centre on site j's normal; the pose maps sensor to object frame.
+                let centre = m.sites[j] + m.frames[j].col(2) * (gap + radius);
+                let pose = proximity3d_sensor::Pose { rotation: DMat3::IDENTITY, translation: -centre };
+                let f = model.fields(&ball, &[pose], &|| {})?;
+                let c = &f.fields[0];
+                if case == ObjectCase::Grounded {
+                    let g = prior.respond_serial(&scene, &m, &pose);
+                    curves[0].push((gap * 1e3, c[j] as f64));
+                    curves[1].push((gap * 1e3, c[k] as f64));
+                    curves[3].push((gap * 1e3, g[j] as f64));
+                    curves[4].push((gap * 1e3, g[k] as f64));
+                } else {
+                    curves[2].push((gap * 1e3, c[j] as f64));
+                }
+                println!(
+                    "{}",
+                    serde_json::json!({"sensor": m.name, "case": format!("{case:?}"), "gap_mm": gap * 1e3,
+                        "site": j, "c_site": c[j], "c_neighbour": c[k]})
+                );
+            }
+        }
+        let names = ["C, site (grounded)", "C, neighbour (grounded)", "C, site (floating)", "g, site", "g, neighbour"];
+        for (name, curve) in names.iter().zip(curves) {
+            series.push((format!("{}|{name}", m.name), curve));
+        }
+    }
+    // One panel per sensor.
+    let panels: Vec<proximity3d_render::Canvas> = series
+        .chunks(5)
+        .map(|c| {
+            let s: Vec<(&str, Vec<(f64, f64)>)> =
+                c.iter().map(|(n, v)| (n.split('|').nth(1).unwrap_or(n), v.clone())).collect();
+            let title = format!("{}: fields against the gap to a 20 mm ball (mm)", c[0].0.split('|').next().unwrap_or(""));
+            proximity3d_render::figures::loss_curve(&s, &title, 640, 420)
+        })
+        .collect();
+    if let Some(dir) = out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    proximity3d_render::figures::grid(&panels, 3).save_png(out)?;
     Ok(())
 }
