@@ -35,11 +35,15 @@ fn main() -> Result<()> {
         return convergence();
     }
     if std::env::args().nth(1).as_deref() == Some("sanity") {
-        let out = std::env::args().nth(2).unwrap_or_else(|| "bench/out/physics_distance.png".into());
+        let out = std::env::args()
+            .nth(2)
+            .unwrap_or_else(|| "bench/out/physics_distance.png".into());
         return sanity(std::path::Path::new(&out));
     }
     if std::env::args().nth(1).as_deref() == Some("export") {
-        let dir = std::env::args().nth(2).unwrap_or_else(|| "bench/out/fastcap".into());
+        let dir = std::env::args()
+            .nth(2)
+            .unwrap_or_else(|| "bench/out/fastcap".into());
         return export(std::path::Path::new(&dir));
     }
     let args: Vec<usize> = std::env::args()
@@ -248,7 +252,13 @@ fn convergence() -> Result<()> {
 
 /// A flat strip `length` × `width` centred on `centre`, along `along`, in the plane
 /// with normal +z, `n_along` × 2 cells.
-fn strip(centre: DVec3, along: DVec3, length: f64, width: f64, n_along: usize) -> proximity3d_geometry::TriMesh {
+fn strip(
+    centre: DVec3,
+    along: DVec3,
+    length: f64,
+    width: f64,
+    n_along: usize,
+) -> proximity3d_geometry::TriMesh {
     let side = DVec3::Z.cross(along).normalize();
     let mut vertices = Vec::new();
     for i in 0..=n_along {
@@ -276,30 +286,58 @@ fn strip(centre: DVec3, along: DVec3, length: f64, width: f64, n_along: usize) -
 fn export(dir: &std::path::Path) -> Result<()> {
     use proximity3d_geometry::write_mesh;
     std::fs::create_dir_all(dir)?;
-    write_mesh(dir.join("plate.obj"), &proximity3d_physics::shapes::plate(1.0, 24, true))?;
-    write_mesh(dir.join("strip_a.obj"), &strip(DVec3::ZERO, DVec3::X, 0.03, 0.0015, 40))?;
-    write_mesh(dir.join("strip_b.obj"), &strip(DVec3::Z * -0.0005, DVec3::Y, 0.03, 0.0015, 40))?;
+    write_mesh(
+        dir.join("plate.obj"),
+        &proximity3d_physics::shapes::plate(1.0, 24, true),
+    )?;
+    write_mesh(
+        dir.join("strip_a.obj"),
+        &strip(DVec3::ZERO, DVec3::X, 0.03, 0.0015, 40),
+    )?;
+    write_mesh(
+        dir.join("strip_b.obj"),
+        &strip(DVec3::Z * -0.0005, DVec3::Y, 0.03, 0.0015, 40),
+    )?;
     let m = Preset::Hemisphere.build();
     let e = layout(&m, &ElectrodeSettings::default())?;
     let j = 44;
-    write_mesh(dir.join("site_weft.obj"), &e.conductors[e.site_weft[j]].mesh)?;
-    write_mesh(dir.join("site_warp.obj"), &e.conductors[e.site_warp[j]].mesh)?;
+    write_mesh(
+        dir.join("site_weft.obj"),
+        &e.conductors[e.site_weft[j]].mesh,
+    )?;
+    write_mesh(
+        dir.join("site_warp.obj"),
+        &e.conductors[e.site_warp[j]].mesh,
+    )?;
     let n = m.frames[j].col(2);
     for gap in [5, 10, 20] {
         let c = m.sites[j] + n * (gap as f64 * 1e-3 + 0.01);
-        write_mesh(dir.join(format!("ball_{gap}mm.obj")), &proximity3d_physics::shapes::icosphere(c, 0.01, 3))?;
+        write_mesh(
+            dir.join(format!("ball_{gap}mm.obj")),
+            &proximity3d_physics::shapes::icosphere(c, 0.01, 3),
+        )?;
     }
     for (i, c) in e.conductors.iter().enumerate() {
         write_mesh(dir.join(format!("view_strip_{i:02}.obj")), &c.mesh)?;
     }
-    let opts = ProceduralOptions { size: 0.06, ..ProceduralOptions::default() };
+    let opts = ProceduralOptions {
+        size: 0.06,
+        ..ProceduralOptions::default()
+    };
     let mut object = to_budget(&generate(Family::RoundedBox, 3, &opts), 2000)?;
-    let lowest = object.vertices.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+    let lowest = object
+        .vertices
+        .iter()
+        .map(|v| v.z)
+        .fold(f64::INFINITY, f64::min);
     for v in &mut object.vertices {
         *v += DVec3::Z * (0.05 + 0.008 - lowest);
     }
     write_mesh(dir.join("view_object.obj"), &object)?;
-    println!("{}", serde_json::json!({"dir": dir, "site": j, "wefts": e.wefts, "strips": e.conductors.len()}));
+    println!(
+        "{}",
+        serde_json::json!({"dir": dir, "site": j, "wefts": e.wefts, "strips": e.conductors.len()})
+    );
     Ok(())
 }
 
@@ -322,11 +360,20 @@ fn sanity(out: &std::path::Path) -> Result<()> {
         let k = j + 1;
         let mut curves = vec![Vec::new(); 5];
         for case in [ObjectCase::Grounded, ObjectCase::Floating] {
-            let model = PhysicsModel::new(&m, PhysicsConfig { object: case, ..PhysicsConfig::default() })?;
+            let model = PhysicsModel::new(
+                &m,
+                PhysicsConfig {
+                    object: case,
+                    ..PhysicsConfig::default()
+                },
+            )?;
             for &gap in &gaps {
                 // The ball centre on site j's normal; the pose maps sensor to object frame.
                 let centre = m.sites[j] + m.frames[j].col(2) * (gap + radius);
-                let pose = proximity3d_sensor::Pose { rotation: DMat3::IDENTITY, translation: -centre };
+                let pose = proximity3d_sensor::Pose {
+                    rotation: DMat3::IDENTITY,
+                    translation: -centre,
+                };
                 let f = model.fields(&ball, &[pose], &|| {})?;
                 let c = &f.fields[0];
                 if case == ObjectCase::Grounded {
@@ -345,7 +392,13 @@ fn sanity(out: &std::path::Path) -> Result<()> {
                 );
             }
         }
-        let names = ["C, site (grounded)", "C, neighbour (grounded)", "C, site (floating)", "g, site", "g, neighbour"];
+        let names = [
+            "C, site (grounded)",
+            "C, neighbour (grounded)",
+            "C, site (floating)",
+            "g, site",
+            "g, neighbour",
+        ];
         for (name, curve) in names.iter().zip(curves) {
             series.push((format!("{}|{name}", m.name), curve));
         }
@@ -354,9 +407,14 @@ fn sanity(out: &std::path::Path) -> Result<()> {
     let panels: Vec<proximity3d_render::Canvas> = series
         .chunks(5)
         .map(|c| {
-            let s: Vec<(&str, Vec<(f64, f64)>)> =
-                c.iter().map(|(n, v)| (n.split('|').nth(1).unwrap_or(n), v.clone())).collect();
-            let title = format!("{}: fields against the gap to a 20 mm ball (mm)", c[0].0.split('|').next().unwrap_or(""));
+            let s: Vec<(&str, Vec<(f64, f64)>)> = c
+                .iter()
+                .map(|(n, v)| (n.split('|').nth(1).unwrap_or(n), v.clone()))
+                .collect();
+            let title = format!(
+                "{}: fields against the gap to a 20 mm ball (mm)",
+                c[0].0.split('|').next().unwrap_or("")
+            );
             proximity3d_render::figures::loss_curve(&s, &title, 640, 420)
         })
         .collect();

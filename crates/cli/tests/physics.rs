@@ -159,3 +159,20 @@ fn simulate_with_physics_keeps_the_raw_capacitances() {
     ]);
     assert!(e.contains("--physics needs --response physics"), "{e}");
 }
+
+#[test]
+fn sensor_render_draws_the_electrodes_of_every_preset() {
+    let dir = tempfile::tempdir().unwrap();
+    for s in ["hemisphere", "palm", "elbow"] {
+        let out = dir.path().join(format!("{s}.png"));
+        common::run_ok(&[
+            "sensor",
+            "render",
+            s,
+            "--electrodes",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(std::fs::metadata(&out).unwrap().len() > 1000);
+    }
+}

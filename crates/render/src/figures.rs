@@ -58,6 +58,39 @@ pub fn sensor(s: &SensingManifold, width: usize, height: usize) -> Canvas {
     cv
 }
 
+/// The sensor's electrodes: the weft strips (orange) and the warp strips beneath
+/// them (blue), with the sites where they cross.
+pub fn sensor_electrodes(
+    s: &SensingManifold,
+    wefts: &[TriMesh],
+    warps: &[TriMesh],
+    width: usize,
+    height: usize,
+) -> Canvas {
+    let mut cv = Canvas::new(width, height, WHITE);
+    let (c, r) = bounds_ball(sensor_points(s).into_iter());
+    let cam = Camera::framing(c, r, VIEW_DIR, DVec3::Z, width, height);
+    for m in warps {
+        cv.draw_mesh(&cam, m, &|_| [0.15, 0.35, 0.85]);
+    }
+    for m in wefts {
+        cv.draw_mesh(&cam, m, &|_| [0.95, 0.55, 0.1]);
+    }
+    for x in &s.sites {
+        cv.draw_dot(&cam, *x, 2.5, BLACK, None);
+    }
+    let title = format!("{}: {} wefts, {} warps", s.name, wefts.len(), warps.len());
+    cv.text(10, 10, &title, BLACK, 2);
+    cv.text(
+        10,
+        height as i64 - 20,
+        "wefts orange (driven), warps blue (sensing, beneath), sites black",
+        BLACK,
+        1,
+    );
+    cv
+}
+
 fn mean_edge(s: &SensingManifold) -> f64 {
     if s.edges.is_empty() {
         return 0.01;

@@ -64,6 +64,10 @@ pub enum SensorCommand {
         width: usize,
         #[arg(long, default_value_t = 700)]
         height: usize,
+        /// Draw the electrodes instead: the weft and warp strips of the physics
+        /// model (docs/physics.md), with their default settings.
+        #[arg(long)]
+        electrodes: bool,
     },
 }
 
@@ -240,6 +244,7 @@ pub fn run(c: SensorCommand) -> Result<()> {
             out,
             width,
             height,
+            electrodes,
         } => {
             super::check_output("--out", &out, super::Output::Png)?;
             let m = super::load_sensor(&sensor)?;
@@ -247,7 +252,19 @@ pub fn run(c: SensorCommand) -> Result<()> {
                 (64..=8192).contains(&width) && (64..=8192).contains(&height),
                 "--width and --height must be within 64..=8192"
             );
-            proximity3d_render::figures::sensor(&m, width, height)
+            let canvas = if electrodes {
+                let e = proximity3d_physics::electrodes::layout(
+                    &m,
+                    &proximity3d_physics::electrodes::ElectrodeSettings::default(),
+                )
+                .with_context(|| format!("the electrodes of {}", m.name))?;
+                let meshes: Vec<_> = e.conductors.iter().map(|c| c.mesh.clone()).collect();
+                let (wefts, warps) = meshes.split_at(e.wefts);
+                proximity3d_render::figures::sensor_electrodes(&m, wefts, warps, width, height)
+            } else {
+                proximity3d_render::figures::sensor(&m, width, height)
+            };
+            canvas
                 .save_png(&out)
                 .with_context(|| format!("rendering {}", m.name))?;
             println!("wrote {}", out.display());
