@@ -3,7 +3,8 @@
 //!
 //! Site j of a warp × weft grid (j = a · n_weft + b) is the crossing of weft a,
 //! which runs along the frame's t² through the sites of row a, and warp b, which
-//! runs along t¹ through the sites of column b. The wefts lie on the sensor's
+//! runs along t¹ through the sites of column b. A manifold file may instead name
+//! each site's weft and warp (its `electrodes` section). The wefts lie on the sensor's
 //! surface; the warps lie `separation` beneath it, along −n. Each strip's centre line
 //! is a cubic Hermite curve through its sites with the frame's tangent at each, so
 //! it follows the surface's curvature, and it runs `lead` past its outer sites.
@@ -102,39 +103,70 @@ impl Electrodes {
     }
 }
 
-/// The electrodes of a grid manifold.
+/// The electrodes of a manifold: from its file's electrode section when it has one
+/// (whose width, separation and lead then replace the settings'), else from its
+/// warp × weft grid.
 pub fn layout(m: &SensingManifold, s: &ElectrodeSettings) -> Result<Electrodes, PhysicsError> {
     s.validate()?;
-    let Some([na, nb]) = m.grid else {
-        return Err(PhysicsError::Setting {
-            name: "sensor",
-            value: m.name.clone(),
-            reason: "its sites form no warp × weft grid, so its electrodes are unknown".into(),
-        });
+    let (wefts, warps, s) = match &m.electrodes {
+        Some(e) => {
+            let (wefts, warps) = e.lines();
+            let s = ElectrodeSettings {
+                width: e.width.unwrap_or(s.width),
+                separation: e.separation.unwrap_or(s.separation),
+                lead: e.lead.unwrap_or(s.lead),
+                ..*s
+            };
+            s.validate()?;
+            (wefts, warps, s)
+        }
+        None => {
+            let Some([na, nb]) = m.grid else {
+                return Err(PhysicsError::Setting {
+                    name: "sensor",
+                    value: m.name.clone(),
+                    reason: "its file has no electrode section and its sites form no warp × weft grid, so its electrodes are unknown".into(),
+                });
+            };
+            if na < 2 || nb < 2 || na * nb != m.len() {
+                return Err(PhysicsError::Setting {
+                    name: "sensor",
+                    value: m.name.clone(),
+                    reason: format!("grid {na} × {nb} does not hold its {} sites", m.len()),
+                });
+            }
+            let wefts = (0..na)
+                .map(|a| (0..nb).map(|b| a * nb + b).collect())
+                .collect();
+            let warps = (0..nb)
+                .map(|b| (0..na).map(|a| a * nb + b).collect())
+                .collect();
+            (wefts, warps, *s)
+        }
     };
-    if na < 2 || nb < 2 || na * nb != m.len() {
-        return Err(PhysicsError::Setting {
-            name: "sensor",
-            value: m.name.clone(),
-            reason: format!("grid {na} × {nb} does not hold its {} sites", m.len()),
-        });
-    }
-    let mut conductors = Vec::with_capacity(na + nb);
-    for a in 0..na {
-        let sites: Vec<usize> = (0..nb).map(|b| a * nb + b).collect();
-        let mesh = strip(m, &sites, 1, 0.0, s);
+    let (nw, ns) = (wefts.len(), warps.len());
+    let mut conductors = Vec::with_capacity(nw + ns);
+    let mut site_weft = vec![0; m.len()];
+    let mut site_warp = vec![0; m.len()];
+    for (a, sites) in wefts.iter().enumerate() {
+        let mesh = strip(m, sites, 1, 0.0, &s);
         conductors.push(Conductor::sheet(&format!("weft {a}"), mesh, a)?);
+        for &j in sites {
+            site_weft[j] = a;
+        }
     }
-    for b in 0..nb {
-        let sites: Vec<usize> = (0..na).map(|a| a * nb + b).collect();
-        let mesh = strip(m, &sites, 0, -s.separation, s);
-        conductors.push(Conductor::sheet(&format!("warp {b}"), mesh, na + b)?);
+    for (b, sites) in warps.iter().enumerate() {
+        let mesh = strip(m, sites, 0, -s.separation, &s);
+        conductors.push(Conductor::sheet(&format!("warp {b}"), mesh, nw + b)?);
+        for &j in sites {
+            site_warp[j] = nw + b;
+        }
     }
     Ok(Electrodes {
         conductors,
-        wefts: na,
-        site_weft: (0..m.len()).map(|j| j / nb).collect(),
-        site_warp: (0..m.len()).map(|j| na + j % nb).collect(),
+        wefts: nw,
+        site_weft,
+        site_warp,
     })
 }
 

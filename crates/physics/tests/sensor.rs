@@ -135,3 +135,39 @@ fn per_view_reuse_matches_the_dense_solve_grounded_and_floating() {
         assert!(view.iterations < 20);
     }
 }
+
+#[test]
+fn a_file_electrode_section_gives_the_grid_s_strips_and_a_grid_is_not_needed() {
+    use proximity3d_sensor::ElectrodeLayout;
+    let grid = Preset::Palm.build();
+    let [na, nb] = grid.grid.unwrap();
+    let mut file = grid.clone();
+    file.grid = None;
+    file.electrodes = Some(ElectrodeLayout {
+        weft: (0..grid.len()).map(|j| (j / nb) as u32).collect(),
+        warp: (0..grid.len()).map(|j| (j % nb) as u32).collect(),
+        width: None,
+        separation: None,
+        lead: None,
+    });
+    let s = ElectrodeSettings::default();
+    let (a, b) = (layout(&grid, &s).unwrap(), layout(&file, &s).unwrap());
+    assert_eq!(a.wefts, na);
+    assert_eq!(
+        (a.site_weft.clone(), a.site_warp.clone()),
+        (b.site_weft.clone(), b.site_warp.clone())
+    );
+    for (x, y) in a.conductors.iter().zip(&b.conductors) {
+        assert_eq!(x.mesh.vertices, y.mesh.vertices);
+    }
+    // The file's width replaces the setting's.
+    if let Some(e) = file.electrodes.as_mut() {
+        e.width = Some(0.003);
+    }
+    let wide = layout(&file, &s).unwrap();
+    assert!(wide.conductors[0].area() > 1.9 * a.conductors[0].area());
+    // With neither a grid nor a section, the electrodes are unknown.
+    file.electrodes = None;
+    let e = layout(&file, &s).unwrap_err().to_string();
+    assert!(e.contains("no electrode section"), "{e}");
+}

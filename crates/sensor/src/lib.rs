@@ -12,6 +12,6 @@ pub mod presets;
 pub mod reference;
 
 pub use field_units::FieldUnits;
-pub use manifold::{ManifoldError, SensingManifold};
+pub use manifold::{ElectrodeLayout, ManifoldError, SensingManifold};
 pub use pose::{rho, rho_inverse, Pose, PoseError};
 pub use presets::Preset;

@@ -26,6 +26,125 @@ pub struct SensingManifold {
     pub grid: Option<[usize; 2]>,
     /// The sensor's own surface, for clearance checks and pictures.
     pub surface: Option<TriMesh>,
+    /// Which weft and warp electrode cross at each site, when the file says so (a
+    /// grid's are implied by it). Not part of the content hash: it is the physics
+    /// model's input, and the ray-cast fields do not depend on it.
+    pub electrodes: Option<ElectrodeLayout>,
+}
+
+/// The woven electrodes of a manifold file (docs/physics.md, "Electrodes"): site j
+/// is the crossing of weft `weft[j]` and warp `warp[j]`, and each line runs through
+/// its sites in increasing site index.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ElectrodeLayout {
+    /// Each site's weft line, numbered from 0 without gaps.
+    pub weft: Vec<u32>,
+    /// Each site's warp line, numbered from 0 without gaps.
+    pub warp: Vec<u32>,
+    /// Strip width (in the file's units; metres once read). Default 1.5 mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width: Option<f64>,
+    /// Layer separation of the warps beneath the wefts (file units). Default 0.5 mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub separation: Option<f64>,
+    /// How far the strips run past their outer sites, in site pitches. Default 0.5.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lead: Option<f64>,
+}
+
+impl ElectrodeLayout {
+    /// Each weft's sites, then each warp's, in increasing site index.
+    pub fn lines(&self) -> (Vec<Vec<usize>>, Vec<Vec<usize>>) {
+        let group = |ids: &[u32]| {
+            let n = ids.iter().map(|&i| i as usize + 1).max().unwrap_or(0);
+            let mut lines = vec![Vec::new(); n];
+            for (j, &i) in ids.iter().enumerate() {
+                lines[i as usize].push(j);
+            }
+            lines
+        };
+        (group(&self.weft), group(&self.warp))
+    }
+
+    /// Checks the layout against `n` sites and `edges`; `bad` makes the errors.
+    /// Returns warnings: consecutive sites of a line that the graph does not join.
+    fn check(
+        &self,
+        n: usize,
+        edges: &[[u32; 2]],
+        bad: &dyn Fn(&str, String) -> ManifoldError,
+    ) -> Result<Vec<String>, ManifoldError> {
+        for (name, ids) in [
+            ("electrodes.weft", &self.weft),
+            ("electrodes.warp", &self.warp),
+        ] {
+            if ids.len() != n {
+                return Err(bad(name, format!("{} entries for {n} sites", ids.len())));
+            }
+        }
+        let mut seen = std::collections::HashMap::new();
+        for (j, (&w, &s)) in self.weft.iter().zip(&self.warp).enumerate() {
+            if let Some(k) = seen.insert((w, s), j) {
+                return Err(bad(
+                    &format!("electrodes.weft[{j}]"),
+                    format!("sites {k} and {j} are both the crossing of weft {w} and warp {s}"),
+                ));
+            }
+        }
+        let (wefts, warps) = self.lines();
+        for (name, lines) in [("electrodes.weft", &wefts), ("electrodes.warp", &warps)] {
+            if let Some(i) = lines.iter().position(|l| l.len() < 2) {
+                let why = if lines[i].is_empty() {
+                    format!("line {i} has no site (lines are numbered from 0 without gaps)")
+                } else {
+                    format!(
+                        "line {i} has a single site (site {}); a strip needs two",
+                        lines[i][0]
+                    )
+                };
+                return Err(bad(name, why));
+            }
+        }
+        for (name, value) in [
+            ("electrodes.width", self.width),
+            ("electrodes.separation", self.separation),
+        ] {
+            if let Some(v) = value.filter(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(bad(name, format!("{v} is not a positive length")));
+            }
+        }
+        if let Some(v) = self
+            .lead
+            .filter(|v| !(v.is_finite() && (0.0..=10.0).contains(v)))
+        {
+            return Err(bad(
+                "electrodes.lead",
+                format!("{v} is not 0 to 10 site pitches"),
+            ));
+        }
+        let mut warnings = Vec::new();
+        if !edges.is_empty() {
+            let joined: std::collections::HashSet<[u32; 2]> = edges
+                .iter()
+                .map(|e| [e[0].min(e[1]), e[0].max(e[1])])
+                .collect();
+            for (kind, lines) in [("weft", &wefts), ("warp", &warps)] {
+                for (i, l) in lines.iter().enumerate() {
+                    if let Some(w) = l.windows(2).find(|w| {
+                        let (a, b) = (w[0] as u32, w[1] as u32);
+                        !joined.contains(&[a.min(b), a.max(b)])
+                    }) {
+                        warnings.push(format!(
+                            "electrodes: {kind} {i} runs from site {} to site {}, which the graph does not join",
+                            w[0], w[1]
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(warnings)
+    }
 }
 
 /// A manifold that could not be read, written or accepted.
@@ -428,6 +547,9 @@ pub struct ManifoldFile {
     /// Or a mesh file, relative to the manifold file.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub surface_mesh: Option<String>,
+    /// The woven electrodes, for the physics model (optional; a grid implies them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub electrodes: Option<ElectrodeLayout>,
 }
 
 /// An inline surface mesh in a manifold file.
@@ -461,6 +583,7 @@ impl ManifoldFile {
                 faces: s.faces.clone(),
             }),
             surface_mesh: None,
+            electrodes: m.electrodes.clone(),
         }
     }
 
@@ -543,6 +666,18 @@ impl ManifoldFile {
             }
         };
         let mut edges: Vec<[u32; 2]> = self.edges;
+        let mut warnings = Vec::new();
+        let electrodes = match self.electrodes {
+            None => None,
+            Some(e) => {
+                warnings.extend(e.check(sites.len(), &edges, &bad)?);
+                Some(ElectrodeLayout {
+                    width: e.width.map(|w| w * scale),
+                    separation: e.separation.map(|w| w * scale),
+                    ..e
+                })
+            }
+        };
         let m = SensingManifold {
             name: self.name,
             sites,
@@ -550,8 +685,9 @@ impl ManifoldFile {
             edges: edges.clone(),
             grid: self.grid,
             surface,
+            electrodes,
         };
-        let warnings = m.validate(origin)?;
+        warnings.splice(0..0, m.validate(origin)?);
         for e in &mut edges {
             *e = [e[0].min(e[1]), e[0].max(e[1])];
         }

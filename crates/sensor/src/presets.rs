@@ -160,6 +160,7 @@ fn from_grid(
         edges: grid_edges(us.len(), vs.len()),
         grid: Some([us.len(), vs.len()]),
         surface: Some(surface),
+        electrodes: None,
     }
 }
 
@@ -188,6 +189,7 @@ fn hemisphere() -> SensingManifold {
         edges: grid4_edges(GRID, GRID),
         grid: Some([GRID, GRID]),
         surface: Some(dome(r, 24, 64)),
+        electrodes: None,
     }
 }
 

@@ -292,6 +292,7 @@ impl ReferenceManifold {
             edges,
             grid: None,
             surface: None,
+            electrodes: None,
         };
         m.validate(&origin)?;
         Ok(m)

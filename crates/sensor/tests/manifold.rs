@@ -135,6 +135,7 @@ fn base_file() -> ManifoldFile {
         edges: vec![[0, 1], [2, 1]],
         grid: None,
         surface: None,
+        electrodes: None,
         surface_mesh: None,
     }
 }
@@ -373,5 +374,109 @@ fn the_hemisphere_preset_is_the_hardware_layout() {
     assert!(
         lowest.acos().to_degrees() > 85.0 && lowest < g_lowest,
         "{lowest} {g_lowest}"
+    );
+}
+
+/// A 2 × 2 patch with its electrodes: wefts {0, 1} and {2, 3}, warps {0, 2} and {1, 3}.
+fn electrode_file() -> ManifoldFile {
+    ManifoldFile {
+        sites: vec![
+            [0.0, 0.0, 0.0],
+            [10.0, 0.0, 0.0],
+            [0.0, 10.0, 0.0],
+            [10.0, 10.0, 0.0],
+        ],
+        normals: Some(vec![[0.0, 0.0, 1.0]; 4]),
+        warp: Some(vec![[1.0, 0.0, 0.0]; 4]),
+        edges: vec![[0, 1], [2, 3], [0, 2], [1, 3]],
+        electrodes: Some(proximity3d_sensor::ElectrodeLayout {
+            weft: vec![0, 0, 1, 1],
+            warp: vec![0, 1, 0, 1],
+            width: Some(2.0),
+            separation: Some(0.4),
+            lead: None,
+        }),
+        ..base_file()
+    }
+}
+
+#[test]
+fn electrode_sections_are_read_in_metres_and_round_trip() {
+    let (m, w) = electrode_file().into_manifold("t", None).unwrap();
+    assert!(w.is_empty(), "{w:?}");
+    let e = m.electrodes.as_ref().unwrap();
+    assert!(
+        (e.width.unwrap() - 0.002).abs() < 1e-15 && (e.separation.unwrap() - 0.0004).abs() < 1e-15
+    );
+    assert_eq!(
+        e.lines(),
+        (vec![vec![0, 1], vec![2, 3]], vec![vec![0, 2], vec![1, 3]])
+    );
+    let d = tempfile::tempdir().unwrap();
+    for ext in ["json", "toml"] {
+        let path = d.path().join(format!("e.{ext}"));
+        m.write(&path).unwrap();
+        let (back, _) = SensingManifold::read(&path).unwrap();
+        assert_eq!(back, m, "{ext}");
+    }
+    // The electrodes are not part of the content hash.
+    let mut plain = m.clone();
+    plain.electrodes = None;
+    assert_eq!(plain.content_hash(), m.content_hash());
+}
+
+#[test]
+fn malformed_electrode_sections_are_refused_by_element() {
+    type Edit = Box<dyn Fn(&mut proximity3d_sensor::ElectrodeLayout)>;
+    let cases: Vec<(Edit, &str, &str)> = vec![
+        (
+            Box::new(|e| e.weft.pop().map(drop).unwrap_or(())),
+            "electrodes.weft",
+            "3 entries for 4 sites",
+        ),
+        (
+            Box::new(|e| e.warp = vec![0, 0, 0, 1]),
+            "electrodes.weft[1]",
+            "both the crossing",
+        ),
+        (
+            Box::new(|e| e.weft = vec![0, 0, 2, 2]),
+            "electrodes.weft",
+            "line 1 has no site",
+        ),
+        (
+            Box::new(|e| {
+                e.weft = vec![0, 0, 0, 1];
+                e.warp = vec![0, 1, 2, 0]
+            }),
+            "electrodes.weft",
+            "single site",
+        ),
+        (
+            Box::new(|e| e.width = Some(-1.0)),
+            "electrodes.width",
+            "positive length",
+        ),
+        (
+            Box::new(|e| e.lead = Some(f64::INFINITY)),
+            "electrodes.lead",
+            "site pitches",
+        ),
+    ];
+    for (edit, element, reason) in cases {
+        let mut f = electrode_file();
+        edit(f.electrodes.as_mut().unwrap());
+        let e = f.into_manifold("t.json", None).unwrap_err().to_string();
+        assert!(e.contains(element) && e.contains(reason), "{element}: {e}");
+        assert!(e.starts_with("t.json"), "{e}");
+    }
+    // A line that the graph does not join is read, with a warning.
+    let mut f = electrode_file();
+    f.edges = vec![[0, 1], [2, 3], [0, 2]];
+    let (_, w) = f.into_manifold("t", None).unwrap();
+    assert!(
+        w.iter()
+            .any(|w| w.contains("warp 1 runs from site 1 to site 3")),
+        "{w:?}"
     );
 }
