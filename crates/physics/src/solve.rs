@@ -13,7 +13,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::conductor::Conductor;
-use crate::kernel::PanelGeometry;
+use crate::kernel::{PanelGeometry, FAR_CENTROID};
 use crate::{PhysicsError, EPSILON_0};
 
 /// A Maxwell capacitance matrix: Q = C V for the conductors' charges Q and
@@ -44,12 +44,30 @@ pub fn single_layer(targets: &[DVec3], sources: &[PanelGeometry]) -> Mat<f64> {
 /// [`single_layer`] into `k`, reshaped as needed: a view reuses its buffers, because
 /// allocating and zeroing a fresh 50 MB block costs more than filling it.
 pub fn single_layer_into(k: &mut Mat<f64>, targets: &[DVec3], sources: &[PanelGeometry]) {
+    single_layer_as(k, targets, sources, |x| x);
+}
+
+/// [`single_layer_into`] stored as `T` (f32 for the per-view coupling blocks, whose
+/// products are bound by memory traffic).
+pub fn single_layer_as<T: faer::traits::ComplexField + Copy + Send + Sync>(
+    k: &mut Mat<T>,
+    targets: &[DVec3],
+    sources: &[PanelGeometry],
+    conv: impl Fn(f64) -> T + Sync,
+) {
     if k.nrows() != targets.len() || k.ncols() != sources.len() {
         *k = Mat::zeros(targets.len(), sources.len());
     }
     if targets.is_empty() {
         return;
     }
+    // The targets as three coordinate arrays, so that the far-field pass below
+    // vectorises.
+    let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) = (
+        targets.iter().map(|p| p.x).collect(),
+        targets.iter().map(|p| p.y).collect(),
+        targets.iter().map(|p| p.z).collect(),
+    );
     k.as_mut()
         .par_col_chunks_mut(1)
         .zip(sources.par_iter())
@@ -57,9 +75,22 @@ pub fn single_layer_into(k: &mut Mat<f64>, targets: &[DVec3], sources: &[PanelGe
             let col = col
                 .col_mut(0)
                 .try_as_col_major_mut()
-                .expect("a Mat's columns are contiguous");
-            for (k, x) in col.as_slice_mut().iter_mut().zip(targets) {
-                *k = panel.mean_inverse_distance(*x);
+                .expect("a Mat's columns are contiguous")
+                .as_slice_mut();
+            let c = panel.centroid;
+            // Every entry as a point charge first (most of a coupling block is far)…
+            for (((k, x), y), z) in col.iter_mut().zip(&xs).zip(&ys).zip(&zs) {
+                let (dx, dy, dz) = (x - c.x, y - c.y, z - c.z);
+                *k = conv(1.0 / (dx * dx + dy * dy + dz * dz).sqrt());
+            }
+            // …then the near ones by their own rules.
+            let far = FAR_CENTROID * panel.diameter;
+            let far2 = far * far;
+            for (i, k) in col.iter_mut().enumerate() {
+                let (dx, dy, dz) = (xs[i] - c.x, ys[i] - c.y, zs[i] - c.z);
+                if dx * dx + dy * dy + dz * dz <= far2 {
+                    *k = conv(panel.mean_inverse_distance(targets[i]));
+                }
             }
         });
 }

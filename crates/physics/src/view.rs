@@ -27,13 +27,14 @@ use crate::conductor::Conductor;
 use crate::electrodes::Electrodes;
 use crate::kernel::PanelGeometry;
 use crate::response::ObjectCase;
-use crate::solve::{check_pivots, single_layer, single_layer_into};
+use crate::solve::{check_pivots, single_layer, single_layer_as};
 use crate::{PhysicsError, EPSILON_0};
 
 /// The most GMRES iterations before a view is refused as not converging.
 pub const MAX_ITERATIONS: usize = 100;
 /// A view stops when every weft's relative residual is below this (ΔC then agrees
-/// with the dense solve to about 1e-6 of itself; tests/sensor.rs).
+/// with the dense solve to about 1e-5 of itself, the f32 blocks included;
+/// tests/sensor.rs).
 pub const TOLERANCE: f64 = 1e-6;
 
 /// The sensor's factored electrode block and its no-object solution.
@@ -44,21 +45,21 @@ pub struct SensorSystem {
     owner: Vec<usize>,
     /// K_EE⁻¹, explicit: applying it is a matrix product, several times faster than
     /// two triangular solves over a few columns.
-    inverse: Mat<f64>,
+    inverse: Mat<f32>,
     /// X = K_EE⁻¹ v_E: one column per weft, 1 V on it and 0 V elsewhere.
     baseline_charges: Mat<f64>,
     /// C0_j: each site's mutual capacitance with no object (F).
     pub baseline: Vec<f64>,
     scale: f64,
     /// The coupling blocks' buffers, K_EO and K_OE, reused from view to view.
-    buffers: std::sync::Mutex<Vec<(Mat<f64>, Mat<f64>)>>,
+    buffers: std::sync::Mutex<Vec<(Mat<f32>, Mat<f32>)>>,
 }
 
 /// An object's factored block, in its own frame.
 pub struct ObjectSystem {
     panels: Vec<PanelGeometry>,
     /// K_OO⁻¹, explicit.
-    inverse: Mat<f64>,
+    inverse: Mat<f32>,
     /// K_OO⁻¹ 1 and its sum, for the floating constraint.
     ones: Mat<f64>,
     ones_sum: f64,
@@ -104,7 +105,7 @@ impl SensorSystem {
             |i, w| if owner[i] == w { 1.0 } else { 0.0 },
         );
         let baseline_charges = lu.solve(&v);
-        let inverse = lu.inverse();
+        let inverse = to_f32(&lu.inverse());
         let scale = 4.0 * std::f64::consts::PI * EPSILON_0 * eps_r;
         let mut s = SensorSystem {
             electrodes,
@@ -167,13 +168,13 @@ impl SensorSystem {
             .ok()
             .flatten()
             .unwrap_or_else(|| (Mat::new(), Mat::new()));
-        single_layer_into(&mut k_eo, &e_centroids, &placed);
-        single_layer_into(&mut k_oe, &o_centroids, &self.panels);
+        single_layer_as(&mut k_eo, &e_centroids, &placed, |x| x as f32);
+        single_layer_as(&mut k_oe, &o_centroids, &self.panels, |x| x as f32);
         let assemble_s = clock.elapsed().as_secs_f64();
         // y = −q_O. The object's side of one sweep: K_OO⁻¹ r, projected onto
         // 1ᵀ q_O = 0 when the object floats (q_O = V_f K_OO⁻¹1 − K_OO⁻¹ r).
-        let object_side = |r: Mat<f64>| {
-            let mut y = &object.inverse * r;
+        let object_side = |r: Mat<f32>| {
+            let mut y = to_f64(&(&object.inverse * r));
             if case == ObjectCase::Floating {
                 for w in 0..y.ncols() {
                     let v_f = y.col(w).sum() / object.ones_sum;
@@ -185,11 +186,12 @@ impl SensorSystem {
             y
         };
         let x = &self.baseline_charges;
-        let b = object_side(&k_oe * x);
+        let b = object_side(&k_oe * to_f32(x));
         // (I − T) y = b with T y = object_side(K_OE K_EE⁻¹ K_EO y).
-        let operator = |y: &Mat<f64>| y - object_side(&k_oe * (&self.inverse * (&k_eo * y)));
+        let operator =
+            |y: &Mat<f64>| y - object_side(&k_oe * (&self.inverse * (&k_eo * to_f32(y))));
         let (y, iterations, residual) = gmres(operator, &b, TOLERANCE, MAX_ITERATIONS)?;
-        let q_e = x + &self.inverse * (&k_eo * &y);
+        let q_e = x + to_f64(&(&self.inverse * (&k_eo * to_f32(&y))));
         if let Ok(mut b) = self.buffers.lock() {
             b.push((k_eo, k_oe));
         }
@@ -213,7 +215,7 @@ impl ObjectSystem {
         check_pivots(lu.U())?;
         let ones = lu.solve(Mat::<f64>::from_fn(panels.len(), 1, |_, _| 1.0));
         let ones_sum = ones.col(0).sum();
-        let inverse = lu.inverse();
+        let inverse = to_f32(&lu.inverse());
         Ok(ObjectSystem {
             panels,
             inverse,
@@ -339,4 +341,12 @@ fn gmres(
         }
     }
     Ok((y, steps.iter().copied().max().unwrap_or(0), worst))
+}
+
+fn to_f32(m: &Mat<f64>) -> Mat<f32> {
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] as f32)
+}
+
+fn to_f64(m: &Mat<f32>) -> Mat<f64> {
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] as f64)
 }

@@ -131,7 +131,7 @@ fn per_view_reuse_matches_the_dense_solve_grounded_and_floating() {
             "{case:?}: {} iterations, worst ΔC error {:.2e} of ΔC",
             view.iterations, worst
         );
-        assert!(worst < 1e-5, "{case:?}: ΔC differs by {worst:.2e}");
+        assert!(worst < 5e-5, "{case:?}: ΔC differs by {worst:.2e}");
         assert!(view.iterations < 20);
     }
 }
