@@ -79,6 +79,20 @@ impl Conductor {
     }
 }
 
+/// All panels of `conductors` in order, and the conductor each belongs to.
+pub fn flatten(conductors: &[Conductor]) -> (Vec<PanelGeometry>, Vec<usize>) {
+    let panels = conductors
+        .iter()
+        .flat_map(|c| c.panels.iter().copied())
+        .collect();
+    let owner = conductors
+        .iter()
+        .enumerate()
+        .flat_map(|(i, c)| std::iter::repeat_n(i, c.panels.len()))
+        .collect();
+    (panels, owner)
+}
+
 /// Refuses conductors that touch or intersect: a vertex of one closer to another than
 /// `gap` (m), or inside a closed one.
 pub fn check_apart(conductors: &[Conductor], gap: f64) -> Result<(), PhysicsError> {

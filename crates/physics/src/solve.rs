@@ -106,15 +106,7 @@ pub fn maxwell(conductors: &[Conductor], eps_r: f64) -> Result<Capacitance, Phys
             reason: "the relative permittivity must be finite and ≥ 1".into(),
         });
     }
-    let panels: Vec<PanelGeometry> = conductors
-        .iter()
-        .flat_map(|c| c.panels.iter().copied())
-        .collect();
-    let owner: Vec<usize> = conductors
-        .iter()
-        .enumerate()
-        .flat_map(|(i, c)| std::iter::repeat_n(i, c.panels.len()))
-        .collect();
+    let (panels, owner) = crate::conductor::flatten(conductors);
     let targets: Vec<DVec3> = panels.iter().map(|p| p.centroid).collect();
     let k = single_layer(&targets, &panels);
     let n = conductors.len();

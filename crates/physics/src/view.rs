@@ -83,17 +83,7 @@ pub struct View {
 impl SensorSystem {
     /// Factors the electrodes' block for permittivity `eps_r`.
     pub fn new(electrodes: Electrodes, eps_r: f64) -> Result<Self, PhysicsError> {
-        let panels: Vec<PanelGeometry> = electrodes
-            .conductors
-            .iter()
-            .flat_map(|c| c.panels.iter().copied())
-            .collect();
-        let owner: Vec<usize> = electrodes
-            .conductors
-            .iter()
-            .enumerate()
-            .flat_map(|(i, c)| std::iter::repeat_n(i, c.panels.len()))
-            .collect();
+        let (panels, owner) = crate::conductor::flatten(&electrodes.conductors);
         let centroids: Vec<DVec3> = panels.iter().map(|p| p.centroid).collect();
         let k = single_layer(&centroids, &panels);
         let lu = k.partial_piv_lu();
