@@ -102,6 +102,10 @@ pub const MAX_WRENCHES: usize = 40;
 /// ε of the wrench set: `Some(ε)` with ε > 0 in force closure, `None` when the origin
 /// is not strictly inside the hull (no closure: the wrenches span less than 6-D, a
 /// facet separates the origin, or the origin lies on a facet).
+///
+/// Limitation: a facet through the origin is recognised only when six of the
+/// wrenches lie on it; one spanned by five wrenches and the origin is missed, and ε
+/// is then the distance to the nearest other facet instead of 0.
 pub fn ferrari_canny(w: &[Wrench]) -> Result<Option<f64>, GraspError> {
     if w.len() > MAX_WRENCHES {
         return Err(GraspError::Invalid {
