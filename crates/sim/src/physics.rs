@@ -45,6 +45,31 @@ impl Default for PhysicsConfig {
     }
 }
 
+impl PhysicsConfig {
+    /// Refuses settings out of their ranges, naming the setting.
+    pub fn validate(&self) -> Result<(), PhysicsError> {
+        self.electrodes.validate()?;
+        if self.object_panels < proximity3d_physics::panelize::MIN_PANELS {
+            return Err(PhysicsError::Setting {
+                name: "object_panels",
+                value: self.object_panels.to_string(),
+                reason: format!(
+                    "at least {} panels are needed for a closed object",
+                    proximity3d_physics::panelize::MIN_PANELS
+                ),
+            });
+        }
+        if !(self.eps_r.is_finite() && self.eps_r >= 1.0) {
+            return Err(PhysicsError::Setting {
+                name: "eps_r",
+                value: self.eps_r.to_string(),
+                reason: "the relative permittivity must be finite and ≥ 1".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
 /// A sensor's electrostatic model: its electrodes factored once, and its baseline.
 pub struct PhysicsModel {
     /// The settings.
@@ -68,6 +93,7 @@ pub struct PhysicsFields {
 impl PhysicsModel {
     /// The model of `sensor` (a grid manifold) with `config`.
     pub fn new(sensor: &SensingManifold, config: PhysicsConfig) -> Result<Self, PhysicsError> {
+        config.validate()?;
         let electrodes = layout(sensor, &config.electrodes)?;
         let system = SensorSystem::new(electrodes, config.eps_r)?;
         Ok(PhysicsModel { config, system })

@@ -75,22 +75,7 @@ pub fn load_config(
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let cfg: proximity3d_sim::physics::PhysicsConfig = toml::from_str(&text)
         .with_context(|| format!("{}: not physics settings", path.display()))?;
-    cfg.electrodes
-        .validate()
-        .with_context(|| format!("{}: [electrodes]", path.display()))?;
-    anyhow::ensure!(
-        cfg.object_panels >= proximity3d_physics::panelize::MIN_PANELS,
-        "{}: object_panels = {} is below the {} a closed object needs",
-        path.display(),
-        cfg.object_panels,
-        proximity3d_physics::panelize::MIN_PANELS
-    );
-    anyhow::ensure!(
-        cfg.eps_r.is_finite() && cfg.eps_r >= 1.0,
-        "{}: eps_r = {} must be finite and at least 1",
-        path.display(),
-        cfg.eps_r
-    );
+    cfg.validate().with_context(|| path.display().to_string())?;
     Ok(cfg)
 }
 
