@@ -367,17 +367,19 @@ fn sanity(out: &std::path::Path) -> Result<()> {
                     ..PhysicsConfig::default()
                 },
             )?;
-            for &gap in &gaps {
-                // The ball centre on site j's normal; the pose maps sensor to object frame.
-                let centre = m.sites[j] + m.frames[j].col(2) * (gap + radius);
-                let pose = proximity3d_sensor::Pose {
+            // The ball centre on site j's normal; a pose maps sensor to object frame.
+            let poses: Vec<proximity3d_sensor::Pose> = gaps
+                .iter()
+                .map(|&gap| proximity3d_sensor::Pose {
                     rotation: DMat3::IDENTITY,
-                    translation: -centre,
-                };
-                let f = model.fields(&ball, &[pose], &|| {})?;
-                let c = &f.fields[0];
+                    translation: -(m.sites[j] + m.frames[j].col(2) * (gap + radius)),
+                })
+                .collect();
+            // One call: the ball is decimated and factored once for every gap.
+            let f = model.fields(&ball, &poses, &|| {})?;
+            for ((&gap, pose), c) in gaps.iter().zip(&poses).zip(&f.fields) {
                 if case == ObjectCase::Grounded {
-                    let g = prior.respond_serial(&scene, &m, &pose);
+                    let g = prior.respond_serial(&scene, &m, pose);
                     curves[0].push((gap * 1e3, c[j] as f64));
                     curves[1].push((gap * 1e3, c[k] as f64));
                     curves[3].push((gap * 1e3, g[j] as f64));

@@ -42,6 +42,8 @@ pub struct SensorSystem {
     /// The electrodes.
     pub electrodes: Electrodes,
     panels: Vec<PanelGeometry>,
+    /// The panels' centroids, the coupling's collocation points.
+    centroids: Vec<DVec3>,
     owner: Vec<usize>,
     /// K_EE⁻¹, explicit: applying it is a matrix product, several times faster than
     /// two triangular solves over a few columns.
@@ -100,6 +102,7 @@ impl SensorSystem {
         let mut s = SensorSystem {
             electrodes,
             panels,
+            centroids,
             owner,
             inverse,
             baseline_charges,
@@ -149,7 +152,6 @@ impl SensorSystem {
             .iter()
             .map(|p| PanelGeometry::new(p.corners.map(|c| rotation * c + translation)))
             .collect();
-        let e_centroids: Vec<DVec3> = self.panels.iter().map(|p| p.centroid).collect();
         let o_centroids: Vec<DVec3> = placed.iter().map(|p| p.centroid).collect();
         let (mut k_eo, mut k_oe) = self
             .buffers
@@ -158,7 +160,7 @@ impl SensorSystem {
             .ok()
             .flatten()
             .unwrap_or_else(|| (Mat::new(), Mat::new()));
-        single_layer_as(&mut k_eo, &e_centroids, &placed, |x| x as f32);
+        single_layer_as(&mut k_eo, &self.centroids, &placed, |x| x as f32);
         single_layer_as(&mut k_oe, &o_centroids, &self.panels, |x| x as f32);
         let assemble_s = clock.elapsed().as_secs_f64();
         // y = −q_O. The object's side of one sweep: K_OO⁻¹ r, projected onto
