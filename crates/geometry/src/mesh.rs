@@ -372,6 +372,35 @@ impl TriMesh {
         (labels, label.len())
     }
 
+    /// The closed, outward-wound box between the corners `lo` and `hi` (8 vertices,
+    /// 12 triangles; vertex i has hi's coordinate on axis k where bit k of i is set).
+    pub fn cuboid(lo: DVec3, hi: DVec3) -> TriMesh {
+        let vertices = (0..8)
+            .map(|i| {
+                DVec3::new(
+                    if i & 1 == 1 { hi.x } else { lo.x },
+                    if i & 2 == 2 { hi.y } else { lo.y },
+                    if i & 4 == 4 { hi.z } else { lo.z },
+                )
+            })
+            .collect();
+        let faces = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        TriMesh { vertices, faces }
+    }
+
     /// Appends another mesh (no welding).
     pub fn append(&mut self, other: &TriMesh) {
         let off = self.vertices.len() as u32;

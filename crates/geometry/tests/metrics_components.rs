@@ -6,30 +6,7 @@ use proximity3d_geometry::TriMesh;
 
 /// An axis-aligned closed box from `lo` to `hi`.
 fn cube(lo: DVec3, hi: DVec3) -> TriMesh {
-    let v: Vec<DVec3> = (0..8)
-        .map(|i| {
-            DVec3::new(
-                if i & 1 == 1 { hi.x } else { lo.x },
-                if i & 2 == 2 { hi.y } else { lo.y },
-                if i & 4 == 4 { hi.z } else { lo.z },
-            )
-        })
-        .collect();
-    let faces = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    TriMesh::new(v, faces).unwrap()
+    TriMesh::cuboid(lo, hi)
 }
 
 #[test]

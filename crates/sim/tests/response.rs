@@ -10,30 +10,10 @@ use proximity3d_sim::{
 
 /// A 1 m × 1 m slab whose top face is the plane z = 0.
 fn plane() -> Scene {
-    let v: Vec<DVec3> = (0..8)
-        .map(|c| {
-            DVec3::new(
-                if c & 1 == 0 { -0.5 } else { 0.5 },
-                if c & 2 == 0 { -0.5 } else { 0.5 },
-                if c & 4 == 0 { -0.1 } else { 0.0 },
-            )
-        })
-        .collect();
-    let f = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    Scene::new(TriMesh::new(v, f).unwrap())
+    Scene::new(TriMesh::cuboid(
+        DVec3::new(-0.5, -0.5, -0.1),
+        DVec3::new(0.5, 0.5, 0.0),
+    ))
 }
 
 /// A frame whose normal (third column) points down, at the plane.
