@@ -102,23 +102,8 @@ pub fn sweep_markdown(r: &EvalReport) -> String {
             .map(|g| (g.source.as_str(), g.objects, &g.rows, &g.floor)),
     );
     for (source, objects, rows, floor) in groups {
-        s += &format!("\nCD-L2² by V, {source} ({objects} objects):\n\n| method |");
-        for v in &views {
-            s += &format!(" V = {v} |");
-        }
-        s += "\n|---|";
-        s += &"---|".repeat(views.len());
-        s += "\n";
-        for m in &methods {
-            s += &format!("| {} |", label(m));
-            for v in &views {
-                match rows.iter().find(|x| x.method == *m && x.views == *v) {
-                    Some(x) if x.failures < x.objects => s += &format!(" {:.4} |", x.cd_l2),
-                    _ => s += " – |",
-                }
-            }
-            s += "\n";
-        }
+        s += &format!("\nCD-L2² by V, {source} ({objects} objects):\n\n");
+        s += &method_by_view(&methods, &views, rows, |x| format!("{:.4}", x.cd_l2));
         s += &format!(
             "| sampling floor | {:.4} |{}\n",
             floor.cd_l2,
@@ -126,24 +111,34 @@ pub fn sweep_markdown(r: &EvalReport) -> String {
         );
     }
     // One piece or many: a one-part object should come back as one component.
-    s += "\nPieces by V, all objects (mean components / mean share of the area in the largest):\n\n| method |";
-    for v in &views {
+    s +=
+        "\nPieces by V, all objects (mean components / mean share of the area in the largest):\n\n";
+    s += &method_by_view(&methods, &views, &r.rows, |x| {
+        format!("{:.1} / {:.0} %", x.components, 100.0 * x.largest_component)
+    });
+    s
+}
+
+/// A markdown table with a row per method and a column per V, `cell` filling each
+/// entry that has results (– where every object failed or none ran).
+fn method_by_view(
+    methods: &[&str],
+    views: &[usize],
+    rows: &[Row],
+    cell: impl Fn(&Row) -> String,
+) -> String {
+    let mut s = String::from("| method |");
+    for v in views {
         s += &format!(" V = {v} |");
     }
     s += "\n|---|";
     s += &"---|".repeat(views.len());
     s += "\n";
-    for m in &methods {
+    for m in methods {
         s += &format!("| {} |", label(m));
-        for v in &views {
-            match r.rows.iter().find(|x| x.method == *m && x.views == *v) {
-                Some(x) if x.failures < x.objects => {
-                    s += &format!(
-                        " {:.1} / {:.0} % |",
-                        x.components,
-                        100.0 * x.largest_component
-                    )
-                }
+        for v in views {
+            match rows.iter().find(|x| x.method == *m && x.views == *v) {
+                Some(x) if x.failures < x.objects => s += &format!(" {} |", cell(x)),
                 _ => s += " – |",
             }
         }
