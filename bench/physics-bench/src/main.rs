@@ -14,6 +14,10 @@
 //! C and the prior's g of the nearest site and of a neighbour; a JSON line per
 //! distance, and the plot (docs/physics.md).
 //!
+//! `cargo run --release -p physics-bench -- panels BUDGET FILE...`: each mesh (scaled
+//! to 80 mm) decimated to BUDGET panels, with the topology of the result: a JSON
+//! line per file and a count of those that stay closed.
+//!
 //! `cargo run --release -p physics-bench -- convergence`: C0 and ΔC of hemisphere
 //! site 44 with a grounded 10 mm ball 5 and 10 mm off it, against the electrode
 //! mesh (panels along and across a strip) and the ball's panels (docs/physics.md).
@@ -23,7 +27,7 @@ use std::time::Instant;
 use anyhow::Result;
 use glam::{DMat3, DVec3};
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
-use proximity3d_physics::conductor::Conductor;
+use proximity3d_physics::conductor::{open_edges, Conductor};
 use proximity3d_physics::electrodes::{layout, ElectrodeSettings};
 use proximity3d_physics::panelize::to_budget;
 use proximity3d_physics::response::{site_capacitances, ObjectCase};
@@ -39,6 +43,9 @@ fn main() -> Result<()> {
             .nth(2)
             .unwrap_or_else(|| "bench/out/physics_distance.png".into());
         return sanity(std::path::Path::new(&out));
+    }
+    if std::env::args().nth(1).as_deref() == Some("panels") {
+        return panels(&std::env::args().skip(2).collect::<Vec<_>>());
     }
     if std::env::args().nth(1).as_deref() == Some("export") {
         let dir = std::env::args()
@@ -424,5 +431,38 @@ fn sanity(out: &std::path::Path) -> Result<()> {
         std::fs::create_dir_all(dir)?;
     }
     proximity3d_render::figures::grid(&panels, 3).save_png(out)?;
+    Ok(())
+}
+
+/// The `panels` mode: whether decimation to the budget keeps each mesh closed.
+fn panels(args: &[String]) -> Result<()> {
+    let budget: usize = args.first().map(|a| a.parse()).transpose()?.unwrap_or(2000);
+    let (mut manifold, mut closed, mut total) = (0, 0, 0);
+    for file in &args[1.min(args.len())..] {
+        let mut mesh = proximity3d_geometry::io::read_mesh(file)?;
+        mesh.normalize(0.08)?;
+        let t = Instant::now();
+        let out = to_budget(&mesh, budget);
+        let seconds = t.elapsed().as_secs_f64();
+        total += 1;
+        let line = match out {
+            Ok(m) => {
+                let r = m.report();
+                let is_manifold = r.boundary_edges == 0 && r.non_manifold_edges == 0;
+                let is_closed = open_edges(&m) == (0, 0);
+                manifold += is_manifold as usize;
+                closed += is_closed as usize;
+                serde_json::json!({"file": file, "faces_in": mesh.faces.len(), "faces": r.faces,
+                    "boundary": r.boundary_edges, "non_manifold": r.non_manifold_edges,
+                    "manifold": is_manifold, "closed": is_closed, "seconds": seconds})
+            }
+            Err(e) => serde_json::json!({"file": file, "error": e.to_string()}),
+        };
+        println!("{line}");
+    }
+    println!(
+        "{}",
+        serde_json::json!({"budget": budget, "manifold": manifold, "closed": closed, "total": total})
+    );
     Ok(())
 }

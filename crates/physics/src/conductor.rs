@@ -19,16 +19,35 @@ pub struct Conductor {
     pub panels: Vec<PanelGeometry>,
 }
 
+/// The edges that keep `mesh` from bounding a volume: those with one panel
+/// (boundary) and those shared by an odd number above two.
+pub fn open_edges(mesh: &TriMesh) -> (usize, usize) {
+    let mut uses: std::collections::HashMap<(u32, u32), u32> =
+        std::collections::HashMap::with_capacity(mesh.faces.len() * 3 / 2);
+    for f in &mesh.faces {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            *uses.entry((a.min(b), a.max(b))).or_default() += 1;
+        }
+    }
+    let boundary = uses.values().filter(|&&n| n == 1).count();
+    let odd = uses.values().filter(|&&n| n > 2 && n % 2 == 1).count();
+    (boundary, odd)
+}
+
 impl Conductor {
-    /// A closed conductor. `index` only numbers it in errors.
+    /// A closed conductor: every edge shared by an even number of panels, so the
+    /// surface bounds a volume. Pinched edges (four panels, two sheets of the surface
+    /// touching along it) are allowed: the charge is still that of a closed body.
+    /// `index` only numbers it in errors.
     pub fn closed(name: &str, mesh: TriMesh, index: usize) -> Result<Self, PhysicsError> {
-        let report = mesh.report();
-        if report.boundary_edges > 0 || report.non_manifold_edges > 0 {
+        let (boundary, odd) = open_edges(&mesh);
+        if boundary > 0 || odd > 0 {
             return Err(PhysicsError::NotClosed {
                 conductor: index,
                 name: name.to_string(),
-                boundary: report.boundary_edges,
-                non_manifold: report.non_manifold_edges,
+                boundary,
+                non_manifold: odd,
             });
         }
         Self::build(name, mesh, false, index)

@@ -24,7 +24,7 @@ pub enum PhysicsError {
         reason: String,
     },
     /// A conductor mesh is not a closed surface, and sheets were not allowed.
-    #[error("conductor {conductor} ({name}): not a closed surface ({boundary} boundary edges, {non_manifold} non-manifold); a zero-thickness sheet must be asked for as one")]
+    #[error("conductor {conductor} ({name}): not a closed surface ({boundary} boundary edges, {non_manifold} shared by an odd number of panels); a zero-thickness sheet must be asked for as one")]
     NotClosed {
         /// Index of the conductor.
         conductor: usize,
@@ -32,7 +32,7 @@ pub enum PhysicsError {
         name: String,
         /// Edges with one face.
         boundary: usize,
-        /// Edges with more than two faces.
+        /// Edges with an odd number of faces above two.
         non_manifold: usize,
     },
     /// Two conductors touch or intersect: their capacitance is undefined.

@@ -8,6 +8,7 @@
 
 use proximity3d_geometry::TriMesh;
 
+use crate::conductor::open_edges;
 use crate::PhysicsError;
 
 /// The smallest budget accepted: fewer panels cannot hold a closed shape's charge.
@@ -16,6 +17,17 @@ pub const MIN_PANELS: usize = 20;
 /// `mesh` with at most `budget` triangles: unchanged when it already fits, else
 /// decimated. Refuses a budget below [`MIN_PANELS`] and a result that stays over
 /// budget (a mesh whose topology cannot be simplified that far).
+///
+/// Edge collapses can pinch a closed surface: two sheets brought together along an
+/// edge, or a face folded onto its neighbour (49 of the 308 corpus meshes at 2,000
+/// panels). So when the input is a closed manifold, each result is checked and the
+/// simplification retried at smaller targets, then without regularisation, until
+/// one stays a closed manifold; folded face pairs (the same three corners) are
+/// dropped first, as they cancel. Failing that, the first result that still bounds a
+/// volume (pinched edges of four panels, see [`Conductor::closed`]) is taken. If none
+/// does, the error says so.
+///
+/// [`Conductor::closed`]: crate::conductor::Conductor::closed
 pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError> {
     if budget < MIN_PANELS {
         return Err(PhysicsError::Budget {
@@ -26,30 +38,86 @@ pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError>
     if mesh.faces.len() <= budget {
         return Ok(mesh.clone());
     }
+    let manifold_in = is_manifold(mesh);
+    let mut pinched = None;
     let indices: Vec<u32> = mesh.faces.iter().flatten().copied().collect();
     let positions: Vec<[f32; 3]> = mesh
         .vertices
         .iter()
         .map(|v| v.as_vec3().to_array())
         .collect();
-    let options = meshopt::SimplifyOptions::Regularize;
-    // Target error 1: any shape error is allowed, the count is what matters.
-    let kept = meshopt::simplify_decoder(&indices, &positions, 3 * budget, 1.0, options, None);
-    let faces: Vec<[u32; 3]> = kept.chunks_exact(3).map(|f| [f[0], f[1], f[2]]).collect();
-    if faces.len() > budget + budget / 20 {
-        return Err(PhysicsError::Budget {
-            budget,
-            reason: format!(
-                "the mesh ({} triangles) simplifies to no fewer than {}",
-                mesh.faces.len(),
-                faces.len()
-            ),
-        });
+    let mut smallest = usize::MAX;
+    for options in [
+        meshopt::SimplifyOptions::Regularize,
+        meshopt::SimplifyOptions::None,
+    ] {
+        for fraction in [1.0, 0.95, 0.9, 0.85, 0.8, 0.7] {
+            let target = ((budget as f64 * fraction) as usize).max(MIN_PANELS);
+            // Target error 1: any shape error is allowed, the count is what matters.
+            let kept =
+                meshopt::simplify_decoder(&indices, &positions, 3 * target, 1.0, options, None);
+            let mut out = TriMesh {
+                vertices: mesh.vertices.clone(),
+                faces: kept.chunks_exact(3).map(|f| [f[0], f[1], f[2]]).collect(),
+            };
+            drop_folded_pairs(&mut out);
+            smallest = smallest.min(out.faces.len());
+            if out.faces.len() > budget + budget / 20 {
+                // Over budget: smaller targets will not do better.
+                break;
+            }
+            if !manifold_in || is_manifold(&out) {
+                out.remove_unreferenced_vertices();
+                return Ok(out);
+            }
+            if pinched.is_none() && open_edges(&out) == (0, 0) {
+                pinched = Some(out);
+            }
+        }
     }
-    let mut out = TriMesh {
-        vertices: mesh.vertices.clone(),
-        faces,
+    if let Some(mut out) = pinched {
+        out.remove_unreferenced_vertices();
+        return Ok(out);
+    }
+    let reason = if smallest > budget + budget / 20 {
+        format!(
+            "the mesh ({} triangles) simplifies to no fewer than {smallest}",
+            mesh.faces.len()
+        )
+    } else {
+        format!(
+            "every decimation of the mesh ({} triangles) to this budget opens the \
+             closed surface (an edge shared by an odd number of panels); try a larger budget",
+            mesh.faces.len()
+        )
     };
-    out.remove_unreferenced_vertices();
-    Ok(out)
+    Err(PhysicsError::Budget { budget, reason })
+}
+
+fn is_manifold(mesh: &TriMesh) -> bool {
+    let r = mesh.report();
+    r.boundary_edges == 0 && r.non_manifold_edges == 0
+}
+
+/// Removes pairs of faces on the same three corners (a face folded back onto its
+/// neighbour): the pair encloses nothing, and coincident panels would make the
+/// matrix singular.
+fn drop_folded_pairs(mesh: &mut TriMesh) {
+    let mut seen: std::collections::HashMap<[u32; 3], usize> = Default::default();
+    let mut drop = vec![false; mesh.faces.len()];
+    for (i, f) in mesh.faces.iter().enumerate() {
+        let mut key = *f;
+        key.sort_unstable();
+        match seen.remove(&key) {
+            Some(j) => {
+                drop[i] = true;
+                drop[j] = true;
+            }
+            None => {
+                seen.insert(key, i);
+            }
+        }
+    }
+    let mut keep = drop.iter().map(|d| !d);
+    mesh.faces.retain(|_| keep.next().unwrap_or(true));
 }
