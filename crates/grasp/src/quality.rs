@@ -3,13 +3,14 @@
 //! wrenches. ε > 0 is force closure; it is the smallest disturbance wrench the grasp
 //! resists with unit normal force per contact.
 //!
-//! The hull's facets are enumerated by hand. qhull's Rust binding needs libclang at
-//! build time, which a plain Rust toolchain lacks, and the pure-Rust hull crates stop
-//! at 3-D. A two-contact grasp has only ~20 wrenches in 6-D, so trying every 6-subset
-//! as a facet (nalgebra's fixed-size LU per subset) is exact and takes milliseconds.
+//! The hull comes from qhull, the standard N-D hull code, through `qhull-enhanced`:
+//! the fork of the qhull-rs binding that ships its generated bindings, so it builds
+//! with a plain Rust toolchain (qhull-rs itself runs bindgen, which needs libclang).
+//! An LP (clarabel) could decide force closure, but ε is a distance to the hull's
+//! boundary, which needs the facets. The pure-Rust hull crates stop at 3-D or fail
+//! in 6-D.
 
 use glam::DVec3;
-use nalgebra::{Matrix6, SMatrix, Vector6};
 
 /// A wrench: force (3) then torque over the torque scale (3).
 pub type Wrench = [f64; 6];
@@ -23,6 +24,12 @@ pub enum GraspError {
         /// The element (`contacts[1].normal`, `friction`).
         what: String,
         /// Why.
+        reason: String,
+    },
+    /// qhull failed on a wrench set.
+    #[error("the wrench hull failed: {reason}")]
+    Hull {
+        /// qhull's message.
         reason: String,
     },
 }
@@ -96,16 +103,19 @@ pub fn wrenches(
     Ok(out)
 }
 
-/// The most wrenches accepted (the 6-subsets grow as its sixth power).
-pub const MAX_WRENCHES: usize = 40;
+/// The most wrenches accepted (ten contacts' worth at the default cone).
+pub const MAX_WRENCHES: usize = 100;
 
 /// ε of the wrench set: `Some(ε)` with ε > 0 in force closure, `None` when the origin
 /// is not strictly inside the hull (no closure: the wrenches span less than 6-D, a
-/// facet separates the origin, or the origin lies on a facet).
+/// facet separates the origin, or the origin lies on a facet, within 1e-9 of the
+/// wrenches' scale).
 ///
-/// Limitation: a facet through the origin is recognised only when six of the
-/// wrenches lie on it; one spanned by five wrenches and the origin is missed, and ε
-/// is then the distance to the nearest other facet instead of 0.
+/// The hull is qhull's (Barber et al. 1996, through the `qhull-enhanced` binding):
+/// ε is the least distance −offset over its facets, each facet's unit outward normal
+/// n and offset o giving n·x + o ≤ 0 inside. qhull merges the coplanar facets that
+/// a friction cone's edges make, where a hand-written hull would need exact
+/// degeneracy handling. About 1 ms for a two-contact grasp (20 wrenches).
 pub fn ferrari_canny(w: &[Wrench]) -> Result<Option<f64>, GraspError> {
     if w.len() > MAX_WRENCHES {
         return Err(GraspError::Invalid {
@@ -123,89 +133,33 @@ pub fn ferrari_canny(w: &[Wrench]) -> Result<Option<f64>, GraspError> {
         return Ok(None);
     }
     let scale = w.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
-    // The wrenches must span all six directions.
+    // The wrenches must span all six directions (qhull would refuse a flat set).
     let rows = nalgebra::DMatrix::from_fn(w.len(), 6, |i, j| w[i][j] / scale);
     let sv = rows.singular_values();
     if sv.min() <= 1e-9 * sv.max() {
         return Ok(None);
     }
-    let tol = 1e-9;
-    let mut eps = f64::INFINITY;
-    let mut subset = [0usize; 6];
-    let n = w.len();
-    // Every 6-subset, in lexicographic order.
-    for (k, s) in subset.iter_mut().enumerate() {
-        *s = k;
-    }
-    loop {
-        let a = Matrix6::from_fn(|r, c| w[subset[r]][c] / scale);
-        // A hyperplane less than 1e-8 (of the wrenches' scale) from the origin is one
-        // through it: the LU of a singular matrix rarely meets an exact zero pivot.
-        let solved = a
-            .lu()
-            .solve(&Vector6::repeat(1.0))
-            .filter(|n| n.norm() < 1e8);
-        if let Some(normal) = solved {
-            // The hyperplane n·x = 1 through the six: a facet when every wrench lies
-            // on one side of it.
-            let side: Vec<f64> = w
-                .iter()
-                .map(|x| normal.dot(&Vector6::from_fn(|r, _| x[r] / scale)))
-                .collect();
-            if side.iter().all(|&d| d <= 1.0 + tol) {
-                eps = eps.min(scale / normal.norm());
-            } else if side.iter().all(|&d| d >= 1.0 - tol) {
-                // The hull lies beyond it, away from the origin.
-                return Ok(None);
-            }
-        } else if through_origin_facet(&a, w, scale) {
-            return Ok(None);
+    let scaled: Vec<[f64; 6]> = w.iter().map(|x| x.map(|v| v / scale)).collect();
+    // The binding captures qhull's messages in a temporary file and panics if it
+    // cannot make one; that, like a qhull error, becomes an error here.
+    let hull = std::panic::catch_unwind(|| {
+        let qh = qhull_enhanced::Qh::builder()
+            .capture_stderr(true)
+            .build_from_iter(scaled.iter().copied())
+            .map_err(|e| e.to_string())?;
+        Ok::<_, String>(qh.facets().map(|f| f.offset()).collect::<Vec<f64>>())
+    });
+    let offsets = match hull {
+        Ok(Ok(o)) => o,
+        Ok(Err(reason)) => {
+            return Err(GraspError::Hull { reason });
         }
-        // Next subset.
-        let mut i = 6;
-        loop {
-            if i == 0 {
-                return Ok((eps.is_finite() && eps > 0.0).then_some(eps));
-            }
-            i -= 1;
-            if subset[i] < n - 6 + i {
-                subset[i] += 1;
-                for j in i + 1..6 {
-                    subset[j] = subset[j - 1] + 1;
-                }
-                break;
-            }
+        Err(_) => {
+            return Err(GraspError::Hull {
+                reason: "qhull could not open a temporary file for its messages".into(),
+            })
         }
-    }
-}
-
-/// Whether the six rows of `a` (singular) lie on a hyperplane through the origin
-/// with every wrench on one side of it: the origin is then on the hull's boundary.
-fn through_origin_facet(a: &Matrix6<f64>, w: &[Wrench], scale: f64) -> bool {
-    let svd = a.svd(false, true);
-    let Some(vt) = svd.v_t else { return false };
-    let (k, smallest) =
-        svd.singular_values
-            .iter()
-            .enumerate()
-            .fold(
-                (0, f64::INFINITY),
-                |m, (i, &s)| if s < m.1 { (i, s) } else { m },
-            );
-    if smallest > 1e-9 * svd.singular_values.max() {
-        return false;
-    }
-    let d: SMatrix<f64, 1, 6> = vt.row(k).into_owned();
-    let side: Vec<f64> = w
-        .iter()
-        .map(|x| (0..6).map(|r| d[r] * x[r] / scale).sum())
-        .collect();
-    // The six must span a 5-D face for it to be a facet.
-    let rank5 = svd
-        .singular_values
-        .iter()
-        .filter(|&&s| s > 1e-9 * svd.singular_values.max())
-        .count()
-        == 5;
-    rank5 && (side.iter().all(|&s| s <= 1e-9) || side.iter().all(|&s| s >= -1e-9))
+    };
+    let eps = offsets.iter().map(|o| -o).fold(f64::INFINITY, f64::min);
+    Ok((eps.is_finite() && eps > 1e-9).then_some(eps * scale))
 }

@@ -153,3 +153,73 @@ fn the_order_of_the_wrenches_does_not_matter() {
     let b = ferrari_canny(&w).unwrap().unwrap();
     assert!((a - b).abs() < 1e-12 * a, "{a} against {b}");
 }
+
+/// ε by brute force for points in general position: every 6-subset's hyperplane
+/// n·x = 1 that has all points on the origin's side is a facet, at 1/|n|; one
+/// with all points beyond it separates the origin.
+fn brute_epsilon(w: &[Wrench]) -> Option<f64> {
+    use nalgebra::{Matrix6, Vector6};
+    let n = w.len();
+    let mut eps = f64::INFINITY;
+    let mut s: Vec<usize> = (0..6).collect();
+    loop {
+        let a = Matrix6::from_fn(|r, c| w[s[r]][c]);
+        if let Some(normal) = a.lu().solve(&Vector6::repeat(1.0)) {
+            let side: Vec<f64> = w
+                .iter()
+                .map(|x| normal.dot(&Vector6::from_row_slice(x)))
+                .collect();
+            if side.iter().all(|&d| d <= 1.0 + 1e-9) {
+                eps = eps.min(1.0 / normal.norm());
+            } else if side.iter().all(|&d| d >= 1.0 - 1e-9) {
+                return None;
+            }
+        }
+        let mut i = 6;
+        loop {
+            if i == 0 {
+                return eps.is_finite().then_some(eps);
+            }
+            i -= 1;
+            if s[i] < n - 6 + i {
+                s[i] += 1;
+                for j in i + 1..6 {
+                    s[j] = s[j - 1] + 1;
+                }
+                break;
+            }
+        }
+    }
+}
+
+#[test]
+fn epsilon_matches_brute_force_on_random_wrench_sets() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let (mut inside, mut outside) = (0, 0);
+    for _ in 0..40 {
+        let shift: f64 = rng.random_range(-0.6..0.6);
+        let w: Vec<Wrench> = (0..13)
+            .map(|_| {
+                std::array::from_fn(|k| {
+                    rng.random_range(-1.0..1.0) + if k == 0 { shift } else { 0.0 }
+                })
+            })
+            .collect();
+        let got = ferrari_canny(&w).unwrap();
+        let want = brute_epsilon(&w);
+        match (got, want) {
+            (Some(a), Some(b)) => {
+                assert!((a - b).abs() < 1e-9, "{a} against {b}");
+                inside += 1;
+            }
+            (None, None) => outside += 1,
+            _ => panic!("qhull {got:?}, brute force {want:?}"),
+        }
+    }
+    // Both outcomes are exercised.
+    assert!(
+        inside >= 5 && outside >= 5,
+        "{inside} inside, {outside} outside"
+    );
+}
