@@ -152,6 +152,25 @@ impl TriMesh {
             / 6.0
     }
 
+    /// The centroid of the enclosed volume (a closed mesh's centre of mass at uniform
+    /// density): Σ (a + b + d + c)/4 · det over the tetrahedra to the bounding-box
+    /// centre c, over Σ det. `None` when the volume is zero.
+    pub fn volume_centroid(&self) -> Option<DVec3> {
+        let c = self.bbox().center();
+        let (mut moment, mut six_v) = (DVec3::ZERO, 0.0);
+        for &[a, b, d] in &self.faces {
+            let (a, b, d) = (
+                self.vertices[a as usize] - c,
+                self.vertices[b as usize] - c,
+                self.vertices[d as usize] - c,
+            );
+            let det = a.dot(b.cross(d));
+            moment += (a + b + d) * det / 4.0;
+            six_v += det;
+        }
+        (six_v.abs() > 0.0 && moment.is_finite()).then(|| c + moment / six_v)
+    }
+
     /// The bounding box.
     pub fn bbox(&self) -> Aabb {
         Aabb::from_points(&self.vertices)

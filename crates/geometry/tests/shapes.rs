@@ -398,3 +398,26 @@ fn hand_shapes_are_closed_and_hand_like() {
     assert_eq!(generate_hand(3, &opts), generate_hand(3, &opts));
     assert_ne!(generate_hand(3, &opts), generate_hand(4, &opts));
 }
+
+#[test]
+fn volume_centroid_of_boxes_and_an_l_shape() {
+    let lo = DVec3::new(-1.0, 2.0, 0.5);
+    let hi = DVec3::new(3.0, 2.5, 4.5);
+    let c = TriMesh::cuboid(lo, hi).volume_centroid().unwrap();
+    assert!((c - (lo + hi) / 2.0).length() < 1e-12, "{c}");
+    // An L of two unit-width boxes, volumes 2 and 1: centroid by hand.
+    let mut l = TriMesh::cuboid(DVec3::ZERO, DVec3::new(2.0, 1.0, 1.0));
+    l.append(&TriMesh::cuboid(
+        DVec3::new(0.0, 1.0, 0.0),
+        DVec3::new(1.0, 2.0, 1.0),
+    ));
+    let want = (DVec3::new(1.0, 0.5, 0.5) * 2.0 + DVec3::new(0.5, 1.5, 0.5)) / 3.0;
+    let got = l.volume_centroid().unwrap();
+    assert!((got - want).length() < 1e-12, "{got} against {want}");
+    // No volume, no centroid.
+    let flat = TriMesh {
+        vertices: vec![DVec3::ZERO, DVec3::X, DVec3::Y],
+        faces: vec![[0, 1, 2], [0, 2, 1]],
+    };
+    assert_eq!(flat.volume_centroid(), None);
+}

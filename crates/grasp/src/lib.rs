@@ -1,35 +1,21 @@
-//! Parallel-jaw grasps for proximity3d (the paper's application study).
+//! Parallel-jaw grasps for proximity3d (the paper's application study): grasps
+//! planned on one mesh (a reconstruction or a cruder proxy) and judged on another
+//! (the true object) by the same rules.
 //!
-//! This first part is the grasp quality: the contact model and the Ferrari–Canny ε
-//! ([`quality`]), with the gripper's parameters ([`Gripper`]). Sampling, collision,
-//! execution on the true object and the proxies are to build on it.
+//! In data-flow order: the gripper and its frame ([`gripper`]), the object with its
+//! queries ([`object`]), antipodal sampling ([`sample`]), the approach's collision
+//! ([`collide`]), closing the jaws ([`close`]), the contact wrenches and the
+//! Ferrari–Canny ε ([`quality`]), and planning and judging ([`plan`]).
 
+pub mod close;
+pub mod collide;
+pub mod gripper;
+pub mod object;
+pub mod plan;
 pub mod quality;
+pub mod sample;
 
+pub use gripper::{GraspFrame, Gripper};
+pub use object::GraspObject;
+pub use plan::{judge, plan, Grasp, Judgement, Outcome, PlanOptions, PlanReport};
 pub use quality::{ferrari_canny, wrenches, Contact, GraspError, Wrench};
-
-/// A parallel-jaw gripper (defaults: a Robotiq 2F-85, and Dex-Net's friction).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Gripper {
-    /// Largest jaw opening (m).
-    pub max_opening: f64,
-    /// Coulomb friction coefficient μ at the pads.
-    pub friction: f64,
-    /// Edges of each linearised friction cone.
-    pub cone_edges: usize,
-    /// Radius of a pad's contact patch (m): the soft-finger torsion about the
-    /// contact normal is at most μ · radius · f_n.
-    pub patch_radius: f64,
-}
-
-impl Default for Gripper {
-    fn default() -> Self {
-        Gripper {
-            max_opening: 0.085,
-            friction: 0.5,
-            cone_edges: 8,
-            patch_radius: 0.005,
-        }
-    }
-}

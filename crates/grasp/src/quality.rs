@@ -26,6 +26,14 @@ pub enum GraspError {
         /// Why.
         reason: String,
     },
+    /// A mesh that cannot be grasped or judged.
+    #[error("mesh {name}: {reason}")]
+    Mesh {
+        /// Its file or role.
+        name: String,
+        /// Why.
+        reason: String,
+    },
     /// qhull failed on a wrench set.
     #[error("the wrench hull failed: {reason}")]
     Hull {

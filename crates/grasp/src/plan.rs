@@ -1,0 +1,254 @@
+//! Planning (sample, close, check, rank) and execution on another mesh. Both judge
+//! a gripper frame the same way ([`judge`]): the planner on the mesh it plans on,
+//! the execution on the true object.
+
+use glam::DVec3;
+use serde::Serialize;
+
+use crate::close::{close, Closure};
+use crate::collide::collides;
+use crate::gripper::{GraspFrame, Gripper};
+use crate::object::GraspObject;
+use crate::quality::{ferrari_canny, wrenches};
+use crate::sample::antipodal_pairs;
+use crate::GraspError;
+
+/// Settings of the planner.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanOptions {
+    /// Candidate grasps judged (antipodal pairs × approaches).
+    pub candidates: usize,
+    /// Approaches tried per antipodal pair, evenly about its axis.
+    pub approaches: usize,
+    /// Surface points drawn to find the pairs.
+    pub attempts: usize,
+    /// Grasps returned, best first.
+    pub top: usize,
+    /// Two grasps count as one in the ranking when their centres are this close
+    /// (m) and their axes within 15°; the better is kept.
+    pub separation: f64,
+    /// The sampler's seed.
+    pub seed: u64,
+}
+
+impl Default for PlanOptions {
+    fn default() -> Self {
+        PlanOptions {
+            candidates: 100,
+            approaches: 4,
+            attempts: 2000,
+            top: 10,
+            separation: 0.005,
+            seed: 0,
+        }
+    }
+}
+
+/// Why a gripper frame fails, or that it succeeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Collision-free, both fingers on their pads, inside the friction cones, and
+    /// ε at least the gripper's threshold.
+    Success,
+    /// The open gripper hits the object on its approach.
+    Collision,
+    /// A finger closes on nothing: the object is not between the jaws.
+    NoContact,
+    /// A finger touches the object off its pad (nearer the palm).
+    OffPad,
+    /// A finger's push is outside the friction cone at its contact: it slips.
+    Slips,
+    /// No force closure (ε = 0).
+    NoClosure,
+    /// Force closure, but ε below the threshold.
+    Weak,
+}
+
+/// The judgement of one gripper frame on one mesh.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Judgement {
+    /// The verdict.
+    pub outcome: Outcome,
+    /// The closed jaws, when both fingers touched.
+    pub closure: Option<Closure>,
+    /// ε, when in force closure.
+    pub epsilon: Option<f64>,
+}
+
+/// Judges `frame` on `object`: approach (collision), close, friction cones, ε.
+pub fn judge(
+    object: &GraspObject,
+    frame: &GraspFrame,
+    g: &Gripper,
+) -> Result<Judgement, GraspError> {
+    let verdict = |outcome, closure, epsilon| Judgement {
+        outcome,
+        closure,
+        epsilon,
+    };
+    if collides(object, frame, g) {
+        return Ok(verdict(Outcome::Collision, None, None));
+    }
+    let Some(closure) = close(object, frame, g) else {
+        return Ok(verdict(Outcome::NoContact, None, None));
+    };
+    if closure.fingers.iter().any(|f| !f.on_pad) {
+        return Ok(verdict(Outcome::OffPad, Some(closure), None));
+    }
+    if closure.fingers.iter().any(|f| f.alignment < g.cone_cos()) {
+        return Ok(verdict(Outcome::Slips, Some(closure), None));
+    }
+    let contacts = closure.fingers.map(|f| f.contact);
+    let w = wrenches(
+        &contacts,
+        object.center_of_mass,
+        g.friction,
+        g.cone_edges,
+        g.patch_radius,
+        object.radius,
+    )?;
+    let epsilon = ferrari_canny(&w)?;
+    let outcome = match epsilon {
+        None => Outcome::NoClosure,
+        Some(e) if e < g.min_epsilon => Outcome::Weak,
+        Some(_) => Outcome::Success,
+    };
+    Ok(verdict(outcome, Some(closure), epsilon))
+}
+
+/// A planned grasp, in the object's frame and units (the JSON of `grasp plan`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Grasp {
+    /// Centre between the jaws.
+    pub center: [f64; 3],
+    /// The closing axis (unit).
+    pub axis: [f64; 3],
+    /// The approach (unit).
+    pub approach: [f64; 3],
+    /// Jaw opening at contact.
+    pub width: f64,
+    /// Finger 1's and finger 2's contact points.
+    pub contacts: [[f64; 3]; 2],
+    /// The Ferrari–Canny ε (0 without closure).
+    pub epsilon: f64,
+    /// Whether the contacts are in force closure.
+    pub force_closure: bool,
+}
+
+impl Grasp {
+    /// Its gripper frame.
+    pub fn frame(&self) -> GraspFrame {
+        GraspFrame {
+            center: DVec3::from(self.center),
+            axis: DVec3::from(self.axis),
+            approach: DVec3::from(self.approach),
+        }
+    }
+
+    /// The same grasp with lengths scaled by `s` (to report in a mesh's units).
+    pub fn scaled(&self, s: f64, origin: DVec3) -> Grasp {
+        let p = |x: [f64; 3]| (DVec3::from(x) * s + origin).to_array();
+        Grasp {
+            center: p(self.center),
+            width: self.width * s,
+            contacts: self.contacts.map(p),
+            ..self.clone()
+        }
+    }
+}
+
+/// What the planner did, beside its grasps.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct PlanReport {
+    /// Antipodal pairs found.
+    pub pairs: usize,
+    /// Candidate frames judged.
+    pub candidates: usize,
+    /// How many ended in each outcome, by name.
+    pub outcomes: std::collections::BTreeMap<String, usize>,
+}
+
+/// Plans grasps on `object`: antipodal pairs, each with `approaches` approaches
+/// (the first from outside, away from the centre of mass across the axis, the
+/// others turned evenly about the axis from it), judged until `candidates` frames; the successes ranked by ε, near-duplicates
+/// dropped, the best `top` returned. Empty when nothing succeeds ("no grasp":
+/// for instance an object wider than the opening everywhere).
+pub fn plan(
+    object: &GraspObject,
+    g: &Gripper,
+    opts: &PlanOptions,
+) -> Result<(Vec<Grasp>, PlanReport), GraspError> {
+    g.validate()?;
+    let approaches = opts.approaches.max(1);
+    let pairs = antipodal_pairs(
+        object,
+        g,
+        opts.candidates.div_ceil(approaches),
+        opts.attempts,
+        opts.seed,
+    );
+    let com = object.center_of_mass;
+    let frames: Vec<GraspFrame> = pairs
+        .iter()
+        .flat_map(|p| {
+            let f = p.frame;
+            // The approach comes toward the object: along −(c − com) off the axis.
+            let out = f.center - com;
+            let first = match (-(out - out.dot(f.axis) * f.axis)).try_normalize() {
+                Some(approach) => GraspFrame { approach, ..f },
+                None => f,
+            };
+            (0..approaches)
+                .map(move |k| first.turned(std::f64::consts::TAU * k as f64 / approaches as f64))
+        })
+        .take(opts.candidates)
+        .collect();
+    use rayon::prelude::*;
+    let judged: Vec<Judgement> = frames
+        .par_iter()
+        .map(|f| judge(object, f, g))
+        .collect::<Result<_, _>>()?;
+    let mut report = PlanReport {
+        pairs: pairs.len(),
+        candidates: frames.len(),
+        ..Default::default()
+    };
+    let mut good: Vec<Grasp> = Vec::new();
+    for (f, j) in frames.iter().zip(&judged) {
+        let name = serde_json::to_value(j.outcome)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default();
+        *report.outcomes.entry(name).or_default() += 1;
+        if let (Outcome::Success, Some(c)) = (j.outcome, j.closure) {
+            good.push(Grasp {
+                center: f.center.to_array(),
+                axis: f.axis.to_array(),
+                approach: f.approach.to_array(),
+                width: c.width,
+                contacts: c.fingers.map(|x| x.contact.point.to_array()),
+                epsilon: j.epsilon.unwrap_or(0.0),
+                force_closure: j.epsilon.is_some(),
+            });
+        }
+    }
+    // Best first; ties by position in the sampling order (a stable sort).
+    good.sort_by(|a, b| b.epsilon.total_cmp(&a.epsilon));
+    let cos15 = 15f64.to_radians().cos();
+    let mut top: Vec<Grasp> = Vec::new();
+    for c in good {
+        if top.len() == opts.top {
+            break;
+        }
+        let near = top.iter().any(|t| {
+            DVec3::from(t.center).distance(DVec3::from(c.center)) < opts.separation
+                && DVec3::from(t.axis).dot(DVec3::from(c.axis)).abs() > cos15
+        });
+        if !near {
+            top.push(c);
+        }
+    }
+    Ok((top, report))
+}
