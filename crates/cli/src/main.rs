@@ -38,6 +38,9 @@ enum Command {
     /// Electrostatics: capacitance matrices of meshes, and the solver's validation.
     #[command(subcommand)]
     Physics(commands::physics::PhysicsCommand),
+    /// Parallel-jaw grasps: plan on a mesh (docs/grasp.md).
+    #[command(subcommand)]
+    Grasp(commands::grasp::GraspCommand),
     /// Simulate posed proximity fields of a mesh (valid views or given poses).
     Simulate(commands::simulate::Args),
     /// Import hardware scans in the reference's units; inspect scans files.
@@ -137,6 +140,7 @@ fn main() {
         Command::Eval(a) => commands::eval::run(a),
         Command::Demo(a) => commands::demo::run(a),
         Command::Physics(c) => commands::physics::run(c),
+        Command::Grasp(c) => commands::grasp::run(c),
     };
     if let Err(e) = result {
         eprintln!("error: {}", error_chain(&e));

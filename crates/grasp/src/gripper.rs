@@ -136,6 +136,43 @@ impl Gripper {
     }
 }
 
+impl Gripper {
+    /// The gripper at `frame` with the jaws `width` apart, as one closed mesh in
+    /// the object frame (not swept): both fingers, and the palm when `palm`. For
+    /// pictures.
+    pub fn body(
+        &self,
+        frame: &GraspFrame,
+        width: f64,
+        palm: bool,
+    ) -> proximity3d_geometry::TriMesh {
+        let tip = self.tip_z();
+        let base = tip - self.finger_depth;
+        let (inner, outer) = (width / 2.0, width / 2.0 + self.finger_thickness);
+        let (y, py) = (self.pad_width / 2.0, self.palm_width / 2.0);
+        let boxes = [
+            (DVec3::new(inner, -y, base), DVec3::new(outer, y, tip)),
+            (DVec3::new(-outer, -y, base), DVec3::new(-inner, y, tip)),
+            (
+                DVec3::new(-outer, -py, base - self.palm_depth),
+                DVec3::new(outer, py, base),
+            ),
+        ];
+        let mut out = proximity3d_geometry::TriMesh {
+            vertices: Vec::new(),
+            faces: Vec::new(),
+        };
+        for &(lo, hi) in &boxes[..if palm { 3 } else { 2 }] {
+            let mut b = proximity3d_geometry::TriMesh::cuboid(lo, hi);
+            for v in &mut b.vertices {
+                *v = frame.to_object(*v);
+            }
+            out.append(&b);
+        }
+        out
+    }
+}
+
 /// Where a grasp puts the gripper: its centre between the jaws, the unit axis the
 /// jaws close along (finger 1 on its + side), and the unit approach, ⟂ the axis.
 #[derive(Debug, Clone, Copy, PartialEq)]

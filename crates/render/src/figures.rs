@@ -254,6 +254,26 @@ pub fn mesh(m: &TriMesh, colour: Rgb, title: &str, width: usize, height: usize) 
     cv
 }
 
+/// Meshes drawn together, each in its colour, framed on all of them and seen
+/// from `dir` (towards the eye; `None`: the usual view); `title` at the top left;
+/// `size` pixels square.
+pub fn scene(parts: &[(&TriMesh, Rgb)], dir: Option<DVec3>, title: &str, size: usize) -> Canvas {
+    let mut cv = Canvas::new(size, size, WHITE);
+    let (c, r) = bounds_ball(parts.iter().flat_map(|(m, _)| m.vertices.iter().copied()));
+    let dir = dir.and_then(|d| d.try_normalize()).unwrap_or(VIEW_DIR);
+    let up = if dir.cross(DVec3::Z).length() > 0.1 {
+        DVec3::Z
+    } else {
+        DVec3::Y
+    };
+    let cam = Camera::framing(c, r, dir, up, size, size);
+    for (m, colour) in parts {
+        cv.draw_mesh(&cam, m, &|_| *colour);
+    }
+    cv.text(10, 10, title, BLACK, 1);
+    cv
+}
+
 /// Rows of captioned meshes, each row drawn from one camera framed on its
 /// first mesh, so that results sit at the scale of the object they stand
 /// beside; the first column grey (the ground truth), the rest `colour`; panels
