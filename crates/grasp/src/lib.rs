@@ -12,6 +12,7 @@ pub mod collide;
 pub mod gripper;
 pub mod object;
 pub mod plan;
+pub mod proxy;
 pub mod quality;
 pub mod sample;
 

@@ -4,6 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod dataset;
+pub mod felt;
 pub mod hull;
 pub mod perturb;
 pub mod physics;

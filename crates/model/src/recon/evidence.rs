@@ -77,7 +77,7 @@ pub fn cell_evidence(
                 let x = p.rotation * sensor.sites[j] + p.translation;
                 let normal = p.rotation * sensor.frames[j].z_axis;
                 let reach = if c >= opts.threshold {
-                    let h = opts.d_max * (1.0 - c.min(1.0).sqrt());
+                    let h = proximity3d_sim::felt::felt_height(c, opts.d_max);
                     if let Some(l) = grid.cell_of(x + normal * h) {
                         src.push(row as i64);
                         dst.push((bi * cells + l) as i64);
