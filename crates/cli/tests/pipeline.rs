@@ -497,3 +497,74 @@ fn render_draws_scans_meshes_and_sensors() {
     ]);
     assert!(e.contains("--width"), "{e}");
 }
+
+#[test]
+fn grasp_eval_plans_on_every_proxy_executes_on_the_truth_and_reuses_its_results() {
+    let f = fixture();
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("grasp");
+    let args = [
+        "grasp",
+        "eval",
+        "--model",
+        s(&f.recon),
+        "--prior",
+        s(&f.prior),
+        "--data",
+        s(&f.ds),
+        "--split",
+        "train",
+        "--views",
+        "2",
+        "--limit",
+        "3",
+        "--resolution",
+        "32",
+        "--refine",
+        "0",
+        "--candidates",
+        "40",
+        "--top",
+        "3",
+        "--gallery",
+        "2",
+        "--out",
+        s(&out),
+    ];
+    let rows = run_json(&args);
+    let names: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["proxy"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["reconstruction", "hull", "obb", "aabb", "truth"]);
+    for r in rows.as_array().unwrap() {
+        assert_eq!(r["objects"], 3, "{r}");
+        let (lo, hi) = (
+            r["ci95"][0].as_f64().unwrap(),
+            r["ci95"][1].as_f64().unwrap(),
+        );
+        let m = r["success"].as_f64().unwrap();
+        assert!(lo <= m + 1e-12 && m <= hi + 1e-12, "{r}");
+    }
+    files_exist(
+        &out,
+        &["table.md", "summary.json", "grasps.csv", "grasps.png"],
+    );
+    // Grasps planned on the truth hold on it: the judge is the planner's.
+    let csv = std::fs::read_to_string(out.join("grasps.csv")).unwrap();
+    let truth: Vec<&str> = csv
+        .lines()
+        .filter(|l| l.split(',').nth(1) == Some("truth"))
+        .collect();
+    assert!(!truth.is_empty());
+    for l in &truth {
+        let outcome = l.split(',').nth(4).unwrap();
+        assert!(outcome == "success" || outcome == "no grasp", "{l}");
+    }
+    // A rerun reuses every object and says the same.
+    let t = std::time::Instant::now();
+    assert_eq!(run_json(&args), rows);
+    println!("rerun in {:.2} s", t.elapsed().as_secs_f64());
+}

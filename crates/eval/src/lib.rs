@@ -7,6 +7,9 @@
 //!   has; the summary follows the layout of the paper's Table 1 (docs/eval.md).
 //! - [`prior_eval`]: the shape prior's round-trips (encode, refine, decode) beside
 //!   the extraction oracle and the sampling floor (docs/prior.md).
+//! - [`grasp_eval`]: grasps planned on proxies built from V scans (the
+//!   reconstruction, the hull of the felt points, their boxes, the truth) and
+//!   executed on the true mesh; the paper's application table (docs/grasp.md).
 //! - [`report`]: tables, CSV and markdown; [`gallery`](mod@gallery): pictures of truth beside
 //!   result, spread from the best object to the worst.
 //!
@@ -17,6 +20,7 @@
 use std::path::{Path, PathBuf};
 
 pub mod gallery;
+pub mod grasp_eval;
 pub mod harness;
 pub mod prior_eval;
 pub mod report;

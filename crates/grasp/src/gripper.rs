@@ -37,10 +37,12 @@ pub struct Gripper {
     /// How far back along the approach the gripper starts (m): the fingers and palm
     /// are swept over it in the collision check.
     pub approach_distance: f64,
-    /// The success threshold on ε. With a grip force F per finger a grasp resists
-    /// any disturbance wrench of norm up to 2F·ε (ε is per unit total normal
-    /// force). The 2F-85 at 100 N (its range is 20–235 N) then holds 0.5 kg, the
-    /// heavy end of hand-sized objects, against gravity when ε ≥ m g / 2F = 0.0245.
+    /// The success threshold on ε. ε is per unit total normal force: with a grip
+    /// force F per finger a grasp resists any disturbance wrench of norm up to
+    /// 2F·ε. At the 2F-85's full 235 N, ε ≥ 0.01 resists 4.7 N: gravity plus
+    /// GraspGen's 1 g tug (2 m g) for objects up to 0.24 kg, the range of most
+    /// hand-sized household objects. Below it a grasp is in force closure but
+    /// marginal.
     pub min_epsilon: f64,
 }
 
@@ -59,7 +61,7 @@ impl Default for Gripper {
             palm_depth: 0.09,
             pad_compliance: 0.001,
             approach_distance: 0.15,
-            min_epsilon: 0.025,
+            min_epsilon: 0.01,
         }
     }
 }

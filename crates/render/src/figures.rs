@@ -10,7 +10,9 @@ use crate::{category_colour, colour_map, Camera, Canvas, Rgb, BLACK, GREY, WHITE
 /// above the sensing side.
 const VIEW_DIR: DVec3 = DVec3::new(0.9, -1.3, 1.1);
 
-fn bounds_ball(points: impl Iterator<Item = DVec3>) -> (DVec3, f64) {
+/// The centre of `points`' bounding box and the radius of the ball about it that
+/// holds them all.
+pub fn bounds_ball(points: impl Iterator<Item = DVec3>) -> (DVec3, f64) {
     let pts: Vec<DVec3> = points.collect();
     let b = proximity3d_geometry::Aabb::from_points(&pts);
     let c = b.center();
@@ -254,12 +256,19 @@ pub fn mesh(m: &TriMesh, colour: Rgb, title: &str, width: usize, height: usize) 
     cv
 }
 
-/// Meshes drawn together, each in its colour, framed on all of them and seen
-/// from `dir` (towards the eye; `None`: the usual view); `title` at the top left;
-/// `size` pixels square.
-pub fn scene(parts: &[(&TriMesh, Rgb)], dir: Option<DVec3>, title: &str, size: usize) -> Canvas {
+/// Meshes drawn together, each in its colour, seen from `dir` (towards the eye;
+/// `None`: the usual view) and framed on the ball `frame` (centre, radius) or,
+/// without one, on all of them; `title` at the top left; `size` pixels square.
+pub fn scene(
+    parts: &[(&TriMesh, Rgb)],
+    dir: Option<DVec3>,
+    frame: Option<(DVec3, f64)>,
+    title: &str,
+    size: usize,
+) -> Canvas {
     let mut cv = Canvas::new(size, size, WHITE);
-    let (c, r) = bounds_ball(parts.iter().flat_map(|(m, _)| m.vertices.iter().copied()));
+    let (c, r) = frame
+        .unwrap_or_else(|| bounds_ball(parts.iter().flat_map(|(m, _)| m.vertices.iter().copied())));
     let dir = dir.and_then(|d| d.try_normalize()).unwrap_or(VIEW_DIR);
     let up = if dir.cross(DVec3::Z).length() > 0.1 {
         DVec3::Z

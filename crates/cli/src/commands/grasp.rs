@@ -12,6 +12,59 @@ pub enum GraspCommand {
     /// the Ferrari–Canny ε, best first (docs/grasp.md). "No grasp" is a result,
     /// not an error.
     Plan(PlanArgs),
+    /// The paper's application table: for each object of a dataset split, proxies
+    /// from V of its scans (the reconstruction, the convex hull of the felt points,
+    /// their minimum-volume box and axis-aligned box, and the truth), the same
+    /// planner on each, and every planned grasp executed on the true mesh.
+    /// Writes table.md, summary.json, grasps.csv and pictures; reruns reuse
+    /// results/ (docs/grasp.md).
+    Eval(EvalArgs),
+}
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// The dataset (`dataset build`).
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Views per object V.
+    #[arg(long, default_value_t = 64)]
+    views: usize,
+    /// The reconstructor. Default: the bundled model for the dataset's sensor.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    #[command(flatten)]
+    prior: super::PriorArg,
+    #[command(flatten)]
+    resolution: super::ResolutionArg,
+    /// Refinement steps of the reconstruction (0: the network alone).
+    #[arg(long, default_value_t = proximity3d_model::recon::RefineConfig::default().steps)]
+    refine: usize,
+    /// Grasps executed per proxy and object (the plan's top K).
+    #[arg(long, default_value_t = 5)]
+    top: usize,
+    /// Candidate grasps judged per proxy.
+    #[arg(long, default_value_t = 100)]
+    candidates: usize,
+    /// Gripper settings (TOML; docs/grasp.md).
+    #[arg(long, value_name = "FILE")]
+    gripper: Option<PathBuf>,
+    /// Only the first N objects of the split.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Seed of the view subsets and of the planner.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Objects in the picture (spread from the reconstruction's best to worst).
+    #[arg(long, default_value_t = 6)]
+    gallery: usize,
+    /// The report folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -75,6 +128,7 @@ pub fn load_gripper(path: Option<&Path>) -> Result<Gripper> {
 pub fn run(c: GraspCommand) -> Result<()> {
     match c {
         GraspCommand::Plan(a) => plan_command(a),
+        GraspCommand::Eval(a) => eval_command(a),
     }
 }
 
@@ -203,11 +257,197 @@ pub fn grasp_picture(
         let f = g.frame();
         f.approach + 0.5 * f.binormal() + 0.25 * f.axis
     });
-    proximity3d_render::figures::scene(&parts, dir, title, size)
+    proximity3d_render::figures::scene(&parts, dir, None, title, size)
 }
 
 fn file_name(p: &Path) -> String {
     p.file_name()
         .map(|f| f.to_string_lossy().into_owned())
         .unwrap_or_else(|| p.display().to_string())
+}
+
+fn eval_command(a: EvalArgs) -> Result<()> {
+    use proximity3d_eval::grasp_eval::{self, GraspEvalSpec, Reconstruction, PROXIES};
+    let gripper = load_gripper(a.gripper.as_deref())?;
+    let manifest = proximity3d_sim::dataset::DatasetManifest::read(&a.data)?;
+    let model_dir = match &a.model {
+        Some(m) => m.clone(),
+        None => {
+            let sensor = super::recorded_sensor(&manifest.sensor, &manifest.sensor_hash)?;
+            super::bundled_model(&format!("recon-{}", sensor.name))?
+        }
+    };
+    let model = proximity3d_model::recon::Reconstructor::load(&model_dir)
+        .with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let prior = a.prior.load()?;
+    let recon = Reconstruction {
+        model: &model,
+        prior: &prior,
+        refine: (a.refine > 0).then(|| proximity3d_model::recon::RefineConfig {
+            steps: a.refine,
+            ..Default::default()
+        }),
+    };
+    let spec = GraspEvalSpec {
+        data: a.data.clone(),
+        split: a.split.clone(),
+        views: a.views,
+        limit: a.limit,
+        seed: a.seed,
+        resolution: a.resolution.voxels,
+        gripper,
+        plan: PlanOptions {
+            candidates: a.candidates,
+            top: a.top,
+            seed: a.seed,
+            ..PlanOptions::default()
+        },
+        felt_threshold: proximity3d_model::recon::evidence::EvidenceOptions::default().threshold,
+    };
+    let total = manifest
+        .split(&a.split)
+        .len()
+        .min(a.limit.unwrap_or(usize::MAX));
+    let pb = super::progress(total as u64, "grasp eval");
+    let report = grasp_eval::run(&spec, Some(&recon), &a.out, &|o, cached| {
+        let rates: Vec<String> = o
+            .proxies
+            .iter()
+            .map(|p| format!("{} {:.0}%", p.proxy, 100.0 * p.rate))
+            .collect();
+        pb.set_message(format!(
+            "{}{}: {}",
+            proximity3d_eval::short_name(&o.object, 24),
+            if cached { " (cached)" } else { "" },
+            rates.join(", ")
+        ));
+        pb.inc(1);
+    })?;
+    pb.finish_and_clear();
+    let table = grasp_eval::table_markdown(&report);
+    let write = |name: &str, text: &str| -> Result<()> {
+        let p = a.out.join(name);
+        proximity3d_geometry::io::atomic_write(&p, text.as_bytes())
+            .with_context(|| format!("writing {}", p.display()))
+    };
+    write("table.md", &table)?;
+    write("summary.json", &serde_json::to_string_pretty(&report.rows)?)?;
+    write("grasps.csv", &grasp_eval::grasps_csv(&report)?)?;
+    let pic = a.out.join("grasps.png");
+    gallery_picture(&a, &report, &spec.gripper, &PROXIES)?
+        .save_png(&pic)
+        .with_context(|| format!("writing {}", pic.display()))?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report.rows)?);
+    } else {
+        print!("{table}");
+        println!(
+            "\nwrote {}: table.md, summary.json, grasps.csv, grasps.png",
+            a.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// For objects spread from the reconstruction's best rate to its worst: per
+/// proxy, its best grasp on the proxy (top) above the same gripper pose on the
+/// truth (bottom), the fingers green where it held and red where it did not.
+fn gallery_picture(
+    a: &EvalArgs,
+    report: &proximity3d_eval::grasp_eval::GraspReport,
+    gripper: &Gripper,
+    proxies: &[&str],
+) -> Result<proximity3d_render::Canvas> {
+    let mut order: Vec<&proximity3d_eval::grasp_eval::ObjectGrasps> =
+        report.objects.iter().collect();
+    order.sort_by(|x, y| {
+        let r = |o: &proximity3d_eval::grasp_eval::ObjectGrasps| {
+            o.proxies.first().map_or(0.0, |p| p.rate)
+        };
+        r(y).total_cmp(&r(x)).then(x.object.cmp(&y.object))
+    });
+    let chosen = proximity3d_eval::spread(&order, a.gallery);
+    let size = 220;
+    let mut panels = Vec::new();
+    for o in &chosen {
+        let truth_path = proximity3d_sim::dataset::DatasetManifest::mesh_path(&a.data, &o.object);
+        let truth =
+            read_mesh(&truth_path).with_context(|| format!("reading {}", truth_path.display()))?;
+        // One camera per object, on the truth with room for the fingers, so that
+        // a proxy sits where it does relative to the truth.
+        let (c, r) = proximity3d_render::figures::bounds_ball(truth.vertices.iter().copied());
+        let ball = Some((c, r + gripper.finger_depth));
+        let mut tops = Vec::new();
+        let mut bottoms = Vec::new();
+        for (k, name) in proxies.iter().enumerate() {
+            let p = &o.proxies[k];
+            let mesh = if *name == "truth" {
+                Some(truth.clone())
+            } else {
+                read_mesh(
+                    a.out
+                        .join("proxies")
+                        .join(&o.object)
+                        .join(format!("{name}.ply")),
+                )
+                .ok()
+            };
+            let short = proximity3d_eval::short_name(&o.object, 16);
+            let caption = format!("{short} {name} {:.0}%", 100.0 * p.rate);
+            let best = p.grasps.first();
+            let (body, held) = match best {
+                Some(g) => {
+                    let f = proximity3d_grasp::GraspFrame {
+                        center: g.center.into(),
+                        axis: g.axis.into(),
+                        approach: g.approach.into(),
+                    };
+                    (
+                        Some(gripper.body(&f, g.width, false)),
+                        g.outcome == "success",
+                    )
+                }
+                None => (None, false),
+            };
+            let colour = if held {
+                [0.2, 0.7, 0.3]
+            } else {
+                [0.85, 0.25, 0.2]
+            };
+            let grey = [0.72, 0.72, 0.74];
+            let mut top_parts: Vec<(&proximity3d_geometry::TriMesh, [f32; 3])> = Vec::new();
+            if let Some(m) = &mesh {
+                top_parts.push((m, [0.55, 0.65, 0.85]));
+            }
+            let mut bottom_parts = vec![(&truth, grey)];
+            if let Some(b) = &body {
+                top_parts.push((b, [0.3, 0.3, 0.35]));
+                bottom_parts.push((b, colour));
+            }
+            let caption = if p.error.is_some() {
+                format!("{short} {name}: failed")
+            } else {
+                caption
+            };
+            tops.push(if top_parts.is_empty() {
+                proximity3d_render::Canvas::new(size, size, [1.0; 3])
+            } else {
+                proximity3d_render::figures::scene(&top_parts, None, ball, &caption, size)
+            });
+            bottoms.push(proximity3d_render::figures::scene(
+                &bottom_parts,
+                None,
+                ball,
+                if held {
+                    "on the truth: held"
+                } else {
+                    "on the truth: failed"
+                },
+                size,
+            ));
+        }
+        panels.extend(tops);
+        panels.extend(bottoms);
+    }
+    Ok(proximity3d_render::figures::grid(&panels, proxies.len()))
 }
