@@ -10,11 +10,35 @@ use crate::object::GraspObject;
 
 /// Whether any of the gripper's swept boxes ([`Gripper::swept_boxes`]) meets the
 /// object's surface (parry3d's box–mesh test) or lies inside it.
+///
+/// Each long swept box is cut along the approach into pieces about as long as it
+/// is wide, tips first: a turned box's bounding box, which the mesh tree is
+/// searched with, is then tight, and a collision near the fingertips (the usual
+/// one) ends the search early. Planning takes half the time it did with whole
+/// boxes (grasp-bench, BENCHMARKS.md).
 pub fn collides(object: &GraspObject, frame: &GraspFrame, g: &Gripper) -> bool {
     let r = frame.rotation();
     let m = Matrix3::from_fn(|i, j| r.col(j)[i] as f32);
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
-    g.swept_boxes().iter().any(|&(lo, hi)| {
+    let mut pieces = Vec::new();
+    for (lo, hi) in g.swept_boxes() {
+        let size = hi - lo;
+        let n = (size.z / size.x.max(size.y)).ceil().max(1.0) as usize;
+        for k in 0..n {
+            // From the tip (hi.z) back.
+            let (z1, z0) = (
+                hi.z - size.z * k as f64 / n as f64,
+                hi.z - size.z * (k + 1) as f64 / n as f64,
+            );
+            pieces.push((
+                k,
+                glam::DVec3::new(lo.x, lo.y, z0),
+                glam::DVec3::new(hi.x, hi.y, z1),
+            ));
+        }
+    }
+    pieces.sort_by_key(|p| p.0);
+    pieces.iter().any(|&(_, lo, hi)| {
         let centre = frame.to_object((lo + hi) / 2.0);
         let half = (hi - lo) / 2.0;
         let pose = Isometry::from_parts(
