@@ -17,7 +17,7 @@ use proximity3d_sim::scan_set::ScanSet;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::harness::view_subset;
+use crate::harness::{open_dataset, split_objects, view_subset};
 use crate::{ferr, EvalError};
 
 /// The proxies, in table order.
@@ -203,21 +203,8 @@ pub fn run(
     spec.gripper
         .validate()
         .map_err(|e| EvalError::Input(format!("gripper: {e}")))?;
-    let manifest = DatasetManifest::read(&spec.data).map_err(|e| ferr(&spec.data, e))?;
-    let mut plans = manifest.split(&spec.split);
-    if plans.is_empty() {
-        return Err(EvalError::Input(format!(
-            "{}: the dataset has no '{}' split",
-            spec.data.display(),
-            spec.split
-        )));
-    }
-    if let Some(l) = spec.limit {
-        plans.truncate(l);
-    }
-    let (sensor, _) =
-        proximity3d_sensor::SensingManifold::load_recorded(&manifest.sensor, &manifest.sensor_hash)
-            .map_err(|e| ferr(&spec.data, e))?;
+    let (manifest, sensor) = open_dataset(&spec.data)?;
+    let plans = split_objects(&manifest, &spec.data, &spec.split, spec.limit)?;
     let cache = out.join("results");
     std::fs::create_dir_all(&cache).map_err(|e| ferr(&cache, e))?;
     let recon_key = recon.map_or("none".to_string(), |r| {

@@ -254,6 +254,35 @@ fn mean_row(method: &str, views: usize, rs: &[&ObjectResult]) -> Row {
     }
 }
 
+/// A dataset's manifest and the sensor it records.
+pub(crate) fn open_dataset(
+    data: &Path,
+) -> Result<(DatasetManifest, proximity3d_sensor::SensingManifold), EvalError> {
+    let manifest = DatasetManifest::read(data).map_err(|e| ferr(data, e))?;
+    let (sensor, _) =
+        proximity3d_sensor::SensingManifold::load_recorded(&manifest.sensor, &manifest.sensor_hash)
+            .map_err(|e| ferr(data, e))?;
+    Ok((manifest, sensor))
+}
+
+/// The first `limit` objects of `split`; an error when it has none.
+pub(crate) fn split_objects<'a>(
+    manifest: &'a DatasetManifest,
+    data: &Path,
+    split: &str,
+    limit: Option<usize>,
+) -> Result<Vec<&'a proximity3d_sim::dataset::ObjectPlan>, EvalError> {
+    let mut plans = manifest.split(split);
+    if plans.is_empty() {
+        return Err(EvalError::Input(format!(
+            "{}: the dataset has no '{split}' split",
+            data.display()
+        )));
+    }
+    plans.truncate(limit.unwrap_or(usize::MAX));
+    Ok(plans)
+}
+
 /// Runs (or resumes) the evaluation into `out`; `tick` is called after each job.
 pub fn run(
     spec: &EvalSpec,
@@ -262,21 +291,8 @@ pub fn run(
     out: &Path,
     tick: &dyn Fn(&ObjectResult, bool),
 ) -> Result<EvalReport, EvalError> {
-    let manifest = DatasetManifest::read(&spec.data).map_err(|e| ferr(&spec.data, e))?;
-    let mut plans = manifest.split(&spec.split);
-    if plans.is_empty() {
-        return Err(EvalError::Input(format!(
-            "{}: the dataset has no '{}' split",
-            spec.data.display(),
-            spec.split
-        )));
-    }
-    if let Some(l) = spec.limit {
-        plans.truncate(l);
-    }
-    let (sensor, _) =
-        proximity3d_sensor::SensingManifold::load_recorded(&manifest.sensor, &manifest.sensor_hash)
-            .map_err(|e| ferr(&spec.data, e))?;
+    let (manifest, sensor) = open_dataset(&spec.data)?;
+    let plans = split_objects(&manifest, &spec.data, &spec.split, spec.limit)?;
     std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
     let mut results = Vec::new();
     let mut floors = Vec::new();
