@@ -531,7 +531,14 @@ fn grasp_eval_plans_on_every_proxy_executes_on_the_truth_and_reuses_its_results(
         "--out",
         s(&out),
     ];
-    let rows = run_json(&args);
+    let summary = run_json(&args);
+    let rows = &summary["all"];
+    // Over the objects the truth has a grasp on, the truth holds every time.
+    let truth = &summary["graspable"][4];
+    assert_eq!(truth["proxy"], "truth");
+    if truth["objects"].as_u64().unwrap() > 0 {
+        assert_eq!(truth["success"], 1.0, "{truth}");
+    }
     let names: Vec<&str> = rows
         .as_array()
         .unwrap()
@@ -565,6 +572,6 @@ fn grasp_eval_plans_on_every_proxy_executes_on_the_truth_and_reuses_its_results(
     }
     // A rerun reuses every object and says the same.
     let t = std::time::Instant::now();
-    assert_eq!(run_json(&args), rows);
+    assert_eq!(run_json(&args), summary);
     println!("rerun in {:.2} s", t.elapsed().as_secs_f64());
 }

@@ -147,8 +147,12 @@ pub struct GraspReport {
     pub views: usize,
     /// Grasps executed per proxy and object (at most).
     pub top: usize,
-    /// The rows, in [`PROXIES`] order.
+    /// The rows over every object, in [`PROXIES`] order.
     pub rows: Vec<ProxyRow>,
+    /// The rows over the graspable objects alone: those the planner finds a grasp
+    /// on when it plans on the truth. An object wider than the opening everywhere
+    /// fails on every proxy, and says nothing about the proxies.
+    pub graspable: Vec<ProxyRow>,
     /// Every object.
     pub objects: Vec<ObjectGrasps>,
 }
@@ -331,12 +335,24 @@ pub fn run(
         .enumerate()
         .map(|(k, name)| row(name, &objects, k, spec.seed))
         .collect();
+    let truth = PROXIES.len() - 1;
+    let graspable_objects: Vec<ObjectGrasps> = objects
+        .iter()
+        .filter(|o| o.proxies.get(truth).is_some_and(|p| !p.grasps.is_empty()))
+        .cloned()
+        .collect();
+    let graspable = PROXIES
+        .iter()
+        .enumerate()
+        .map(|(k, name)| row(name, &graspable_objects, k, spec.seed))
+        .collect();
     Ok(GraspReport {
         data: spec.data.clone(),
         split: spec.split.clone(),
         views: spec.views,
         top: spec.plan.top,
         rows,
+        graspable,
         objects,
     })
 }
@@ -375,7 +391,8 @@ pub fn bootstrap_ci(x: &[f64], resamples: usize, seed: u64) -> [f64; 2] {
     [at(0.025), at(0.975)]
 }
 
-/// The table in markdown, with the paper's figures beside ours.
+/// The tables in markdown (every object, then the graspable ones), with the
+/// paper's figures beside ours.
 pub fn table_markdown(r: &GraspReport) -> String {
     let paper = |p: &str| match p {
         "reconstruction" => "90 %",
@@ -384,28 +401,37 @@ pub fn table_markdown(r: &GraspReport) -> String {
         "aabb" => "65 %",
         _ => "–",
     };
-    let mut s = format!(
-        "Grasp success on the truth, {} split, V = {}, top {} grasps per proxy and object \
-         ({} objects).\n\n| proxy | success | 95 % interval | grasps | no grasp | plan s | paper |\n|---|---|---|---|---|---|---|\n",
+    let table = |rows: &[ProxyRow]| {
+        let mut s = String::from(
+            "| proxy | success | 95 % interval | grasps | no grasp | plan s | paper |\n|---|---|---|---|---|---|---|\n",
+        );
+        for row in rows {
+            s += &format!(
+                "| {} | {:.1} % | {:.1}–{:.1} % | {} | {} | {:.2} | {} |\n",
+                row.proxy,
+                100.0 * row.success,
+                100.0 * row.ci95[0],
+                100.0 * row.ci95[1],
+                row.grasps,
+                row.no_grasp,
+                row.plan_seconds,
+                paper(&row.proxy)
+            );
+        }
+        s
+    };
+    let objects = |rows: &[ProxyRow]| rows.first().map_or(0, |x| x.objects);
+    format!(
+        "Grasp success on the truth, {} split, V = {}, top {} grasps per proxy and object.\n\n\
+         Every object ({}):\n\n{}\nThe graspable objects ({}: those with a grasp planned on the truth):\n\n{}",
         r.split,
         r.views,
         r.top,
-        r.objects.len()
-    );
-    for row in &r.rows {
-        s += &format!(
-            "| {} | {:.1} % | {:.1}–{:.1} % | {} | {} | {:.2} | {} |\n",
-            row.proxy,
-            100.0 * row.success,
-            100.0 * row.ci95[0],
-            100.0 * row.ci95[1],
-            row.grasps,
-            row.no_grasp,
-            row.plan_seconds,
-            paper(&row.proxy)
-        );
-    }
-    s
+        objects(&r.rows),
+        table(&r.rows),
+        objects(&r.graspable),
+        table(&r.graspable)
+    )
 }
 
 /// Every grasp as CSV rows.

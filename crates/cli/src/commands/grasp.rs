@@ -331,14 +331,15 @@ fn eval_command(a: EvalArgs) -> Result<()> {
             .with_context(|| format!("writing {}", p.display()))
     };
     write("table.md", &table)?;
-    write("summary.json", &serde_json::to_string_pretty(&report.rows)?)?;
+    let summary = serde_json::json!({"all": report.rows, "graspable": report.graspable});
+    write("summary.json", &serde_json::to_string_pretty(&summary)?)?;
     write("grasps.csv", &grasp_eval::grasps_csv(&report)?)?;
     let pic = a.out.join("grasps.png");
     gallery_picture(&a, &report, &spec.gripper, &PROXIES)?
         .save_png(&pic)
         .with_context(|| format!("writing {}", pic.display()))?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report.rows)?);
+        println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         print!("{table}");
         println!(
