@@ -9,9 +9,7 @@ use proximity3d_geometry::procedural::Family;
 use proximity3d_model::recon::batch::{make_batch, pose_input, BatchSpec};
 use proximity3d_model::recon::loss::feature_term;
 use proximity3d_model::recon::model::ReconModelFile;
-use proximity3d_model::recon::trainer::{
-    final_net, frozen_prior, split_passes, train_recon, ReconStep, TrainReconConfig,
-};
+use proximity3d_model::recon::trainer::{split_passes, TrainReconConfig};
 use proximity3d_model::recon::{
     FeatureScale, FeatureUnits, FieldNoise, InputScale, ReconObject, Reconstructor,
 };
@@ -282,29 +280,11 @@ fn a_tiny_run_with_the_reference_switches_learns_and_reloads_exactly() {
         pose_translation: 0.001,
         ..cfg.train.noise
     };
-    let frozen = frozen_prior(&dir.join("prior"), &prior).unwrap();
-    let (net, hist) = train_recon(
-        &cfg,
-        &objs,
-        &[],
-        &sensor,
-        &frozen,
-        &prior.file.grid,
-        &dir.join("run"),
-        &mut (),
-    )
-    .unwrap();
-    let mean = |r: &[ReconStep]| r.iter().map(|x| x.total).sum::<f32>() / r.len() as f32;
-    let (first, last) = (
-        mean(&hist.train[..5]),
-        mean(&hist.train[hist.train.len() - 5..]),
-    );
-    eprintln!("reference switches: loss {first} → {last}");
-    assert!(last < first / 3.0, "loss {first} → {last}");
+    let (cpu, hist) =
+        common::train_and_check_drop(&cfg, &prior, &objs, &dir, 3.0, "reference switches");
     assert!(hist.train.iter().all(|s| s.views == 16));
 
     // The input standardisation is recorded, applied on reload, and required.
-    let cpu = final_net(&cfg, &dir.join("run"), &net).unwrap();
     let file = ReconModelFile::new(
         &cfg,
         &sensor,
@@ -327,9 +307,7 @@ fn a_tiny_run_with_the_reference_switches_learns_and_reloads_exactly() {
     let views: Vec<usize> = (0..16).collect();
     let (pa, pb) = (a.predict(&scans, &views), b.predict(&scans, &views));
     assert_eq!(pa.latent, pb.latent);
-    let truth: std::collections::HashSet<usize> = objs[1].target.cells.iter().copied().collect();
-    let found: std::collections::HashSet<usize> = pa.latent.cells.iter().copied().collect();
-    let iou = truth.intersection(&found).count() as f64 / truth.union(&found).count() as f64;
+    let iou = common::cell_iou(&objs[1].target.cells, &pa.latent.cells);
     assert!(iou > 0.5, "cell IoU {iou}");
     let mt = dir.join("model/model.toml");
     let text = std::fs::read_to_string(&mt).unwrap();

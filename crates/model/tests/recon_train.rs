@@ -5,7 +5,6 @@ mod common;
 
 use proximity3d_geometry::procedural::Family;
 use proximity3d_model::recon::model::{ReconModelFile, SensorRecord, KIND};
-use proximity3d_model::recon::trainer::{final_net, frozen_prior, train_recon, ReconStep};
 use proximity3d_model::recon::Reconstructor;
 use proximity3d_sim::scan_set::ScanSet;
 
@@ -17,33 +16,9 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
     let objs = common::objects(&prior, &[Family::Capsule, Family::Torus], 24);
     let sensor = common::sensor();
     let cfg = common::tiny_config(400);
-    let frozen = frozen_prior(&dir.join("prior"), &prior).unwrap();
-    let t0 = std::time::Instant::now();
-    let (net, hist) = train_recon(
-        &cfg,
-        &objs,
-        &[],
-        &sensor,
-        &frozen,
-        &prior.file.grid,
-        &dir.join("run"),
-        &mut (),
-    )
-    .unwrap();
-    let mean = |r: &[ReconStep]| r.iter().map(|x| x.total).sum::<f32>() / r.len() as f32;
-    let (first, last) = (
-        mean(&hist.train[..5]),
-        mean(&hist.train[hist.train.len() - 5..]),
-    );
-    eprintln!(
-        "recon overfit: loss {first} → {last} in {:?}; last step {:?}",
-        t0.elapsed(),
-        hist.train.last()
-    );
-    assert!(last < first / 5.0, "loss {first} → {last}");
+    let (cpu, _) = common::train_and_check_drop(&cfg, &prior, &objs, &dir, 5.0, "recon overfit");
 
     // Save → load → predict gives exactly what the trained network gives.
-    let cpu = final_net(&cfg, &dir.join("run"), &net).unwrap();
     let file = ReconModelFile::new(
         &cfg,
         &sensor,
@@ -67,9 +42,7 @@ fn a_tiny_reconstructor_overfits_two_objects_and_reloads_exactly() {
     assert_eq!(pa.occupancy, pb.occupancy);
     assert_eq!(pa.latent, pb.latent);
     // The overfit object's cells are found.
-    let truth: std::collections::HashSet<usize> = objs[0].target.cells.iter().copied().collect();
-    let found: std::collections::HashSet<usize> = pa.latent.cells.iter().copied().collect();
-    let iou = truth.intersection(&found).count() as f64 / truth.union(&found).count() as f64;
+    let iou = common::cell_iou(&objs[0].target.cells, &pa.latent.cells);
     assert!(iou > 0.6, "cell IoU {iou}");
     // The mesh comes through the frozen decoder, and a scan from another sensor is refused.
     a.reconstruct(&scans, &views, &prior, 48).unwrap();

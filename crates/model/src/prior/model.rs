@@ -226,19 +226,9 @@ impl Prior {
     /// The decoder's dense cell features for a latent, and its support.
     pub fn decoded<'a>(&'a self, z: &Latent) -> DecodedShape<'a> {
         let g = self.file.grid;
-        let mut active = vec![false; g.cells()];
-        for &c in &z.cells {
-            active[c] = true;
-        }
         // A batch carrying only the latent's layout (one placeholder point and query).
-        let s = with_dummy_query(PriorSamples {
-            surface_points: vec![g.centre(z.cells.first().copied().unwrap_or(0))],
-            surface_normals: vec![DVec3::Z],
-            query_points: vec![],
-            sdf: vec![],
-            active: active.clone(),
-            state: z.state.clone(),
-        });
+        let s = with_dummy_query(z.layout_samples(&g, Vec::new()));
+        let active = s.active.clone();
         let b = PriorBatch::new(&g, &[&s], 0.0, 1.0);
         let t = BatchTensors::new(&b, &self.device);
         let a = b.tokens;
@@ -341,6 +331,24 @@ fn with_dummy_query(mut s: PriorSamples) -> PriorSamples {
 }
 
 impl Latent {
+    /// Samples that carry only this latent's layout (its active cells and every
+    /// cell's state) and the query points `queries`, with a placeholder surface
+    /// point: what a decoder batch needs to decode the latent without a mesh.
+    pub fn layout_samples(&self, grid: &LatentGrid, queries: Vec<DVec3>) -> PriorSamples {
+        let mut active = vec![false; grid.cells()];
+        for &c in &self.cells {
+            active[c] = true;
+        }
+        PriorSamples {
+            surface_points: vec![grid.centre(self.cells.first().copied().unwrap_or(0))],
+            surface_normals: vec![DVec3::Z],
+            sdf: vec![0.0; queries.len()],
+            query_points: queries,
+            active,
+            state: self.state.clone(),
+        }
+    }
+
     /// Writes the latent as safetensors: `cells` \[A\], `features` [A, width],
     /// `state` \[cells\] (0 active, 1 outside, 2 inside), all F32.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {

@@ -32,7 +32,6 @@ use crate::grid::{CellState, LatentGrid};
 use crate::prior::batch::PriorBatch;
 use crate::prior::model::{Latent, Prior};
 use crate::prior::net::BatchTensors;
-use crate::samples::PriorSamples;
 use crate::train::{learning_rate, TensorAdam};
 
 /// How the refinement runs. The defaults are the ones chosen on the val split
@@ -715,18 +714,7 @@ pub fn refine(
 
 /// The decoder's inputs for latent `z`'s layout and query points `q`.
 fn decoder_inputs(grid: &LatentGrid, z: &Latent, q: Vec<DVec3>, device: &Device) -> BatchTensors {
-    let mut active = vec![false; grid.cells()];
-    for &c in &z.cells {
-        active[c] = true;
-    }
-    let s = PriorSamples {
-        surface_points: vec![grid.centre(z.cells.first().copied().unwrap_or(0))],
-        surface_normals: vec![DVec3::Z],
-        sdf: vec![0.0; q.len()],
-        query_points: q,
-        active,
-        state: z.state.clone(),
-    };
+    let s = z.layout_samples(grid, q);
     let b = PriorBatch::new(grid, &[&s], 0.0, 1.0);
     BatchTensors::new(&b, device)
 }

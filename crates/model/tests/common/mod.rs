@@ -147,3 +147,51 @@ pub fn tiny_config(steps: usize) -> TrainReconConfig {
         },
     }
 }
+
+/// Trains `cfg` on `objs` against `prior` (frozen from `dir/prior`) into
+/// `dir/run`, and checks that the loss fell by `factor`: the mean of the last
+/// five steps below the first five's over `factor`. Returns the net to save (the
+/// best checkpoint's, or the last) and the run's history.
+pub fn train_and_check_drop(
+    cfg: &TrainReconConfig,
+    prior: &Prior,
+    objs: &[ReconObject],
+    dir: &Path,
+    factor: f32,
+    what: &str,
+) -> (
+    proximity3d_model::recon::ReconNet,
+    proximity3d_model::recon::trainer::ReconHistory,
+) {
+    use proximity3d_model::recon::trainer::{final_net, frozen_prior, train_recon};
+    let frozen = frozen_prior(&dir.join("prior"), prior).unwrap();
+    let t0 = std::time::Instant::now();
+    let (net, hist) = train_recon(
+        cfg,
+        objs,
+        &[],
+        &sensor(),
+        &frozen,
+        &prior.file.grid,
+        &dir.join("run"),
+        &mut (),
+    )
+    .unwrap();
+    let mean = |r: &[proximity3d_model::recon::trainer::ReconStep]| {
+        r.iter().map(|x| x.total).sum::<f32>() / r.len() as f32
+    };
+    let (first, last) = (
+        mean(&hist.train[..5]),
+        mean(&hist.train[hist.train.len() - 5..]),
+    );
+    eprintln!("{what}: loss {first} → {last} in {:?}", t0.elapsed());
+    assert!(last < first / factor, "{what}: loss {first} → {last}");
+    (final_net(cfg, &dir.join("run"), &net).unwrap(), hist)
+}
+
+/// The IoU of two cell sets.
+pub fn cell_iou(truth: &[usize], found: &[usize]) -> f64 {
+    let t: std::collections::HashSet<usize> = truth.iter().copied().collect();
+    let f: std::collections::HashSet<usize> = found.iter().copied().collect();
+    t.intersection(&f).count() as f64 / t.union(&f).count().max(1) as f64
+}
