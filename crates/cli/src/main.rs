@@ -38,7 +38,8 @@ enum Command {
     /// Electrostatics: capacitance matrices of meshes, and the solver's validation.
     #[command(subcommand)]
     Physics(commands::physics::PhysicsCommand),
-    /// Parallel-jaw grasps: plan on a mesh (docs/grasp.md).
+    /// Parallel-jaw grasps: plan on a mesh, and the application table over a
+    /// dataset (docs/grasp.md).
     #[command(subcommand)]
     Grasp(commands::grasp::GraspCommand),
     /// Simulate posed proximity fields of a mesh (valid views or given poses).

@@ -26,6 +26,7 @@ pub struct EvalArgs {
     /// The dataset (`dataset build`).
     #[arg(long)]
     data: PathBuf,
+    /// The split whose objects are grasped.
     #[arg(long, default_value = "test")]
     split: String,
     /// Views per object V.
