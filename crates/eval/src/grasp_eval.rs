@@ -283,10 +283,7 @@ pub fn run(
             let mut records = Vec::new();
             for (i, g) in grasps.iter().enumerate() {
                 let j = judge(&truth, &g.frame(), &spec.gripper).map_err(|e| ferr(&mp, e))?;
-                let outcome = serde_json::to_value(j.outcome)
-                    .ok()
-                    .and_then(|v| v.as_str().map(String::from))
-                    .unwrap_or_default();
+                let outcome = j.outcome.name().to_string();
                 records.push(GraspRecord {
                     object: o.id.clone(),
                     proxy: name.to_string(),

@@ -3,6 +3,7 @@
 //! the execution on the true object.
 
 use glam::DVec3;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::close::{close, Closure};
@@ -64,6 +65,21 @@ pub enum Outcome {
     NoClosure,
     /// Force closure, but ε below the threshold.
     Weak,
+}
+
+impl Outcome {
+    /// Its name in reports and CSV (`success`, `collision`, `no_contact`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Success => "success",
+            Outcome::Collision => "collision",
+            Outcome::NoContact => "no_contact",
+            Outcome::OffPad => "off_pad",
+            Outcome::Slips => "slips",
+            Outcome::NoClosure => "no_closure",
+            Outcome::Weak => "weak",
+        }
+    }
 }
 
 /// The judgement of one gripper frame on one mesh.
@@ -172,8 +188,9 @@ pub struct PlanReport {
 
 /// Plans grasps on `object`: antipodal pairs, each with `approaches` approaches
 /// (the first from outside, away from the centre of mass across the axis, the
-/// others turned evenly about the axis from it), judged until `candidates` frames; the successes ranked by ε, near-duplicates
-/// dropped, the best `top` returned. Empty when nothing succeeds ("no grasp":
+/// others turned evenly about the axis from it), judged until `candidates`
+/// frames; the successes ranked by ε, near-duplicates dropped, the best `top`
+/// returned. Empty when nothing succeeds ("no grasp":
 /// for instance an object wider than the opening everywhere).
 pub fn plan(
     object: &GraspObject,
@@ -205,7 +222,6 @@ pub fn plan(
         })
         .take(opts.candidates)
         .collect();
-    use rayon::prelude::*;
     let judged: Vec<Judgement> = frames
         .par_iter()
         .map(|f| judge(object, f, g))
@@ -217,11 +233,10 @@ pub fn plan(
     };
     let mut good: Vec<Grasp> = Vec::new();
     for (f, j) in frames.iter().zip(&judged) {
-        let name = serde_json::to_value(j.outcome)
-            .ok()
-            .and_then(|v| v.as_str().map(String::from))
-            .unwrap_or_default();
-        *report.outcomes.entry(name).or_default() += 1;
+        *report
+            .outcomes
+            .entry(j.outcome.name().to_string())
+            .or_default() += 1;
         if let (Outcome::Success, Some(c)) = (j.outcome, j.closure) {
             good.push(Grasp {
                 center: f.center.to_array(),

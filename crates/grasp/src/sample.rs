@@ -23,8 +23,9 @@ pub struct AntipodalPair {
 /// Up to `count` antipodal pairs from `attempts` surface points drawn by area,
 /// seeded. The axis is drawn within half the friction cone of the inward normal
 /// (uniform in angle): a flat pad on a face tilted near the cone's edge touches by
-/// its edge, the contacts then lie off the axis, and the grasp rarely closes. A pair is kept when the opposite point lies within the opening and
-/// both normals are inside the friction cones about the axis.
+/// its edge, the contacts then lie off the axis, and the grasp rarely closes. A
+/// pair is kept when the opposite point lies within the opening and both normals
+/// are inside the friction cones about the axis.
 pub fn antipodal_pairs(
     object: &GraspObject,
     g: &Gripper,

@@ -181,3 +181,13 @@ fn bad_meshes_are_refused_with_their_name() {
     let e = plan(&cuboid(0.03, 0.03, 0.03), &bad, &PlanOptions::default()).unwrap_err();
     assert!(e.to_string().contains("max_opening"), "{e}");
 }
+
+#[test]
+fn outcome_names_are_their_serialised_names() {
+    use Outcome::*;
+    for o in [
+        Success, Collision, NoContact, OffPad, Slips, NoClosure, Weak,
+    ] {
+        assert_eq!(serde_json::to_value(o).unwrap(), o.name());
+    }
+}
