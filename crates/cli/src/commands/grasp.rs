@@ -115,14 +115,10 @@ struct PlanOutput {
 
 /// The gripper settings from a TOML file (every field optional), or the defaults.
 pub fn load_gripper(path: Option<&Path>) -> Result<Gripper> {
-    let Some(path) = path else {
-        return Ok(Gripper::default());
-    };
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let g: Gripper = toml::from_str(&text)
-        .with_context(|| format!("{}: not gripper settings", path.display()))?;
-    g.validate().with_context(|| path.display().to_string())?;
+    let g: Gripper = super::settings_file(path, "gripper settings")?;
+    if let Some(path) = path {
+        g.validate().with_context(|| path.display().to_string())?;
+    }
     Ok(g)
 }
 
@@ -152,14 +148,12 @@ fn plan_command(a: PlanArgs) -> Result<()> {
                 "mm" => 0.001,
                 u => anyhow::bail!("--units {u}: expected m, cm or mm"),
             };
-            mesh.transform(&Similarity {
+            let t = Similarity {
                 scale: s,
                 translation: [0.0; 3],
-            });
-            Similarity {
-                scale: s,
-                translation: [0.0; 3],
-            }
+            };
+            mesh.transform(&t);
+            t
         }
     };
     let name = a.mesh.display().to_string();

@@ -139,20 +139,25 @@ pub fn recorded_sensor(
     Ok(m)
 }
 
+/// Settings from a TOML file (every field optional, the rest at their
+/// defaults), or the defaults without one; `what` names them in errors.
+pub fn settings_file<T: serde::de::DeserializeOwned + Default>(
+    file: Option<&std::path::Path>,
+    what: &str,
+) -> anyhow::Result<T> {
+    use anyhow::Context;
+    let Some(f) = file else {
+        return Ok(T::default());
+    };
+    let text = std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+    toml::from_str(&text).with_context(|| format!("{}: not {what}", f.display()))
+}
+
 /// The refinement settings of `--refine-config FILE` over the defaults.
 pub fn refine_config(
     file: Option<&std::path::Path>,
 ) -> anyhow::Result<proximity3d_model::recon::RefineConfig> {
-    use anyhow::Context;
-    match file {
-        None => Ok(Default::default()),
-        Some(f) => {
-            let text =
-                std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
-            toml::from_str(&text)
-                .with_context(|| format!("{}: not a refinement config", f.display()))
-        }
-    }
+    settings_file(file, "a refinement config")
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).

@@ -68,14 +68,11 @@ struct CapacitanceOutput {
 pub fn load_config(
     path: Option<&std::path::Path>,
 ) -> Result<proximity3d_sim::physics::PhysicsConfig> {
-    let Some(path) = path else {
-        return Ok(Default::default());
-    };
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let cfg: proximity3d_sim::physics::PhysicsConfig = toml::from_str(&text)
-        .with_context(|| format!("{}: not physics settings", path.display()))?;
-    cfg.validate().with_context(|| path.display().to_string())?;
+    let cfg: proximity3d_sim::physics::PhysicsConfig =
+        super::settings_file(path, "physics settings")?;
+    if let Some(path) = path {
+        cfg.validate().with_context(|| path.display().to_string())?;
+    }
     Ok(cfg)
 }
 
