@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
-use proximity3d_grasp::proxy::{aabb, convex_hull, min_volume_box};
+use proximity3d_grasp::proxy::{aabb, convex_hull, min_volume_box_on};
 use proximity3d_grasp::{judge, plan, GraspObject, Gripper, PlanOptions};
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::{Reconstructor, RefineConfig};
@@ -187,10 +187,15 @@ fn proxies(
         .map_err(|e| e.to_string()),
     };
     let e = |x: proximity3d_grasp::GraspError| x.to_string();
+    let hull = convex_hull(felt).map_err(e);
+    let obb = match &hull {
+        Ok(h) => min_volume_box_on(felt, h).map(|b| b.mesh()).map_err(e),
+        Err(x) => Err(x.clone()),
+    };
     vec![
         reconstruction,
-        convex_hull(felt).map_err(e),
-        min_volume_box(felt).map(|b| b.mesh()).map_err(e),
+        hull,
+        obb,
         aabb(felt).map(|b| b.mesh()).map_err(e),
         Ok(truth.clone()),
     ]
@@ -264,12 +269,12 @@ pub fn run(
         std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
         let mut results = Vec::new();
         for (name, mesh) in PROXIES.iter().zip(meshes) {
+            if let (Ok(m), false) = (&mesh, *name == "truth") {
+                let p = dir.join(format!("{name}.ply"));
+                write_mesh(&p, m).map_err(|e| ferr(&p, e))?;
+            }
             let clock = std::time::Instant::now();
             let planned = mesh.and_then(|m| {
-                if *name != "truth" {
-                    let p = dir.join(format!("{name}.ply"));
-                    write_mesh(&p, &m).map_err(|e| format!("{}: {e}", p.display()))?;
-                }
                 let object = GraspObject::new(name, m).map_err(|e| e.to_string())?;
                 plan(&object, &spec.gripper, &spec.plan)
                     .map(|(g, _)| g)

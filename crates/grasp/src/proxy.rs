@@ -102,7 +102,11 @@ pub fn aabb(points: &[DVec3]) -> Result<OrientedBox, GraspError> {
 /// box is the common near-optimal stand-in. Written here: no maintained crate
 /// offers an oriented minimum box in 3-D.
 pub fn min_volume_box(points: &[DVec3]) -> Result<OrientedBox, GraspError> {
-    let hull = convex_hull(points)?;
+    min_volume_box_on(points, &convex_hull(points)?)
+}
+
+/// [`min_volume_box`] with the points' convex hull already at hand.
+pub fn min_volume_box_on(points: &[DVec3], hull: &TriMesh) -> Result<OrientedBox, GraspError> {
     // The hull (f32 inside parry) gives the directions; the extents come from
     // the points themselves, in f64, so that the box holds every one of them.
     let verts = points;
