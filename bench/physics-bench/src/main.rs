@@ -27,7 +27,7 @@ use std::time::Instant;
 use anyhow::Result;
 use glam::{DMat3, DVec3};
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
-use proximity3d_physics::conductor::{open_edges, Conductor};
+use proximity3d_physics::conductor::{open_edges, slivers, Conductor};
 use proximity3d_physics::electrodes::{layout, ElectrodeSettings};
 use proximity3d_physics::panelize::to_budget;
 use proximity3d_physics::response::{site_capacitances, ObjectCase};
@@ -437,7 +437,7 @@ fn sanity(out: &std::path::Path) -> Result<()> {
 /// The `panels` mode: whether decimation to the budget keeps each mesh closed.
 fn panels(args: &[String]) -> Result<()> {
     let budget: usize = args.first().map(|a| a.parse()).transpose()?.unwrap_or(2000);
-    let (mut manifold, mut closed, mut total) = (0, 0, 0);
+    let (mut manifold, mut closed, mut thin, mut total) = (0, 0, 0, 0);
     for file in &args[1.min(args.len())..] {
         let mut mesh = proximity3d_geometry::io::read_mesh(file)?;
         mesh.normalize(0.08)?;
@@ -450,10 +450,12 @@ fn panels(args: &[String]) -> Result<()> {
                 let r = m.report();
                 let is_manifold = r.boundary_edges == 0 && r.non_manifold_edges == 0;
                 let is_closed = open_edges(&m) == (0, 0);
+                thin += (slivers(&m) > 0) as usize;
                 manifold += is_manifold as usize;
                 closed += is_closed as usize;
                 serde_json::json!({"file": file, "faces_in": mesh.faces.len(), "faces": r.faces,
                     "boundary": r.boundary_edges, "non_manifold": r.non_manifold_edges,
+                    "slivers": slivers(&m),
                     "manifold": is_manifold, "closed": is_closed, "seconds": seconds})
             }
             Err(e) => serde_json::json!({"file": file, "error": e.to_string()}),
@@ -462,7 +464,8 @@ fn panels(args: &[String]) -> Result<()> {
     }
     println!(
         "{}",
-        serde_json::json!({"budget": budget, "manifold": manifold, "closed": closed, "total": total})
+        serde_json::json!({"budget": budget, "manifold": manifold, "closed": closed,
+            "with_slivers": thin, "total": total})
     );
     Ok(())
 }

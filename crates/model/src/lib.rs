@@ -17,6 +17,7 @@ pub mod prior;
 pub mod recon;
 pub mod samples;
 pub mod store;
+pub mod surrogate;
 pub mod train;
 
 pub use grid::{CellState, LatentGrid};

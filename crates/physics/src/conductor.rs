@@ -79,7 +79,7 @@ impl Conductor {
                 return Err(bad("a corner is not finite".into()));
             }
             let panel = PanelGeometry::new(corners);
-            if panel.area <= 1e-12 * scale * scale {
+            if is_sliver(panel.area, scale) {
                 return Err(bad(format!("zero area ({:.3e} m²)", panel.area)));
             }
             panels.push(panel);
@@ -143,4 +143,18 @@ pub fn check_apart(conductors: &[Conductor], gap: f64) -> Result<(), PhysicsErro
         }
     }
     Ok(())
+}
+
+/// A panel too thin to carry charge: area at most 10⁻¹² of the squared diagonal
+/// `scale` of its conductor's box. Its self-term is singular, so the solve refuses it.
+pub fn is_sliver(area: f64, scale: f64) -> bool {
+    area <= 1e-12 * scale * scale
+}
+
+/// How many of `mesh`'s faces are slivers (see [`is_sliver`]).
+pub fn slivers(mesh: &TriMesh) -> usize {
+    let scale = mesh.bbox().extent().length().max(f64::MIN_POSITIVE);
+    (0..mesh.faces.len())
+        .filter(|&f| is_sliver(mesh.face_area(f), scale))
+        .count()
 }

@@ -8,7 +8,7 @@
 
 use proximity3d_geometry::TriMesh;
 
-use crate::conductor::open_edges;
+use crate::conductor::{open_edges, slivers};
 use crate::PhysicsError;
 
 /// The smallest budget accepted: fewer panels cannot hold a closed shape's charge.
@@ -25,7 +25,9 @@ pub const MIN_PANELS: usize = 20;
 /// one stays a closed manifold; folded face pairs (the same three corners) are
 /// dropped first, as they cancel. Failing that, the first result that still bounds a
 /// volume (pinched edges of four panels, see [`Conductor::closed`]) is taken. If none
-/// does, the error says so.
+/// does, the error says so. A result with a zero-area panel (three corners
+/// brought into a line, which the solve refuses) is never taken, and an input
+/// that fits the budget but has such faces is decimated until it has none.
 ///
 /// [`Conductor::closed`]: crate::conductor::Conductor::closed
 pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError> {
@@ -35,9 +37,13 @@ pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError>
             reason: format!("at least {MIN_PANELS} panels are needed"),
         });
     }
-    if mesh.faces.len() <= budget {
+    let fits = mesh.faces.len() <= budget;
+    if fits && slivers(mesh) == 0 {
         return Ok(mesh.clone());
     }
+    // A mesh that fits but has zero-area faces is decimated a little: collapsing a
+    // sliver's short edge costs no quadric error, so those edges go first.
+    let start = if fits { mesh.faces.len() - 1 } else { budget };
     let manifold_in = is_manifold(mesh);
     let mut pinched = None;
     let indices: Vec<u32> = mesh.faces.iter().flatten().copied().collect();
@@ -47,12 +53,13 @@ pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError>
         .map(|v| v.as_vec3().to_array())
         .collect();
     let mut smallest = usize::MAX;
+    let mut thin = 0;
     for options in [
         meshopt::SimplifyOptions::Regularize,
         meshopt::SimplifyOptions::None,
     ] {
         for fraction in [1.0, 0.95, 0.9, 0.85, 0.8, 0.7] {
-            let target = ((budget as f64 * fraction) as usize).max(MIN_PANELS);
+            let target = ((start as f64 * fraction) as usize).max(MIN_PANELS);
             // Target error 1: any shape error is allowed, the count is what matters.
             let kept =
                 meshopt::simplify_decoder(&indices, &positions, 3 * target, 1.0, options, None);
@@ -65,6 +72,11 @@ pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError>
             if out.faces.len() > budget + budget / 20 {
                 // Over budget: smaller targets will not do better.
                 break;
+            }
+            if slivers(&out) > 0 {
+                // A collapse left three corners in a line: a panel the solve refuses.
+                thin += 1;
+                continue;
             }
             if !manifold_in || is_manifold(&out) {
                 out.remove_unreferenced_vertices();
@@ -82,6 +94,12 @@ pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError>
     let reason = if smallest > budget + budget / 20 {
         format!(
             "the mesh ({} triangles) simplifies to no fewer than {smallest}",
+            mesh.faces.len()
+        )
+    } else if thin > 0 {
+        format!(
+            "every decimation of the mesh ({} triangles) to this budget either leaves \
+             a zero-area panel ({thin} tries) or opens the closed surface; try a larger budget",
             mesh.faces.len()
         )
     } else {

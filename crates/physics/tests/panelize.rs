@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 use proximity3d_geometry::procedural::{generate_nth, ProceduralOptions};
-use proximity3d_physics::conductor::{open_edges, Conductor};
+use proximity3d_physics::conductor::{open_edges, slivers, Conductor};
 use proximity3d_physics::panelize::to_budget;
 use proximity3d_physics::shapes::cube;
 use proximity3d_physics::{maxwell, PhysicsError};
@@ -28,6 +28,7 @@ fn decimated_procedural_shapes_stay_closed_and_within_budget() {
         for budget in [60, 200, 700] {
             let out = to_budget(&mesh, budget).unwrap();
             assert_eq!(open_edges(&out), (0, 0), "{family:?} #{index} at {budget}");
+            assert_eq!(slivers(&out), 0, "{family:?} #{index} at {budget}");
             assert!(
                 out.faces.len() <= budget + budget / 20,
                 "{}",
@@ -106,4 +107,33 @@ fn a_fin_on_a_closed_surface_is_refused_by_its_edges() {
     assert!(e.to_string().contains("fin.obj") && e.to_string().contains("odd"));
     // As a sheet it is accepted.
     assert!(Conductor::sheet("fin.obj", fin, 2).is_ok());
+}
+
+#[test]
+fn a_t_junction_closed_by_a_sliver_is_decimated_until_every_panel_has_area() {
+    // Split one edge (a, b) of a cube at its midpoint m on one side only, and close
+    // the T-junction with the zero-area face (m, a, b), as CAD exports often do.
+    let whole = cube(1.0, 4, false);
+    let mut mesh = whole.clone();
+    let [a, b, c] = mesh.faces[0];
+    let m = mesh.vertices.len() as u32;
+    mesh.vertices
+        .push((mesh.vertices[a as usize] + mesh.vertices[b as usize]) / 2.0);
+    mesh.faces[0] = [a, m, c];
+    mesh.faces.push([m, b, c]);
+    mesh.faces.push([m, a, b]);
+    assert_eq!(open_edges(&mesh), (0, 0));
+    assert_eq!(slivers(&mesh), 1);
+    let e = Conductor::closed("t.obj", mesh.clone(), 0).unwrap_err();
+    assert!(e.to_string().contains("zero area"), "{e}");
+
+    // Within budget, yet not returned as it is.
+    let out = to_budget(&mesh, 10_000).unwrap();
+    assert_eq!(slivers(&out), 0);
+    assert_eq!(open_edges(&out), (0, 0));
+    assert!(out.faces.len() < mesh.faces.len());
+    let fixed = maxwell(&[Conductor::closed("t.obj", out, 0).unwrap()], 1.0).unwrap();
+    let cube_c = maxwell(&[Conductor::closed("cube", whole, 0).unwrap()], 1.0).unwrap();
+    let (x, y) = (fixed.matrix[0][0], cube_c.matrix[0][0]);
+    assert!((x - y).abs() / y < 0.02, "{x} against {y}");
 }

@@ -12,6 +12,7 @@ pub mod scans;
 pub mod sensor;
 pub mod shapes;
 pub mod simulate;
+pub mod surrogate;
 pub mod train;
 
 /// `--resolution`: the decoder's mesh extraction, shared by every command that

@@ -27,6 +27,15 @@ pub enum TrainCommand {
     /// command is run again. `best/` keeps the weights with the lowest validation
     /// loss, and the model folder is written from them at the end.
     Recon(super::recon::ReconArgs),
+    /// Train the surrogate forward model p(C | g) (docs/surrogate.md) on a
+    /// physics dataset, or fine-tune one (--finetune-from) on measured fields.
+    ///
+    /// A diffusion transformer over the channels, conditioned on the geometric
+    /// prior's field at the same pose. Each step draws (object, view) pairs, a
+    /// diffusion step and noise from (seed, step); a run killed at any point
+    /// resumes exactly when the same command is run again. Validation scores
+    /// DDIM samples of fixed validation views against their true fields.
+    Surrogate(super::surrogate::SurrogateArgs),
 }
 
 #[derive(clap::Args)]
@@ -87,6 +96,7 @@ pub fn run(c: TrainCommand) -> Result<()> {
     match c {
         TrainCommand::Prior(a) => prior(a),
         TrainCommand::Recon(a) => super::recon::train(a),
+        TrainCommand::Surrogate(a) => super::surrogate::train(a),
     }
 }
 

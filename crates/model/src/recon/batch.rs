@@ -126,13 +126,18 @@ pub struct InputScale {
 impl InputScale {
     /// From every view of `objects`.
     pub fn of(objects: &[ReconObject]) -> InputScale {
-        let n = objects
-            .first()
-            .and_then(|o| o.fields.first())
-            .map_or(0, Vec::len);
+        Self::of_views(objects.iter().flat_map(|o| &o.fields))
+    }
+
+    /// From views of N channels each.
+    pub fn of_views<'a, I>(views: I) -> InputScale
+    where
+        I: Iterator<Item = &'a Vec<f32>> + Clone,
+    {
+        let n = views.clone().next().map_or(0, Vec::len);
         let mut sum = vec![0f64; n];
         let mut count = 0usize;
-        for f in objects.iter().flat_map(|o| &o.fields) {
+        for f in views.clone() {
             for (s, &x) in sum.iter_mut().zip(f) {
                 *s += x as f64;
             }
@@ -140,7 +145,7 @@ impl InputScale {
         }
         let mean: Vec<f64> = sum.iter().map(|s| s / count.max(1) as f64).collect();
         let mut sq = 0f64;
-        for f in objects.iter().flat_map(|o| &o.fields) {
+        for f in views {
             for (m, &x) in mean.iter().zip(f) {
                 sq += (x as f64 - m).powi(2);
             }
@@ -159,6 +164,23 @@ impl InputScale {
                 *x = (*x - m) / self.std;
             }
         }
+    }
+
+    /// Undoes [`InputScale::apply`] in place: x σ + μ_j.
+    pub fn restore(&self, fields: &mut [f32]) {
+        for view in fields.chunks_mut(self.mean.len().max(1)) {
+            for (x, m) in view.iter_mut().zip(&self.mean) {
+                *x = *x * self.std + m;
+            }
+        }
+    }
+
+    /// Whether it fits `channels` channels and every value is finite (σ > 0).
+    pub fn is_valid(&self, channels: usize) -> bool {
+        self.mean.len() == channels
+            && self.mean.iter().all(|m| m.is_finite())
+            && self.std.is_finite()
+            && self.std > 0.0
     }
 }
 

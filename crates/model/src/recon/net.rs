@@ -368,7 +368,8 @@ pub struct Mlp2 {
 }
 
 impl Mlp2 {
-    fn new(i: usize, h: usize, o: usize, device: &Device) -> Self {
+    /// ψ: i → h → o, with burn's default initialisation.
+    pub fn new(i: usize, h: usize, o: usize, device: &Device) -> Self {
         Mlp2 {
             a: LinearConfig::new(i, h).init(device),
             b: LinearConfig::new(h, o).init(device),

@@ -190,7 +190,7 @@ impl TrainReconConfig {
     pub fn from_toml_over(preset: &TrainReconConfig, text: &str) -> Result<Self, String> {
         let mut base = toml::Value::try_from(preset).map_err(|e| e.to_string())?;
         let user: toml::Value = toml::from_str(text).map_err(|e| e.to_string())?;
-        merge_known(&mut base, user, "")?;
+        merge_known(&mut base, user, "", OPTIONAL_FIELDS)?;
         base.try_into().map_err(|e: toml::de::Error| e.to_string())
     }
 }
@@ -199,8 +199,13 @@ impl TrainReconConfig {
 const OPTIONAL_FIELDS: &[&str] = &["train.split_views"];
 
 /// Writes `over` into `base`; keys `base` lacks are refused (a misspelt field
-/// would otherwise be ignored without a word).
-fn merge_known(base: &mut toml::Value, over: toml::Value, path: &str) -> Result<(), String> {
+/// would otherwise be ignored without a word), except the `optional` ones.
+pub(crate) fn merge_known(
+    base: &mut toml::Value,
+    over: toml::Value,
+    path: &str,
+    optional: &[&str],
+) -> Result<(), String> {
     match (base, over) {
         (toml::Value::Table(b), toml::Value::Table(o)) => {
             for (k, v) in o {
@@ -210,8 +215,8 @@ fn merge_known(base: &mut toml::Value, over: toml::Value, path: &str) -> Result<
                     format!("{path}.{k}")
                 };
                 match b.get_mut(&k) {
-                    Some(slot) => merge_known(slot, v, &here)?,
-                    None if OPTIONAL_FIELDS.contains(&here.as_str()) => {
+                    Some(slot) => merge_known(slot, v, &here, optional)?,
+                    None if optional.contains(&here.as_str()) => {
                         b.insert(k, v);
                     }
                     None => return Err(format!("unknown field `{here}`")),

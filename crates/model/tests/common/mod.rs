@@ -2,6 +2,8 @@
 //! simulated objects, a tiny reconstructor training config.
 #![allow(dead_code)]
 
+pub mod surrogate;
+
 use std::path::Path;
 
 use burn::prelude::*;

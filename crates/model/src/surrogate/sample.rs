@@ -1,0 +1,94 @@
+//! Drawing fields from the surrogate: the reverse process from pure noise to C,
+//! conditioned on g, with either sampler of `schedule`.
+//!
+//! The noise of view i (its start x_T and every step's fresh z) comes from its own
+//! generator, seeded by (seed, i), so a view's field does not depend on the batch
+//! it was drawn in nor on the thread count.
+
+use burn::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::net::SurrogateNet;
+use super::schedule::{Sampler, Schedule};
+use crate::recon::net::SensorInputs;
+
+/// Views denoised together (one forward pass each step).
+pub const CHUNK: usize = 512;
+
+/// A standard normal draw (Box–Muller), the same on every platform.
+pub fn normal(rng: &mut ChaCha8Rng) -> f32 {
+    use rand::Rng;
+    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+}
+
+/// The generator of view `index` under `seed`.
+pub fn view_rng(seed: u64, index: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed ^ index.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+/// x_0 (standardised) for the standardised conditions `g` [V · N] of views
+/// `first .. first + V` under `seed`: `sampler`'s reverse process, in chunks of
+/// [`CHUNK`] views, with x̂_0 clipped per channel to `bounds` (lowest, highest)
+/// when given. Call it with a network on a plain (non-autodiff) device, or one
+/// that records no graph.
+#[allow(clippy::too_many_arguments)]
+pub fn sample_standardised(
+    net: &SurrogateNet,
+    g: &[f32],
+    channels: usize,
+    sampler: &Sampler,
+    seed: u64,
+    first: u64,
+    bounds: Option<(&[f32], &[f32])>,
+    sensor: &SensorInputs,
+) -> Vec<f32> {
+    let schedule = Schedule::cosine(net.diffusion_steps());
+    let plan = sampler.plan(&schedule);
+    let n = channels.max(1);
+    let views = g.len() / n;
+    let device = sensor.chi.device();
+    let mut out = Vec::with_capacity(g.len());
+    for start in (0..views).step_by(CHUNK) {
+        let v = CHUNK.min(views - start);
+        let mut rngs: Vec<ChaCha8Rng> = (0..v)
+            .map(|i| view_rng(seed, first + (start + i) as u64))
+            .collect();
+        let mut x: Vec<f32> = rngs
+            .iter_mut()
+            .flat_map(|r| (0..n).map(|_| normal(r)).collect::<Vec<_>>())
+            .collect();
+        let cond = Tensor::<2>::from_data(
+            TensorData::new(g[start * n..(start + v) * n].to_vec(), [v, n]),
+            &device,
+        );
+        for &(t, up) in &plan {
+            let xt = Tensor::<2>::from_data(TensorData::new(x.clone(), [v, n]), &device);
+            let eps: Vec<f32> = net
+                .forward(xt, cond.clone(), &vec![t; v], sensor)
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_else(|_| vec![0.0; v * n]);
+            for (i, r) in rngs.iter_mut().enumerate() {
+                for j in 0..n {
+                    let k = i * n + j;
+                    let (xk, ek) = (x[k] as f64, eps[k] as f64);
+                    let mut x0 = up.x0(xk, ek);
+                    if let Some((lo, hi)) = bounds {
+                        x0 = x0.clamp(lo[j] as f64, hi[j] as f64);
+                    }
+                    let z = if up.sigma > 0.0 {
+                        normal(r) as f64
+                    } else {
+                        0.0
+                    };
+                    x[k] = up.prev(xk, x0, z) as f32;
+                }
+            }
+        }
+        out.extend(x);
+    }
+    out
+}

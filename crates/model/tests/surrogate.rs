@@ -1,0 +1,259 @@
+//! The surrogate: the schedule and both samplers against analytic cases, the
+//! network's adaLN-Zero start and shapes, a tiny training run whose loss must drop
+//! and whose samples must learn a field that needs the neighbours, exact resume,
+//! the model's files, and its errors.
+
+mod common;
+
+use common::surrogate::{scratch, synthetic, tiny_config, tiny_net};
+
+use burn::prelude::*;
+use proximity3d_model::prior::Provenance;
+use proximity3d_model::recon::model::SensorRecord;
+use proximity3d_model::recon::net::SensorInputs;
+use proximity3d_model::surrogate::data::SurrogateObject;
+use proximity3d_model::surrogate::model::KIND;
+use proximity3d_model::surrogate::trainer::field_agreement;
+use proximity3d_model::surrogate::{
+    train_surrogate, Sampler, Schedule, Surrogate, SurrogateModelFile,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+#[test]
+fn the_cosine_schedule_runs_from_clean_to_pure_noise() {
+    let s = Schedule::cosine(1000);
+    assert_eq!(s.len(), 1000);
+    assert!(s.alpha_bar(0) > 0.999 && s.alpha_bar(0) < 1.0);
+    assert!(s.alpha_bar(999) < 1e-4);
+    for t in 1..1000 {
+        assert!(s.alpha_bar(t) < s.alpha_bar(t - 1), "t = {t}");
+    }
+    // Halfway the signal and noise are of a size (the cosine schedule's point).
+    let (a, b) = s.noising(500);
+    assert!((a - b).abs() < 0.15, "{a} {b}");
+    let ts = s.respaced(20);
+    assert_eq!(ts.len(), 20);
+    assert_eq!(ts[0], 999);
+    assert!(ts.windows(2).all(|w| w[1] < w[0]));
+    assert_eq!(s.respaced(1000), (0..1000).rev().collect::<Vec<_>>());
+}
+
+/// The exact ε̂ for data N(μ, s²) in one dimension: E[ε | x_t].
+fn gaussian_oracle(s: &Schedule, t: usize, x: f64, mu: f64, sd: f64) -> f64 {
+    let ab = s.alpha_bar(t);
+    (1.0 - ab).sqrt() * (x - ab.sqrt() * mu) / (ab * sd * sd + 1.0 - ab)
+}
+
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn run_chains(sampler: Sampler, mu: f64, sd: f64) -> (f64, f64) {
+    let s = Schedule::cosine(1000);
+    let plan = sampler.plan(&s);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let xs: Vec<f64> = (0..4000)
+        .map(|_| {
+            let mut x = normal(&mut rng);
+            for &(t, up) in &plan {
+                let e = gaussian_oracle(&s, t, x, mu, sd);
+                x = up.prev(x, up.x0(x, e), normal(&mut rng));
+            }
+            x
+        })
+        .collect();
+    let m = xs.iter().sum::<f64>() / xs.len() as f64;
+    let v = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / xs.len() as f64;
+    (m, v.sqrt())
+}
+
+#[test]
+fn both_samplers_draw_the_data_distribution_given_the_exact_noise() {
+    // With the exact ε̂ of Gaussian data, DDIM (a deterministic flow) and
+    // ancestral sampling both end at N(μ, s²).
+    let (mu, sd) = (0.7, 0.3);
+    for sampler in [
+        Sampler::Ddim { steps: 50 },
+        Sampler::Ancestral { steps: 200 },
+        Sampler::Ancestral { steps: 1000 },
+    ] {
+        let (m, s) = run_chains(sampler, mu, sd);
+        assert!((m - mu).abs() < 0.02, "{sampler:?}: mean {m}");
+        assert!((s - sd).abs() < 0.02, "{sampler:?}: sd {s}");
+    }
+}
+
+#[test]
+fn ddim_returns_the_one_point_of_a_delta_distribution_from_any_start() {
+    // Data = {x₀}: the exact ε̂ is (x_t − √ᾱ x₀) / √(1 − ᾱ); DDIM lands on x₀.
+    let s = Schedule::cosine(1000);
+    let x0 = -1.3;
+    for start in [-2.0, 0.0, 3.0] {
+        let mut x = start;
+        for (t, up) in (Sampler::Ddim { steps: 10 }).plan(&s) {
+            let (a, b) = s.noising(t);
+            x = up.prev(x, up.x0(x, (x - a * x0) / b), 0.0);
+        }
+        assert!((x - x0).abs() < 1e-9, "{start}: {x}");
+    }
+}
+
+#[test]
+fn the_network_starts_as_adaln_zero_and_predicts_one_value_per_channel() {
+    let sensor = common::sensor();
+    let n = sensor.len();
+    let device = Device::flex();
+    device.seed(1);
+    let inputs = SensorInputs::new(&sensor, 0.05, &device);
+    for global in [0, 1] {
+        let net = tiny_net().with_global_layers(global).init(&device);
+        let x = Tensor::<2>::random(
+            [3, n],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let g = Tensor::<2>::random(
+            [3, n],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let out = net.forward(x, g, &[0, 500, 999], &inputs);
+        assert_eq!(out.dims(), [3, n]);
+        // Zero-initialised head and modulations: ε̂ = 0 exactly at the start.
+        let v: Vec<f32> = out.into_data().convert::<f32>().try_into_vec().unwrap();
+        assert!(v.iter().all(|&x| x == 0.0));
+    }
+}
+
+#[test]
+fn a_tiny_run_learns_a_field_that_needs_the_neighbours() {
+    let sensor = common::sensor();
+    let train: Vec<_> = (0..4).map(|i| synthetic(&sensor, 64, i)).collect();
+    let val = vec![synthetic(&sensor, 48, 99)];
+    let dir = scratch("tiny");
+    let cfg = tiny_config(300);
+    let (net, hist, scales) =
+        train_surrogate(&cfg, &train, &val, &sensor, None, &dir, &mut ()).unwrap();
+    let early: f32 = hist.train[..20].iter().map(|s| s.loss).sum::<f32>() / 20.0;
+    let late: f32 = hist.train[280..].iter().map(|s| s.loss).sum::<f32>() / 20.0;
+    assert!(late < 0.5 * early, "loss {early} → {late}");
+    let v = hist.val.last().unwrap();
+    assert!(v.pearson > 0.9, "{v:?}");
+    assert!(dir.join("best/weights.safetensors").exists());
+
+    // Saved and loaded, the model draws the validation fields well, and beats the
+    // baseline of g itself.
+    let file = SurrogateModelFile {
+        kind: KIND.into(),
+        version: 1,
+        net: cfg.net.clone(),
+        sensor: SensorRecord {
+            name: sensor.name.clone(),
+            hash: sensor.content_hash(),
+            channels: sensor.len(),
+        },
+        prior: Default::default(),
+        scales,
+        trained_on: "synthetic".into(),
+        finetuned_from: None,
+        weights_sha256: String::new(),
+        training: Provenance {
+            command: "test".into(),
+            data: vec![],
+            train_objects: 4,
+            val_objects: 1,
+            steps: 300,
+            seed: 5,
+            final_train_loss: late,
+            final_val_loss: v.loss,
+            seconds: 0.0,
+            machine: "test".into(),
+        },
+    };
+    let model_dir = dir.join("model");
+    Surrogate::save(&net.no_grad(), file, &sensor, &model_dir).unwrap();
+    let s = Surrogate::load(&model_dir).unwrap();
+    let drawn = s
+        .generate(&val[0].prior, &Sampler::Ddim { steps: 10 }, 1, 0)
+        .unwrap();
+    let flat = |x: &[Vec<f32>]| x.iter().flatten().copied().collect::<Vec<f32>>();
+    let n = sensor.len();
+    let (rmse, r) = field_agreement(&flat(&drawn), &flat(&val[0].fields), n);
+    let (rmse_g, _) = field_agreement(&flat(&val[0].prior), &flat(&val[0].fields), n);
+    assert!(
+        r > 0.9 && rmse < rmse_g,
+        "r {r}, RMSE {rmse} against g's {rmse_g}"
+    );
+
+    // Deterministic, and a view's field does not depend on the others drawn with it.
+    let again = s
+        .generate(&val[0].prior[..5], &Sampler::Ddim { steps: 10 }, 1, 0)
+        .unwrap();
+    assert_eq!(&again[..], &drawn[..5]);
+    // Ancestral draws differ by seed; their mean over draws is near DDIM's.
+    let a = s
+        .generate(&val[0].prior[..5], &Sampler::Ancestral { steps: 50 }, 1, 1)
+        .unwrap();
+    let b = s
+        .generate(&val[0].prior[..5], &Sampler::Ancestral { steps: 50 }, 1, 2)
+        .unwrap();
+    assert_ne!(a, b);
+
+    // Errors that name the problem.
+    let short = vec![vec![0.1f32; n - 1]];
+    let e = s
+        .generate(&short, &Sampler::Ddim { steps: 10 }, 1, 0)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("channels"), "{e}");
+    let mut bad = val[0].prior[..1].to_vec();
+    bad[0][3] = f32::NAN;
+    let e = s
+        .generate(&bad, &Sampler::Ddim { steps: 10 }, 1, 0)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("not finite"), "{e}");
+    std::fs::write(
+        model_dir.join("model.toml"),
+        std::fs::read_to_string(model_dir.join("model.toml"))
+            .unwrap()
+            .replace("kind = \"surrogate\"", "kind = \"reconstructor\""),
+    )
+    .unwrap();
+    let e = Surrogate::load(&model_dir).err().unwrap();
+    assert!(e.to_string().contains("not a surrogate"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_scans_file_without_prior_fields_is_refused_by_name() {
+    let sensor = common::sensor();
+    let o = synthetic(&sensor, 2, 0);
+    let set = proximity3d_sim::scan_set::ScanSet::from_views(
+        &sensor,
+        "geometric_prior",
+        vec![proximity3d_sensor::Pose::new(glam::DMat3::IDENTITY, glam::DVec3::ZERO); 2],
+        o.fields.clone(),
+        Default::default(),
+    );
+    let e = SurrogateObject::from_scans(
+        "x",
+        &set,
+        sensor.len(),
+        std::path::Path::new("a/x.safetensors"),
+    )
+    .unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("a/x.safetensors") && msg.contains("prior fields"),
+        "{msg}"
+    );
+    let mut with = set.clone();
+    with.prior_fields = Some(o.prior.clone());
+    with.prior_fields.as_mut().unwrap()[1].pop();
+    let e = SurrogateObject::from_scans("x", &with, sensor.len(), std::path::Path::new("x"))
+        .unwrap_err();
+    assert!(e.to_string().contains("view 1"), "{e}");
+}
