@@ -176,3 +176,97 @@ fn sensor_render_draws_the_electrodes_of_every_preset() {
         assert!(std::fs::metadata(&out).unwrap().len() > 1000);
     }
 }
+
+#[test]
+fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("phys");
+    let d = data.to_str().unwrap();
+    run_json(&[
+        "dataset",
+        "build",
+        "--procedural",
+        "4",
+        "--procedural-val",
+        "0.5",
+        "--views",
+        "4",
+        "--response",
+        "physics",
+        "--out",
+        d,
+    ]);
+    let cfg = dir.path().join("s.toml");
+    std::fs::write(
+        &cfg,
+        "[net]\nd_model = 16\nmsa_layers = 1\n[train]\nsteps = 4\nbatch = 4\nval_every = 4\nval_views = 4\nval_sampler_steps = 2\n",
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let v = run_json(&[
+        "train",
+        "surrogate",
+        "--data",
+        d,
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(v["steps"], 4);
+    let (t, val) = (
+        v["train_objects"].as_u64().unwrap(),
+        v["val_objects"].as_u64().unwrap(),
+    );
+    assert!(t >= 1 && val >= 1 && t + val <= 4, "{v}");
+    assert!(v["best_val_rmse"].as_f64().unwrap().is_finite());
+    let s = proximity3d_model::surrogate::Surrogate::load(&run).unwrap();
+    assert_eq!(s.file.trained_on, "physics");
+    assert_eq!(s.file.net.d_model, 16);
+    assert!(run.join("loss.png").exists());
+
+    // Fine-tuning keeps the base's network and scales, and records it.
+    let tuned = dir.path().join("tuned");
+    run_json(&[
+        "train",
+        "surrogate",
+        "--data",
+        d,
+        "--finetune-from",
+        run.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        tuned.to_str().unwrap(),
+    ]);
+    let t = proximity3d_model::surrogate::Surrogate::load(&tuned).unwrap();
+    assert_eq!(
+        t.file.finetuned_from.as_deref(),
+        Some(s.file.weights_sha256.as_str())
+    );
+    assert_eq!(t.file.scales, s.file.scales);
+
+    // A dataset of prior fields has nothing to learn from.
+    let prior = dir.path().join("prior");
+    run_json(&[
+        "dataset",
+        "build",
+        "--procedural",
+        "2",
+        "--procedural-val",
+        "0.5",
+        "--views",
+        "4",
+        "--out",
+        prior.to_str().unwrap(),
+    ]);
+    let e = run_err(&[
+        "train",
+        "surrogate",
+        "--data",
+        prior.to_str().unwrap(),
+        "--out",
+        dir.path().join("bad").to_str().unwrap(),
+    ]);
+    assert!(e.contains("physics dataset") && e.contains("prior"), "{e}");
+}
