@@ -246,6 +246,69 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
     );
     assert_eq!(t.file.scales, s.file.scales);
 
+    // It draws fields for simulate, keeping g beside them, and refuses prior
+    // fields made with other settings than the ones it was conditioned on.
+    let mesh = dir.path().join("ball.ply");
+    write_mesh(&mesh, &icosphere(DVec3::ZERO, 0.04, 3)).unwrap();
+    let scans = dir.path().join("s.safetensors");
+    let (m, o, r) = (
+        mesh.to_str().unwrap(),
+        scans.to_str().unwrap(),
+        run.to_str().unwrap(),
+    );
+    let v = run_json(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "3",
+        "--response",
+        "surrogate",
+        "--surrogate",
+        r,
+        "--sampler-steps",
+        "3",
+        "--out",
+        o,
+    ]);
+    assert_eq!(v["response_model"], "surrogate");
+    let set = proximity3d_sim::ScanSet::read(&scans).unwrap();
+    let g = set
+        .prior_fields
+        .as_ref()
+        .expect("the prior's fields are kept");
+    assert_eq!(g.len(), 3);
+    assert!(set.fields.iter().flatten().all(|x| (0.0..=1.0).contains(x)));
+    assert_ne!(&set.fields, g);
+    let e = run_err(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "3",
+        "--response",
+        "surrogate",
+        "--surrogate",
+        r,
+        "--k",
+        "256",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("K = 512") && e.contains("--k"), "{e}");
+    let e = run_err(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "3",
+        "--surrogate",
+        r,
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("--surrogate needs --response surrogate"), "{e}");
+
     // A dataset of prior fields has nothing to learn from.
     let prior = dir.path().join("prior");
     run_json(&[

@@ -8,7 +8,7 @@
 
 use proximity3d_geometry::TriMesh;
 
-use crate::conductor::{open_edges, slivers};
+use crate::conductor::{is_sliver, open_edges, slivers};
 use crate::PhysicsError;
 
 /// The smallest budget accepted: fewer panels cannot hold a closed shape's charge.
@@ -25,9 +25,10 @@ pub const MIN_PANELS: usize = 20;
 /// one stays a closed manifold; folded face pairs (the same three corners) are
 /// dropped first, as they cancel. Failing that, the first result that still bounds a
 /// volume (pinched edges of four panels, see [`Conductor::closed`]) is taken. If none
-/// does, the error says so. A result with a zero-area panel (three corners
-/// brought into a line, which the solve refuses) is never taken, and an input
-/// that fits the budget but has such faces is decimated until it has none.
+/// does, the error says so. A zero-area panel (three corners in a line, which
+/// the solve refuses) is removed by flipping its longest edge; a result that
+/// still has one is never taken, and an input that fits the budget but keeps one
+/// is decimated until it has none.
 ///
 /// [`Conductor::closed`]: crate::conductor::Conductor::closed
 pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError> {
@@ -38,8 +39,14 @@ pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError>
         });
     }
     let fits = mesh.faces.len() <= budget;
-    if fits && slivers(mesh) == 0 {
-        return Ok(mesh.clone());
+    if fits {
+        let mut out = mesh.clone();
+        if slivers(&out) > 0 {
+            flip_slivers(&mut out);
+        }
+        if slivers(&out) == 0 {
+            return Ok(out);
+        }
     }
     // A mesh that fits but has zero-area faces is decimated a little: collapsing a
     // sliver's short edge costs no quadric error, so those edges go first.
@@ -68,6 +75,9 @@ pub fn to_budget(mesh: &TriMesh, budget: usize) -> Result<TriMesh, PhysicsError>
                 faces: kept.chunks_exact(3).map(|f| [f[0], f[1], f[2]]).collect(),
             };
             drop_folded_pairs(&mut out);
+            if slivers(&out) > 0 {
+                flip_slivers(&mut out);
+            }
             smallest = smallest.min(out.faces.len());
             if out.faces.len() > budget + budget / 20 {
                 // Over budget: smaller targets will not do better.
@@ -138,4 +148,63 @@ fn drop_folded_pairs(mesh: &mut TriMesh) {
     }
     let mut keep = drop.iter().map(|d| !d);
     mesh.faces.retain(|_| keep.next().unwrap_or(true));
+}
+
+/// Flips the longest edge of every zero-area face (three corners in a line):
+/// the sliver (u, v, m), with m between u and v, and its neighbour (v, u, w)
+/// across u–v become (m, u, w) and (w, v, m). The surface and its closedness
+/// are unchanged; a flip that would duplicate an existing edge m–w is skipped.
+/// Repeats while a flip helps (a new face can be a sliver if w is in line too).
+fn flip_slivers(mesh: &mut TriMesh) {
+    use std::collections::{HashMap, HashSet};
+    let scale = mesh.bbox().extent().length().max(f64::MIN_POSITIVE);
+    for _ in 0..8 {
+        let mut by_edge: HashMap<(u32, u32), usize> = HashMap::new();
+        let mut edges: HashSet<(u32, u32)> = HashSet::new();
+        for (i, f) in mesh.faces.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (f[k], f[(k + 1) % 3]);
+                by_edge.insert((a, b), i);
+                edges.insert((a.min(b), a.max(b)));
+            }
+        }
+        let mut touched = vec![false; mesh.faces.len()];
+        let mut flipped = 0;
+        for i in 0..mesh.faces.len() {
+            if touched[i] || !is_sliver(mesh.face_area(i), scale) {
+                continue;
+            }
+            let f = mesh.faces[i];
+            let len = |k: usize| {
+                let (a, b) = (f[k] as usize, f[(k + 1) % 3] as usize);
+                (mesh.vertices[a] - mesh.vertices[b]).length_squared()
+            };
+            let k = (0..3)
+                .max_by(|&x, &y| len(x).total_cmp(&len(y)))
+                .unwrap_or(0);
+            let (u, v, m) = (f[k], f[(k + 1) % 3], f[(k + 2) % 3]);
+            let Some(&j) = by_edge.get(&(v, u)) else {
+                continue;
+            };
+            if touched[j] || j == i {
+                continue;
+            }
+            let g = mesh.faces[j];
+            let Some(w) = g.iter().copied().find(|&x| x != u && x != v) else {
+                continue;
+            };
+            if w == m || edges.contains(&(m.min(w), m.max(w))) {
+                continue;
+            }
+            mesh.faces[i] = [m, u, w];
+            mesh.faces[j] = [w, v, m];
+            edges.insert((m.min(w), m.max(w)));
+            touched[i] = true;
+            touched[j] = true;
+            flipped += 1;
+        }
+        if flipped == 0 {
+            break;
+        }
+    }
 }

@@ -110,7 +110,7 @@ fn a_fin_on_a_closed_surface_is_refused_by_its_edges() {
 }
 
 #[test]
-fn a_t_junction_closed_by_a_sliver_is_decimated_until_every_panel_has_area() {
+fn a_t_junction_closed_by_a_sliver_is_flipped_until_every_panel_has_area() {
     // Split one edge (a, b) of a cube at its midpoint m on one side only, and close
     // the T-junction with the zero-area face (m, a, b), as CAD exports often do.
     let whole = cube(1.0, 4, false);
@@ -127,11 +127,13 @@ fn a_t_junction_closed_by_a_sliver_is_decimated_until_every_panel_has_area() {
     let e = Conductor::closed("t.obj", mesh.clone(), 0).unwrap_err();
     assert!(e.to_string().contains("zero area"), "{e}");
 
-    // Within budget, yet not returned as it is.
+    // Within budget, yet not returned as it is: the sliver's long edge is
+    // flipped, which keeps every face and the surface.
     let out = to_budget(&mesh, 10_000).unwrap();
     assert_eq!(slivers(&out), 0);
     assert_eq!(open_edges(&out), (0, 0));
-    assert!(out.faces.len() < mesh.faces.len());
+    assert_eq!(out.faces.len(), mesh.faces.len());
+    assert!((out.area() - whole.area()).abs() < 1e-12);
     let fixed = maxwell(&[Conductor::closed("t.obj", out, 0).unwrap()], 1.0).unwrap();
     let cube_c = maxwell(&[Conductor::closed("cube", whole, 0).unwrap()], 1.0).unwrap();
     let (x, y) = (fixed.matrix[0][0], cube_c.matrix[0][0]);

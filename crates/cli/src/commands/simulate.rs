@@ -45,8 +45,23 @@ pub struct Args {
     /// electrostatic solver at the same poses (valid views are still found by the
     /// prior; docs/physics.md). Physics fields are |C̃ − C0| / C0 per site, and the
     /// scans file keeps C̃ and C0.
-    #[arg(long, default_value = "prior", value_parser = ["prior", "physics"])]
+    /// `surrogate` draws the fields from a trained surrogate p(C | g) given the
+    /// prior's fields at the same poses (docs/surrogate.md); the scans file keeps g.
+    #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "surrogate"])]
     response: String,
+    /// The surrogate model folder (with --response surrogate; default: the
+    /// bundled `models/surrogate`).
+    #[arg(long, value_name = "DIR")]
+    surrogate: Option<PathBuf>,
+    /// The surrogate's sampler: `ddim` (deterministic) or `ancestral`.
+    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
+    sampler: String,
+    /// The sampler's steps.
+    #[arg(long, default_value_t = 20)]
+    sampler_steps: usize,
+    /// Draws averaged per view (1: one sample of p(C | g)).
+    #[arg(long, default_value_t = 1)]
+    samples: usize,
     /// The physics settings (TOML: [electrodes] width, separation, lead, along,
     /// across; object_panels, object = "grounded" | "floating", eps_r); defaults
     /// in docs/physics.md.
@@ -105,6 +120,24 @@ pub fn run(a: Args) -> Result<()> {
         ("physics", file) => Some(super::physics::load_config(file.as_deref())?),
         (_, Some(_)) => bail!("--physics needs --response physics"),
         _ => None,
+    };
+    if a.surrogate.is_some() && a.response != "surrogate" {
+        bail!("--surrogate needs --response surrogate");
+    }
+    let surrogate = if a.response == "surrogate" {
+        let dir = match &a.surrogate {
+            Some(d) => d.clone(),
+            None => super::bundled_model("surrogate")?,
+        };
+        let s = proximity3d_model::surrogate::Surrogate::load(&dir)
+            .with_context(|| format!("--surrogate {}", dir.display()))?;
+        anyhow::ensure!(
+            a.sampler_steps > 0 && a.samples > 0,
+            "--sampler-steps and --samples must be at least 1"
+        );
+        Some((s, dir))
+    } else {
+        None
     };
     anyhow::ensure!(
         a.k > 0 && a.d_max > 0.0 && a.d_max.is_finite(),
@@ -231,6 +264,48 @@ pub fn run(a: Args) -> Result<()> {
         metadata.insert(
             "normalisation".into(),
             "|C - C0| / C0 per site, at most 1".into(),
+        );
+    }
+    if let Some((model, dir)) = &surrogate {
+        let prior_cfg = prior.config;
+        if model.sensor.content_hash() != sensor.content_hash() {
+            bail!(
+                "--surrogate {}: trained for sensor {}, not {}",
+                dir.display(),
+                model.sensor.name,
+                sensor.name
+            );
+        }
+        if model.file.prior != prior_cfg {
+            bail!(
+                "--surrogate {}: conditioned on prior fields with K = {}, d_max = {} m, direction seed {}; these are K = {}, d_max = {} m, seed {} (set --k, --d-max, --direction-seed to match)",
+                dir.display(),
+                model.file.prior.k,
+                model.file.prior.d_max,
+                model.file.prior.direction_seed,
+                prior_cfg.k,
+                prior_cfg.d_max,
+                prior_cfg.direction_seed
+            );
+        }
+        let sampler = proximity3d_model::surrogate::Sampler::parse(&a.sampler, a.sampler_steps)
+            .with_context(|| format!("--sampler {}", a.sampler))?;
+        let drawn = model
+            .generate(&fields, &sampler, a.samples, a.seed)
+            .with_context(|| format!("--surrogate {}", dir.display()))?;
+        prior_fields = Some(std::mem::replace(&mut fields, drawn));
+        response_model = "surrogate".into();
+        metadata.insert("surrogate".into(), dir.display().to_string());
+        metadata.insert(
+            "surrogate_weights_sha256".into(),
+            model.file.weights_sha256.clone(),
+        );
+        metadata.insert(
+            "surrogate_sampler".into(),
+            format!(
+                "{} {} steps, mean of {}",
+                a.sampler, a.sampler_steps, a.samples
+            ),
         );
     }
     let mut set = ScanSet::from_views(&sensor, &response_model, poses, fields, metadata);
