@@ -191,10 +191,7 @@ pub fn pose_input(p: &Pose, scale: f64) -> [f32; 9] {
     [b.x, b.y, b.z, r[0], r[1], r[2], r[3], r[4], r[5]].map(|v| v as f32)
 }
 
-fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
+use proximity3d_sim::perturb::normal;
 
 /// A pose as a tracker would report it: turned by up to `pose_rotation` about a
 /// random axis and moved by up to `pose_translation` along each axis.

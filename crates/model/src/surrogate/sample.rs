@@ -16,11 +16,9 @@ use crate::recon::net::SensorInputs;
 /// Views denoised together (one forward pass each step).
 pub const CHUNK: usize = 512;
 
-/// A standard normal draw (Box–Muller), the same on every platform.
+/// A standard normal draw in f32 ([`proximity3d_sim::perturb::normal`]).
 pub fn normal(rng: &mut ChaCha8Rng) -> f32 {
-    use rand::Rng;
-    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
-    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+    proximity3d_sim::perturb::normal(rng) as f32
 }
 
 /// The generator of view `index` under `seed`.
