@@ -383,7 +383,7 @@ fn sanity(out: &std::path::Path) -> Result<()> {
                 })
                 .collect();
             // One call: the ball is decimated and factored once for every gap.
-            let f = model.fields(&ball, &poses, &|| {})?;
+            let f = model.fields(&ball, &poses, 0, &|| {})?;
             for ((&gap, pose), c) in gaps.iter().zip(&poses).zip(&f.fields) {
                 if case == ObjectCase::Grounded {
                     let g = prior.respond_serial(&scene, &m, pose);

@@ -64,6 +64,9 @@ enum Command {
     /// Evaluate reconstructors (and the proximity hull) on a dataset split: the
     /// paper's table, per-object metrics, galleries and a report.
     Eval(commands::eval::Args),
+    /// Score predicted fields (calibrated g, physics, surrogates) against a
+    /// reference dataset's fields at the same poses: the paper's Table 2.
+    CompareFields(commands::fields::Args),
     /// The whole pipeline on one object: simulate 64 views, reconstruct with the
     /// bundled models, compare with the ground truth and the proximity hull, and
     /// draw it (out/demo by default).
@@ -139,6 +142,7 @@ fn main() {
         Command::Train(c) => commands::train::run(c),
         Command::Reconstruct(a) => commands::recon::reconstruct(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::CompareFields(a) => commands::fields::run(a),
         Command::Demo(a) => commands::demo::run(a),
         Command::Physics(c) => commands::physics::run(c),
         Command::Grasp(c) => commands::grasp::run(c),

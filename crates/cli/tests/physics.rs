@@ -158,6 +158,37 @@ fn simulate_with_physics_keeps_the_raw_capacitances() {
         o,
     ]);
     assert!(e.contains("--physics needs --response physics"), "{e}");
+    // Settings with a readout are the bench-sensor stand-in's, never physics'.
+    std::fs::write(&cfg, "[readout]\nnoise = 1e-4\n").unwrap();
+    let e = run_err(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "1",
+        "--response",
+        "physics",
+        "--physics",
+        c,
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("--response bench-stand-in"), "{e}");
+    std::fs::write(&cfg, "object = \"floating\"\n").unwrap();
+    let e = run_err(&[
+        "simulate",
+        "--mesh",
+        m,
+        "--views",
+        "1",
+        "--response",
+        "bench-stand-in",
+        "--physics",
+        c,
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("needs a [readout] section"), "{e}");
 }
 
 #[test]
@@ -246,6 +277,45 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
     );
     assert_eq!(t.file.scales, s.file.scales);
 
+    // Table 2's rows on the val split: physics against itself is exact, and
+    // every row is scored on the same views.
+    let v = run_json(&[
+        "compare-fields",
+        "--reference",
+        d,
+        "--split",
+        "val",
+        "--calibrate-on",
+        d,
+        "--physics",
+        d,
+        "--surrogate",
+        &format!("pre={}", run.display()),
+        "--samples",
+        "2",
+        "--sampler-steps",
+        "2",
+    ]);
+    let rows = v["rows"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["model"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "g, calibrated per channel",
+            "physics",
+            "pre, seed 0",
+            "pre, mean of 2"
+        ]
+    );
+    assert_eq!(rows[1]["rmse"], 0.0);
+    assert!((rows[1]["pearson"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+    for r in rows {
+        assert_eq!(r["views"], rows[0]["views"]);
+        assert!(r["rmse"].as_f64().unwrap().is_finite(), "{r}");
+    }
+    let e = run_err(&["compare-fields", "--reference", d, "--split", "val"]);
+    assert!(e.contains("nothing to compare"), "{e}");
+
     // It draws fields for simulate, keeping g beside them, and refuses prior
     // fields made with other settings than the ones it was conditioned on.
     let mesh = dir.path().join("ball.ply");
@@ -331,5 +401,8 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
         "--out",
         dir.path().join("bad").to_str().unwrap(),
     ]);
-    assert!(e.contains("physics dataset") && e.contains("prior"), "{e}");
+    assert!(
+        e.contains("physics or bench-stand-in dataset") && e.contains("prior"),
+        "{e}"
+    );
 }

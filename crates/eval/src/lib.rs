@@ -19,6 +19,7 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod field_eval;
 pub mod gallery;
 pub mod grasp_eval;
 pub mod harness;

@@ -32,6 +32,27 @@ pub struct ElectrodeSettings {
     pub along: usize,
     /// Panel rows across a strip's width (graded towards its edges when > 2).
     pub across: usize,
+    /// Fabrication tolerance of the strips' widths: each weft and warp gets its
+    /// own width, × (1 ± width_jitter) drawn uniformly (0: as designed).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub width_jitter: f64,
+    /// Fabrication tolerance of the strips' placement: each weft and warp is
+    /// moved sideways, in the surface, by up to ± spacing_jitter site pitches
+    /// drawn uniformly, so the spacing between neighbouring lines varies
+    /// (0: as designed).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub spacing_jitter: f64,
+    /// Seed of the fabrication draws, one per line.
+    #[serde(skip_serializing_if = "is_default")]
+    pub jitter_seed: u64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+fn is_default(x: &u64) -> bool {
+    *x == 0
 }
 
 impl Default for ElectrodeSettings {
@@ -42,6 +63,9 @@ impl Default for ElectrodeSettings {
             lead: 0.5,
             along: 4,
             across: 2,
+            width_jitter: 0.0,
+            spacing_jitter: 0.0,
+            jitter_seed: 0,
         }
     }
 }
@@ -71,6 +95,16 @@ impl ElectrodeSettings {
         }
         if !(1..=64).contains(&self.along) {
             return bad("along", self.along as f64, "1 to 64 panels between sites");
+        }
+        if !(self.width_jitter.is_finite() && (0.0..=0.5).contains(&self.width_jitter)) {
+            return bad("width_jitter", self.width_jitter, "0 to 0.5 of the width");
+        }
+        if !(self.spacing_jitter.is_finite() && (0.0..=0.5).contains(&self.spacing_jitter)) {
+            return bad(
+                "spacing_jitter",
+                self.spacing_jitter,
+                "0 to 0.5 site pitches",
+            );
         }
         if !(1..=16).contains(&self.across) {
             return bad(
@@ -149,14 +183,14 @@ pub fn layout(m: &SensingManifold, s: &ElectrodeSettings) -> Result<Electrodes, 
     let mut site_weft = vec![0; m.len()];
     let mut site_warp = vec![0; m.len()];
     for (a, sites) in wefts.iter().enumerate() {
-        let mesh = strip(m, sites, 1, 0.0, &s);
+        let mesh = strip(m, sites, 1, 0.0, &s, fabricated(&s, a));
         conductors.push(Conductor::sheet(&format!("weft {a}"), mesh, a)?);
         for &j in sites {
             site_weft[j] = a;
         }
     }
     for (b, sites) in warps.iter().enumerate() {
-        let mesh = strip(m, sites, 0, -s.separation, &s);
+        let mesh = strip(m, sites, 0, -s.separation, &s, fabricated(&s, nw + b));
         conductors.push(Conductor::sheet(&format!("warp {b}"), mesh, nw + b)?);
         for &j in sites {
             site_warp[j] = nw + b;
@@ -170,14 +204,27 @@ pub fn layout(m: &SensingManifold, s: &ElectrodeSettings) -> Result<Electrodes, 
     })
 }
 
+/// As fabricated, line `line` (wefts first): its width (m) and its sideways
+/// shift (site pitches), drawn from the line's own generator so that one line's
+/// draw does not depend on how many others there are.
+fn fabricated(s: &ElectrodeSettings, line: usize) -> (f64, f64) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+        s.jitter_seed ^ (line as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    );
+    let (u, v): (f64, f64) = (rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0));
+    (s.width * (1.0 + s.width_jitter * u), s.spacing_jitter * v)
+}
+
 /// A strip through `sites` in order, along frame column `axis`, offset `offset`
-/// along the normal.
+/// along the normal, of `width` (m) and moved `shift` site pitches sideways.
 fn strip(
     m: &SensingManifold,
     sites: &[usize],
     axis: usize,
     offset: f64,
     s: &ElectrodeSettings,
+    (width, shift): (f64, f64),
 ) -> TriMesh {
     let p: Vec<DVec3> = sites.iter().map(|&j| m.sites[j]).collect();
     let frames: Vec<DMat3> = sites.iter().map(|&j| m.frames[j]).collect();
@@ -225,7 +272,7 @@ fn strip(
             stations.push((p[last] + tl * lead * k as f64 / lead_steps as f64, tl, nl));
         }
     }
-    ribbon(&stations, offset, s)
+    ribbon(&stations, offset, width, shift * pitch, s.across)
 }
 
 /// The cubic Hermite curve from p0 (tangent m0) to p1 (tangent m1) at u ∈ [0, 1], and
@@ -243,12 +290,19 @@ fn hermite(p0: DVec3, m0: DVec3, p1: DVec3, m1: DVec3, u: f64) -> (DVec3, DVec3)
     (c, d)
 }
 
-/// A ribbon of the settings' width over the stations, `offset` along their normals.
-fn ribbon(stations: &[(DVec3, DVec3, DVec3)], offset: f64, s: &ElectrodeSettings) -> TriMesh {
-    let across: Vec<f64> = (0..=s.across)
+/// A ribbon `width` wide (m) of `rows` panel rows over the stations, `offset`
+/// along their normals and `shift` (m) sideways.
+fn ribbon(
+    stations: &[(DVec3, DVec3, DVec3)],
+    offset: f64,
+    width: f64,
+    shift: f64,
+    rows: usize,
+) -> TriMesh {
+    let across: Vec<f64> = (0..=rows)
         .map(|i| {
-            let u = i as f64 / s.across as f64;
-            if s.across > 2 {
+            let u = i as f64 / rows as f64;
+            if rows > 2 {
                 -0.5 * (std::f64::consts::PI * u).cos()
             } else {
                 u - 0.5
@@ -261,13 +315,13 @@ fn ribbon(stations: &[(DVec3, DVec3, DVec3)], offset: f64, s: &ElectrodeSettings
         let n = (n - t * t.dot(n)).normalize();
         let side = n.cross(t);
         for &w in &across {
-            vertices.push(c + n * offset + side * (w * s.width));
+            vertices.push(c + n * offset + side * (w * width + shift));
         }
     }
     let k = across.len();
     let mut faces = Vec::new();
     for i in 0..stations.len() - 1 {
-        for j in 0..s.across {
+        for j in 0..rows {
             let (a, b) = ((i * k + j) as u32, (i * k + j + 1) as u32);
             let (c, d) = (a + k as u32, b + k as u32);
             faces.push([a, b, d]);

@@ -187,14 +187,49 @@ impl SensorSystem {
         if let Ok(mut b) = self.buffers.lock() {
             b.push((k_eo, k_oe));
         }
+        let sites = self.site_capacitances(&q_e);
+        check_physical(&sites, &self.baseline, case)?;
         Ok(View {
-            sites: self.site_capacitances(&q_e),
+            sites,
             iterations,
             residual,
             assemble_s,
             solve_s: clock.elapsed().as_secs_f64() - assemble_s,
         })
     }
+}
+
+/// How far above C0 a grounded object's site may read before the solve is
+/// called wrong: well above the solver's error (≈ 0.2 % of ΔC against FastCap2).
+const GROUNDED_SLACK: f64 = 1e-3;
+
+/// Refuses site capacitances no conductor could give: any at or below zero,
+/// above C0 (1 + 10⁻³) with the object grounded (a grounded conductor only
+/// shields, so each mutual capacitance drops), or above 2 C0 with it floating.
+/// An ill-conditioned object system (thin sheets or strands whose panels nearly
+/// touch) gives such values while its pivots still pass: two corpus objects read
+/// from −470 C0 to 290 C0.
+fn check_physical(sites: &[f64], baseline: &[f64], case: ObjectCase) -> Result<(), PhysicsError> {
+    let most = match case {
+        ObjectCase::Grounded => 1.0 + GROUNDED_SLACK,
+        ObjectCase::Floating => 2.0,
+    };
+    for (j, (c, c0)) in sites.iter().zip(baseline).enumerate() {
+        let r = c / c0;
+        if !(r > 0.0 && r <= most) {
+            return Err(PhysicsError::Singular {
+                reason: format!(
+                    "site {j} reads {r:.4} C0, outside (0, {most}] C0 for a {} object \
+                     (thin parts whose panels nearly touch?)",
+                    match case {
+                        ObjectCase::Grounded => "grounded",
+                        ObjectCase::Floating => "floating",
+                    }
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 impl ObjectSystem {
@@ -341,4 +376,24 @@ fn to_f32(m: &Mat<f64>) -> Mat<f32> {
 
 fn to_f64(m: &Mat<f32>) -> Mat<f64> {
     Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn site_capacitances_no_conductor_could_give_are_refused() {
+        let c0 = [2.0, 4.0];
+        let ok = |sites: [f64; 2], case| check_physical(&sites, &c0, case).is_ok();
+        assert!(ok([1.9, 3.0], ObjectCase::Grounded));
+        assert!(ok([2.001, 4.0], ObjectCase::Grounded));
+        assert!(!ok([2.01, 4.0], ObjectCase::Grounded));
+        assert!(!ok([1.0, -0.1], ObjectCase::Grounded));
+        assert!(!ok([1.0, f64::NAN], ObjectCase::Grounded));
+        assert!(ok([3.0, 4.0], ObjectCase::Floating));
+        assert!(!ok([4.5, 4.0], ObjectCase::Floating));
+        let e = check_physical(&[1.0, -8.0], &c0, ObjectCase::Grounded).unwrap_err();
+        assert!(e.to_string().contains("site 1 reads -2.0000 C0"), "{e}");
+    }
 }

@@ -171,3 +171,86 @@ fn a_file_electrode_section_gives_the_grid_s_strips_and_a_grid_is_not_needed() {
     let e = layout(&file, &s).unwrap_err().to_string();
     assert!(e.contains("no electrode section"), "{e}");
 }
+
+#[test]
+fn fabrication_jitter_varies_each_strip_within_its_tolerance_and_is_seeded() {
+    let m = Preset::Hemisphere.build();
+    let nominal = layout(&m, &ElectrodeSettings::default()).unwrap();
+    let s = ElectrodeSettings {
+        width_jitter: 0.1,
+        spacing_jitter: 0.05,
+        jitter_seed: 3,
+        ..ElectrodeSettings::default()
+    };
+    let built = layout(&m, &s).unwrap();
+    let ratios: Vec<f64> = built
+        .conductors
+        .iter()
+        .zip(&nominal.conductors)
+        .map(|(b, n)| b.area() / n.area())
+        .collect();
+    // The area follows the width: within ±10 %, a little more for the shift on
+    // the curved dome; and the lines differ.
+    for (i, r) in ratios.iter().enumerate() {
+        assert!((0.89..=1.11).contains(r), "strip {i}: area ratio {r}");
+    }
+    let spread = ratios.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+        - ratios.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert!(spread > 0.05, "the widths barely differ: {spread}");
+    // Each strip's centre line moves sideways by its shift, at most 0.05
+    // pitches: the mean displacement of its vertices (the width's change is
+    // symmetric about the centre line and cancels), and most lines do move.
+    let pitch = m
+        .edges
+        .iter()
+        .map(|&[a, b]| (m.sites[a as usize] - m.sites[b as usize]).length())
+        .fold(0.0, f64::max);
+    let mut moved = 0;
+    for (i, (b, n)) in built.conductors.iter().zip(&nominal.conductors).enumerate() {
+        let k = b.mesh.vertices.len() as f64;
+        let d: DVec3 = b
+            .mesh
+            .vertices
+            .iter()
+            .zip(&n.mesh.vertices)
+            .map(|(p, q)| *p - *q)
+            .sum::<DVec3>()
+            / k;
+        assert!(
+            d.length() <= 0.05 * pitch + 1e-9,
+            "strip {i} moved {}",
+            d.length()
+        );
+        moved += (d.length() > 1e-3 * pitch) as usize;
+    }
+    let lines = built.conductors.len();
+    assert!(moved > lines / 2, "{moved} of {lines} strips moved");
+    // The same seed gives the same strips; another seed others.
+    let again = layout(&m, &s).unwrap();
+    assert_eq!(
+        again.conductors[4].mesh.vertices,
+        built.conductors[4].mesh.vertices
+    );
+    let other = layout(
+        &m,
+        &ElectrodeSettings {
+            jitter_seed: 4,
+            ..s
+        },
+    )
+    .unwrap();
+    assert_ne!(
+        other.conductors[4].mesh.vertices,
+        built.conductors[4].mesh.vertices
+    );
+    // Out of range: named.
+    let e = layout(
+        &m,
+        &ElectrodeSettings {
+            width_jitter: 0.7,
+            ..s
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("width_jitter"), "{e}");
+}

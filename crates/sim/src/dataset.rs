@@ -302,12 +302,10 @@ impl DatasetManifest {
             sensor: sensor.name.clone(),
             sensor_hash: sensor.content_hash(),
             channels: sensor.len(),
-            response_model: if spec.physics.is_some() {
-                "physics"
-            } else {
-                "geometric_prior"
-            }
-            .into(),
+            response_model: spec
+                .physics
+                .map_or("geometric_prior", |p| p.response_name())
+                .into(),
             seed: spec.seed,
             views_per_object: spec.views,
             procedural_resolution: spec.procedural_resolution,
@@ -530,7 +528,7 @@ pub fn build_object(
         None => ScanSet::from_views(sensor, prior.name(), poses, prior_fields, metadata),
         Some(model) => {
             let pf = model
-                .fields(scene.mesh(), &poses, &|| {})
+                .fields(scene.mesh(), &poses, key, &|| {})
                 .map_err(|e| err(e.to_string()))?;
             metadata.insert(
                 "physics".to_string(),
@@ -541,7 +539,8 @@ pub fn build_object(
                 "physics_object_panels".to_string(),
                 pf.object_panels.to_string(),
             );
-            let mut set = ScanSet::from_views(sensor, "physics", poses, pf.fields, metadata);
+            let name = model.config.response_name();
+            let mut set = ScanSet::from_views(sensor, name, poses, pf.fields, metadata);
             set.raw = Some(pf.raw);
             set.prior_fields = Some(prior_fields);
             set

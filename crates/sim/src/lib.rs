@@ -8,6 +8,7 @@ pub mod felt;
 pub mod hull;
 pub mod perturb;
 pub mod physics;
+pub mod readout;
 pub mod response;
 pub mod scan_set;
 pub mod scanner;

@@ -253,3 +253,63 @@ fn a_physics_dataset_keeps_the_prior_fields_and_raw_capacitances_and_verifies() 
     };
     assert!(build(&other, &sensor, d.path(), (0, 1), &|_, _, _| {}).is_err());
 }
+
+#[test]
+fn a_bench_stand_in_dataset_is_named_so_and_departs_from_physics_at_the_same_poses() {
+    use proximity3d_physics::electrodes::ElectrodeSettings;
+    use proximity3d_sim::physics::{PhysicsConfig, STAND_IN};
+    let sensor = Preset::Hemisphere.build();
+    let coarse = ElectrodeSettings {
+        along: 2,
+        ..ElectrodeSettings::default()
+    };
+    let physics = PhysicsConfig {
+        electrodes: coarse,
+        object_panels: 200,
+        ..PhysicsConfig::default()
+    };
+    let stand_in = PhysicsConfig {
+        electrodes: ElectrodeSettings {
+            along: 2,
+            ..PhysicsConfig::bench_stand_in().electrodes
+        },
+        object_panels: 200,
+        ..PhysicsConfig::bench_stand_in()
+    };
+    assert_eq!(physics.response_name(), "physics");
+    assert_eq!(stand_in.response_name(), STAND_IN);
+    let mut sets = Vec::new();
+    for cfg in [physics, stand_in] {
+        let d = tempfile::tempdir().unwrap();
+        let s = BuildSpec {
+            views: 2,
+            physics: Some(cfg),
+            ..spec(vec![], 1)
+        };
+        let r = build(&s, &sensor, d.path(), (0, 1), &|_, _, _| {}).unwrap();
+        assert!(r.failed.is_empty(), "{:?}", r.failed);
+        let m = DatasetManifest::read(d.path()).unwrap();
+        assert_eq!(m.response_model, cfg.response_name());
+        assert!(problems(d.path()).is_empty(), "{:?}", problems(d.path()));
+        let o = &m.objects[0];
+        let set =
+            proximity3d_sim::ScanSet::read(&DatasetManifest::scans_path(d.path(), &o.id)).unwrap();
+        assert_eq!(set.response_model, cfg.response_name());
+        sets.push(set);
+    }
+    let (p, s) = (&sets[0], &sets[1]);
+    // The same poses and prior fields; other fields and other raw readings.
+    assert_eq!(p.prior_fields, s.prior_fields);
+    assert_eq!(p.poses.len(), s.poses.len());
+    for (a, b) in p.fields.iter().zip(&s.fields) {
+        assert!(a != b);
+        // The floating object's fields are weaker than the grounded one's.
+        let (ma, mb) = (
+            a.iter().sum::<f32>() / a.len() as f32,
+            b.iter().sum::<f32>() / b.len() as f32,
+        );
+        assert!(mb < ma, "stand-in mean {mb} against physics {ma}");
+    }
+    let (rp, rs) = (p.raw.as_ref().unwrap(), s.raw.as_ref().unwrap());
+    assert_ne!(rp.baseline, rs.baseline);
+}

@@ -73,10 +73,15 @@ pub struct BuildArgs {
     no_rotate: bool,
     /// The response model: `prior`, or `physics` (electrostatic fields at the
     /// prior's valid views; the scans also keep the prior's fields and the raw
-    /// capacitances; docs/physics.md).
-    #[arg(long, default_value = "prior", value_parser = ["prior", "physics"])]
+    /// capacitances; docs/physics.md), or `bench-stand-in`: physics with a
+    /// floating object, the electrodes' fabrication spread and a readout's gain,
+    /// offset, crosstalk and noise, standing in for a bench sensor's measured
+    /// fields (docs/surrogate.md).
+    #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "bench-stand-in"])]
     response: String,
-    /// The physics settings (TOML; see `simulate --physics`).
+    /// The physics settings (TOML; see `simulate --physics`). With
+    /// `--response bench-stand-in`, a file with a `[readout]` section replaces the
+    /// stand-in's settings.
     #[arg(long, value_name = "FILE.toml")]
     physics: Option<PathBuf>,
     /// Rays per site (K).
@@ -184,11 +189,7 @@ fn build(a: BuildArgs) -> Result<()> {
             size_max: a.size_max,
             rotate: !a.no_rotate,
         },
-        physics: match (a.response.as_str(), &a.physics) {
-            ("physics", file) => Some(super::physics::load_config(file.as_deref())?),
-            (_, Some(_)) => anyhow::bail!("--physics needs --response physics"),
-            _ => None,
-        },
+        physics: super::physics::for_response(&a.response, a.physics.as_deref())?,
     };
     for (d, _) in &spec.mesh_dirs {
         anyhow::ensure!(d.is_dir(), "--meshes {}: not a folder", d.display());

@@ -1,6 +1,7 @@
 pub mod dataset;
 pub mod demo;
 pub mod eval;
+pub mod fields;
 pub mod grasp;
 pub mod mesh;
 pub mod metrics;

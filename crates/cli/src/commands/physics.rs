@@ -76,6 +76,41 @@ pub fn load_config(
     Ok(cfg)
 }
 
+/// The physics settings of `--response R [--physics FILE]`: none for a model
+/// that is not physics'; for `physics` the file over the defaults; for
+/// `bench-stand-in` the stand-in's settings, or a file that has a readout.
+pub fn for_response(
+    response: &str,
+    file: Option<&std::path::Path>,
+) -> Result<Option<proximity3d_sim::physics::PhysicsConfig>> {
+    use proximity3d_sim::physics::{PhysicsConfig, STAND_IN};
+    match (response, file) {
+        ("physics", file) => {
+            let cfg = load_config(file)?;
+            if let (Some(f), STAND_IN) = (file, cfg.response_name()) {
+                anyhow::bail!(
+                    "--physics {}: it describes the bench-sensor stand-in (a readout or a \
+                     fabrication spread); use --response {STAND_IN}",
+                    f.display()
+                );
+            }
+            Ok(Some(cfg))
+        }
+        (STAND_IN, None) => Ok(Some(PhysicsConfig::bench_stand_in())),
+        (STAND_IN, Some(f)) => {
+            let cfg = load_config(Some(f))?;
+            anyhow::ensure!(
+                cfg.readout.is_some(),
+                "--physics {}: the bench-sensor stand-in needs a [readout] section",
+                f.display()
+            );
+            Ok(Some(cfg))
+        }
+        (_, Some(_)) => anyhow::bail!("--physics needs --response physics or {STAND_IN}"),
+        _ => Ok(None),
+    }
+}
+
 pub fn run(c: PhysicsCommand) -> Result<()> {
     match c {
         PhysicsCommand::Capacitance(a) => capacitance(a),

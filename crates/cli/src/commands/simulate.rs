@@ -45,9 +45,12 @@ pub struct Args {
     /// electrostatic solver at the same poses (valid views are still found by the
     /// prior; docs/physics.md). Physics fields are |C̃ − C0| / C0 per site, and the
     /// scans file keeps C̃ and C0.
+    /// `bench-stand-in` is physics with a floating object, the electrodes'
+    /// fabrication spread and a readout's gain, offset, crosstalk and noise: a
+    /// stand-in for a bench sensor's measured fields, never measured itself.
     /// `surrogate` draws the fields from a trained surrogate p(C | g) given the
     /// prior's fields at the same poses (docs/surrogate.md); the scans file keeps g.
-    #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "surrogate"])]
+    #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "bench-stand-in", "surrogate"])]
     response: String,
     /// The surrogate model folder (with --response surrogate; default: the
     /// bundled `models/surrogate`).
@@ -116,11 +119,7 @@ struct Summary {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let physics = match (a.response.as_str(), &a.physics) {
-        ("physics", file) => Some(super::physics::load_config(file.as_deref())?),
-        (_, Some(_)) => bail!("--physics needs --response physics"),
-        _ => None,
-    };
+    let physics = super::physics::for_response(&a.response, a.physics.as_deref())?;
     if a.surrogate.is_some() && a.response != "surrogate" {
         bail!("--surrogate needs --response surrogate");
     }
@@ -249,22 +248,23 @@ pub fn run(a: Args) -> Result<()> {
             .with_context(|| format!("the {} sensor's electrodes", sensor.name))?;
         let pb = super::progress(poses.len() as u64, "physics views");
         let pf = model
-            .fields(scene.mesh(), &poses, &|| pb.inc(1))
+            .fields(scene.mesh(), &poses, a.seed, &|| pb.inc(1))
             .with_context(|| format!("physics fields of {}", a.mesh.display()))?;
         pb.finish_and_clear();
         prior_fields = Some(std::mem::replace(&mut fields, pf.fields));
         raw = Some(pf.raw);
-        response_model = "physics".into();
+        response_model = cfg.response_name().into();
         metadata.insert("physics".into(), serde_json::to_string(&cfg)?);
         metadata.insert(
             "physics_solver".into(),
             proximity3d_sim::physics::SOLVER.into(),
         );
         metadata.insert("physics_object_panels".into(), pf.object_panels.to_string());
-        metadata.insert(
-            "normalisation".into(),
-            "|C - C0| / C0 per site, at most 1".into(),
-        );
+        let normalisation = match cfg.readout {
+            None => "|C - C0| / C0 per site, at most 1",
+            Some(_) => "|r - b| / C0 of the designed sensor per site, at most 1 (r: reading, b: baseline capture)",
+        };
+        metadata.insert("normalisation".into(), normalisation.into());
     }
     if let Some((model, dir)) = &surrogate {
         let prior_cfg = prior.config;

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use proximity3d_sensor::FieldUnits;
 use proximity3d_sim::dataset::DatasetManifest;
+use proximity3d_sim::physics::STAND_IN;
 use proximity3d_sim::scan_set::ScanSet;
 use rayon::prelude::*;
 
@@ -111,12 +112,12 @@ pub fn load_split(
     skip_missing: bool,
 ) -> Result<(Vec<SurrogateObject>, usize), DataError> {
     let m = DatasetManifest::read(dir).map_err(|e| derr(dir, e))?;
-    if m.response_model != "physics" {
+    if m.response_model != "physics" && m.response_model != STAND_IN {
         return Err(derr(
             dir,
             format!(
                 "its fields come from the {} model; the surrogate learns from a physics \
-                 dataset (dataset build --response physics)",
+                 or bench-stand-in dataset (dataset build --response physics)",
                 m.response_model
             ),
         ));

@@ -104,6 +104,17 @@ impl Surrogate {
                 ));
             }
         }
+        let range = &file.scales.field_range;
+        if range.len() != n
+            || range
+                .iter()
+                .any(|&[lo, hi]| !(0.0..=1.0).contains(&lo) || !(lo..=1.0).contains(&hi))
+        {
+            return Err(ferr(
+                &mt,
+                format!("scales.field_range needs {n} ranges [lo, hi] with 0 ≤ lo ≤ hi ≤ 1"),
+            ));
+        }
         let sp = dir.join("sensor.json");
         let (sensor, _) = SensingManifold::read(&sp).map_err(|e| ferr(&sp, e))?;
         if sensor.content_hash() != file.sensor.hash {

@@ -118,31 +118,61 @@ impl TrainSurrogateConfig {
 }
 
 /// The standardisations of the fields C and the conditions g (a mean per
-/// channel, one standard deviation each).
+/// channel, one standard deviation each), and the range each channel's field
+/// took in training.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SurrogateScales {
     /// Of C.
     pub field: InputScale,
     /// Of g.
     pub prior: InputScale,
+    /// The smallest and largest field each channel took in training (proximity
+    /// units).
+    pub field_range: Vec<[f32; 2]>,
 }
 
 impl SurrogateScales {
-    /// The physical range of a field, [0, 1] in proximity units, standardised
-    /// per channel: the bounds x̂_0 is clipped to while sampling.
+    /// The bounds x̂_0 is clipped to while sampling, standardised per channel:
+    /// each channel's training range, widened by a tenth of it on either side
+    /// and kept inside the physical [0, 1].
+    ///
+    /// The physical range alone is too loose a bound: a field's σ is about 0.01,
+    /// so [0, 1] spans some 100σ, and the first step's x̂_0 = (x_t − √(1−ᾱ) ε̂)/√ᾱ,
+    /// with √ᾱ about 10⁻⁴, carries any error in ε̂ that far (a pre-training
+    /// run sampled this way had an RMSE of 0.18 against fields of σ 0.01).
     pub fn field_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let f = &self.field;
-        (
-            f.mean.iter().map(|m| (0.0 - m) / f.std).collect(),
-            f.mean.iter().map(|m| (1.0 - m) / f.std).collect(),
-        )
+        let widen = |[lo, hi]: [f32; 2]| {
+            let pad = 0.1 * (hi - lo);
+            ((lo - pad).max(0.0), (hi + pad).min(1.0))
+        };
+        f.mean
+            .iter()
+            .zip(&self.field_range)
+            .map(|(m, &r)| {
+                let (lo, hi) = widen(r);
+                ((lo - m) / f.std, (hi - m) / f.std)
+            })
+            .unzip()
     }
 
     /// From every view of `objects`.
     pub fn of(objects: &[SurrogateObject]) -> Self {
+        let n = objects
+            .iter()
+            .flat_map(|o| &o.fields)
+            .next()
+            .map_or(0, Vec::len);
+        let mut field_range = vec![[f32::INFINITY, f32::NEG_INFINITY]; n];
+        for view in objects.iter().flat_map(|o| &o.fields) {
+            for (r, &x) in field_range.iter_mut().zip(view) {
+                *r = [r[0].min(x), r[1].max(x)];
+            }
+        }
         SurrogateScales {
             field: InputScale::of_views(objects.iter().flat_map(|o| &o.fields)),
             prior: InputScale::of_views(objects.iter().flat_map(|o| &o.prior)),
+            field_range,
         }
     }
 }
@@ -377,7 +407,17 @@ pub fn train_surrogate(
     let scales = match start {
         Some(s) => {
             net = crate::store::load_into(net, s.weights).map_err(|e| ferr(s.weights, e))?;
-            s.scales
+            // The standardisations stay (g keeps its meaning); the range grows to
+            // hold the new fields too.
+            let mut scales = s.scales;
+            for (r, new) in scales
+                .field_range
+                .iter_mut()
+                .zip(SurrogateScales::of(train).field_range)
+            {
+                *r = [r[0].min(new[0]), r[1].max(new[1])];
+            }
+            scales
         }
         None => SurrogateScales::of(train),
     };

@@ -1,0 +1,179 @@
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use proximity3d_eval::field_eval::{first_pose_mismatch, scores, Calibration, FieldScores};
+use proximity3d_model::surrogate::data::{load_split, SurrogateObject};
+use proximity3d_model::surrogate::{Sampler, Surrogate};
+use proximity3d_sim::dataset::DatasetManifest;
+use serde::Serialize;
+
+/// Scores ways of predicting a field without measuring it against a reference
+/// dataset's fields at the same poses, in the layout of the paper's Table 2
+/// (docs/surrogate.md): the prior g with a per-channel linear calibration,
+/// physics, and surrogates drawn given g (DDIM with a fixed seed, and the mean
+/// of --samples draws). MAE and RMSE over all readings; Pearson and Spearman of
+/// each view's field across the channels, averaged over the views.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The fields to match: a dataset whose scans keep the prior's fields
+    /// beside their own (physics or bench-stand-in).
+    #[arg(long, value_name = "DATASET")]
+    reference: PathBuf,
+    /// The reference's split that is scored.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Fit the calibrated-g row on this dataset's `train` split (C against g,
+    /// per channel).
+    #[arg(long, value_name = "DATASET")]
+    calibrate_on: Option<PathBuf>,
+    /// A physics dataset of the same objects and poses (the same meshes, seed
+    /// and scan settings): the physics-only row.
+    #[arg(long, value_name = "DATASET")]
+    physics: Option<PathBuf>,
+    /// A surrogate row, as LABEL=DIR (repeatable).
+    #[arg(long, value_name = "LABEL=DIR")]
+    surrogate: Vec<String>,
+    /// The surrogate rows' sampler: `ddim` (η = 0) or `ancestral`.
+    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
+    sampler: String,
+    /// The sampler's steps.
+    #[arg(long, default_value_t = 20)]
+    sampler_steps: usize,
+    /// Draws averaged in each surrogate's second row.
+    #[arg(long, default_value_t = 8)]
+    samples: usize,
+    /// The draws' seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct Row {
+    model: String,
+    #[serde(flatten)]
+    scores: FieldScores,
+}
+
+#[derive(Serialize)]
+struct Output {
+    reference: PathBuf,
+    response_model: String,
+    split: String,
+    objects: usize,
+    rows: Vec<Row>,
+}
+
+fn split_of(dir: &Path, split: &str) -> Result<Vec<SurrogateObject>> {
+    let (objects, _) = load_split(dir, split, false)?;
+    anyhow::ensure!(
+        !objects.is_empty(),
+        "{}: no objects in split {split}",
+        dir.display()
+    );
+    Ok(objects)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    anyhow::ensure!(
+        a.sampler_steps > 0 && a.samples > 0,
+        "--sampler-steps and --samples must be at least 1"
+    );
+    let manifest = DatasetManifest::read(&a.reference)
+        .with_context(|| format!("--reference {}", a.reference.display()))?;
+    let reference = split_of(&a.reference, &a.split)
+        .with_context(|| format!("--reference {}", a.reference.display()))?;
+    let truth: Vec<Vec<f32>> = reference.iter().flat_map(|o| o.fields.clone()).collect();
+    let g: Vec<Vec<f32>> = reference.iter().flat_map(|o| o.prior.clone()).collect();
+    let mut rows = Vec::new();
+    if let Some(d) = &a.calibrate_on {
+        let train =
+            split_of(d, "train").with_context(|| format!("--calibrate-on {}", d.display()))?;
+        let cal = Calibration::fit(&train);
+        rows.push(Row {
+            model: "g, calibrated per channel".into(),
+            scores: scores(&cal.apply(&g), &truth),
+        });
+    }
+    if let Some(d) = &a.physics {
+        let physics =
+            split_of(d, &a.split).with_context(|| format!("--physics {}", d.display()))?;
+        if let Some(why) = first_pose_mismatch(&physics, &reference) {
+            bail!(
+                "--physics {}: not the reference's objects and poses ({why}); build it from the same meshes with the same seed",
+                d.display()
+            );
+        }
+        let p: Vec<Vec<f32>> = physics.iter().flat_map(|o| o.fields.clone()).collect();
+        rows.push(Row {
+            model: "physics".into(),
+            scores: scores(&p, &truth),
+        });
+    }
+    for spec in &a.surrogate {
+        let Some((label, dir)) = spec.split_once('=') else {
+            bail!("--surrogate {spec}: write it as LABEL=DIR");
+        };
+        let model =
+            Surrogate::load(Path::new(dir)).with_context(|| format!("--surrogate {dir}"))?;
+        if model.sensor.content_hash() != manifest.sensor_hash {
+            bail!(
+                "--surrogate {dir}: trained for sensor {}, the reference is {}",
+                model.sensor.name,
+                manifest.sensor
+            );
+        }
+        if model.file.prior != manifest.prior {
+            bail!("--surrogate {dir}: conditioned on other prior settings than the reference's");
+        }
+        let sampler = Sampler::parse(&a.sampler, a.sampler_steps)
+            .with_context(|| format!("--sampler {}", a.sampler))?;
+        let pb = super::progress(2, label);
+        for (k, name) in [
+            (1, format!("{label}, seed {}", a.seed)),
+            (a.samples, format!("{label}, mean of {}", a.samples)),
+        ] {
+            let drawn = model
+                .generate(&g, &sampler, k, a.seed)
+                .with_context(|| format!("--surrogate {dir}"))?;
+            rows.push(Row {
+                model: name,
+                scores: scores(&drawn, &truth),
+            });
+            pb.inc(1);
+        }
+        pb.finish_and_clear();
+    }
+    if rows.is_empty() {
+        bail!("nothing to compare: give --calibrate-on, --physics or --surrogate");
+    }
+    let out = Output {
+        reference: a.reference.clone(),
+        response_model: manifest.response_model.clone(),
+        split: a.split.clone(),
+        objects: reference.len(),
+        rows,
+    };
+    if a.json {
+        return super::print_json(&out);
+    }
+    println!(
+        "{} views of {} objects ({} split of {}, {} fields)",
+        truth.len(),
+        out.objects,
+        out.split,
+        out.reference.display(),
+        out.response_model
+    );
+    println!("| model | MAE | RMSE | PCC | SRC |\n|---|---|---|---|---|");
+    for r in &out.rows {
+        let s = &r.scores;
+        println!(
+            "| {} | {:.5} | {:.5} | {:.4} | {:.4} |",
+            r.model, s.mae, s.rmse, s.pearson, s.spearman
+        );
+    }
+    Ok(())
+}
