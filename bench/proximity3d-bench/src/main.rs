@@ -11,6 +11,7 @@
 //!   proximity3d-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
 //!   proximity3d-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
 //!   proximity3d-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
+//!   proximity3d-bench surrogate --mesh M.obj --points 512 (views) --model models/surrogate --physics-views 16
 //!
 //! Each prints one JSON object on stdout.
 
@@ -39,6 +40,8 @@ struct Args {
     model: PathBuf,
     /// Latent refinement steps for `decode` and `encode` (the CLI's default).
     refine: usize,
+    /// Views physics is timed on in `surrogate` (the rest extrapolated).
+    physics_views: usize,
 }
 
 fn parse_args() -> Result<Args> {
@@ -59,6 +62,7 @@ fn parse_args() -> Result<Args> {
         repeats: 5,
         model: PathBuf::from("models/prior"),
         refine: proximity3d_model::prior::RefineOptions::default().steps,
+        physics_views: 16,
     };
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -74,6 +78,7 @@ fn parse_args() -> Result<Args> {
             "--repeats" => a.repeats = v.parse()?,
             "--model" => a.model = v.into(),
             "--refine" => a.refine = v.parse()?,
+            "--physics-views" => a.physics_views = v.parse()?,
             _ => bail!("unknown option {k}"),
         }
     }
@@ -105,6 +110,7 @@ fn main() -> Result<()> {
         "encode" => encode(&a, mesh),
         "recon-latency" => recon_latency(&a, mesh),
         "refine" => refine_latency(&a, mesh),
+        "surrogate" => surrogate_speed(&a, mesh),
         c => bail!("unknown benchmark {c}"),
     }
 }
@@ -346,6 +352,57 @@ fn scan(a: &Args, mesh: TriMesh) -> Result<()> {
             "scan_s": secs, "views_per_s": n / secs, "mean_attempts": attempts, "mean_steps": steps,
             "mean_active_sites": active,
             "projected_1624x512_hours": secs / n * 1624.0 * 512.0 / 3600.0,
+        })
+    );
+    Ok(())
+}
+
+/// The surrogate's fields for `--points` valid views of the object (512) beside
+/// physics' on the same views: the surrogate's DDIM draw at 20, 10 and 5 steps
+/// over all of them; physics on 1 and on `--physics-views` views, which gives
+/// its per-object set-up and its cost per view, extrapolated to all views.
+fn surrogate_speed(a: &Args, mesh: TriMesh) -> Result<()> {
+    use proximity3d_model::surrogate::{Sampler, Surrogate};
+    use proximity3d_sim::physics::{PhysicsConfig, PhysicsModel};
+    use proximity3d_sim::{GeometricPrior, ScanConfig, Scanner, Scene};
+    let model = Surrogate::load(&a.model).with_context(|| a.model.display().to_string())?;
+    let sensor = model.sensor.clone();
+    let prior = GeometricPrior::new(model.file.prior);
+    let scene = Scene::new(mesh);
+    let scanner = Scanner::new(&prior, &sensor, ScanConfig::default());
+    let key = proximity3d_sim::scanner::object_key(scene.mesh());
+    let t = Instant::now();
+    let views = scanner.scan(&scene, a.seed, key, a.points)?;
+    let scan_s = t.elapsed().as_secs_f64();
+    let g: Vec<Vec<f32>> = views.iter().map(|v| v.field.clone()).collect();
+    let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
+    let mut surrogate = serde_json::Map::new();
+    for steps in [20, 10, 5] {
+        let (secs, out) = best_of(a.repeats, || {
+            model.generate(&g, &Sampler::Ddim { steps }, 1, a.seed)
+        });
+        out?;
+        surrogate.insert(format!("ddim_{steps}_s"), secs.into());
+    }
+    let t = Instant::now();
+    let physics = PhysicsModel::new(&sensor, PhysicsConfig::default())?;
+    let sensor_setup_s = t.elapsed().as_secs_f64();
+    let k = a.physics_views.clamp(2, poses.len());
+    let (one, r) = best_of(1, || physics.fields(scene.mesh(), &poses[..1], 0, &|| {}));
+    r?;
+    let (many, r) = best_of(1, || physics.fields(scene.mesh(), &poses[..k], 0, &|| {}));
+    r?;
+    let per_view = (many - one) / (k - 1) as f64;
+    let physics_all = one + per_view * (poses.len() - 1) as f64;
+    let ddim20 = surrogate["ddim_20_s"].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "{}",
+        serde_json::json!({
+            "views": poses.len(), "threads": a.threads, "scan_s": scan_s,
+            "surrogate": surrogate, "physics_sensor_setup_s": sensor_setup_s,
+            "physics_one_view_s": one, "physics_per_view_s": per_view,
+            "physics_timed_views": k, "physics_all_views_s_extrapolated": physics_all,
+            "speedup_ddim20": physics_all / ddim20,
         })
     );
     Ok(())

@@ -316,6 +316,63 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
     let e = run_err(&["compare-fields", "--reference", d, "--split", "val"]);
     assert!(e.contains("nothing to compare"), "{e}");
 
+    // A surrogate-field dataset keeps g beside the drawn fields, verifies, and is
+    // the same when built again.
+    let sur_data = |name: &str| {
+        let out = dir.path().join(name);
+        run_json(&[
+            "dataset",
+            "build",
+            "--procedural",
+            "2",
+            "--views",
+            "3",
+            "--response",
+            "surrogate",
+            "--surrogate",
+            run.to_str().unwrap(),
+            "--sampler-steps",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        out
+    };
+    let (a, b) = (sur_data("sur-a"), sur_data("sur-b"));
+    let m = proximity3d_sim::dataset::DatasetManifest::read(&a).unwrap();
+    assert_eq!(m.response_model, "surrogate");
+    assert_eq!(
+        m.learned.as_ref().unwrap().weights_sha256,
+        s.file.weights_sha256
+    );
+    let v = run_json(&["dataset", "verify", a.to_str().unwrap()]);
+    assert_eq!(v["ok"], 2, "{v}");
+    for o in &m.objects {
+        let p = proximity3d_sim::dataset::DatasetManifest::scans_path(&a, &o.id);
+        let set = proximity3d_sim::ScanSet::read(&p).unwrap();
+        assert_eq!(set.response_model, "surrogate");
+        assert!(set.prior_fields.as_ref().unwrap() != &set.fields);
+        let q = proximity3d_sim::dataset::DatasetManifest::scans_path(&b, &o.id);
+        assert_eq!(std::fs::read(&p).unwrap(), std::fs::read(&q).unwrap());
+    }
+    let e = run_err(&[
+        "dataset",
+        "build",
+        "--procedural",
+        "1",
+        "--views",
+        "2",
+        "--response",
+        "surrogate",
+        "--surrogate",
+        run.to_str().unwrap(),
+        "--k",
+        "64",
+        "--out",
+        dir.path().join("sur-c").to_str().unwrap(),
+    ]);
+    assert!(e.contains("--k and --d-max"), "{e}");
+
     // It draws fields for simulate, keeping g beside them, and refuses prior
     // fields made with other settings than the ones it was conditioned on.
     let mesh = dir.path().join("ball.ply");

@@ -100,6 +100,10 @@ pub struct DatasetManifest {
     /// The solver and its version, with `physics`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub physics_solver: Option<String>,
+    /// The learned model that drew the fields from the prior's (`response_model`
+    /// `surrogate`); the prior chose the views and its fields are kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned: Option<LearnedRecord>,
     /// Every object, in build order.
     pub objects: Vec<ObjectPlan>,
 }
@@ -161,6 +165,47 @@ pub struct BuildSpec {
     pub augment: Augment,
     /// Electrostatic fields at the prior's valid views, instead of the prior's.
     pub physics: Option<PhysicsConfig>,
+    /// Fields a learned model draws from the prior's at the same views, instead
+    /// of the prior's (the surrogate).
+    pub learned: Option<LearnedFields>,
+}
+
+/// Fields drawn from the geometric prior's fields at the same views: what a
+/// learned forward model (the surrogate p(C | g), in `proximity3d-model`)
+/// gives the dataset builder, which cannot depend on it.
+pub trait FieldsFromPrior: Send + Sync {
+    /// C \[V\]\[N\] for g \[V\]\[N\], with any randomness drawn from `key` (the
+    /// object's seed) so the same object gets the same fields.
+    fn fields(&self, prior: &[Vec<f32>], key: u64) -> Result<Vec<Vec<f32>>, String>;
+}
+
+/// What `dataset.toml` records of a learned model: enough to refuse resuming
+/// with another one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnedRecord {
+    /// The response model's name (`surrogate`).
+    pub response_model: String,
+    /// SHA-256 of its weights.
+    pub weights_sha256: String,
+    /// How its fields are drawn (sampler, steps, draws averaged).
+    pub sampler: String,
+}
+
+/// A learned model and its record.
+#[derive(Clone)]
+pub struct LearnedFields {
+    /// What the manifest records.
+    pub record: LearnedRecord,
+    /// The model.
+    pub model: std::sync::Arc<dyn FieldsFromPrior>,
+}
+
+impl std::fmt::Debug for LearnedFields {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LearnedFields")
+            .field("record", &self.record)
+            .finish_non_exhaustive()
+    }
 }
 
 fn hex(d: &[u8]) -> String {
@@ -302,10 +347,11 @@ impl DatasetManifest {
             sensor: sensor.name.clone(),
             sensor_hash: sensor.content_hash(),
             channels: sensor.len(),
-            response_model: spec
-                .physics
-                .map_or("geometric_prior", |p| p.response_name())
-                .into(),
+            response_model: match (&spec.physics, &spec.learned) {
+                (Some(p), _) => p.response_name().to_string(),
+                (None, Some(l)) => l.record.response_model.clone(),
+                (None, None) => "geometric_prior".to_string(),
+            },
             seed: spec.seed,
             views_per_object: spec.views,
             procedural_resolution: spec.procedural_resolution,
@@ -315,6 +361,7 @@ impl DatasetManifest {
             sources,
             physics: spec.physics,
             physics_solver: spec.physics.map(|_| SOLVER.to_string()),
+            learned: spec.learned.as_ref().map(|l| l.record.clone()),
             objects: plans,
         })
     }
@@ -495,6 +542,7 @@ pub fn build_object(
     o: &ObjectPlan,
     sensor: &SensingManifold,
     physics: Option<&PhysicsModel>,
+    learned: Option<&dyn FieldsFromPrior>,
 ) -> Result<(), DatasetError> {
     let err = |reason: String| DatasetError::Object {
         id: o.id.clone(),
@@ -524,9 +572,21 @@ pub fn build_object(
     metadata.insert("seed".to_string(), m.seed.to_string());
     let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
     let prior_fields: Vec<Vec<f32>> = views.into_iter().map(|v| v.field).collect();
-    let set = match physics {
-        None => ScanSet::from_views(sensor, prior.name(), poses, prior_fields, metadata),
-        Some(model) => {
+    let set = match (physics, learned, &m.learned) {
+        (None, Some(model), Some(record)) => {
+            let fields = model.fields(&prior_fields, key).map_err(err)?;
+            metadata.insert(
+                "learned_weights_sha256".to_string(),
+                record.weights_sha256.clone(),
+            );
+            metadata.insert("learned_sampler".to_string(), record.sampler.clone());
+            let name = &record.response_model;
+            let mut set = ScanSet::from_views(sensor, name, poses, fields, metadata);
+            set.prior_fields = Some(prior_fields);
+            set
+        }
+        (None, _, _) => ScanSet::from_views(sensor, prior.name(), poses, prior_fields, metadata),
+        (Some(model), _, _) => {
             let pf = model
                 .fields(scene.mesh(), &poses, key, &|| {})
                 .map_err(|e| err(e.to_string()))?;
@@ -687,10 +747,17 @@ pub fn build_splits(
         }
         _ => None,
     };
+    let learned = spec.learned.as_ref().map(|l| l.model.as_ref());
+    if learned.is_some() && spec.physics.is_some() {
+        return Err(DatasetError::Manifest {
+            path: out.into(),
+            reason: "fields come from physics or from a learned model, not both".into(),
+        });
+    }
     // Objects one after another, each object's views in parallel.
     for o in &todo {
         tick(o, todo.len(), None);
-        let r = build_object(&plan, out, o, sensor, physics.as_ref());
+        let r = build_object(&plan, out, o, sensor, physics.as_ref(), learned);
         tick(o, todo.len(), Some(r.as_ref().map(|_| ())));
         if let Err(e) = r {
             failed.push(Problem {
@@ -744,6 +811,11 @@ pub fn verify_object(m: &DatasetManifest, dir: &Path, o: &ObjectPlan) -> Result<
             s.views(),
             m.views_per_object
         ));
+    }
+    if m.learned.is_some() && s.prior_fields.is_none() {
+        return Err(
+            "a learned model's scans must keep the prior's fields they were drawn from".into(),
+        );
     }
     if m.physics.is_some() && (s.raw.is_none() || s.prior_fields.is_none()) {
         return Err(

@@ -29,6 +29,7 @@ fn spec(mesh_dirs: Vec<(PathBuf, String)>, procedural: usize) -> BuildSpec {
             rotate: true,
         },
         physics: None,
+        learned: None,
     }
 }
 

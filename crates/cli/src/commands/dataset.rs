@@ -76,9 +76,23 @@ pub struct BuildArgs {
     /// capacitances; docs/physics.md), or `bench-stand-in`: physics with a
     /// floating object, the electrodes' fabrication spread and a readout's gain,
     /// offset, crosstalk and noise, standing in for a bench sensor's measured
-    /// fields (docs/surrogate.md).
-    #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "bench-stand-in"])]
+    /// fields (docs/surrogate.md), or `surrogate`: fields drawn from a trained
+    /// surrogate p(C | g) given the prior's fields, which the scans keep.
+    #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "bench-stand-in", "surrogate"])]
     response: String,
+    /// The surrogate model folder (with --response surrogate; default: the
+    /// bundled `models/surrogate`).
+    #[arg(long, value_name = "DIR")]
+    surrogate: Option<PathBuf>,
+    /// The surrogate's sampler: `ddim` (deterministic) or `ancestral`.
+    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
+    sampler: String,
+    /// The sampler's steps.
+    #[arg(long, default_value_t = 20)]
+    sampler_steps: usize,
+    /// Draws averaged per view.
+    #[arg(long, default_value_t = 1)]
+    samples: usize,
     /// The physics settings (TOML; see `simulate --physics`). With
     /// `--response bench-stand-in`, a file with a `[readout]` section replaces the
     /// stand-in's settings.
@@ -170,6 +184,19 @@ fn build(a: BuildArgs) -> Result<()> {
         .transpose()?
         .unwrap_or((0, 1));
     let sensor = super::load_sensor(&a.sensor)?;
+    let prior = GeometricPriorConfig {
+        k: a.k,
+        d_max: a.d_max,
+        direction_seed: 0,
+    };
+    if a.surrogate.is_some() && a.response != "surrogate" {
+        anyhow::bail!("--surrogate needs --response surrogate");
+    }
+    let learned = if a.response == "surrogate" {
+        Some(surrogate_fields(&a, &sensor, &prior)?)
+    } else {
+        None
+    };
     let spec = BuildSpec {
         mesh_dirs: a.meshes.iter().map(|m| mesh_dir(m)).collect(),
         procedural: a.procedural,
@@ -178,11 +205,7 @@ fn build(a: BuildArgs) -> Result<()> {
         procedural_resolution: a.resolution,
         seed: a.seed,
         views: a.views,
-        prior: GeometricPriorConfig {
-            k: a.k,
-            d_max: a.d_max,
-            direction_seed: 0,
-        },
+        prior,
         scan: ScanConfig::default(),
         augment: Augment {
             size_min: a.size_min,
@@ -190,6 +213,7 @@ fn build(a: BuildArgs) -> Result<()> {
             rotate: !a.no_rotate,
         },
         physics: super::physics::for_response(&a.response, a.physics.as_deref())?,
+        learned,
     };
     for (d, _) in &spec.mesh_dirs {
         anyhow::ensure!(d.is_dir(), "--meshes {}: not a folder", d.display());
@@ -387,4 +411,51 @@ fn verify(dir: &Path, json: bool) -> Result<()> {
         bail!("{} objects are missing or broken", v.problems.len());
     }
     Ok(())
+}
+
+/// The surrogate of `--surrogate` (or the bundled one) with its sampler, checked
+/// against the build's sensor and prior settings.
+fn surrogate_fields(
+    a: &BuildArgs,
+    sensor: &proximity3d_sensor::SensingManifold,
+    prior: &GeometricPriorConfig,
+) -> Result<proximity3d_sim::dataset::LearnedFields> {
+    use proximity3d_model::surrogate::{Sampler, Surrogate, SurrogateDraw};
+    let dir = match &a.surrogate {
+        Some(d) => d.clone(),
+        None => super::bundled_model("surrogate")?,
+    };
+    let surrogate =
+        Surrogate::load(&dir).with_context(|| format!("--surrogate {}", dir.display()))?;
+    anyhow::ensure!(
+        surrogate.sensor.content_hash() == sensor.content_hash(),
+        "--surrogate {}: trained for sensor {}, not {}",
+        dir.display(),
+        surrogate.sensor.name,
+        sensor.name
+    );
+    anyhow::ensure!(
+        surrogate.file.prior == *prior,
+        "--surrogate {}: conditioned on prior fields with K = {}, d_max = {} m; these are K = {}, d_max = {} m (set --k and --d-max to match)",
+        dir.display(),
+        surrogate.file.prior.k,
+        surrogate.file.prior.d_max,
+        prior.k,
+        prior.d_max
+    );
+    anyhow::ensure!(
+        a.sampler_steps > 0 && a.samples > 0,
+        "--sampler-steps and --samples must be at least 1"
+    );
+    let sampler = Sampler::parse(&a.sampler, a.sampler_steps)
+        .with_context(|| format!("--sampler {}", a.sampler))?;
+    let draw = SurrogateDraw {
+        surrogate,
+        sampler,
+        samples: a.samples,
+    };
+    Ok(proximity3d_sim::dataset::LearnedFields {
+        record: draw.record(),
+        model: std::sync::Arc::new(draw),
+    })
 }

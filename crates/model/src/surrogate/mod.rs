@@ -14,7 +14,7 @@ pub mod sample;
 pub mod schedule;
 pub mod trainer;
 
-pub use model::{Surrogate, SurrogateModelFile};
+pub use model::{Surrogate, SurrogateDraw, SurrogateModelFile};
 pub use net::{SurrogateNet, SurrogateNetConfig};
 pub use schedule::{Sampler, Schedule};
 pub use trainer::{train_surrogate, TrainSurrogateConfig};

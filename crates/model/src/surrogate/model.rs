@@ -202,3 +202,33 @@ impl Surrogate {
         Ok(mean.chunks(n).map(<[f32]>::to_vec).collect())
     }
 }
+
+/// A surrogate with its sampler, as the dataset builder's learned field model:
+/// each object's draws are seeded by the object's seed.
+pub struct SurrogateDraw {
+    /// The model.
+    pub surrogate: Surrogate,
+    /// Its sampler.
+    pub sampler: Sampler,
+    /// Draws averaged per view.
+    pub samples: usize,
+}
+
+impl SurrogateDraw {
+    /// What a dataset records of it.
+    pub fn record(&self) -> proximity3d_sim::dataset::LearnedRecord {
+        proximity3d_sim::dataset::LearnedRecord {
+            response_model: "surrogate".into(),
+            weights_sha256: self.surrogate.file.weights_sha256.clone(),
+            sampler: format!("{:?}, mean of {}", self.sampler, self.samples.max(1)),
+        }
+    }
+}
+
+impl proximity3d_sim::dataset::FieldsFromPrior for SurrogateDraw {
+    fn fields(&self, prior: &[Vec<f32>], key: u64) -> Result<Vec<Vec<f32>>, String> {
+        self.surrogate
+            .generate(prior, &self.sampler, self.samples, key)
+            .map_err(|e| e.to_string())
+    }
+}
