@@ -228,6 +228,33 @@ fn a_tiny_run_learns_a_field_that_needs_the_neighbours() {
 }
 
 #[test]
+fn v_prediction_recovers_x0_exactly_and_a_tiny_run_learns_with_it() {
+    // x̂_0 from the exact v is x_0, at every step of the schedule.
+    let s = Schedule::cosine(1000);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for t in [0, 1, 500, 998, 999] {
+        let up = s.update(t, None, 0.0);
+        let (x0, e) = (normal(&mut rng), normal(&mut rng));
+        let x = up.sqrt_ab * x0 + up.sqrt_1m_ab * e;
+        let v = up.sqrt_ab * e - up.sqrt_1m_ab * x0;
+        assert!((up.x0_from_v(x, v) - x0).abs() < 1e-9, "t {t}");
+    }
+    let sensor = common::sensor();
+    let train: Vec<_> = (0..4).map(|i| synthetic(&sensor, 64, i)).collect();
+    let val = vec![synthetic(&sensor, 48, 99)];
+    let dir = scratch("tiny-v");
+    let mut cfg = tiny_config(300);
+    cfg.net.v_prediction = true;
+    let (_, hist, _) = train_surrogate(&cfg, &train, &val, &sensor, None, &dir, &mut ()).unwrap();
+    let early: f32 = hist.train[..20].iter().map(|s| s.loss).sum::<f32>() / 20.0;
+    let late: f32 = hist.train[280..].iter().map(|s| s.loss).sum::<f32>() / 20.0;
+    assert!(late < 0.5 * early, "loss {early} → {late}");
+    let v = hist.val.last().unwrap();
+    assert!(v.pearson > 0.9, "{v:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_scans_file_without_prior_fields_is_refused_by_name() {
     let sensor = common::sensor();
     let o = synthetic(&sensor, 2, 0);

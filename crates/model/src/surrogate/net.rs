@@ -49,6 +49,11 @@ pub struct SurrogateNetConfig {
     /// Sinusoid frequencies of the step embedding γ(t).
     #[config(default = 32)]
     pub step_frequencies: usize,
+    /// Predict v = √ᾱ ε − √(1 − ᾱ) x_0 instead of ε (Salimans & Ho 2022). At the
+    /// first sampler steps ᾱ is near zero, where ε says almost nothing about x_0
+    /// and v is x_0 itself (less its sign).
+    #[config(default = false)]
+    pub v_prediction: bool,
 }
 
 impl SurrogateNetConfig {
@@ -75,6 +80,7 @@ impl SurrogateNetConfig {
             head: zeros_linear(d, 1, device),
             frequencies: self.step_frequencies,
             steps: self.diffusion_steps,
+            v_prediction: self.v_prediction,
         }
     }
 }
@@ -156,6 +162,7 @@ pub struct SurrogateNet {
     head: Linear,
     frequencies: usize,
     steps: usize,
+    v_prediction: bool,
 }
 
 impl SurrogateNet {
@@ -181,6 +188,11 @@ impl SurrogateNet {
     /// T of the schedule it was trained with.
     pub fn diffusion_steps(&self) -> usize {
         self.steps
+    }
+
+    /// Whether the output is v (else ε).
+    pub fn predicts_v(&self) -> bool {
+        self.v_prediction
     }
 
     /// ε̂ [BV, N] from the noisy fields x_t [BV, N], the conditions g [BV, N]

@@ -43,6 +43,7 @@ pub fn sample_standardised(
     sensor: &SensorInputs,
 ) -> Vec<f32> {
     let schedule = Schedule::cosine(net.diffusion_steps());
+    let v_pred = net.predicts_v();
     let plan = sampler.plan(&schedule);
     let n = channels.max(1);
     let views = g.len() / n;
@@ -73,7 +74,11 @@ pub fn sample_standardised(
                 for j in 0..n {
                     let k = i * n + j;
                     let (xk, ek) = (x[k] as f64, eps[k] as f64);
-                    let mut x0 = up.x0(xk, ek);
+                    let mut x0 = if v_pred {
+                        up.x0_from_v(xk, ek)
+                    } else {
+                        up.x0(xk, ek)
+                    };
                     if let Some((lo, hi)) = bounds {
                         x0 = x0.clamp(lo[j] as f64, hi[j] as f64);
                     }

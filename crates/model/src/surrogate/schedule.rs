@@ -122,6 +122,11 @@ impl Update {
         (x - self.sqrt_1m_ab * eps) / self.sqrt_ab
     }
 
+    /// x̂_0 from x_t and v̂ = √ᾱ ε̂ − √(1 − ᾱ) x̂_0: √ᾱ x_t − √(1 − ᾱ) v̂.
+    pub fn x0_from_v(&self, x: f64, v: f64) -> f64 {
+        self.sqrt_ab * x - self.sqrt_1m_ab * v
+    }
+
     /// x_prev from x_t, the (clipped) x̂_0 and fresh noise z.
     pub fn prev(&self, x: f64, x0: f64, z: f64) -> f64 {
         let eps = (x - self.sqrt_ab * x0) / self.sqrt_1m_ab;

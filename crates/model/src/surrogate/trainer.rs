@@ -298,21 +298,31 @@ impl LossBatch {
         }
     }
 
-    /// ‖ε − ε_θ(x_t, g, t)‖², the mean over views and channels.
+    /// ‖ε − ε_θ(x_t, g, t)‖², the mean over views and channels; with
+    /// v-prediction ‖v − v_θ‖², v = √ᾱ_t ε − √(1 − ᾱ_t) x_0.
     fn loss(&self, net: &SurrogateNet, sensor: &SensorInputs, schedule: &Schedule) -> Tensor<1> {
         let n = self.channels;
         let device = sensor.chi.device();
         let mut xt = self.x0.clone();
-        for ((view, eps), &t) in xt.chunks_mut(n).zip(self.eps.chunks(n)).zip(&self.t) {
+        let mut target = self.eps.clone();
+        for (((view, eps), tgt), &t) in xt
+            .chunks_mut(n)
+            .zip(self.eps.chunks(n))
+            .zip(target.chunks_mut(n))
+            .zip(&self.t)
+        {
             let (a, s) = schedule.noising(t);
-            for (x, e) in view.iter_mut().zip(eps) {
+            for ((x, e), v) in view.iter_mut().zip(eps).zip(tgt) {
+                if net.predicts_v() {
+                    *v = a as f32 * e - s as f32 * *x;
+                }
                 *x = a as f32 * *x + s as f32 * e;
             }
         }
         let shape = [self.views, n];
         let t2 = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), shape), &device);
         let pred = net.forward(t2(&xt), t2(&self.g), &self.t, sensor);
-        (pred - t2(&self.eps)).powi_scalar(2).mean()
+        (pred - t2(&target)).powi_scalar(2).mean()
     }
 }
 
