@@ -215,11 +215,19 @@ fn a_tiny_run_learns_a_field_that_needs_the_neighbours() {
         .err()
         .unwrap();
     assert!(e.to_string().contains("not finite"), "{e}");
+    // A file from before v-prediction (no such key) loads as ε-prediction.
+    let text = std::fs::read_to_string(model_dir.join("model.toml")).unwrap();
+    assert!(text.contains("v_prediction = false"));
+    let old: String = text
+        .lines()
+        .filter(|l| !l.starts_with("v_prediction"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(model_dir.join("model.toml"), &old).unwrap();
+    assert!(!Surrogate::load(&model_dir).unwrap().net.predicts_v());
     std::fs::write(
         model_dir.join("model.toml"),
-        std::fs::read_to_string(model_dir.join("model.toml"))
-            .unwrap()
-            .replace("kind = \"surrogate\"", "kind = \"reconstructor\""),
+        old.replace("kind = \"surrogate\"", "kind = \"reconstructor\""),
     )
     .unwrap();
     let e = Surrogate::load(&model_dir).err().unwrap();

@@ -86,7 +86,14 @@ impl Surrogate {
     pub fn load(dir: &Path) -> Result<Surrogate, SurrogateError> {
         let mt = dir.join("model.toml");
         let text = std::fs::read_to_string(&mt).map_err(|e| ferr(&mt, e))?;
-        let file: SurrogateModelFile = toml::from_str(&text).map_err(|e| ferr(&mt, e))?;
+        let mut value: toml::Table = toml::from_str(&text).map_err(|e| ferr(&mt, e))?;
+        // Files written before v-prediction existed predict ε; burn's Config
+        // does not fill a missing field from its default, so it is filled here.
+        if let Some(toml::Value::Table(net)) = value.get_mut("net") {
+            net.entry("v_prediction")
+                .or_insert(toml::Value::Boolean(false));
+        }
+        let file: SurrogateModelFile = value.try_into().map_err(|e| ferr(&mt, e))?;
         if file.kind != KIND {
             return Err(ferr(
                 &mt,
