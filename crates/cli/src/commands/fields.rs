@@ -66,8 +66,16 @@ struct Output {
     rows: Vec<Row>,
 }
 
+/// The built objects of `split` (a build's failed objects are left out and
+/// counted on stderr).
 fn split_of(dir: &Path, split: &str) -> Result<Vec<SurrogateObject>> {
-    let (objects, _) = load_split(dir, split, false)?;
+    let (objects, missing) = load_split(dir, split, true)?;
+    if missing > 0 {
+        eprintln!(
+            "{}: left out {missing} {split} objects that are not built (failed or still building)",
+            dir.display()
+        );
+    }
     anyhow::ensure!(
         !objects.is_empty(),
         "{}: no objects in split {split}",
