@@ -80,19 +80,8 @@ pub struct BuildArgs {
     /// surrogate p(C | g) given the prior's fields, which the scans keep.
     #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "bench-stand-in", "surrogate"])]
     response: String,
-    /// The surrogate model folder (with --response surrogate; default: the
-    /// bundled `models/surrogate`).
-    #[arg(long, value_name = "DIR")]
-    surrogate: Option<PathBuf>,
-    /// The surrogate's sampler: `ddim` (deterministic) or `ancestral`.
-    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
-    sampler: String,
-    /// The sampler's steps.
-    #[arg(long, default_value_t = 20)]
-    sampler_steps: usize,
-    /// Draws averaged per view.
-    #[arg(long, default_value_t = 1)]
-    samples: usize,
+    #[command(flatten)]
+    draw: super::surrogate::DrawArgs,
     /// The physics settings (TOML; see `simulate --physics`). With
     /// `--response bench-stand-in`, a file with a `[readout]` section replaces the
     /// stand-in's settings.
@@ -189,7 +178,7 @@ fn build(a: BuildArgs) -> Result<()> {
         d_max: a.d_max,
         direction_seed: 0,
     };
-    if a.surrogate.is_some() && a.response != "surrogate" {
+    if a.draw.surrogate.is_some() && a.response != "surrogate" {
         anyhow::bail!("--surrogate needs --response surrogate");
     }
     let learned = if a.response == "surrogate" {
@@ -421,7 +410,7 @@ fn surrogate_fields(
     prior: &GeometricPriorConfig,
 ) -> Result<proximity3d_sim::dataset::LearnedFields> {
     use proximity3d_model::surrogate::{Sampler, Surrogate, SurrogateDraw};
-    let dir = match &a.surrogate {
+    let dir = match &a.draw.surrogate {
         Some(d) => d.clone(),
         None => super::bundled_model("surrogate")?,
     };
@@ -444,15 +433,15 @@ fn surrogate_fields(
         prior.d_max
     );
     anyhow::ensure!(
-        a.sampler_steps > 0 && a.samples > 0,
+        a.draw.sampler_steps > 0 && a.draw.samples > 0,
         "--sampler-steps and --samples must be at least 1"
     );
-    let sampler = Sampler::parse(&a.sampler, a.sampler_steps)
-        .with_context(|| format!("--sampler {}", a.sampler))?;
+    let sampler = Sampler::parse(&a.draw.sampler, a.draw.sampler_steps)
+        .with_context(|| format!("--sampler {}", a.draw.sampler))?;
     let draw = SurrogateDraw {
         surrogate,
         sampler,
-        samples: a.samples,
+        samples: a.draw.samples,
     };
     Ok(proximity3d_sim::dataset::LearnedFields {
         record: draw.record(),

@@ -52,19 +52,8 @@ pub struct Args {
     /// prior's fields at the same poses (docs/surrogate.md); the scans file keeps g.
     #[arg(long, default_value = "prior", value_parser = ["prior", "physics", "bench-stand-in", "surrogate"])]
     response: String,
-    /// The surrogate model folder (with --response surrogate; default: the
-    /// bundled `models/surrogate`).
-    #[arg(long, value_name = "DIR")]
-    surrogate: Option<PathBuf>,
-    /// The surrogate's sampler: `ddim` (deterministic) or `ancestral`.
-    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
-    sampler: String,
-    /// The sampler's steps.
-    #[arg(long, default_value_t = 20)]
-    sampler_steps: usize,
-    /// Draws averaged per view (1: one sample of p(C | g)).
-    #[arg(long, default_value_t = 1)]
-    samples: usize,
+    #[command(flatten)]
+    draw: super::surrogate::DrawArgs,
     /// The physics settings (TOML: [electrodes] width, separation, lead, along,
     /// across; object_panels, object = "grounded" | "floating", eps_r); defaults
     /// in docs/physics.md.
@@ -120,18 +109,18 @@ struct Summary {
 
 pub fn run(a: Args) -> Result<()> {
     let physics = super::physics::for_response(&a.response, a.physics.as_deref())?;
-    if a.surrogate.is_some() && a.response != "surrogate" {
+    if a.draw.surrogate.is_some() && a.response != "surrogate" {
         bail!("--surrogate needs --response surrogate");
     }
     let surrogate = if a.response == "surrogate" {
-        let dir = match &a.surrogate {
+        let dir = match &a.draw.surrogate {
             Some(d) => d.clone(),
             None => super::bundled_model("surrogate")?,
         };
         let s = proximity3d_model::surrogate::Surrogate::load(&dir)
             .with_context(|| format!("--surrogate {}", dir.display()))?;
         anyhow::ensure!(
-            a.sampler_steps > 0 && a.samples > 0,
+            a.draw.sampler_steps > 0 && a.draw.samples > 0,
             "--sampler-steps and --samples must be at least 1"
         );
         Some((s, dir))
@@ -288,10 +277,11 @@ pub fn run(a: Args) -> Result<()> {
                 prior_cfg.direction_seed
             );
         }
-        let sampler = proximity3d_model::surrogate::Sampler::parse(&a.sampler, a.sampler_steps)
-            .with_context(|| format!("--sampler {}", a.sampler))?;
+        let sampler =
+            proximity3d_model::surrogate::Sampler::parse(&a.draw.sampler, a.draw.sampler_steps)
+                .with_context(|| format!("--sampler {}", a.draw.sampler))?;
         let drawn = model
-            .generate(&fields, &sampler, a.samples, a.seed)
+            .generate(&fields, &sampler, a.draw.samples, a.seed)
             .with_context(|| format!("--surrogate {}", dir.display()))?;
         prior_fields = Some(std::mem::replace(&mut fields, drawn));
         response_model = "surrogate".into();
@@ -304,7 +294,7 @@ pub fn run(a: Args) -> Result<()> {
             "surrogate_sampler".into(),
             format!(
                 "{} {} steps, mean of {}",
-                a.sampler, a.sampler_steps, a.samples
+                a.draw.sampler, a.draw.sampler_steps, a.draw.samples
             ),
         );
     }

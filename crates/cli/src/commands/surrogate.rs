@@ -251,3 +251,22 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
     );
     Ok(())
 }
+
+/// How a surrogate draws fields: its folder and sampler (`simulate` and
+/// `dataset build` with `--response surrogate`).
+#[derive(clap::Args)]
+pub struct DrawArgs {
+    /// The surrogate model folder (with --response surrogate; default: the
+    /// bundled `models/surrogate`).
+    #[arg(long, value_name = "DIR")]
+    pub surrogate: Option<PathBuf>,
+    /// The surrogate's sampler: `ddim` (deterministic) or `ancestral`.
+    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
+    pub sampler: String,
+    /// The sampler's steps.
+    #[arg(long, default_value_t = 20)]
+    pub sampler_steps: usize,
+    /// Draws averaged per view (1: one sample of p(C | g)).
+    #[arg(long, default_value_t = 1)]
+    pub samples: usize,
+}
