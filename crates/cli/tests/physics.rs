@@ -463,3 +463,223 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
         "{e}"
     );
 }
+
+/// One object's capture in the JSON form, as hardware would give it: raw
+/// capacitances C̃ = C₀ (1 + ½ g) with a per-channel baseline C₀.
+fn capture_json(set: &proximity3d_sim::ScanSet) -> serde_json::Value {
+    let n = set.channels;
+    let base: Vec<f64> = (0..n).map(|j| 1e-12 * (1.0 + j as f64 / 100.0)).collect();
+    let raw: Vec<Vec<f64>> = set
+        .fields
+        .iter()
+        .map(|f| {
+            f.iter()
+                .zip(&base)
+                .map(|(g, c0)| c0 * (1.0 + 0.5 * *g as f64))
+                .collect()
+        })
+        .collect();
+    let poses: Vec<serde_json::Value> = set
+        .poses
+        .iter()
+        .map(|p| {
+            let r = p.rotation.transpose();
+            serde_json::json!({
+                "rotation": [r.x_axis.to_array(), r.y_axis.to_array(), r.z_axis.to_array()],
+                "translation": p.translation.to_array(),
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "format": "proximity3d-scans",
+        "version": 1,
+        "sensor": {"name": set.sensor_name, "hash": set.sensor_hash, "channels": n},
+        "response_model": "measured",
+        "units": "m",
+        "poses": poses,
+        "raw": raw,
+        "baseline": base,
+    })
+}
+
+#[test]
+fn dataset_import_turns_captures_into_field_pairs_and_names_bad_ones() {
+    use proximity3d_sim::dataset::DatasetManifest;
+    use proximity3d_sim::ScanSet;
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let src = p("prior");
+    run_json(&[
+        "dataset",
+        "build",
+        "--procedural",
+        "3",
+        "--procedural-val",
+        "0.4",
+        "--procedural-test",
+        "0",
+        "--views",
+        "4",
+        "--resolution",
+        "32",
+        "--out",
+        src.to_str().unwrap(),
+    ]);
+    let m = DatasetManifest::read(&src).unwrap();
+    let caps = p("caps");
+    let mut originals = Vec::new();
+    for o in &m.objects {
+        let d = caps.join(&o.split);
+        std::fs::create_dir_all(&d).unwrap();
+        let set = ScanSet::read(&DatasetManifest::scans_path(&src, &o.id)).unwrap();
+        let j = capture_json(&set);
+        std::fs::write(d.join(format!("{}.json", o.id)), j.to_string()).unwrap();
+        std::fs::copy(
+            DatasetManifest::mesh_path(&src, &o.id),
+            d.join(format!("{}.ply", o.id)),
+        )
+        .unwrap();
+        originals.push((format!("{}__{}", o.split, o.id), set));
+    }
+    let splits: Vec<String> = m
+        .split_counts()
+        .iter()
+        .map(|(s, _)| format!("{}:{s}", caps.join(s).display()))
+        .collect();
+    let imp = p("imported");
+    let mut args = vec!["dataset", "import", "--out", imp.to_str().unwrap()];
+    for s in &splits {
+        args.extend(["--captures", s.as_str()]);
+    }
+    let v = run_json(&args);
+    assert_eq!(v["built"], 3, "{v}");
+
+    // The fields are the relative change, ½ g; g is recomputed at the captured poses.
+    for (id, set) in &originals {
+        let got = ScanSet::read(&DatasetManifest::scans_path(&imp, id)).unwrap();
+        assert_eq!(got.response_model, "measured");
+        let g = got.prior_fields.as_ref().unwrap();
+        for ((f, g2), g0) in got.fields.iter().zip(g).zip(&set.fields) {
+            for ((a, b), c) in f.iter().zip(g2).zip(g0) {
+                assert!((a - 0.5 * c).abs() < 1e-5, "{id}: {a} vs ½ {c}");
+                assert!((b - c).abs() < 2e-3, "{id}: g {b} vs {c}");
+            }
+        }
+        assert!(got.raw.is_some());
+    }
+    run_json(&["dataset", "verify", imp.to_str().unwrap()]);
+    let info = run_json(&["dataset", "info", imp.to_str().unwrap()]);
+    assert_eq!(info["imported"]["normalisation"], "relative");
+    assert_eq!(info["response_model"], "measured");
+    // Run again: nothing to do.
+    let v = run_json(&args);
+    assert_eq!(v["skipped_existing"], 3, "{v}");
+
+    // A surrogate learns from the pairs.
+    let cfg = p("s.toml");
+    std::fs::write(
+        &cfg,
+        "[net]\nd_model = 16\nmsa_layers = 1\n[train]\nsteps = 2\nbatch = 4\nval_every = 2\nval_views = 4\nval_sampler_steps = 2\n",
+    )
+    .unwrap();
+    let v = run_json(&[
+        "train",
+        "surrogate",
+        "--data",
+        imp.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        p("run").to_str().unwrap(),
+    ]);
+    assert_eq!(v["steps"], 2);
+
+    // Bad captures are named, and nothing is written.
+    let first = &m.objects[0];
+    let good = caps.join(&first.split).join(format!("{}.json", first.id));
+    let text = std::fs::read_to_string(&good).unwrap();
+    let bad_dir = p("bad");
+    let try_bad = |name: &str, j: &serde_json::Value| -> String {
+        let d = bad_dir.join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("obj.json"), j.to_string()).unwrap();
+        std::fs::copy(
+            DatasetManifest::mesh_path(&src, &first.id),
+            d.join("obj.ply"),
+        )
+        .unwrap();
+        let out = d.join("out");
+        let e = run_err(&[
+            "dataset",
+            "import",
+            "--captures",
+            d.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(e.contains("obj.json"), "{name}: {e}");
+        assert!(!out.join("dataset.toml").exists(), "{name}");
+        e
+    };
+    let base: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut j = base.clone();
+    j["raw"][2].as_array_mut().unwrap().pop();
+    let e = try_bad("channels", &j);
+    assert!(
+        e.contains("view 2") && e.contains("99 raw values for 100 channels"),
+        "{e}"
+    );
+    let mut j = base.clone();
+    j.as_object_mut().unwrap().remove("baseline");
+    let e = try_bad("baseline", &j);
+    assert!(e.contains("'raw' needs 'baseline'"), "{e}");
+    let mut j = base.clone();
+    j["baseline"][7] = serde_json::json!(0.0);
+    let e = try_bad("zero", &j);
+    assert!(e.contains("'baseline' channel 7 is 0"), "{e}");
+    let nonfinite = text.replacen("\"raw\":[[", "\"raw\":[[1e999,", 1);
+    let d = bad_dir.join("nonfinite");
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("obj.json"), nonfinite).unwrap();
+    std::fs::copy(
+        DatasetManifest::mesh_path(&src, &first.id),
+        d.join("obj.ply"),
+    )
+    .unwrap();
+    let e = run_err(&[
+        "dataset",
+        "import",
+        "--captures",
+        d.to_str().unwrap(),
+        "--out",
+        d.join("out").to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("obj.json") && e.contains("every value must be finite"),
+        "{e}"
+    );
+    std::fs::remove_file(d.join("obj.ply")).unwrap();
+    let e = run_err(&[
+        "dataset",
+        "import",
+        "--captures",
+        d.to_str().unwrap(),
+        "--out",
+        d.join("out").to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("no mesh of the object beside the capture"),
+        "{e}"
+    );
+    let e = run_err(&[
+        "dataset",
+        "import",
+        "--captures",
+        caps.join(&first.split).to_str().unwrap(),
+        "--sensor",
+        "palm",
+        "--out",
+        p("palm").to_str().unwrap(),
+    ]);
+    assert!(e.contains("but this needs 'palm'"), "{e}");
+}

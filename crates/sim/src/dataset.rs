@@ -104,8 +104,24 @@ pub struct DatasetManifest {
     /// `surrogate`); the prior chose the views and its fields are kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned: Option<LearnedRecord>,
+    /// How the fields were imported, for a dataset of measured captures
+    /// (`dataset import`): its views are the captures' poses, not the scanner's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imported: Option<ImportRecord>,
     /// Every object, in build order.
     pub objects: Vec<ObjectPlan>,
+}
+
+/// What `dataset.toml` records of an import (docs/formats.md, "Measured captures").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ImportRecord {
+    /// How the captures' values became fields: `relative` (|C̃ − C₀| / C₀),
+    /// `scale` (|C̃ − C₀| / the capture's scale), `fields` (given normalised) or
+    /// `standardised` (the reference sensor config's normalisation).
+    pub normalisation: String,
+    /// The sensor config the readouts were standardised with, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_config: Option<String>,
 }
 
 /// A dataset that could not be planned, built or read.
@@ -212,11 +228,11 @@ fn hex(d: &[u8]) -> String {
     d.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-fn sha256(bytes: &[u8]) -> String {
+pub(crate) fn sha256(bytes: &[u8]) -> String {
     hex(&Sha256::digest(bytes))
 }
 
-fn object_seed(seed: u64, id: &str) -> u64 {
+pub(crate) fn object_seed(seed: u64, id: &str) -> u64 {
     let d = Sha256::digest(format!("{seed}:{id}").as_bytes());
     u64::from_le_bytes([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]])
 }
@@ -249,7 +265,7 @@ pub fn mesh_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     Ok(out)
 }
 
-fn sanitize(s: &str) -> String {
+pub(crate) fn sanitize(s: &str) -> String {
     s.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
@@ -362,6 +378,7 @@ impl DatasetManifest {
             physics: spec.physics,
             physics_solver: spec.physics.map(|_| SOLVER.to_string()),
             learned: spec.learned.as_ref().map(|l| l.record.clone()),
+            imported: None,
             objects: plans,
         })
     }
@@ -477,7 +494,7 @@ impl DatasetManifest {
 
 /// Corpus meshes must be closed (procedural ones are by construction): `build`
 /// and `verify` apply the same rule.
-fn check_closed(o: &ObjectPlan, mesh: &TriMesh) -> Result<(), String> {
+pub(crate) fn check_closed(o: &ObjectPlan, mesh: &TriMesh) -> Result<(), String> {
     let r = mesh.report();
     if !r.watertight && !o.source.starts_with("procedural:") {
         return Err(format!(
@@ -490,7 +507,7 @@ fn check_closed(o: &ObjectPlan, mesh: &TriMesh) -> Result<(), String> {
 
 /// The record of an object: `sha256sum` lines for its scans file and its mesh,
 /// so `sha256sum -c ID.sha256` in `objects/` checks it too.
-fn record_text(dir: &Path, id: &str) -> Result<String, String> {
+pub(crate) fn record_text(dir: &Path, id: &str) -> Result<String, String> {
     let mut text = String::new();
     for p in [
         DatasetManifest::scans_path(dir, id),
@@ -823,13 +840,19 @@ pub fn verify_object(m: &DatasetManifest, dir: &Path, o: &ObjectPlan) -> Result<
                 .into(),
         );
     }
+    if m.imported.is_some() && s.prior_fields.is_none() {
+        return Err("an imported capture's scans must keep the prior's fields at its poses".into());
+    }
     // The band is the prior's: physics fields are checked by their prior fields.
+    // Imported views are where the sensor was, not where the scanner chose.
     let [lo, hi] = m.scan.band;
+    let band_views = if m.imported.is_some() { 0 } else { s.views() };
     for (i, f) in s
         .prior_fields
         .as_ref()
         .unwrap_or(&s.fields)
         .iter()
+        .take(band_views)
         .enumerate()
     {
         let g = f.iter().cloned().fold(0.0f32, f32::max) as f64;

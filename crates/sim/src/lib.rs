@@ -6,6 +6,7 @@
 pub mod dataset;
 pub mod felt;
 pub mod hull;
+pub mod import;
 pub mod perturb;
 pub mod physics;
 pub mod readout;

@@ -173,6 +173,31 @@ pub struct ReferenceSensor<'a> {
     pub config: &'a ReferenceSensorConfig,
 }
 
+/// How a capture's values became fields ([`ScanSet::read_capture`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CaptureUnits {
+    /// `raw` with `baseline`: |C̃ − C₀| / C₀, clipped at 1.
+    Relative,
+    /// `raw` with `baseline` and `scale`: |C̃ − C₀| / scale.
+    Scale,
+    /// `fields`, given normalised.
+    Fields,
+    /// `readout`, standardised by the reference's sensor config.
+    Standardised,
+}
+
+impl CaptureUnits {
+    /// The name `dataset.toml` records.
+    pub fn name(self) -> &'static str {
+        match self {
+            CaptureUnits::Relative => "relative",
+            CaptureUnits::Scale => "scale",
+            CaptureUnits::Fields => "fields",
+            CaptureUnits::Standardised => "standardised",
+        }
+    }
+}
+
 /// Which sensor a JSON scans file was made with.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -636,6 +661,39 @@ impl ScanSet {
         Ok(s)
     }
 
+    /// Reads one hardware capture for `dataset import` (docs/formats.md,
+    /// "Measured captures"): as [`ScanSet::read_json`], or [`ScanSet::import`]
+    /// with a reference sensor, except that `raw` with its `baseline` and no
+    /// `scale` becomes the relative change |C̃ − C₀| / C₀ per channel, clipped at
+    /// 1: the physics model's units, so every object of a dataset is in the
+    /// same units (a scan's largest change, `read_json`'s default scale, would
+    /// differ from object to object).
+    pub fn read_capture(
+        path: &Path,
+        reference: Option<ReferenceSensor>,
+    ) -> Result<(ScanSet, CaptureUnits), ScansError> {
+        let mut j = Self::parse_json(path)?;
+        let units = match (&j.fields, &j.raw, &j.scale, &j.readout) {
+            (Some(_), _, _, _) => CaptureUnits::Fields,
+            (None, _, _, Some(_)) => CaptureUnits::Standardised,
+            (None, _, Some(_), None) => CaptureUnits::Scale,
+            (None, _, None, None) => CaptureUnits::Relative,
+        };
+        if let (CaptureUnits::Relative, Some(raw), Some(base)) = (units, &j.raw, &j.baseline) {
+            let n = match (&j.sensor, reference) {
+                (Some(s), _) => s.channels,
+                (None, Some(r)) => r.sensor.len(),
+                (None, None) => base.len(),
+            };
+            j.fields = Some(relative_change(raw, base, n, path)?);
+        }
+        let s = Self::from_json(path, j, reference)?;
+        if let Some(r) = reference {
+            s.check_sensor(r.sensor)?;
+        }
+        Ok((s, units))
+    }
+
     fn parse_json(path: &Path) -> Result<ScansJson, ScansError> {
         let fmt = |reason: String| ScansError::Format {
             path: path.into(),
@@ -645,7 +703,14 @@ impl ScanSet {
             path: path.into(),
             source,
         })?;
-        let j: ScansJson = serde_json::from_str(&text).map_err(|e| fmt(e.to_string()))?;
+        let j: ScansJson = serde_json::from_str(&text).map_err(|e| {
+            let hint = if e.to_string().starts_with("number out of range") {
+                " (a value too large for a 64-bit float: every value must be finite)"
+            } else {
+                ""
+            };
+            fmt(format!("{e}{hint}"))
+        })?;
         if j.format != FORMAT {
             return Err(fmt(format!(
                 "'format' is '{}', expected '{FORMAT}'",
@@ -733,6 +798,7 @@ impl ScanSet {
                 }
                 fields
             }
+            (None, Some(_), None, None) => return Err(fmt(MISSING_BASELINE.into())),
             _ => {
                 return Err(fmt(
                     "give one of 'fields', 'raw' with 'baseline', or 'readout'".into(),
@@ -770,6 +836,66 @@ impl ScanSet {
 
 const READOUT_NEEDS_CONFIG: &str = "'readout' holds raw readouts, which need their sensor's config: import the file with `proximity3d scans import FILE --sensor CONFIG.toml`";
 
+const MISSING_BASELINE: &str = "'raw' needs 'baseline': C₀ per channel, a capture with no object near the sensor, which the fields are the change from";
+
+/// The raw values' shape and finiteness against `n` channels.
+fn check_raw(raw: &[Vec<f64>], base: &[f64], n: usize, path: &Path) -> Result<(), ScansError> {
+    let fmt = |reason: String| ScansError::Format {
+        path: path.into(),
+        reason,
+    };
+    if base.len() != n {
+        return Err(fmt(format!(
+            "'baseline' has {} values for {n} channels",
+            base.len()
+        )));
+    }
+    if let Some(k) = base.iter().position(|c| !c.is_finite()) {
+        return Err(fmt(format!("'baseline' channel {k} is not finite")));
+    }
+    for (i, r) in raw.iter().enumerate() {
+        let view = |reason: String| ScansError::View {
+            path: path.into(),
+            view: i,
+            reason,
+        };
+        if r.len() != n {
+            return Err(view(format!("{} raw values for {n} channels", r.len())));
+        }
+        if let Some(k) = r.iter().position(|c| !c.is_finite()) {
+            return Err(view(format!("raw channel {k} is not finite")));
+        }
+    }
+    Ok(())
+}
+
+/// Fields |C̃ − C₀| / C₀, clipped at 1, from raw capacitances and their baseline.
+fn relative_change(
+    raw: &[Vec<f64>],
+    base: &[f64],
+    n: usize,
+    path: &Path,
+) -> Result<Vec<Vec<f32>>, ScansError> {
+    check_raw(raw, base, n, path)?;
+    if let Some(k) = base.iter().position(|c| *c == 0.0) {
+        return Err(ScansError::Format {
+            path: path.into(),
+            reason: format!(
+                "'baseline' channel {k} is 0: the relative change |C̃ − C₀| / C₀ needs a non-zero baseline (or give 'scale')"
+            ),
+        });
+    }
+    Ok(raw
+        .iter()
+        .map(|r| {
+            r.iter()
+                .zip(base)
+                .map(|(c, c0)| ((c - c0).abs() / c0.abs()).min(1.0) as f32)
+                .collect()
+        })
+        .collect())
+}
+
 /// Proximity fields |C̃ − C₀| / scale from raw capacitances and their baseline.
 fn proximity_fields(
     raw: &[Vec<f64>],
@@ -782,23 +908,11 @@ fn proximity_fields(
         path: path.into(),
         reason,
     };
-    if base.len() != n {
-        return Err(fmt(format!(
-            "'baseline' has {} values for {n} channels",
-            base.len()
-        )));
-    }
-    let mut diff: Vec<Vec<f64>> = Vec::with_capacity(raw.len());
-    for (i, r) in raw.iter().enumerate() {
-        if r.len() != n {
-            return Err(ScansError::View {
-                path: path.into(),
-                view: i,
-                reason: format!("{} raw values for {n} channels", r.len()),
-            });
-        }
-        diff.push(r.iter().zip(base).map(|(c, c0)| (c - c0).abs()).collect());
-    }
+    check_raw(raw, base, n, path)?;
+    let diff: Vec<Vec<f64>> = raw
+        .iter()
+        .map(|r| r.iter().zip(base).map(|(c, c0)| (c - c0).abs()).collect())
+        .collect();
     let scale: Vec<f64> = match scale {
         None => {
             let m = diff.iter().flatten().fold(0.0f64, |a, &b| a.max(b));

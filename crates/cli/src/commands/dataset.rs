@@ -18,6 +18,19 @@ pub enum DatasetCommand {
     /// simply be run again. `--shard i/n` builds every n-th object, for several
     /// machines writing into one folder.
     Build(Box<BuildArgs>),
+    /// Import a sensor's captures of real objects as a dataset (docs/formats.md,
+    /// "Measured captures").
+    ///
+    /// Each capture is one object's scans in the JSON form, `NAME.json`, with
+    /// the object's mesh beside it (`NAME.ply`, `.obj`, `.stl` or `.off`) in the
+    /// frame its poses use. Raw capacitances with their no-object baseline
+    /// become the relative change |C̃ − C₀| / C₀ (the physics model's units);
+    /// readouts are standardised by the reference's sensor config (`--sensor
+    /// CONFIG.toml`). The geometric prior's fields at the captured poses are kept
+    /// beside them, so `train surrogate --finetune-from` can learn from the pairs.
+    /// Every capture is checked before anything is written; an interrupted
+    /// import resumes.
+    Import(ImportArgs),
     /// Summarise a dataset: settings, splits, how much is built.
     Info {
         dir: PathBuf,
@@ -104,6 +117,38 @@ pub struct BuildArgs {
     json: bool,
 }
 
+#[derive(clap::Args)]
+pub struct ImportArgs {
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// A folder of captures (`*.json`, searched recursively, each with its mesh
+    /// beside it), optionally with its split: DIR or DIR:SPLIT, as `build
+    /// --meshes` takes them. Repeatable.
+    #[arg(long = "captures", value_name = "DIR[:SPLIT]", required = true)]
+    captures: Vec<String>,
+    /// The sensor that made them: a preset, a manifold file, or the reference's
+    /// sensor config (.toml), which readouts need.
+    #[arg(long, default_value = "hemisphere")]
+    sensor: String,
+    /// With the reference's files: their unitless positions are scaled by this
+    /// radius (m).
+    #[arg(long, default_value_t = proximity3d_sensor::reference::DEFAULT_RADIUS)]
+    radius: f64,
+    /// Keep each capture's first N views (default: all, which must then be as
+    /// many in every capture).
+    #[arg(long)]
+    views: Option<usize>,
+    /// Rays per site (K) of the prior's fields computed at the captured poses.
+    #[arg(long, default_value_t = 512)]
+    k: usize,
+    /// d_max in metres of the prior's fields.
+    #[arg(long, default_value_t = 0.03)]
+    d_max: f64,
+    #[arg(long)]
+    json: bool,
+}
+
 fn parse_shard(s: &str) -> Result<(usize, usize)> {
     let (i, n) = s
         .split_once('/')
@@ -146,6 +191,7 @@ struct BuildSummary {
 pub fn run(c: DatasetCommand) -> Result<()> {
     match c {
         DatasetCommand::Build(a) => build(*a),
+        DatasetCommand::Import(a) => import(a),
         DatasetCommand::Info { dir, json } => info(&dir, json),
         DatasetCommand::Verify { dir, json } => verify(&dir, json),
     }
@@ -256,6 +302,89 @@ fn build(a: BuildArgs) -> Result<()> {
     Ok(())
 }
 
+fn import(a: ImportArgs) -> Result<()> {
+    use proximity3d_sim::import::{import, ImportSpec};
+    let t0 = Instant::now();
+    let config_file = Path::new(&a.sensor).extension().and_then(|e| e.to_str()) == Some("toml")
+        && std::fs::read_to_string(&a.sensor)
+            .is_ok_and(|t| proximity3d_sensor::reference::is_reference_config(&t));
+    let reference = if config_file {
+        let (m, manifold, config) =
+            proximity3d_sensor::reference::load(Path::new(&a.sensor), a.radius)?;
+        let config = config.context("a sensor config names its manifold")?;
+        Some((m, manifold, config))
+    } else {
+        None
+    };
+    let sensor = match &reference {
+        Some((m, _, _)) => m.clone(),
+        None => super::load_sensor(&a.sensor)?,
+    };
+    let spec = ImportSpec {
+        capture_dirs: a.captures.iter().map(|c| mesh_dir(c)).collect(),
+        prior: GeometricPriorConfig {
+            k: a.k,
+            d_max: a.d_max,
+            direction_seed: 0,
+        },
+        views: a.views,
+        sensor_config: reference.as_ref().map(|_| a.sensor.clone()),
+    };
+    for (d, _) in &spec.capture_dirs {
+        anyhow::ensure!(d.is_dir(), "--captures {}: not a folder", d.display());
+    }
+    let pb = super::progress(0, "objects");
+    let report = import(
+        &spec,
+        &sensor,
+        reference
+            .as_ref()
+            .map(|(m, manifold, config)| proximity3d_sim::ReferenceSensor {
+                sensor: m,
+                manifold,
+                config,
+            }),
+        &a.out,
+        &|o, todo, r| match r {
+            None => {
+                pb.set_length(todo as u64);
+                pb.set_message(o.id.chars().take(24).collect::<String>());
+            }
+            Some(r) => {
+                if let Err(e) = r {
+                    pb.suspend(|| eprintln!("error: {e}"));
+                }
+                pb.inc(1);
+            }
+        },
+    )?;
+    pb.finish_and_clear();
+    let s = BuildSummary {
+        out: a.out.clone(),
+        report,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    if a.json {
+        super::print_json(&s)?;
+    } else {
+        println!(
+            "{}: imported {} objects, kept {} already imported, {} failed, in {:.1} s",
+            a.out.display(),
+            s.report.built,
+            s.report.skipped_existing,
+            s.report.failed.len(),
+            s.seconds
+        );
+    }
+    if !s.report.failed.is_empty() {
+        bail!(
+            "{} objects failed; run the same command again to retry them",
+            s.report.failed.len()
+        );
+    }
+    Ok(())
+}
+
 #[derive(Serialize)]
 struct Info {
     dir: PathBuf,
@@ -269,6 +398,8 @@ struct Info {
     scan: ScanConfig,
     augment: Augment,
     sources: Vec<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    imported: Option<proximity3d_sim::dataset::ImportRecord>,
     objects: usize,
     built: usize,
     splits: Vec<SplitInfo>,
@@ -315,6 +446,7 @@ fn info(dir: &Path, json: bool) -> Result<()> {
         scan: m.scan,
         augment: m.augment,
         sources: m.sources.clone(),
+        imported: m.imported.clone(),
         objects: m.objects.len(),
         built: m.objects.iter().filter(|o| built(o)).count(),
         splits,
@@ -348,6 +480,15 @@ fn info(dir: &Path, json: bool) -> Result<()> {
     );
     for s in &i.sources {
         println!("  source {s}");
+    }
+    if let Some(r) = &i.imported {
+        println!(
+            "  imported captures, fields: {}{}",
+            r.normalisation,
+            r.sensor_config
+                .as_ref()
+                .map_or(String::new(), |c| format!(" (sensor config {c})"))
+        );
     }
     for s in &i.splits {
         println!(

@@ -55,7 +55,7 @@ impl SurrogateObject {
                 path,
                 format!(
                     "no prior fields beside its {} fields: the surrogate learns from \
-                     datasets built with --response physics",
+                     datasets built with --response physics or made by dataset import",
                     scans.response_model
                 ),
             )
@@ -112,12 +112,14 @@ pub fn load_split(
     skip_missing: bool,
 ) -> Result<(Vec<SurrogateObject>, usize), DataError> {
     let m = DatasetManifest::read(dir).map_err(|e| derr(dir, e))?;
-    if m.response_model != "physics" && m.response_model != STAND_IN {
+    let physics = m.response_model == "physics" || m.response_model == STAND_IN;
+    if !physics && m.imported.is_none() {
         return Err(derr(
             dir,
             format!(
                 "its fields come from the {} model; the surrogate learns from a physics \
-                 or bench-stand-in dataset (dataset build --response physics)",
+                 or bench-stand-in dataset (dataset build --response physics), or from \
+                 measured captures (dataset import)",
                 m.response_model
             ),
         ));
