@@ -295,7 +295,14 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
         "2",
         "--sampler-steps",
         "2",
+        "--figure",
+        dir.path().join("fields.png").to_str().unwrap(),
+        "--figure-view",
+        "1",
     ]);
+    // The reference, physics, the draw and g on the sensor, and the scatter.
+    let png = std::fs::read(dir.path().join("fields.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
     let rows = v["rows"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["model"].as_str().unwrap()).collect();
     assert_eq!(

@@ -401,6 +401,70 @@ pub fn loss_curve(
     cv
 }
 
+/// A scatter of (x, y) series on equal linear axes from 0 to the largest value,
+/// with the line y = x: a prediction against its truth.
+pub fn scatter(
+    series: &[(&str, Vec<(f64, f64)>)],
+    x_label: &str,
+    y_label: &str,
+    title: &str,
+    width: usize,
+    height: usize,
+) -> Canvas {
+    let mut cv = Canvas::new(width, height, WHITE);
+    let (l, r, t, b) = (70i64, 20i64, 40i64, 50i64);
+    cv.text(l, 12, title, BLACK, 1);
+    let top = series
+        .iter()
+        .flat_map(|(_, v)| v.iter())
+        .flat_map(|p| [p.0, p.1])
+        .filter(|x| x.is_finite())
+        .fold(0.0f64, f64::max);
+    let top = if top > 0.0 { top * 1.05 } else { 1.0 };
+    let (pw, ph) = (width as i64 - l - r, height as i64 - t - b);
+    let px = |x: f64| l + (x / top * pw as f64) as i64;
+    let py = |y: f64| t + ph - (y / top * ph as f64) as i64;
+    cv.fill_rect(l, t + ph, pw, 1, BLACK);
+    cv.fill_rect(l, t, 1, ph, BLACK);
+    for k in 0..=4 {
+        let v = top * k as f64 / 4.0;
+        let label = format!("{v:.3}");
+        cv.fill_rect(px(v), t + ph, 1, 4, BLACK);
+        let w = 8 * label.len() as i64;
+        cv.text(
+            (px(v) - w / 2).clamp(0, width as i64 - w - 2),
+            t + ph + 8,
+            &label,
+            BLACK,
+            1,
+        );
+        cv.fill_rect(l - 4, py(v), 4, 1, BLACK);
+        cv.text(4, py(v) - 4, &label, BLACK, 1);
+    }
+    let n = pw.min(ph).max(1);
+    for s in 0..=n {
+        let v = top * s as f64 / n as f64;
+        cv.fill_rect(px(v), py(v), 1, 1, [0.75, 0.75, 0.75]);
+    }
+    for (i, (name, v)) in series.iter().enumerate() {
+        let c = category_colour(i);
+        for p in v.iter().filter(|p| p.0.is_finite() && p.1.is_finite()) {
+            cv.fill_rect(px(p.0) - 2, py(p.1) - 2, 4, 4, c);
+        }
+        cv.fill_rect(l + 12, t + 20 + 14 * i as i64, 8, 8, c);
+        cv.text(l + 26, t + 20 + 14 * i as i64, name, BLACK, 1);
+    }
+    cv.text(
+        l + pw / 2 - 4 * x_label.len() as i64,
+        t + ph + 28,
+        x_label,
+        BLACK,
+        1,
+    );
+    cv.text(l + 6, t + 2, y_label, BLACK, 1);
+    cv
+}
+
 /// One column of a comparison gallery: the ground truth above a result, each
 /// with a caption.
 pub struct GalleryPair<'a> {

@@ -543,45 +543,16 @@ fn verify(dir: &Path, json: bool) -> Result<()> {
     Ok(())
 }
 
-/// The surrogate of `--surrogate` (or the bundled one) with its sampler, checked
-/// against the build's sensor and prior settings.
+/// The surrogate of `--surrogate` (or the bundled one), as the dataset builder takes it.
 fn surrogate_fields(
     a: &BuildArgs,
     sensor: &proximity3d_sensor::SensingManifold,
     prior: &GeometricPriorConfig,
 ) -> Result<proximity3d_sim::dataset::LearnedFields> {
-    use proximity3d_model::surrogate::{Sampler, Surrogate, SurrogateDraw};
-    let dir = match &a.draw.surrogate {
-        Some(d) => d.clone(),
-        None => super::bundled_model("surrogate")?,
-    };
-    let surrogate =
-        Surrogate::load(&dir).with_context(|| format!("--surrogate {}", dir.display()))?;
-    anyhow::ensure!(
-        surrogate.sensor.content_hash() == sensor.content_hash(),
-        "--surrogate {}: trained for sensor {}, not {}",
-        dir.display(),
-        surrogate.sensor.name,
-        sensor.name
-    );
-    anyhow::ensure!(
-        surrogate.file.prior == *prior,
-        "--surrogate {}: conditioned on prior fields with K = {}, d_max = {} m; these are K = {}, d_max = {} m (set --k and --d-max to match)",
-        dir.display(),
-        surrogate.file.prior.k,
-        surrogate.file.prior.d_max,
-        prior.k,
-        prior.d_max
-    );
-    anyhow::ensure!(
-        a.draw.sampler_steps > 0 && a.draw.samples > 0,
-        "--sampler-steps and --samples must be at least 1"
-    );
-    let sampler = Sampler::parse(&a.draw.sampler, a.draw.sampler_steps)
-        .with_context(|| format!("--sampler {}", a.draw.sampler))?;
-    let draw = SurrogateDraw {
-        surrogate,
-        sampler,
+    let l = a.draw.load(sensor, prior)?;
+    let draw = proximity3d_model::surrogate::SurrogateDraw {
+        surrogate: l.surrogate,
+        sampler: l.sampler,
         samples: a.draw.samples,
     };
     Ok(proximity3d_sim::dataset::LearnedFields {

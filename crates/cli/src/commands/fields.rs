@@ -45,6 +45,14 @@ pub struct Args {
     /// The draws' seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Draw one view of the split: the reference's field beside physics, each
+    /// surrogate's draw (seed 0) and g on the sensor, and a scatter of each
+    /// surrogate's draw against the reference per channel.
+    #[arg(long, value_name = "FILE.png")]
+    figure: Option<PathBuf>,
+    /// The view drawn: its index among the split's views (objects in order).
+    #[arg(long, default_value_t = 0)]
+    figure_view: usize,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -95,6 +103,22 @@ pub fn run(a: Args) -> Result<()> {
         .with_context(|| format!("--reference {}", a.reference.display()))?;
     let truth: Vec<Vec<f32>> = reference.iter().flat_map(|o| o.fields.clone()).collect();
     let g: Vec<Vec<f32>> = reference.iter().flat_map(|o| o.prior.clone()).collect();
+    if let Some(f) = &a.figure {
+        super::check_output("--figure", f, super::Output::Ext(&["png"]))?;
+        anyhow::ensure!(
+            a.figure_view < truth.len(),
+            "--figure-view {}: the split has {} views",
+            a.figure_view,
+            truth.len()
+        );
+    }
+    // The figure's panels: (title, field, colour-bar label).
+    let mut shown: Vec<(String, Vec<f32>, &str)> = vec![(
+        format!("{} (reference)", manifest.response_model),
+        truth.get(a.figure_view).cloned().unwrap_or_default(),
+        "C",
+    )];
+    let mut scatter: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     let mut rows = Vec::new();
     if let Some(d) = &a.calibrate_on {
         let train =
@@ -115,6 +139,11 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
         let p: Vec<Vec<f32>> = physics.iter().flat_map(|o| o.fields.clone()).collect();
+        shown.push((
+            "physics".into(),
+            p[a.figure_view.min(p.len() - 1)].clone(),
+            "C",
+        ));
         rows.push(Row {
             model: "physics".into(),
             scores: scores(&p, &truth),
@@ -139,13 +168,26 @@ pub fn run(a: Args) -> Result<()> {
         let sampler = Sampler::parse(&a.sampler, a.sampler_steps)
             .with_context(|| format!("--sampler {}", a.sampler))?;
         let pb = super::progress(2, label);
-        for (k, name) in [
+        for (i, (k, name)) in [
             (1, format!("{label}, seed {}", a.seed)),
             (a.samples, format!("{label}, mean of {}", a.samples)),
-        ] {
+        ]
+        .into_iter()
+        .enumerate()
+        {
             let drawn = model
                 .generate(&g, &sampler, k, a.seed)
                 .with_context(|| format!("--surrogate {dir}"))?;
+            if i == 0 && a.figure.is_some() {
+                let f = drawn[a.figure_view].clone();
+                let pts = f
+                    .iter()
+                    .zip(&truth[a.figure_view])
+                    .map(|(p, t)| (*t as f64, *p as f64))
+                    .collect();
+                scatter.push((name.clone(), pts));
+                shown.push((name.clone(), f, "C"));
+            }
             rows.push(Row {
                 model: name,
                 scores: scores(&drawn, &truth),
@@ -156,6 +198,10 @@ pub fn run(a: Args) -> Result<()> {
     }
     if rows.is_empty() {
         bail!("nothing to compare: give --calibrate-on, --physics or --surrogate");
+    }
+    if let Some(f) = &a.figure {
+        shown.push(("g (prior)".into(), g[a.figure_view].clone(), "g"));
+        draw_figure(f, &manifest, &shown, &scatter, a.figure_view)?;
     }
     let out = Output {
         reference: a.reference.clone(),
@@ -183,5 +229,51 @@ pub fn run(a: Args) -> Result<()> {
             r.model, s.mae, s.rmse, s.pearson, s.spearman
         );
     }
+    Ok(())
+}
+
+/// The figure of `--figure`: the fields of one view on the sensor (every C
+/// panel on one colour scale, g on its own) and the scatter.
+fn draw_figure(
+    path: &Path,
+    manifest: &DatasetManifest,
+    shown: &[(String, Vec<f32>, &str)],
+    scatter: &[(String, Vec<(f64, f64)>)],
+    view: usize,
+) -> Result<()> {
+    use proximity3d_render::figures;
+    let sensor = super::recorded_sensor(&manifest.sensor, &manifest.sensor_hash)?;
+    let top = |label: &str| {
+        shown
+            .iter()
+            .filter(|s| s.2 == label)
+            .flat_map(|s| s.1.iter())
+            .fold(0.0f32, |a, &b| a.max(b)) as f64
+    };
+    let mut panels: Vec<_> = shown
+        .iter()
+        .map(|(title, f, label)| {
+            figures::field_labelled(&sensor, f, top(label), title, label, 360, 320)
+        })
+        .collect();
+    if !scatter.is_empty() {
+        let series: Vec<(&str, Vec<(f64, f64)>)> = scatter
+            .iter()
+            .map(|(n, p)| (n.as_str(), p.clone()))
+            .collect();
+        panels.push(figures::scatter(
+            &series,
+            "reference C per channel",
+            "drawn C",
+            &format!("view {view}, per channel"),
+            360,
+            320,
+        ));
+    }
+    let cols = panels.len().min(4);
+    figures::grid(&panels, cols)
+        .save_png(path)
+        .with_context(|| format!("--figure {}", path.display()))?;
+    eprintln!("wrote {}", path.display());
     Ok(())
 }

@@ -112,21 +112,6 @@ pub fn run(a: Args) -> Result<()> {
     if a.draw.surrogate.is_some() && a.response != "surrogate" {
         bail!("--surrogate needs --response surrogate");
     }
-    let surrogate = if a.response == "surrogate" {
-        let dir = match &a.draw.surrogate {
-            Some(d) => d.clone(),
-            None => super::bundled_model("surrogate")?,
-        };
-        let s = proximity3d_model::surrogate::Surrogate::load(&dir)
-            .with_context(|| format!("--surrogate {}", dir.display()))?;
-        anyhow::ensure!(
-            a.draw.sampler_steps > 0 && a.draw.samples > 0,
-            "--sampler-steps and --samples must be at least 1"
-        );
-        Some((s, dir))
-    } else {
-        None
-    };
     anyhow::ensure!(
         a.k > 0 && a.d_max > 0.0 && a.d_max.is_finite(),
         "--k and --d-max must be positive"
@@ -168,6 +153,11 @@ pub fn run(a: Args) -> Result<()> {
         d_max: a.d_max,
         direction_seed: a.direction_seed,
     });
+    let surrogate = if a.response == "surrogate" {
+        Some(a.draw.load(&sensor, &prior.config)?)
+    } else {
+        None
+    };
     let (poses, fields) = match (&a.poses, a.views) {
         (Some(p), _) => {
             let poses = read_poses_json(p)?;
@@ -255,33 +245,11 @@ pub fn run(a: Args) -> Result<()> {
         };
         metadata.insert("normalisation".into(), normalisation.into());
     }
-    if let Some((model, dir)) = &surrogate {
-        let prior_cfg = prior.config;
-        if model.sensor.content_hash() != sensor.content_hash() {
-            bail!(
-                "--surrogate {}: trained for sensor {}, not {}",
-                dir.display(),
-                model.sensor.name,
-                sensor.name
-            );
-        }
-        if model.file.prior != prior_cfg {
-            bail!(
-                "--surrogate {}: conditioned on prior fields with K = {}, d_max = {} m, direction seed {}; these are K = {}, d_max = {} m, seed {} (set --k, --d-max, --direction-seed to match)",
-                dir.display(),
-                model.file.prior.k,
-                model.file.prior.d_max,
-                model.file.prior.direction_seed,
-                prior_cfg.k,
-                prior_cfg.d_max,
-                prior_cfg.direction_seed
-            );
-        }
-        let sampler =
-            proximity3d_model::surrogate::Sampler::parse(&a.draw.sampler, a.draw.sampler_steps)
-                .with_context(|| format!("--sampler {}", a.draw.sampler))?;
+    if let Some(l) = &surrogate {
+        let (model, dir) = (&l.surrogate, &l.dir);
+        let sampler = &l.sampler;
         let drawn = model
-            .generate(&fields, &sampler, a.draw.samples, a.seed)
+            .generate(&fields, sampler, a.draw.samples, a.seed)
             .with_context(|| format!("--surrogate {}", dir.display()))?;
         prior_fields = Some(std::mem::replace(&mut fields, drawn));
         response_model = "surrogate".into();
@@ -290,13 +258,7 @@ pub fn run(a: Args) -> Result<()> {
             "surrogate_weights_sha256".into(),
             model.file.weights_sha256.clone(),
         );
-        metadata.insert(
-            "surrogate_sampler".into(),
-            format!(
-                "{} {} steps, mean of {}",
-                a.draw.sampler, a.draw.sampler_steps, a.draw.samples
-            ),
-        );
+        metadata.insert("surrogate_sampler".into(), a.draw.describe());
     }
     let mut set = ScanSet::from_views(&sensor, &response_model, poses, fields, metadata);
     set.raw = raw;

@@ -270,3 +270,70 @@ pub struct DrawArgs {
     #[arg(long, default_value_t = 1)]
     pub samples: usize,
 }
+
+/// A surrogate ready to draw: the model, its folder and its sampler.
+pub struct Loaded {
+    /// The model.
+    pub surrogate: proximity3d_model::surrogate::Surrogate,
+    /// Its folder.
+    pub dir: PathBuf,
+    /// The sampler of `--sampler` and `--sampler-steps`.
+    pub sampler: proximity3d_model::surrogate::Sampler,
+}
+
+impl DrawArgs {
+    /// The surrogate of `--surrogate` (or the bundled one) with its sampler,
+    /// checked against the sensor and the prior settings its condition g is
+    /// computed with.
+    pub fn load(
+        &self,
+        sensor: &proximity3d_sensor::SensingManifold,
+        prior: &proximity3d_sim::GeometricPriorConfig,
+    ) -> Result<Loaded> {
+        use proximity3d_model::surrogate::{Sampler, Surrogate};
+        anyhow::ensure!(
+            self.sampler_steps > 0 && self.samples > 0,
+            "--sampler-steps and --samples must be at least 1"
+        );
+        let dir = match &self.surrogate {
+            Some(d) => d.clone(),
+            None => super::bundled_model("surrogate")?,
+        };
+        let surrogate =
+            Surrogate::load(&dir).with_context(|| format!("--surrogate {}", dir.display()))?;
+        anyhow::ensure!(
+            surrogate.sensor.content_hash() == sensor.content_hash(),
+            "--surrogate {}: trained for sensor {}, not {}",
+            dir.display(),
+            surrogate.sensor.name,
+            sensor.name
+        );
+        let want = surrogate.file.prior;
+        anyhow::ensure!(
+            want == *prior,
+            "--surrogate {}: conditioned on prior fields with K = {}, d_max = {} m, direction seed {}; these are K = {}, d_max = {} m, direction seed {} (set --k and --d-max to match)",
+            dir.display(),
+            want.k,
+            want.d_max,
+            want.direction_seed,
+            prior.k,
+            prior.d_max,
+            prior.direction_seed
+        );
+        let sampler = Sampler::parse(&self.sampler, self.sampler_steps)
+            .with_context(|| format!("--sampler {}", self.sampler))?;
+        Ok(Loaded {
+            surrogate,
+            dir,
+            sampler,
+        })
+    }
+
+    /// How the fields are drawn, as files record it.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} {} steps, mean of {}",
+            self.sampler, self.sampler_steps, self.samples
+        )
+    }
+}
