@@ -253,45 +253,69 @@ fn build(a: BuildArgs) -> Result<()> {
     for (d, _) in &spec.mesh_dirs {
         anyhow::ensure!(d.is_dir(), "--meshes {}: not a folder", d.display());
     }
-    let pb = super::progress(0, "objects");
-    let report = proximity3d_sim::dataset::build_splits(
-        &spec,
-        &sensor,
+    run_objects(
         &a.out,
-        (shard, shards),
-        a.splits.as_deref(),
-        &|o, todo, r| match r {
-            None => {
-                pb.set_length(todo as u64);
-                pb.set_message(o.id.chars().take(24).collect::<String>());
-            }
-            Some(r) => {
-                if let Err(e) = r {
-                    pb.suspend(|| eprintln!("error: {e}"));
-                }
-                pb.inc(1);
-            }
+        a.json,
+        t0,
+        |tick| {
+            proximity3d_sim::dataset::build_splits(
+                &spec,
+                &sensor,
+                &a.out,
+                (shard, shards),
+                a.splits.as_deref(),
+                tick,
+            )
         },
-    )?;
-    pb.finish_and_clear();
-    let s = BuildSummary {
-        out: a.out.clone(),
-        report,
-        seconds: t0.elapsed().as_secs_f64(),
-    };
-    if a.json {
-        super::print_json(&s)?;
-    } else {
-        println!(
+        |s| {
+            format!(
             "{}: built {} objects, kept {} already built, {} failed ({} in this shard of {} planned) in {:.1} s",
-            a.out.display(),
+            s.out.display(),
             s.report.built,
             s.report.skipped_existing,
             s.report.failed.len(),
             s.report.in_shard,
             s.report.objects,
             s.seconds
-        );
+        )
+        },
+    )
+}
+
+/// Runs `job` (a build or an import) with a progress bar over its objects,
+/// then prints its summary (`line`, or the JSON), and fails if any object did.
+fn run_objects(
+    out: &Path,
+    json: bool,
+    t0: Instant,
+    job: impl FnOnce(
+        &proximity3d_sim::dataset::BuildTick<'_>,
+    ) -> Result<BuildReport, proximity3d_sim::dataset::DatasetError>,
+    line: impl Fn(&BuildSummary) -> String,
+) -> Result<()> {
+    let pb = super::progress(0, "objects");
+    let report = job(&|o, todo, r| match r {
+        None => {
+            pb.set_length(todo as u64);
+            pb.set_message(o.id.chars().take(24).collect::<String>());
+        }
+        Some(r) => {
+            if let Err(e) = r {
+                pb.suspend(|| eprintln!("error: {e}"));
+            }
+            pb.inc(1);
+        }
+    })?;
+    pb.finish_and_clear();
+    let s = BuildSummary {
+        out: out.into(),
+        report,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    if json {
+        super::print_json(&s)?;
+    } else {
+        println!("{}", line(&s));
     }
     if !s.report.failed.is_empty() {
         bail!(
@@ -333,56 +357,30 @@ fn import(a: ImportArgs) -> Result<()> {
     for (d, _) in &spec.capture_dirs {
         anyhow::ensure!(d.is_dir(), "--captures {}: not a folder", d.display());
     }
-    let pb = super::progress(0, "objects");
-    let report = import(
-        &spec,
-        &sensor,
+    let reference =
         reference
             .as_ref()
             .map(|(m, manifold, config)| proximity3d_sim::ReferenceSensor {
                 sensor: m,
                 manifold,
                 config,
-            }),
+            });
+    run_objects(
         &a.out,
-        &|o, todo, r| match r {
-            None => {
-                pb.set_length(todo as u64);
-                pb.set_message(o.id.chars().take(24).collect::<String>());
-            }
-            Some(r) => {
-                if let Err(e) = r {
-                    pb.suspend(|| eprintln!("error: {e}"));
-                }
-                pb.inc(1);
-            }
+        a.json,
+        t0,
+        |tick| import(&spec, &sensor, reference, &a.out, tick),
+        |s| {
+            format!(
+                "{}: imported {} objects, kept {} already imported, {} failed, in {:.1} s",
+                s.out.display(),
+                s.report.built,
+                s.report.skipped_existing,
+                s.report.failed.len(),
+                s.seconds
+            )
         },
-    )?;
-    pb.finish_and_clear();
-    let s = BuildSummary {
-        out: a.out.clone(),
-        report,
-        seconds: t0.elapsed().as_secs_f64(),
-    };
-    if a.json {
-        super::print_json(&s)?;
-    } else {
-        println!(
-            "{}: imported {} objects, kept {} already imported, {} failed, in {:.1} s",
-            a.out.display(),
-            s.report.built,
-            s.report.skipped_existing,
-            s.report.failed.len(),
-            s.seconds
-        );
-    }
-    if !s.report.failed.is_empty() {
-        bail!(
-            "{} objects failed; run the same command again to retry them",
-            s.report.failed.len()
-        );
-    }
-    Ok(())
+    )
 }
 
 #[derive(Serialize)]
