@@ -46,14 +46,14 @@ pub struct Readout {
 
 impl Default for Readout {
     /// The bench-sensor stand-in's readout (docs/surrogate.md gives the reasons):
-    /// ±5 % gain, ±0.1 % C0 offset, 2 % crosstalk, 3·10⁻⁴ C0 noise, 64 baseline
+    /// ±5 % gain, ±0.1 % C0 offset, 2 % crosstalk, 5·10⁻⁵ C0 noise, 64 baseline
     /// frames.
     fn default() -> Self {
         Readout {
             gain: 0.05,
             offset: 1e-3,
             crosstalk: 0.02,
-            noise: 3e-4,
+            noise: 5e-5,
             baseline_frames: 64,
             seed: 0,
         }
