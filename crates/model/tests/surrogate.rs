@@ -275,7 +275,7 @@ fn a_scans_file_without_prior_fields_is_refused_by_name() {
     );
     let e = SurrogateObject::from_scans(
         "x",
-        &set,
+        set.clone(),
         sensor.len(),
         std::path::Path::new("a/x.safetensors"),
     )
@@ -288,7 +288,7 @@ fn a_scans_file_without_prior_fields_is_refused_by_name() {
     let mut with = set.clone();
     with.prior_fields = Some(o.prior.clone());
     with.prior_fields.as_mut().unwrap()[1].pop();
-    let e = SurrogateObject::from_scans("x", &with, sensor.len(), std::path::Path::new("x"))
+    let e = SurrogateObject::from_scans("x", with, sensor.len(), std::path::Path::new("x"))
         .unwrap_err();
     assert!(e.to_string().contains("view 1"), "{e}");
 }

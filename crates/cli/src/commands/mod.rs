@@ -204,6 +204,31 @@ pub fn bundled_model(kind: &str) -> anyhow::Result<std::path::PathBuf> {
     )
 }
 
+/// What a model file records of the training run that made it: this command
+/// line, its data, the (train, val) objects, the steps and seed, the final
+/// (train, val) losses, the time since `t0` and the threads.
+pub fn provenance(
+    data: Vec<String>,
+    objects: (usize, usize),
+    steps: usize,
+    seed: u64,
+    losses: (f32, f32),
+    t0: std::time::Instant,
+) -> proximity3d_model::prior::Provenance {
+    proximity3d_model::prior::Provenance {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        data,
+        train_objects: objects.0,
+        val_objects: objects.1,
+        steps,
+        seed,
+        final_train_loss: losses.0,
+        final_val_loss: losses.1,
+        seconds: t0.elapsed().as_secs_f64(),
+        machine: format!("{} threads", rayon::current_num_threads()),
+    }
+}
+
 type Curve = (&'static str, Vec<(f64, f64)>);
 
 /// The training and validation losses over the steps, as a PNG.

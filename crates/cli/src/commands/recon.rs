@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use proximity3d_geometry::TriMesh;
-use proximity3d_model::prior::{Prior, Provenance};
+use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::model::ReconModelFile;
 use proximity3d_model::recon::trainer::{
     dataset_sensor, final_net, frozen_prior, load_objects, train_recon, ReconHistory,
@@ -149,18 +149,14 @@ pub fn train(a: ReconArgs) -> Result<()> {
         cfg.net
             .standardise_inputs
             .then(|| proximity3d_model::recon::InputScale::of(&train_objs)),
-        Provenance {
-            command: std::env::args().collect::<Vec<_>>().join(" "),
-            data: vec![a.data.display().to_string()],
-            train_objects: train_objs.len(),
-            val_objects: val_objs.len(),
-            steps: hist.step,
-            seed: cfg.train.seed,
-            final_train_loss: last_train,
-            final_val_loss: hist.best.map_or(f32::NAN, |b| b.1),
-            seconds: t0.elapsed().as_secs_f64(),
-            machine: format!("{} threads", rayon::current_num_threads()),
-        },
+        super::provenance(
+            vec![a.data.display().to_string()],
+            (train_objs.len(), val_objs.len()),
+            hist.step,
+            cfg.train.seed,
+            (last_train, hist.best.map_or(f32::NAN, |b| b.1)),
+            t0,
+        ),
     );
     Reconstructor::save(&final_net, file, &sensor, &a.out)?;
     super::save_loss_curve(

@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use proximity3d_model::prior::Provenance;
 use proximity3d_model::recon::model::SensorRecord;
 use proximity3d_model::surrogate::data::load_split;
 use proximity3d_model::surrogate::model::KIND;
@@ -192,18 +191,14 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
         trained_on: manifest.response_model.clone(),
         finetuned_from: base.as_ref().map(|b| b.file.weights_sha256.clone()),
         weights_sha256: String::new(),
-        training: Provenance {
-            command: std::env::args().collect::<Vec<_>>().join(" "),
-            data: vec![a.data.display().to_string()],
-            train_objects: train_objs.len(),
-            val_objects: val_objs.len(),
-            steps: hist.step,
-            seed: cfg.train.seed,
-            final_train_loss: last_train,
-            final_val_loss: hist.best.map_or(f32::NAN, |b| b.1),
-            seconds: t0.elapsed().as_secs_f64(),
-            machine: format!("{} threads", rayon::current_num_threads()),
-        },
+        training: super::provenance(
+            vec![a.data.display().to_string()],
+            (train_objs.len(), val_objs.len()),
+            hist.step,
+            cfg.train.seed,
+            (last_train, hist.best.map_or(f32::NAN, |b| b.1)),
+            t0,
+        ),
     };
     Surrogate::save(&shipped, file, &sensor, &a.out)?;
     super::save_loss_curve(

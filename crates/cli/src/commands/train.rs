@@ -6,7 +6,7 @@ use proximity3d_model::prior::trainer::{
     load_sources, procedural_sources, sample_sets, thin_wall_sources, train_prior, History,
     TrainPriorConfig,
 };
-use proximity3d_model::prior::{Prior, PriorModelFile, Provenance};
+use proximity3d_model::prior::{Prior, PriorModelFile};
 use proximity3d_model::train::RunFolder;
 use serde::Serialize;
 
@@ -175,18 +175,14 @@ fn prior(a: PriorArgs) -> Result<()> {
     let file = PriorModelFile::new(
         &cfg,
         latent_space,
-        Provenance {
-            command: std::env::args().collect::<Vec<_>>().join(" "),
-            data: a.data.iter().map(|p| p.display().to_string()).collect(),
-            train_objects: train_src.len(),
-            val_objects: val_src.len(),
-            steps: hist.step,
-            seed: t.seed,
-            final_train_loss: last_train,
-            final_val_loss: last_val,
-            seconds: t0.elapsed().as_secs_f64(),
-            machine: format!("{} threads", rayon::current_num_threads()),
-        },
+        super::provenance(
+            a.data.iter().map(|p| p.display().to_string()).collect(),
+            (train_src.len(), val_src.len()),
+            hist.step,
+            t.seed,
+            (last_train, last_val),
+            t0,
+        ),
     );
     Prior::save(&model, file, &a.out)?;
     super::save_loss_curve(

@@ -43,14 +43,14 @@ impl SurrogateObject {
     /// present, `channels` per view, every value finite.
     pub fn from_scans(
         name: &str,
-        scans: &ScanSet,
+        scans: ScanSet,
         channels: usize,
         path: &Path,
     ) -> Result<Self, DataError> {
         scans
             .check_field_units(&FieldUnits::Proximity)
             .map_err(|e| derr(path, e))?;
-        let prior = scans.prior_fields.clone().ok_or_else(|| {
+        let prior = scans.prior_fields.ok_or_else(|| {
             derr(
                 path,
                 format!(
@@ -87,7 +87,7 @@ impl SurrogateObject {
         }
         Ok(SurrogateObject {
             name: name.to_string(),
-            fields: scans.fields.clone(),
+            fields: scans.fields,
             prior,
         })
     }
@@ -133,7 +133,7 @@ pub fn load_split(
                 return Ok(None);
             }
             let scans = ScanSet::read(&sp).map_err(|e| derr(&sp, e))?;
-            SurrogateObject::from_scans(&o.id, &scans, m.channels, &sp).map(Some)
+            SurrogateObject::from_scans(&o.id, scans, m.channels, &sp).map(Some)
         })
         .collect::<Result<_, _>>()?;
     let missing = loaded.iter().filter(|o| o.is_none()).count();
