@@ -529,6 +529,21 @@ mod tests {
     }
 
     #[test]
+    fn scatter_puts_points_on_equal_axes() {
+        // (0, 0) at the axes' corner and (1, 1) at the top right, on y = x.
+        let pts = vec![(0.0, 0.0), (1.0, 1.0)];
+        let c = scatter(&[("a", pts)], "x", "y", "t", 300, 300);
+        let colour = category_colour(0);
+        let at = |x: usize, y: usize| c.pixels[y * c.width + x];
+        // Axes from (70, 250) over 210 × 210 px to 1.05 × the largest value.
+        let (l, b, w) = (70.0, 250.0, 210.0 / 1.05);
+        assert_eq!(at(l as usize + 1, b as usize - 1), colour);
+        assert_eq!(at((l + w) as usize, (b - w) as usize), colour);
+        // Nothing off the diagonal's points is drawn in that colour.
+        assert_ne!(at((l + w) as usize, b as usize - 3), colour);
+    }
+
+    #[test]
     fn mesh_rows_frame_each_row_on_its_first_mesh() {
         let m = sphere();
         let mut half = m.clone();
