@@ -287,8 +287,8 @@ fn dataset_build_resumes_after_kill_and_shards_agree() {
     let want = dir_bytes(&full);
     assert_eq!(
         want.len(),
-        1 + 3 * 6,
-        "dataset.toml and three files per object (scans, mesh, content record)"
+        2 + 3 * 6,
+        "dataset.toml, sensor.json and three files per object (scans, mesh, content record)"
     );
     // Killed with SIGKILL part-way, then run again: the same bytes.
     let resumed = d.path().join("resumed");
@@ -575,6 +575,36 @@ fn hardware_readouts_import_in_the_references_units_and_proximity_tools_refuse_t
     let info = run_json(&["scans", "info", &p("sim.safetensors")]);
     assert_eq!(info["field_units"], "proximity");
     assert!(info["field_max"].as_f64().unwrap() <= 1.0);
+    // A folder of such captures, each with its mesh, imports as a dataset in the
+    // reference's units, which the surrogate (proximity units) refuses.
+    let caps = d.path().join("caps");
+    std::fs::create_dir_all(&caps).unwrap();
+    std::fs::copy(p("raw.json"), caps.join("obj.json")).unwrap();
+    std::fs::copy(&a, caps.join("obj.ply")).unwrap();
+    let v = run_json(&[
+        "dataset",
+        "import",
+        "--captures",
+        caps.to_str().unwrap(),
+        "--sensor",
+        &p("Palm.toml"),
+        "--out",
+        &p("imported"),
+    ]);
+    assert_eq!(v["built"], 1, "{v}");
+    let info = run_json(&["dataset", "info", &p("imported")]);
+    assert_eq!(info["imported"]["normalisation"], "standardised", "{info}");
+    assert_eq!(info["imported"]["sensor_config"], p("Palm.toml").as_str());
+    run_json(&["dataset", "verify", &p("imported")]);
+    let e = run_err(&[
+        "train",
+        "surrogate",
+        "--data",
+        &p("imported"),
+        "--out",
+        &p("run"),
+    ]);
+    assert!(e.contains("standardised"), "{e}");
 }
 
 #[test]

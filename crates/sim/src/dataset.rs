@@ -414,6 +414,48 @@ impl DatasetManifest {
             .map_err(|source| DatasetError::Io { path, source })
     }
 
+    /// The sensor's manifold, kept in the folder beside `dataset.toml` (so a
+    /// sensor from a file or the reference's files is found again).
+    pub fn sensor_path(dir: &Path) -> PathBuf {
+        dir.join("sensor.json")
+    }
+
+    /// Writes the sensor's manifold into `dir` (atomically), unless it is there.
+    pub fn write_sensor(dir: &Path, sensor: &SensingManifold) -> Result<(), DatasetError> {
+        let path = Self::sensor_path(dir);
+        if path.exists() {
+            return Ok(());
+        }
+        sensor.write(&path).map_err(|e| DatasetError::Manifest {
+            path,
+            reason: e.to_string(),
+        })
+    }
+
+    /// The dataset's sensor: its `sensor.json`, checked against the recorded
+    /// hash, or (for datasets made before they kept one) the preset or file the
+    /// manifest names.
+    pub fn load_sensor(&self, dir: &Path) -> Result<SensingManifold, DatasetError> {
+        let path = Self::sensor_path(dir);
+        let err = |path: &Path, reason: String| DatasetError::Manifest {
+            path: path.into(),
+            reason,
+        };
+        if path.exists() {
+            let (m, _) = SensingManifold::read(&path).map_err(|e| err(&path, e.to_string()))?;
+            if m.content_hash() != self.sensor_hash {
+                return Err(err(
+                    &path,
+                    "the sensor file does not match the hash in dataset.toml".into(),
+                ));
+            }
+            return Ok(m);
+        }
+        SensingManifold::load_recorded(&self.sensor, &self.sensor_hash)
+            .map(|(m, _)| m)
+            .map_err(|e| err(dir, e.to_string()))
+    }
+
     /// The scans file of object `id`.
     pub fn scans_path(dir: &Path, id: &str) -> PathBuf {
         dir.join("objects").join(format!("{id}.safetensors"))
@@ -729,6 +771,7 @@ pub fn build_splits(
     } else {
         plan.write(out)?;
     }
+    DatasetManifest::write_sensor(out, sensor)?;
     if let Some(k) = splits
         .into_iter()
         .flatten()

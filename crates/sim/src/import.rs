@@ -313,6 +313,7 @@ pub fn import(
     } else {
         manifest.write(out)?;
     }
+    DatasetManifest::write_sensor(out, sensor)?;
     let todo: Vec<&Capture> = captures
         .iter()
         .filter(|c| !DatasetManifest::is_built(out, &c.plan.id))

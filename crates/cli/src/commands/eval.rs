@@ -76,7 +76,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut paths = a.model.clone();
     if paths.is_empty() && a.baseline.is_none() {
         let m = proximity3d_sim::dataset::DatasetManifest::read(&a.data)?;
-        let sensor = super::recorded_sensor(&m.sensor, &m.sensor_hash)?;
+        let sensor = m.load_sensor(&a.data)?;
         paths.push(super::bundled_model(&format!("recon-{}", sensor.name))?);
     }
     for p in &paths {

@@ -201,7 +201,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     if let Some(f) = &a.figure {
         shown.push(("g (prior)".into(), g[a.figure_view].clone(), "g"));
-        draw_figure(f, &manifest, &shown, &scatter, a.figure_view)?;
+        draw_figure(f, &a.reference, &manifest, &shown, &scatter, a.figure_view)?;
     }
     let out = Output {
         reference: a.reference.clone(),
@@ -236,13 +236,14 @@ pub fn run(a: Args) -> Result<()> {
 /// panel on one colour scale, g on its own) and the scatter.
 fn draw_figure(
     path: &Path,
+    dir: &Path,
     manifest: &DatasetManifest,
     shown: &[(String, Vec<f32>, &str)],
     scatter: &[(String, Vec<(f64, f64)>)],
     view: usize,
 ) -> Result<()> {
     use proximity3d_render::figures;
-    let sensor = super::recorded_sensor(&manifest.sensor, &manifest.sensor_hash)?;
+    let sensor = manifest.load_sensor(dir)?;
     let top = |label: &str| {
         shown
             .iter()

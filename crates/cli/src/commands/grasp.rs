@@ -268,7 +268,7 @@ fn eval_command(a: EvalArgs) -> Result<()> {
     let model_dir = match &a.model {
         Some(m) => m.clone(),
         None => {
-            let sensor = super::recorded_sensor(&manifest.sensor, &manifest.sensor_hash)?;
+            let sensor = manifest.load_sensor(&a.data)?;
             super::bundled_model(&format!("recon-{}", sensor.name))?
         }
     };

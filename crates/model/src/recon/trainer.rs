@@ -257,8 +257,7 @@ fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconTrainError {
 /// The dataset's sensor, checked against the hash the dataset recorded.
 pub fn dataset_sensor(dir: &Path) -> Result<(DatasetManifest, SensingManifold), ReconTrainError> {
     let m = DatasetManifest::read(dir).map_err(|e| ferr(dir, e))?;
-    let (sensor, _) =
-        SensingManifold::load_recorded(&m.sensor, &m.sensor_hash).map_err(|e| ferr(dir, e))?;
+    let sensor = m.load_sensor(dir).map_err(|e| ferr(dir, e))?;
     Ok((m, sensor))
 }
 
