@@ -414,6 +414,34 @@ impl DatasetManifest {
             .map_err(|source| DatasetError::Io { path, source })
     }
 
+    /// Starts or resumes this plan in `out`: creates the folder, writes the plan
+    /// and the sensor, or checks that the plan already there is this one
+    /// (`other` says what differs and what to do instead, e.g. "planned with
+    /// other settings; build").
+    pub(crate) fn open(
+        &self,
+        out: &Path,
+        sensor: &SensingManifold,
+        other: &str,
+    ) -> Result<(), DatasetError> {
+        let objects = out.join("objects");
+        std::fs::create_dir_all(&objects).map_err(|source| DatasetError::Io {
+            path: objects,
+            source,
+        })?;
+        if out.join("dataset.toml").exists() {
+            if DatasetManifest::read(out)? != *self {
+                return Err(DatasetError::Manifest {
+                    path: out.join("dataset.toml"),
+                    reason: format!("holds a dataset {other} into a new folder (or delete it)"),
+                });
+            }
+        } else {
+            self.write(out)?;
+        }
+        DatasetManifest::write_sensor(out, sensor)
+    }
+
     /// The sensor's manifold, kept in the folder beside `dataset.toml` (so a
     /// sensor from a file or the reference's files is found again).
     pub fn sensor_path(dir: &Path) -> PathBuf {
@@ -549,7 +577,7 @@ pub(crate) fn check_closed(o: &ObjectPlan, mesh: &TriMesh) -> Result<(), String>
 
 /// The record of an object: `sha256sum` lines for its scans file and its mesh,
 /// so `sha256sum -c ID.sha256` in `objects/` checks it too.
-pub(crate) fn record_text(dir: &Path, id: &str) -> Result<String, String> {
+fn record_text(dir: &Path, id: &str) -> Result<String, String> {
     let mut text = String::new();
     for p in [
         DatasetManifest::scans_path(dir, id),
@@ -669,10 +697,23 @@ pub fn build_object(
         path: dir.join("objects"),
         source,
     })?;
-    // The mesh, the scans, then the record of both: an object is done when its
-    // record is there and matches the files.
-    write_mesh(DatasetManifest::mesh_path(dir, &o.id), scene.mesh())
-        .map_err(|e| err(e.to_string()))?;
+    write_object_files(dir, o, scene.mesh(), &set)
+}
+
+/// An object's files, atomically: the mesh, the scans, then the record of both,
+/// so an object is done when its record is there and matches the files.
+pub(crate) fn write_object_files(
+    dir: &Path,
+    o: &ObjectPlan,
+    mesh: &TriMesh,
+    set: &ScanSet,
+) -> Result<(), DatasetError> {
+    let err = |reason: String| DatasetError::Object {
+        id: o.id.clone(),
+        source_path: o.source.clone(),
+        reason,
+    };
+    write_mesh(DatasetManifest::mesh_path(dir, &o.id), mesh).map_err(|e| err(e.to_string()))?;
     set.write_safetensors(&DatasetManifest::scans_path(dir, &o.id))
         .map_err(|e| err(e.to_string()))?;
     let rp = DatasetManifest::record_path(dir, &o.id);
@@ -757,21 +798,7 @@ pub fn build_splits(
         });
     }
     let plan = DatasetManifest::plan(spec, sensor)?;
-    std::fs::create_dir_all(out).map_err(|source| DatasetError::Io {
-        path: out.into(),
-        source,
-    })?;
-    if out.join("dataset.toml").exists() {
-        if DatasetManifest::read(out)? != plan {
-            return Err(DatasetError::Manifest {
-                path: out.join("dataset.toml"),
-                reason: "holds a dataset planned with other settings or sources; build into a new folder (or delete it)".into(),
-            });
-        }
-    } else {
-        plan.write(out)?;
-    }
-    DatasetManifest::write_sensor(out, sensor)?;
+    plan.open(out, sensor, "planned with other settings or sources; build")?;
     if let Some(k) = splits
         .into_iter()
         .flatten()

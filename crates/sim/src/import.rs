@@ -14,13 +14,13 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use proximity3d_geometry::{read_mesh, write_mesh};
+use proximity3d_geometry::read_mesh;
 use proximity3d_sensor::{FieldUnits, SensingManifold};
 use rayon::prelude::*;
 
 use crate::dataset::{
-    check_closed, record_text, sanitize, sha256, Augment, BuildReport, BuildTick, DatasetError,
-    DatasetManifest, ImportRecord, ObjectPlan, Problem, FORMAT, VERSION,
+    check_closed, sanitize, sha256, write_object_files, Augment, BuildReport, BuildTick,
+    DatasetError, DatasetManifest, ImportRecord, ObjectPlan, Problem, FORMAT, VERSION,
 };
 use crate::response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene};
 use crate::scan_set::{CaptureUnits, ReferenceSensor, ScanSet};
@@ -299,21 +299,11 @@ pub fn import(
     tick: &BuildTick<'_>,
 ) -> Result<BuildReport, DatasetError> {
     let (manifest, captures) = plan(spec, sensor, reference)?;
-    std::fs::create_dir_all(out.join("objects")).map_err(|source| DatasetError::Io {
-        path: out.join("objects"),
-        source,
-    })?;
-    if out.join("dataset.toml").exists() {
-        if DatasetManifest::read(out)? != manifest {
-            return Err(DatasetError::Manifest {
-                path: out.join("dataset.toml"),
-                reason: "holds a dataset planned from other captures or settings; import into a new folder (or delete it)".into(),
-            });
-        }
-    } else {
-        manifest.write(out)?;
-    }
-    DatasetManifest::write_sensor(out, sensor)?;
+    manifest.open(
+        out,
+        sensor,
+        "planned from other captures or settings; import",
+    )?;
     let todo: Vec<&Capture> = captures
         .iter()
         .filter(|c| !DatasetManifest::is_built(out, &c.plan.id))
@@ -382,13 +372,5 @@ fn write_object(
     }
     scans.metadata = metadata;
     scans.prior_fields = Some(g);
-    write_mesh(DatasetManifest::mesh_path(dir, &o.id), scene.mesh())
-        .map_err(|e| err(e.to_string()))?;
-    scans
-        .write_safetensors(&DatasetManifest::scans_path(dir, &o.id))
-        .map_err(|e| err(e.to_string()))?;
-    let rp = DatasetManifest::record_path(dir, &o.id);
-    let record = record_text(dir, &o.id).map_err(err)?;
-    proximity3d_geometry::io::atomic_write(&rp, record.as_bytes())
-        .map_err(|source| DatasetError::Io { path: rp, source })
+    write_object_files(dir, o, scene.mesh(), &scans)
 }
