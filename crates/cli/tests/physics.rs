@@ -323,6 +323,41 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
     let e = run_err(&["compare-fields", "--reference", d, "--split", "val"]);
     assert!(e.contains("nothing to compare"), "{e}");
 
+    // eval reads physics fields through a per-channel map into the prior's units.
+    let eval = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "eval",
+            "--data",
+            d,
+            "--split",
+            "val",
+            "--baseline",
+            "hull",
+            "--views",
+            "4",
+            "--points",
+            "256",
+            "--emd-points",
+            "64",
+            "--gallery",
+            "1",
+            "--out",
+        ];
+        args.push(out.to_str().unwrap());
+        args.extend_from_slice(extra);
+        let v = run_json(&args);
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        (v["rows"][0].clone(), summary["calibrated"].clone())
+    };
+    let (raw, no) = eval("eval-raw", &[]);
+    let (cal, yes) = eval("eval-cal", &["--calibrate-on", d]);
+    assert_eq!((no, yes), (false.into(), true.into()));
+    assert_eq!(raw["objects"], cal["objects"]);
+    assert_ne!(raw["cd_l2"], cal["cd_l2"], "the map changed no field");
+
     // A surrogate-field dataset keeps g beside the drawn fields, verifies, and is
     // the same when built again.
     let sur_data = |name: &str| {
@@ -469,6 +504,19 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
         e.contains("physics or bench-stand-in dataset") && e.contains("prior"),
         "{e}"
     );
+    // Nor anything to calibrate with.
+    let e = run_err(&[
+        "eval",
+        "--data",
+        d,
+        "--baseline",
+        "hull",
+        "--calibrate-on",
+        prior.to_str().unwrap(),
+        "--out",
+        dir.path().join("bad-eval").to_str().unwrap(),
+    ]);
+    assert!(e.contains("--calibrate-on") && e.contains("prior"), "{e}");
 }
 
 /// One object's capture in the JSON form, as hardware would give it: raw

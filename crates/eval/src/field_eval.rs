@@ -77,41 +77,51 @@ fn ranks(x: &[f32]) -> Vec<f32> {
     out
 }
 
-/// A per-channel linear calibration of g: C_j ≈ a_j g_j + b_j, the least-squares
-/// fit over training views. The baseline a surrogate has to beat.
+/// A per-channel linear calibration between the prior's fields g and measured
+/// (or physics) fields C, the least-squares fit over training views. Fitted with
+/// [`Calibration::fit`] it predicts C from g (y = C, x = g): the baseline a
+/// surrogate has to beat. Fitted with [`Calibration::fit_to_prior`] it maps
+/// measured fields into the prior's units (y = g, x = C), so a reconstructor
+/// trained on g can read them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Calibration {
-    /// a_j.
+    /// a_j in y_j ≈ a_j x_j + b_j.
     pub gain: Vec<f64>,
     /// b_j.
     pub offset: Vec<f64>,
 }
 
 impl Calibration {
-    /// The fit over every view of `objects`. A channel whose g never varies
-    /// gets a = 0 and b = its mean field.
+    /// C_j ≈ a_j g_j + b_j over every view of `objects`. A channel whose g never
+    /// varies gets a = 0 and b = its mean field.
     pub fn fit(objects: &[SurrogateObject]) -> Calibration {
-        let n = objects
-            .iter()
-            .flat_map(|o| &o.fields)
-            .next()
-            .map_or(0, Vec::len);
-        // Sums for each channel: count, Σg, Σc, Σg², Σgc.
-        let mut s = vec![[0f64; 5]; n];
-        for o in objects {
-            for (c, g) in o.fields.iter().zip(&o.prior) {
-                for j in 0..n {
-                    let (x, y) = (g[j] as f64, c[j] as f64);
-                    let t = &mut s[j];
-                    t[0] += 1.0;
-                    t[1] += x;
-                    t[2] += y;
-                    t[3] += x * x;
-                    t[4] += x * y;
-                }
+        Self::fit_pairs(objects.iter().flat_map(|o| o.prior.iter().zip(&o.fields)))
+    }
+
+    /// g_j ≈ a_j C_j + b_j over every view of `objects`: the least-squares
+    /// estimate of the prior's field from a measured one, channel by channel.
+    pub fn fit_to_prior(objects: &[SurrogateObject]) -> Calibration {
+        Self::fit_pairs(objects.iter().flat_map(|o| o.fields.iter().zip(&o.prior)))
+    }
+
+    /// y_j ≈ a_j x_j + b_j over the (x, y) views of `pairs`.
+    fn fit_pairs<'a>(pairs: impl Iterator<Item = (&'a Vec<f32>, &'a Vec<f32>)>) -> Calibration {
+        // Sums for each channel: count, Σx, Σy, Σx², Σxy.
+        let mut s: Vec<[f64; 5]> = Vec::new();
+        for (xs, ys) in pairs {
+            if s.is_empty() {
+                s = vec![[0f64; 5]; xs.len()];
+            }
+            for (t, (&x, &y)) in s.iter_mut().zip(xs.iter().zip(ys)) {
+                let (x, y) = (x as f64, y as f64);
+                t[0] += 1.0;
+                t[1] += x;
+                t[2] += y;
+                t[3] += x * x;
+                t[4] += x * y;
             }
         }
-        let (mut gain, mut offset) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        let (mut gain, mut offset) = (Vec::with_capacity(s.len()), Vec::with_capacity(s.len()));
         for [k, sx, sy, sxx, sxy] in s {
             let k = k.max(1.0);
             let var = sxx / k - (sx / k).powi(2);
@@ -126,9 +136,9 @@ impl Calibration {
         Calibration { gain, offset }
     }
 
-    /// The calibrated fields of the prior's fields `g` \[V\]\[N\], kept in [0, 1].
-    pub fn apply(&self, g: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        g.iter()
+    /// y for the fields `x` \[V\]\[N\], kept in [0, 1].
+    pub fn apply(&self, x: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        x.iter()
             .map(|v| {
                 v.iter()
                     .zip(self.gain.iter().zip(&self.offset))
@@ -214,5 +224,30 @@ mod tests {
         assert!((cal.offset[2] - 0.05).abs() < 1e-6);
         let s = scores(&cal.apply(&g), &c);
         assert!(s.rmse < 1e-5, "{}", s.rmse);
+    }
+
+    #[test]
+    fn the_map_to_the_prior_inverts_an_exact_linear_response() {
+        // C = 0.5 g + 0.1 on channel 0 and C = 2 g on channel 1: g = 2 C − 0.2 and
+        // g = C / 2, which the fit of g on C recovers and applies (clamped at 0).
+        let g: Vec<Vec<f32>> = (0..30)
+            .map(|i| vec![(i % 10) as f32 * 0.05, (i % 6) as f32 * 0.08])
+            .collect();
+        let c: Vec<Vec<f32>> = g
+            .iter()
+            .map(|v| vec![0.5 * v[0] + 0.1, 2.0 * v[1]])
+            .collect();
+        let o = SurrogateObject {
+            name: "o".into(),
+            fields: c.clone(),
+            prior: g.clone(),
+        };
+        let cal = Calibration::fit_to_prior(std::slice::from_ref(&o));
+        assert!((cal.gain[0] - 2.0).abs() < 1e-4 && (cal.offset[0] + 0.2).abs() < 1e-4);
+        assert!((cal.gain[1] - 0.5).abs() < 1e-4 && cal.offset[1].abs() < 1e-5);
+        let back = cal.apply(&c);
+        assert!(scores(&back, &g).rmse < 1e-5);
+        // A reading below the fitted zero maps to 0, not a negative proximity.
+        assert_eq!(cal.apply(&[vec![0.0, 0.0]])[0], vec![0.0, 0.0]);
     }
 }

@@ -6,10 +6,10 @@ use std::path::Path;
 use proximity3d_geometry::read_mesh;
 use proximity3d_model::prior::Prior;
 use proximity3d_sim::dataset::DatasetManifest;
-use proximity3d_sim::hull::{hull_of_scans, HullOptions};
-use proximity3d_sim::scan_set::ScanSet;
 
-use crate::harness::{view_subset, EvalReport, EvalSpec, Method, ObjectResult};
+use crate::harness::{
+    open_dataset, reconstruct, scans_of, view_subset, EvalReport, EvalSpec, Method, ObjectResult,
+};
 use crate::{ferr, EvalError};
 
 /// Up to `k` items of `sorted` (best first), evenly spread from the first to the
@@ -68,34 +68,15 @@ pub fn gallery(
         .iter()
         .find(|m| m.name() == method)
         .ok_or_else(|| EvalError::Input(format!("no method {method}")))?;
-    let manifest = DatasetManifest::read(&spec.data).map_err(|e| ferr(&spec.data, e))?;
-    let (sensor, _) =
-        proximity3d_sensor::SensingManifold::load_recorded(&manifest.sensor, &manifest.sensor_hash)
-            .map_err(|e| ferr(&spec.data, e))?;
+    let (manifest, sensor) = open_dataset(&spec.data)?;
     let mut meshes = Vec::new();
     for x in &pick {
-        let sp = DatasetManifest::scans_path(&spec.data, &x.object);
-        let scans = ScanSet::read(&sp).map_err(|e| ferr(&sp, e))?;
+        let (scans, sp) = scans_of(spec, &x.object)?;
         let mp = DatasetManifest::mesh_path(&spec.data, &x.object);
         let gt = read_mesh(&mp).map_err(|e| ferr(&mp, e))?;
         let idx = view_subset(spec.seed, &x.object, scans.fields.len(), views);
-        let rec = match m {
-            Method::Model { model, .. } => model
-                .reconstruct(&scans, &idx, prior, spec.resolution)
-                .map(|(m, _)| m)
-                .map_err(|e| EvalError::Input(e.to_string()))?,
-            Method::Hull => hull_of_scans(
-                &sensor,
-                &scans,
-                &idx,
-                &HullOptions {
-                    resolution: spec.hull_resolution,
-                    workspace: prior.file.grid.workspace,
-                    ..Default::default()
-                },
-            )
-            .map_err(|e| ferr(&sp, e))?,
-        };
+        let rec = reconstruct(m, spec, prior, &sensor, manifest.prior.d_max, &scans, &idx)
+            .map_err(|e| ferr(&sp, e))?;
         meshes.push((gt, rec));
     }
     let pairs: Vec<proximity3d_render::figures::GalleryPair> = pick

@@ -16,6 +16,7 @@ use proximity3d_sim::scan_set::ScanSet;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
+use crate::field_eval::Calibration;
 use crate::{ferr, EvalError};
 
 /// A way to reconstruct.
@@ -76,6 +77,10 @@ pub struct EvalSpec {
     /// Fields and poses perturbed as a real sensor's (`--perturbed`), the same
     /// for every method.
     pub perturb: Option<Perturbation>,
+    /// A per-channel map of the measured fields into the prior's units
+    /// (`--calibrate-on`), applied after the perturbation, the same for every
+    /// method: for fields from physics or a sensor, which the network never saw.
+    pub calibration: Option<Calibration>,
     /// The dataset folder.
     pub data: PathBuf,
     /// The split to evaluate (`test` by default).
@@ -224,6 +229,19 @@ fn fnv(s: &str) -> u64 {
     h
 }
 
+/// What identifies the calibration in the cache: a hash of its coefficients.
+fn calibration_key(spec: &EvalSpec) -> String {
+    spec.calibration.as_ref().map_or(String::new(), |c| {
+        let bits: String = c
+            .gain
+            .iter()
+            .chain(&c.offset)
+            .map(|x| format!("{:x}", x.to_bits()))
+            .collect();
+        format!(" calibrated {:016x}", fnv(&bits))
+    })
+}
+
 /// The views every method sees for (object, V).
 pub fn view_subset(seed: u64, object: &str, total: usize, v: usize) -> Vec<usize> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
@@ -254,14 +272,75 @@ fn mean_row(method: &str, views: usize, rs: &[&ObjectResult]) -> Row {
     }
 }
 
+/// The scans every method sees for object `id`: the dataset's, perturbed as a
+/// real sensor's when asked (`--perturbed`), then mapped into the prior's units
+/// when a calibration is given. Also the scans file, for messages.
+pub(crate) fn scans_of(spec: &EvalSpec, id: &str) -> Result<(ScanSet, PathBuf), EvalError> {
+    let sp = DatasetManifest::scans_path(&spec.data, id);
+    let mut scans = ScanSet::read(&sp).map_err(|e| ferr(&sp, e))?;
+    if let Some(p) = &spec.perturb {
+        scans = p.apply(&scans, spec.seed ^ fnv(id));
+    }
+    if let Some(c) = &spec.calibration {
+        if let Some(j) = scans.fields.iter().position(|f| f.len() != c.gain.len()) {
+            return Err(ferr(
+                &sp,
+                format!(
+                    "view {j} has {} channels, the calibration {}",
+                    scans.fields[j].len(),
+                    c.gain.len()
+                ),
+            ));
+        }
+        scans.fields = c.apply(&scans.fields);
+    }
+    Ok((scans, sp))
+}
+
+/// One reconstruction by `method` from the views `views` of `scans`: what the
+/// tables measure and the galleries draw.
+pub(crate) fn reconstruct(
+    method: &Method,
+    spec: &EvalSpec,
+    prior: &Prior,
+    sensor: &proximity3d_sensor::SensingManifold,
+    d_max: f64,
+    scans: &ScanSet,
+    views: &[usize],
+) -> Result<TriMesh, String> {
+    match method {
+        Method::Model {
+            model,
+            refine: Some(r),
+            ..
+        } => model
+            .reconstruct_refined(scans, views, prior, spec.resolution, r, &mut |_, _| {})
+            .map(|(m, _, _)| m)
+            .map_err(|e| e.to_string()),
+        Method::Model { model, .. } => model
+            .reconstruct(scans, views, prior, spec.resolution)
+            .map(|(m, _)| m)
+            .map_err(|e| e.to_string()),
+        Method::Hull => hull_of_scans(
+            sensor,
+            scans,
+            views,
+            &HullOptions {
+                resolution: spec.hull_resolution,
+                d_max,
+                workspace: prior.file.grid.workspace,
+                ..Default::default()
+            },
+        ),
+    }
+}
+
 /// A dataset's manifest and the sensor it records.
 pub(crate) fn open_dataset(
     data: &Path,
 ) -> Result<(DatasetManifest, proximity3d_sensor::SensingManifold), EvalError> {
     let manifest = DatasetManifest::read(data).map_err(|e| ferr(data, e))?;
-    let (sensor, _) =
-        proximity3d_sensor::SensingManifold::load_recorded(&manifest.sensor, &manifest.sensor_hash)
-            .map_err(|e| ferr(data, e))?;
+    let sensor = manifest.load_sensor(data).map_err(|e| ferr(data, e))?;
     Ok((manifest, sensor))
 }
 
@@ -297,12 +376,7 @@ pub fn run(
     let mut results = Vec::new();
     let mut floors = Vec::new();
     for o in &plans {
-        let sp = DatasetManifest::scans_path(&spec.data, &o.id);
-        let scans = ScanSet::read(&sp).map_err(|e| ferr(&sp, e))?;
-        let scans = match &spec.perturb {
-            Some(p) => p.apply(&scans, spec.seed ^ fnv(&o.id)),
-            None => scans,
-        };
+        let (scans, sp) = scans_of(spec, &o.id)?;
         let mp = DatasetManifest::mesh_path(&spec.data, &o.id);
         let gt = read_mesh(&mp).map_err(|e| ferr(&mp, e))?;
         let floor = sampling_floor(&gt, &spec.metrics).map_err(|e| ferr(&mp, e))?;
@@ -332,11 +406,12 @@ pub fn run(
                 let file = dir.join(format!("{}.json", o.id));
                 // "metrics 2": results with the components figures.
                 let key = format!(
-                    "{}{} metrics 2 seed {} points {} emd {} views {:?}",
+                    "{}{}{} metrics 2 seed {} points {} emd {} views {:?}",
                     method.key(spec, prior),
                     spec.perturb
                         .map(|p| format!(" perturbed {p:?}"))
                         .unwrap_or_default(),
+                    calibration_key(spec),
                     spec.seed,
                     spec.metrics.points,
                     spec.metrics.emd_points,
@@ -352,38 +427,15 @@ pub fn run(
                     }
                 }
                 let t0 = std::time::Instant::now();
-                let mesh: Result<TriMesh, String> = match method {
-                    Method::Model {
-                        model,
-                        refine: Some(r),
-                        ..
-                    } => model
-                        .reconstruct_refined(
-                            &scans,
-                            &views,
-                            prior,
-                            spec.resolution,
-                            r,
-                            &mut |_, _| {},
-                        )
-                        .map(|(m, _, _)| m)
-                        .map_err(|e| e.to_string()),
-                    Method::Model { model, .. } => model
-                        .reconstruct(&scans, &views, prior, spec.resolution)
-                        .map(|(m, _)| m)
-                        .map_err(|e| e.to_string()),
-                    Method::Hull => hull_of_scans(
-                        &sensor,
-                        &scans,
-                        &views,
-                        &HullOptions {
-                            resolution: spec.hull_resolution,
-                            d_max: manifest.prior.d_max,
-                            workspace: prior.file.grid.workspace,
-                            ..Default::default()
-                        },
-                    ),
-                };
+                let mesh = reconstruct(
+                    method,
+                    spec,
+                    prior,
+                    &sensor,
+                    manifest.prior.d_max,
+                    &scans,
+                    &views,
+                );
                 let seconds = t0.elapsed().as_secs_f64();
                 let (metrics, error, faces) = match mesh {
                     Ok(m) if !m.faces.is_empty() => {

@@ -218,6 +218,8 @@ pub fn write_report(
             "emd_points": r.emd_points,
             "resolution": spec.resolution,
             "seed": spec.seed,
+            "perturbed": spec.perturb.is_some(),
+            "calibrated": spec.calibration.is_some(),
             "rows": r.rows,
             "floor": r.floor,
             "by_source": r.by_source,
@@ -236,6 +238,15 @@ pub fn write_report(
         r.emd_points,
         spec.resolution
     );
+    if spec.perturb.is_some() {
+        md +=
+            "Every scan was perturbed as a real sensor's before any method saw it (`--perturbed`, \
+               docs/metrics.md).\n\n";
+    }
+    if spec.calibration.is_some() {
+        md += "Every scan's fields were mapped into the prior's units before any method saw them: \
+               g ≈ a·C + b per channel, fitted on another dataset's training views (`--calibrate-on`).\n\n";
+    }
     md += &table;
     md += &format!(
         "\nThe sampling floor (each ground truth against an independent {}-point resampling of \

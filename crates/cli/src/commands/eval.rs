@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use proximity3d_eval::field_eval::Calibration;
 use proximity3d_eval::{gallery, write_report, EvalSpec, Method};
 use proximity3d_geometry::metrics::MetricOptions;
 use proximity3d_model::recon::{Reconstructor, RefineConfig};
@@ -57,6 +58,13 @@ pub struct Args {
     /// channels, poses told 1° and 1 mm off (docs/metrics.md). Use its own --out.
     #[arg(long)]
     perturbed: bool,
+    /// Map every scan's fields into the prior's units before any method sees
+    /// them, for fields the network was not trained on (physics, a sensor): a
+    /// per-channel linear fit g ≈ a·C + b over this dataset's `train` split,
+    /// whose scans keep g beside C (`--response physics`, or `dataset import`).
+    /// It must use the evaluated dataset's sensor.
+    #[arg(long, value_name = "DATASET")]
+    calibrate_on: Option<PathBuf>,
     /// Refinement steps (docs/recon.md, "Refinement"): each model is evaluated
     /// refined too, as a row of its own (`msa+refine`); 0 for the network alone.
     #[arg(long, default_value_t = RefineConfig::default().steps)]
@@ -110,7 +118,12 @@ pub fn run(a: Args) -> Result<()> {
         anyhow::ensure!(b == "hull", "--baseline {b}: the only baseline is `hull`");
         methods.push(Method::Hull);
     }
+    let calibration = match &a.calibrate_on {
+        Some(d) => Some(calibration(d, &a.data)?),
+        None => None,
+    };
     let spec = EvalSpec {
+        calibration,
         perturb: a
             .perturbed
             .then(proximity3d_sim::perturb::Perturbation::default),
@@ -193,4 +206,26 @@ pub fn run(a: Args) -> Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+/// The map of `--calibrate-on DIR`'s fields into the prior's units, checked to
+/// share the evaluated dataset's sensor.
+fn calibration(dir: &std::path::Path, data: &std::path::Path) -> Result<Calibration> {
+    use proximity3d_sim::dataset::DatasetManifest;
+    let (c, d) = (DatasetManifest::read(dir)?, DatasetManifest::read(data)?);
+    anyhow::ensure!(
+        c.sensor_hash == d.sensor_hash,
+        "--calibrate-on {}: its sensor ({}) is not the evaluated dataset's ({})",
+        dir.display(),
+        c.sensor,
+        d.sensor
+    );
+    let (train, _) = proximity3d_model::surrogate::data::load_split(dir, "train", false)
+        .with_context(|| format!("--calibrate-on {}", dir.display()))?;
+    anyhow::ensure!(
+        !train.is_empty(),
+        "--calibrate-on {}: its train split has no objects",
+        dir.display()
+    );
+    Ok(Calibration::fit_to_prior(&train))
 }
