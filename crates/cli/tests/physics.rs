@@ -654,15 +654,18 @@ fn dataset_import_turns_captures_into_field_pairs_and_names_bad_ones() {
     let good = caps.join(&first.split).join(format!("{}.json", first.id));
     let text = std::fs::read_to_string(&good).unwrap();
     let bad_dir = p("bad");
-    let try_bad = |name: &str, j: &serde_json::Value| -> String {
+    // A capture's text, with or without its mesh beside it: the error.
+    let try_bad = |name: &str, text: &str, mesh: bool| -> String {
         let d = bad_dir.join(name);
         std::fs::create_dir_all(&d).unwrap();
-        std::fs::write(d.join("obj.json"), j.to_string()).unwrap();
-        std::fs::copy(
-            DatasetManifest::mesh_path(&src, &first.id),
-            d.join("obj.ply"),
-        )
-        .unwrap();
+        std::fs::write(d.join("obj.json"), text).unwrap();
+        if mesh {
+            std::fs::copy(
+                DatasetManifest::mesh_path(&src, &first.id),
+                d.join("obj.ply"),
+            )
+            .unwrap();
+        }
         let out = d.join("out");
         let e = run_err(&[
             "dataset",
@@ -679,49 +682,23 @@ fn dataset_import_turns_captures_into_field_pairs_and_names_bad_ones() {
     let base: serde_json::Value = serde_json::from_str(&text).unwrap();
     let mut j = base.clone();
     j["raw"][2].as_array_mut().unwrap().pop();
-    let e = try_bad("channels", &j);
+    let e = try_bad("channels", &j.to_string(), true);
     assert!(
         e.contains("view 2") && e.contains("99 raw values for 100 channels"),
         "{e}"
     );
     let mut j = base.clone();
     j.as_object_mut().unwrap().remove("baseline");
-    let e = try_bad("baseline", &j);
+    let e = try_bad("baseline", &j.to_string(), true);
     assert!(e.contains("'raw' needs 'baseline'"), "{e}");
     let mut j = base.clone();
     j["baseline"][7] = serde_json::json!(0.0);
-    let e = try_bad("zero", &j);
+    let e = try_bad("zero", &j.to_string(), true);
     assert!(e.contains("'baseline' channel 7 is 0"), "{e}");
     let nonfinite = text.replacen("\"raw\":[[", "\"raw\":[[1e999,", 1);
-    let d = bad_dir.join("nonfinite");
-    std::fs::create_dir_all(&d).unwrap();
-    std::fs::write(d.join("obj.json"), nonfinite).unwrap();
-    std::fs::copy(
-        DatasetManifest::mesh_path(&src, &first.id),
-        d.join("obj.ply"),
-    )
-    .unwrap();
-    let e = run_err(&[
-        "dataset",
-        "import",
-        "--captures",
-        d.to_str().unwrap(),
-        "--out",
-        d.join("out").to_str().unwrap(),
-    ]);
-    assert!(
-        e.contains("obj.json") && e.contains("every value must be finite"),
-        "{e}"
-    );
-    std::fs::remove_file(d.join("obj.ply")).unwrap();
-    let e = run_err(&[
-        "dataset",
-        "import",
-        "--captures",
-        d.to_str().unwrap(),
-        "--out",
-        d.join("out").to_str().unwrap(),
-    ]);
+    let e = try_bad("nonfinite", &nonfinite, true);
+    assert!(e.contains("every value must be finite"), "{e}");
+    let e = try_bad("nomesh", &text, false);
     assert!(
         e.contains("no mesh of the object beside the capture"),
         "{e}"
