@@ -293,6 +293,47 @@ fn train_recon_then_reconstruct_and_refuse_what_does_not_fit() {
         s(&hull),
     ]);
     assert!(std::fs::metadata(&hull).unwrap().len() > 0);
+
+    // A run's best weights so far (the checkpoint's, as this run has no val
+    // split) export as a model folder, without training: here the finished
+    // run's, so the same weights as its own model.
+    let rcfg = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_recon.toml");
+    let export = |run: &Path, to: &Path| -> Vec<String> {
+        [
+            "train",
+            "recon",
+            "--data",
+            s(&f.ds),
+            "--prior",
+            s(&f.prior),
+            "--config",
+            rcfg,
+            "--out",
+            s(run),
+            "--export",
+            s(to),
+        ]
+        .iter()
+        .map(|x| x.to_string())
+        .collect()
+    };
+    let snap = d.path().join("snap");
+    let a = export(&f.recon, &snap);
+    let v = run_json(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let best = f.recon_summary["best_step"].as_u64().unwrap_or(6);
+    assert_eq!(
+        (v["step"].as_u64(), v["of"].as_u64()),
+        (Some(best), Some(6))
+    );
+    let (got, own) = (
+        proximity3d_model::recon::Reconstructor::load(&snap).unwrap(),
+        proximity3d_model::recon::Reconstructor::load(&f.recon).unwrap(),
+    );
+    assert_eq!(got.file.weights_sha256, own.file.weights_sha256);
+    assert_eq!(got.file.training.steps as u64, best);
+    let a = export(&d.path().join("never"), &snap);
+    let e = run_err(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(e.contains("no checkpoint to export from"), "{e}");
 }
 
 fn eval(f: &Fixture, report: &Path, extra: &[&str]) -> serde_json::Value {

@@ -68,6 +68,17 @@ impl RunFolder {
         self.dir.join("checkpoint")
     }
 
+    /// The history the checkpoint holds (`checkpoint/state.json`).
+    pub fn history<H: serde::de::DeserializeOwned>(&self) -> Result<H, RunError> {
+        let p = self.checkpoint().join("state.json");
+        let err = |reason: String| RunError {
+            path: p.clone(),
+            reason,
+        };
+        let text = std::fs::read_to_string(&p).map_err(|e| err(e.to_string()))?;
+        serde_json::from_str(&text).map_err(|e| err(e.to_string()))
+    }
+
     /// The step the checkpoint resumes from (0 for a new run).
     pub fn resume_step(&self) -> usize {
         std::fs::read_to_string(self.checkpoint().join("state.json"))
@@ -168,6 +179,17 @@ pub fn save_checkpoint<M: Module, H: serde::Serialize>(
     std::fs::rename(&tmp, dir).map_err(|e| e.to_string())?;
     let _ = std::fs::remove_dir_all(&old);
     Ok(())
+}
+
+/// The model of a checkpoint [`save_checkpoint`] wrote, into a fresh `model`
+/// (on any device), without the optimizer.
+pub fn checkpoint_model<M: Module>(mut model: M, dir: &std::path::Path) -> Result<M, String> {
+    use burn::store::{BurnpackStore, ModuleSnapshot};
+    let mut store = BurnpackStore::from_file(dir.join("model.bpk"));
+    model
+        .load_from(&mut store)
+        .map_err(|e| format!("{}: {e}", dir.join("model.bpk").display()))?;
+    Ok(model)
 }
 
 /// Restores what [`save_checkpoint`] wrote into a fresh model and optimizer.

@@ -8,7 +8,7 @@ use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::model::ReconModelFile;
 use proximity3d_model::recon::trainer::{
-    dataset_sensor, final_net, frozen_prior, load_objects, train_recon, ReconHistory,
+    dataset_sensor, final_net, frozen_prior, load_objects, snapshot_net, train_recon, ReconHistory,
     TrainReconConfig,
 };
 use proximity3d_model::recon::{Reconstructor, RefineConfig, RefineReport};
@@ -40,6 +40,13 @@ pub struct ReconArgs {
     steps: Option<usize>,
     #[arg(long)]
     seed: Option<u64>,
+    /// Do not train: write the run's best weights so far (its `best/`, or the
+    /// checkpoint's without validation) as a model folder in DIR, for `eval`,
+    /// `reconstruct` or bundling a run that is still training or was stopped.
+    /// Give the arguments the run was started with; its model.toml records
+    /// that step as its steps.
+    #[arg(long, value_name = "DIR")]
+    export: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -93,7 +100,11 @@ pub fn train(a: ReconArgs) -> Result<()> {
         cfg.net.aggregation = proximity3d_model::recon::Aggregation::parse(g)
             .with_context(|| format!("--aggregation {g}: expected msa, gat or full"))?;
     }
+    if a.export.is_some() && !a.out.join("checkpoint/state.json").exists() {
+        bail!("{}: no checkpoint to export from", a.out.display());
+    }
     let run = RunFolder::open(&a.out, &cfg)?;
+    let hist: Option<ReconHistory> = a.export.is_some().then(|| run.history()).transpose()?;
     let pdir = a.prior.folder()?;
     let prior = Prior::load(&pdir)?;
     let (manifest, sensor) = dataset_sensor(&a.data)?;
@@ -111,6 +122,53 @@ pub fn train(a: ReconArgs) -> Result<()> {
         sensor.name,
         sensor.len()
     );
+    let model_file = |hist: &ReconHistory, steps: usize| {
+        // The mean training loss over the 50 steps up to `steps`.
+        let upto: Vec<f32> = hist
+            .train
+            .iter()
+            .filter(|x| x.step < steps)
+            .map(|x| x.total)
+            .collect();
+        let last = upto.iter().rev().take(50).sum::<f32>() / upto.len().clamp(1, 50) as f32;
+        ReconModelFile::new(
+            &cfg,
+            &sensor,
+            &prior,
+            proximity3d_model::recon::FeatureScale::of(&train_objs),
+            cfg.net
+                .standardise_inputs
+                .then(|| proximity3d_model::recon::InputScale::of(&train_objs)),
+            super::provenance(
+                vec![a.data.display().to_string()],
+                (train_objs.len(), val_objs.len()),
+                steps,
+                cfg.train.seed,
+                (last, hist.best.map_or(f32::NAN, |b| b.1)),
+                t0,
+            ),
+        )
+    };
+    if let (Some(dir), Some(hist)) = (&a.export, &hist) {
+        let (net, step) = snapshot_net(&cfg, &a.out, hist)?;
+        let val = hist.best.map(|b| b.1);
+        Reconstructor::save(&net, model_file(hist, step), &sensor, dir)?;
+        if a.json {
+            return super::print_json(&serde_json::json!({
+                "out": dir, "run": a.out, "step": step, "of": cfg.train.steps, "best_val_loss": val,
+            }));
+        }
+        println!(
+            "exported step {step} of {} ({}) from {} to {}",
+            cfg.train.steps,
+            val.map_or("the last step; no validation yet".into(), |v| format!(
+                "best val {v:.4}"
+            )),
+            a.out.display(),
+            dir.display()
+        );
+        return Ok(());
+    }
     let frozen = frozen_prior(&pdir, &prior)?;
     let mut bar = super::TrainingBar::new(
         cfg.train.steps,
@@ -133,32 +191,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
     bar.finish();
     // The model folder holds the best weights (the last ones without validation).
     let final_net = final_net(&cfg, &a.out, &net)?;
-    let last_train = hist
-        .train
-        .iter()
-        .rev()
-        .take(50)
-        .map(|x| x.total)
-        .sum::<f32>()
-        / hist.train.len().clamp(1, 50) as f32;
-    let file = ReconModelFile::new(
-        &cfg,
-        &sensor,
-        &prior,
-        proximity3d_model::recon::FeatureScale::of(&train_objs),
-        cfg.net
-            .standardise_inputs
-            .then(|| proximity3d_model::recon::InputScale::of(&train_objs)),
-        super::provenance(
-            vec![a.data.display().to_string()],
-            (train_objs.len(), val_objs.len()),
-            hist.step,
-            cfg.train.seed,
-            (last_train, hist.best.map_or(f32::NAN, |b| b.1)),
-            t0,
-        ),
-    );
-    Reconstructor::save(&final_net, file, &sensor, &a.out)?;
+    Reconstructor::save(&final_net, model_file(&hist, hist.step), &sensor, &a.out)?;
     super::save_loss_curve(
         &a.out.join("loss.png"),
         "reconstructor: SoftIoU + feature L2 + 0.1 Chamfer-L1",

@@ -620,6 +620,30 @@ pub fn frozen_prior(dir: &Path, prior: &Prior) -> Result<ShapePrior, ReconTrainE
         .map_err(|e| ferr(&w, e))
 }
 
+/// The run's best weights so far (`best/`), on the CPU device.
+pub fn best_net(cfg: &TrainReconConfig, out: &Path) -> Result<ReconNet, ReconTrainError> {
+    let best = out.join("best/weights.safetensors");
+    crate::store::load_into(cfg.net.init(&Device::flex()), &best).map_err(|e| ferr(&best, e))
+}
+
+/// What `train recon --export` writes from a run in progress: its best weights
+/// and step, or the checkpoint's (its last step) when no validation has run.
+pub fn snapshot_net(
+    cfg: &TrainReconConfig,
+    out: &Path,
+    hist: &ReconHistory,
+) -> Result<(ReconNet, usize), ReconTrainError> {
+    match hist.best {
+        Some((step, _)) => Ok((best_net(cfg, out)?, step)),
+        None => {
+            let ckpt = out.join("checkpoint");
+            let net = crate::train::checkpoint_model(cfg.net.init(&Device::flex()), &ckpt)
+                .map_err(|e| ferr(&ckpt, e))?;
+            Ok((net, hist.step))
+        }
+    }
+}
+
 /// The weights to ship from a finished run: `best/` when validation ran, else
 /// the last step's, on the CPU device.
 pub fn final_net(
@@ -627,10 +651,8 @@ pub fn final_net(
     out: &Path,
     last: &ReconNet,
 ) -> Result<ReconNet, ReconTrainError> {
-    let best = out.join("best/weights.safetensors");
-    if best.exists() {
-        return crate::store::load_into(cfg.net.init(&Device::flex()), &best)
-            .map_err(|e| ferr(&best, e));
+    if out.join("best/weights.safetensors").exists() {
+        return best_net(cfg, out);
     }
     let tmp = out.join("last.safetensors");
     crate::store::save(last, &tmp).map_err(|e| ferr(&tmp, e))?;
