@@ -277,6 +277,32 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
     );
     assert_eq!(t.file.scales, s.file.scales);
 
+    // Distilled, a one-step student keeps the teacher's scales, predicts v, and
+    // says it is drawn in one step.
+    let student = dir.path().join("student");
+    run_json(&[
+        "train",
+        "surrogate",
+        "--data",
+        d,
+        "--distill-from",
+        run.to_str().unwrap(),
+        "--teacher-steps",
+        "2",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        student.to_str().unwrap(),
+    ]);
+    let st = proximity3d_model::surrogate::Surrogate::load(&student).unwrap();
+    assert_eq!(
+        st.file.distilled_from.as_deref(),
+        Some(s.file.weights_sha256.as_str())
+    );
+    assert_eq!(st.file.sampler_steps, Some(1));
+    assert!(st.file.net.v_prediction && st.file.scales == s.file.scales);
+    assert!(student.join("targets.bin").exists());
+
     // Table 2's rows on the val split: physics against itself is exact, and
     // every row is scored on the same views.
     let v = run_json(&[
@@ -291,9 +317,9 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
         d,
         "--surrogate",
         &format!("pre={}", run.display()),
+        "--surrogate",
+        &format!("student={}", student.display()),
         "--samples",
-        "2",
-        "--sampler-steps",
         "2",
         "--figure",
         dir.path().join("fields.png").to_str().unwrap(),
@@ -311,7 +337,9 @@ fn train_surrogate_learns_from_a_physics_dataset_and_refuses_others() {
             "g, calibrated per channel",
             "physics",
             "pre, seed 0",
-            "pre, mean of 2"
+            "pre, mean of 2",
+            "student, seed 0",
+            "student, mean of 2"
         ]
     );
     assert_eq!(rows[1]["rmse"], 0.0);

@@ -158,6 +158,8 @@ fn a_tiny_run_learns_a_field_that_needs_the_neighbours() {
         scales,
         trained_on: "synthetic".into(),
         finetuned_from: None,
+        distilled_from: None,
+        sampler_steps: None,
         weights_sha256: String::new(),
         training: Provenance {
             command: "test".into(),

@@ -36,9 +36,10 @@ pub struct Args {
     /// The surrogate rows' sampler: `ddim` (η = 0) or `ancestral`.
     #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
     sampler: String,
-    /// The sampler's steps.
-    #[arg(long, default_value_t = 20)]
-    sampler_steps: usize,
+    /// The sampler's steps (default: each model's own, 1 for a distilled one,
+    /// else 20).
+    #[arg(long)]
+    sampler_steps: Option<usize>,
     /// Draws averaged in each surrogate's second row.
     #[arg(long, default_value_t = 8)]
     samples: usize,
@@ -94,7 +95,7 @@ fn split_of(dir: &Path, split: &str) -> Result<Vec<SurrogateObject>> {
 
 pub fn run(a: Args) -> Result<()> {
     anyhow::ensure!(
-        a.sampler_steps > 0 && a.samples > 0,
+        a.sampler_steps != Some(0) && a.samples > 0,
         "--sampler-steps and --samples must be at least 1"
     );
     let manifest = DatasetManifest::read(&a.reference)
@@ -165,8 +166,11 @@ pub fn run(a: Args) -> Result<()> {
         if model.file.prior != manifest.prior {
             bail!("--surrogate {dir}: conditioned on other prior settings than the reference's");
         }
-        let sampler = Sampler::parse(&a.sampler, a.sampler_steps)
-            .with_context(|| format!("--sampler {}", a.sampler))?;
+        let sampler = Sampler::parse(
+            &a.sampler,
+            super::surrogate::steps_for(a.sampler_steps, &model),
+        )
+        .with_context(|| format!("--sampler {}", a.sampler))?;
         let pb = super::progress(2, label);
         for (i, (k, name)) in [
             (1, format!("{label}, seed {}", a.seed)),

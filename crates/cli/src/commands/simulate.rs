@@ -258,7 +258,7 @@ pub fn run(a: Args) -> Result<()> {
             "surrogate_weights_sha256".into(),
             model.file.weights_sha256.clone(),
         );
-        metadata.insert("surrogate_sampler".into(), a.draw.describe());
+        metadata.insert("surrogate_sampler".into(), l.describe(a.draw.samples));
     }
     let mut set = ScanSet::from_views(&sensor, &response_model, poses, fields, metadata);
     set.raw = raw;

@@ -6,10 +6,11 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use proximity3d_model::recon::model::SensorRecord;
 use proximity3d_model::surrogate::data::load_split;
+use proximity3d_model::surrogate::distill::{distill_surrogate, Teacher};
 use proximity3d_model::surrogate::model::KIND;
 use proximity3d_model::surrogate::trainer::{final_net, Start, SurrogateHistory};
 use proximity3d_model::surrogate::{
-    train_surrogate, Surrogate, SurrogateModelFile, TrainSurrogateConfig,
+    train_surrogate, Sampler, Surrogate, SurrogateModelFile, TrainSurrogateConfig,
 };
 use proximity3d_model::train::RunFolder;
 use serde::Serialize;
@@ -27,8 +28,18 @@ pub struct SurrogateArgs {
     config: Option<String>,
     /// Fine-tune this trained surrogate (a model folder) instead of starting
     /// from fresh weights; its network and its field scales are kept.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "distill_from")]
     finetune_from: Option<PathBuf>,
+    /// Distil this trained surrogate into a one-step student (docs/surrogate.md,
+    /// "Distillation"): the student learns the fields the teacher's DDIM
+    /// sampler makes from each noise, and draws them in one forward pass. The
+    /// preset is then `distill`; the student keeps the teacher's network (with
+    /// v-prediction) and scales.
+    #[arg(long, value_name = "DIR")]
+    distill_from: Option<PathBuf>,
+    /// The teacher's DDIM steps whose draws the student learns.
+    #[arg(long, default_value_t = 20, requires = "distill_from")]
+    teacher_steps: usize,
     /// Train on the objects built so far, leaving out those not built yet (a
     /// dataset still being built, or one whose build reported failures).
     #[arg(long)]
@@ -79,13 +90,25 @@ struct Summary {
 
 pub fn train(a: SurrogateArgs) -> Result<()> {
     let t0 = Instant::now();
-    let base = a
-        .finetune_from
-        .as_ref()
-        .map(|d| Surrogate::load(d).with_context(|| format!("--finetune-from {}", d.display())))
-        .transpose()?;
+    let (base, teacher) = {
+        let load = |d: &PathBuf, flag: &str| {
+            Surrogate::load(d).with_context(|| format!("{flag} {}", d.display()))
+        };
+        (
+            a.finetune_from
+                .as_ref()
+                .map(|d| load(d, "--finetune-from"))
+                .transpose()?,
+            a.distill_from
+                .as_ref()
+                .map(|d| load(d, "--distill-from"))
+                .transpose()?,
+        )
+    };
     let preset = if base.is_some() {
         TrainSurrogateConfig::finetune()
+    } else if teacher.is_some() {
+        TrainSurrogateConfig::distill()
     } else {
         TrainSurrogateConfig::cpu()
     };
@@ -103,6 +126,10 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
     if let Some(b) = &base {
         cfg.net = b.file.net.clone();
     }
+    if let Some(t) = &teacher {
+        cfg.net = t.file.net.clone();
+        cfg.net.v_prediction = true;
+    }
     if let Some(s) = a.steps {
         cfg.train.steps = s;
     }
@@ -111,16 +138,25 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
     }
     let run = RunFolder::open(&a.out, &cfg)?;
     let (manifest, sensor) = proximity3d_model::recon::trainer::dataset_sensor(&a.data)?;
-    if let Some(b) = &base {
-        if b.sensor.content_hash() != sensor.content_hash() {
-            bail!(
-                "--finetune-from {}: trained for sensor {}, the dataset's is {}",
-                a.finetune_from
-                    .as_ref()
-                    .map_or(String::new(), |p| p.display().to_string()),
-                b.sensor.name,
-                sensor.name
-            );
+    for (m, flag, dir) in [
+        (&base, "--finetune-from", &a.finetune_from),
+        (&teacher, "--distill-from", &a.distill_from),
+    ] {
+        if let (Some(m), Some(dir)) = (m, dir) {
+            if m.sensor.content_hash() != sensor.content_hash() {
+                bail!(
+                    "{flag} {}: trained for sensor {}, the dataset's is {}",
+                    dir.display(),
+                    m.sensor.name,
+                    sensor.name
+                );
+            }
+            if m.file.prior != manifest.prior {
+                bail!(
+                    "{flag} {}: conditioned on other prior settings than the dataset's",
+                    dir.display()
+                );
+            }
         }
     }
     let (train_objs, miss_t) = load_split(&a.data, "train", a.partial)?;
@@ -152,18 +188,47 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
         100,
         describe,
     );
-    let (net, hist, scales) = train_surrogate(
-        &cfg,
-        &train_objs,
-        &val_objs,
-        &sensor,
-        start.as_ref().map(|(w, s)| Start {
-            weights: w,
-            scales: s.clone(),
-        }),
-        &a.out,
-        &mut bar,
-    )?;
+    let (net, hist, scales) = match (&teacher, &a.distill_from) {
+        (Some(t), Some(dir)) => {
+            let weights = dir.join("weights.safetensors");
+            let pb = super::progress(0, "teacher's draws");
+            let r = distill_surrogate(
+                &cfg,
+                &train_objs,
+                &val_objs,
+                &sensor,
+                &Teacher {
+                    net: &t.net,
+                    weights: &weights,
+                    sha256: &t.file.weights_sha256,
+                    scales: t.file.scales.clone(),
+                    sampler: Sampler::Ddim {
+                        steps: a.teacher_steps,
+                    },
+                },
+                &a.out,
+                &mut bar,
+                &mut |done, total| {
+                    pb.set_length(total as u64);
+                    pb.set_position(done as u64);
+                },
+            );
+            pb.finish_and_clear();
+            r?
+        }
+        _ => train_surrogate(
+            &cfg,
+            &train_objs,
+            &val_objs,
+            &sensor,
+            start.as_ref().map(|(w, s)| Start {
+                weights: w,
+                scales: s.clone(),
+            }),
+            &a.out,
+            &mut bar,
+        )?,
+    };
     bar.finish();
     let shipped = final_net(&cfg, &a.out, &net)?;
     let last_train = hist
@@ -190,6 +255,8 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
         scales,
         trained_on: manifest.response_model.clone(),
         finetuned_from: base.as_ref().map(|b| b.file.weights_sha256.clone()),
+        distilled_from: teacher.as_ref().map(|t| t.file.weights_sha256.clone()),
+        sampler_steps: teacher.is_some().then_some(1),
         weights_sha256: String::new(),
         training: super::provenance(
             vec![a.data.display().to_string()],
@@ -203,7 +270,11 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
     Surrogate::save(&shipped, file, &sensor, &a.out)?;
     super::save_loss_curve(
         &a.out.join("loss.png"),
-        "surrogate: noise prediction ‖ε − ε̂‖²",
+        if teacher.is_some() {
+            "surrogate, distilled: one-step ‖x̂₀ − x̂₀(teacher)‖²"
+        } else {
+            "surrogate: noise prediction ‖ε − ε̂‖²"
+        },
         (
             "train",
             hist.train
@@ -258,9 +329,10 @@ pub struct DrawArgs {
     /// The surrogate's sampler: `ddim` (deterministic) or `ancestral`.
     #[arg(long, default_value = "ddim", value_parser = ["ddim", "ancestral"])]
     pub sampler: String,
-    /// The sampler's steps.
-    #[arg(long, default_value_t = 20)]
-    pub sampler_steps: usize,
+    /// The sampler's steps (default: the model's own, 1 for a distilled one,
+    /// else 20).
+    #[arg(long)]
+    pub sampler_steps: Option<usize>,
     /// Draws averaged per view (1: one sample of p(C | g)).
     #[arg(long, default_value_t = 1)]
     pub samples: usize,
@@ -287,7 +359,7 @@ impl DrawArgs {
     ) -> Result<Loaded> {
         use proximity3d_model::surrogate::{Sampler, Surrogate};
         anyhow::ensure!(
-            self.sampler_steps > 0 && self.samples > 0,
+            self.sampler_steps != Some(0) && self.samples > 0,
             "--sampler-steps and --samples must be at least 1"
         );
         let dir = match &self.surrogate {
@@ -315,7 +387,7 @@ impl DrawArgs {
             prior.d_max,
             prior.direction_seed
         );
-        let sampler = Sampler::parse(&self.sampler, self.sampler_steps)
+        let sampler = Sampler::parse(&self.sampler, steps_for(self.sampler_steps, &surrogate))
             .with_context(|| format!("--sampler {}", self.sampler))?;
         Ok(Loaded {
             surrogate,
@@ -323,12 +395,20 @@ impl DrawArgs {
             sampler,
         })
     }
+}
 
+impl Loaded {
     /// How the fields are drawn, as files record it.
-    pub fn describe(&self) -> String {
+    pub fn describe(&self, samples: usize) -> String {
         format!(
-            "{} {} steps, mean of {}",
-            self.sampler, self.sampler_steps, self.samples
+            "{} {} steps, mean of {samples}",
+            self.sampler.name(),
+            self.sampler.steps()
         )
     }
+}
+
+/// The sampler steps asked for, else the model's own (20 for files that name none).
+pub fn steps_for(asked: Option<usize>, model: &proximity3d_model::surrogate::Surrogate) -> usize {
+    asked.or(model.file.sampler_steps).unwrap_or(20)
 }

@@ -5,9 +5,11 @@
 //!
 //! In data-flow order: the training pairs (`data`), the schedule and samplers
 //! (`schedule`), the network (`net`), drawing fields (`sample`), training
-//! (`trainer`), and the model on disk (`model`).
+//! (`trainer`), one-step distillation of a trained one (`distill`), and the
+//! model on disk (`model`).
 
 pub mod data;
+pub mod distill;
 pub mod model;
 pub mod net;
 pub mod sample;

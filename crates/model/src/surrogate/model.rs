@@ -41,6 +41,14 @@ pub struct SurrogateModelFile {
     /// The weights' SHA-256 of the surrogate it was fine-tuned from.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub finetuned_from: Option<String>,
+    /// The weights' SHA-256 of the surrogate it was distilled from
+    /// (`train surrogate --distill-from`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distilled_from: Option<String>,
+    /// The sampler steps it is meant to be drawn with when none are asked for:
+    /// 1 for a distilled student (files without it: 20).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampler_steps: Option<usize>,
     /// SHA-256 of the weights file.
     pub weights_sha256: String,
     /// How it was trained.

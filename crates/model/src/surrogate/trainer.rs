@@ -98,11 +98,33 @@ impl TrainSurrogateConfig {
         }
     }
 
-    /// A preset by name: `cpu` or `finetune`.
+    /// One-step distillation of a trained surrogate (`distill`): the
+    /// teacher's network (set by the caller) with v-prediction, 3,000 steps at
+    /// a fifth of pre-training's learning rate, validated on one-step draws.
+    pub fn distill() -> Self {
+        let c = Self::cpu();
+        TrainSurrogateConfig {
+            net: SurrogateNetConfig {
+                v_prediction: true,
+                ..c.net
+            },
+            train: SurrogateSettings {
+                steps: 3000,
+                lr: 1e-4,
+                warmup: 100,
+                val_every: 250,
+                val_sampler_steps: 1,
+                ..c.train
+            },
+        }
+    }
+
+    /// A preset by name: `cpu`, `finetune` or `distill`.
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "cpu" => Some(Self::cpu()),
             "finetune" => Some(Self::finetune()),
+            "distill" => Some(Self::distill()),
             _ => None,
         }
     }

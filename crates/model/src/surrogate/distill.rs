@@ -1,0 +1,395 @@
+//! One-step distillation of a trained surrogate (Luhman & Luhman 2021,
+//! "Knowledge distillation in iterative generative models"): a student learns
+//! to map the teacher's starting noise x_T and the condition g straight to the
+//! field the teacher's deterministic DDIM sampler makes from them, so that one
+//! forward pass replaces the sampler's K.
+//!
+//! - The targets: every training view i gets one noise x_T,i (drawn from
+//!   [`view_rng`] under the run's seed, as the sampler draws it) and the
+//!   teacher's DDIM-K field x̂_0,i from it, computed once when the run starts and
+//!   kept in the run folder (`targets.bin`), so a resumed run reuses them.
+//! - The student is the teacher's network with v-prediction, started from the
+//!   teacher's weights. At the first step t = T − 1 of the one-step sampler,
+//!   x̂_0 = √ᾱ x_T − √(1 − ᾱ) v̂, which stays well conditioned where ε-prediction's
+//!   x̂_0 = (x_T − √(1 − ᾱ) ε̂) / √ᾱ would divide by √ᾱ ≈ 10⁻⁴.
+//! - The loss is ‖x̂_0(student) − x̂_0(teacher)‖², standardised units, the mean
+//!   over views and channels. Validation scores the student's one-step draws
+//!   of fixed val pairs against their true fields, as pre-training does.
+
+use std::path::Path;
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::data::SurrogateObject;
+use super::net::SurrogateNet;
+use super::sample::{normal, sample_standardised, view_rng, CHUNK};
+use super::schedule::{Sampler, Schedule};
+use super::trainer::{
+    field_agreement, validation_pairs, SurrogateHistory, SurrogateScales, SurrogateStep,
+    SurrogateTrainError, SurrogateVal, TrainSurrogateConfig,
+};
+use crate::recon::net::SensorInputs;
+use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint, Monitor};
+use proximity3d_sensor::SensingManifold;
+
+/// The teacher of a distillation: a trained surrogate on the plain device, its
+/// scales (the student keeps them) and the sampler whose draws it learns.
+pub struct Teacher<'a> {
+    /// The teacher's network.
+    pub net: &'a SurrogateNet,
+    /// Its weights file (the student starts from them).
+    pub weights: &'a Path,
+    /// Its SHA-256 (the targets are kept under it).
+    pub sha256: &'a str,
+    /// Its standardisations.
+    pub scales: SurrogateScales,
+    /// The deterministic sampler the student replaces (DDIM with η = 0).
+    pub sampler: Sampler,
+}
+
+fn ferr(path: &Path, e: impl std::fmt::Display) -> SurrogateTrainError {
+    SurrogateTrainError::File {
+        path: path.into(),
+        reason: e.to_string(),
+    }
+}
+
+/// The (object, view) pairs of `objects`, their standardised conditions g and
+/// starting noise x_T (view i drawn from [`view_rng`]`(seed, i)`), flattened.
+struct Views {
+    pairs: Vec<(u32, u32)>,
+    g: Vec<f32>,
+    noise: Vec<f32>,
+}
+
+impl Views {
+    fn of(
+        objects: &[SurrogateObject],
+        pairs: Vec<(u32, u32)>,
+        scales: &SurrogateScales,
+        seed: u64,
+    ) -> Views {
+        let mut g = Vec::new();
+        for &(o, v) in &pairs {
+            g.extend_from_slice(&objects[o as usize].prior[v as usize]);
+        }
+        scales.prior.apply(&mut g);
+        let n = scales.prior.mean.len();
+        let noise = (0..pairs.len())
+            .flat_map(|i| {
+                let mut r = view_rng(seed, i as u64);
+                (0..n).map(move |_| normal(&mut r)).collect::<Vec<_>>()
+            })
+            .collect();
+        Views { pairs, g, noise }
+    }
+}
+
+/// The teacher's x̂_0 for every view of `views` (standardised), read from
+/// `path` when a file made by the same teacher, sampler, seed and views is
+/// there, else computed and written (atomically). `tick(done, total)` reports
+/// progress in views.
+fn targets(
+    teacher: &Teacher,
+    views: &Views,
+    n: usize,
+    seed: u64,
+    inputs: &SensorInputs,
+    path: &Path,
+    tick: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<f32>, SurrogateTrainError> {
+    let key = format!(
+        "teacher {} sampler {:?} seed {} views {} channels {n}\n",
+        teacher.sha256,
+        teacher.sampler,
+        seed,
+        views.pairs.len()
+    );
+    if let Ok(bytes) = std::fs::read(path) {
+        if bytes.len() == key.len() + 4 * views.g.len() && bytes.starts_with(key.as_bytes()) {
+            return Ok(bytes[key.len()..]
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect());
+        }
+    }
+    let (lo, hi) = teacher.scales.field_bounds();
+    let total = views.pairs.len();
+    let mut out = Vec::with_capacity(views.g.len());
+    for start in (0..total).step_by(CHUNK) {
+        let end = (start + CHUNK).min(total);
+        out.extend(sample_standardised(
+            teacher.net,
+            &views.g[start * n..end * n],
+            n,
+            &teacher.sampler,
+            seed,
+            start as u64,
+            Some((&lo, &hi)),
+            inputs,
+        ));
+        tick(end, total);
+    }
+    let mut bytes = key.into_bytes();
+    bytes.extend(out.iter().flat_map(|x| x.to_le_bytes()));
+    proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|e| ferr(path, e))?;
+    Ok(out)
+}
+
+/// ‖x̂_0 − target‖² of the student's one-step prediction for the views `idx`
+/// of `views`, the mean over views and channels.
+fn loss(
+    net: &SurrogateNet,
+    views: &Views,
+    target: &[f32],
+    idx: &[usize],
+    n: usize,
+    schedule: &Schedule,
+    inputs: &SensorInputs,
+) -> Tensor<1> {
+    let device = inputs.chi.device();
+    let t = schedule.len() - 1;
+    let (a, s) = schedule.noising(t);
+    let pick = |v: &[f32]| -> Tensor<2> {
+        let data: Vec<f32> = idx
+            .iter()
+            .flat_map(|&i| v[i * n..(i + 1) * n].iter().copied())
+            .collect();
+        Tensor::from_data(TensorData::new(data, [idx.len(), n]), &device)
+    };
+    let xt = pick(&views.noise);
+    let v = net.forward(xt.clone(), pick(&views.g), &vec![t; idx.len()], inputs);
+    let x0 = xt.mul_scalar(a) - v.mul_scalar(s);
+    (x0 - pick(target)).powi_scalar(2).mean()
+}
+
+/// Runs (or resumes) a one-step distillation of `teacher` into a v-prediction
+/// student in `out`, with the checkpoint, `best/` and history of
+/// [`super::train_surrogate`]. `cfg.net` must be the teacher's network with
+/// `v_prediction = true`. `tick(done, total)` reports the targets' progress.
+#[allow(clippy::too_many_arguments)]
+pub fn distill_surrogate(
+    cfg: &TrainSurrogateConfig,
+    train: &[SurrogateObject],
+    val: &[SurrogateObject],
+    sensor: &SensingManifold,
+    teacher: &Teacher,
+    out: &Path,
+    monitor: &mut dyn Monitor<SurrogateHistory>,
+    tick: &mut dyn FnMut(usize, usize),
+) -> Result<(SurrogateNet, SurrogateHistory, SurrogateScales), SurrogateTrainError> {
+    let t = cfg.train;
+    if !cfg.net.v_prediction {
+        return Err(SurrogateTrainError::Data(
+            "a distilled student predicts v (net.v_prediction = true)".into(),
+        ));
+    }
+    let n = sensor.len();
+    if let Some(o) = train
+        .iter()
+        .chain(val)
+        .find(|o| o.fields.first().map(Vec::len) != Some(n))
+    {
+        return Err(SurrogateTrainError::Data(format!(
+            "{}: its fields do not have the sensor's {n} channels",
+            o.name
+        )));
+    }
+    let scales = teacher.scales.clone();
+    let all: Vec<(u32, u32)> = train
+        .iter()
+        .enumerate()
+        .flat_map(|(o, ob)| (0..ob.len()).map(move |v| (o as u32, v as u32)))
+        .collect();
+    if all.is_empty() {
+        return Err(SurrogateTrainError::Data("no training views".into()));
+    }
+    std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
+    // The teacher's draws, on the plain device.
+    let plain_inputs = SensorInputs::new(sensor, cfg.net.position_scale, &Device::flex());
+    let views = Views::of(train, all, &scales, t.seed);
+    let target = targets(
+        teacher,
+        &views,
+        n,
+        t.seed,
+        &plain_inputs,
+        &out.join("targets.bin"),
+        tick,
+    )?;
+    let device = Device::flex().autodiff();
+    let ckpt = out.join("checkpoint");
+    device.seed(t.seed);
+    let mut net = crate::store::load_into(cfg.net.init(&device), teacher.weights)
+        .map_err(|e| ferr(teacher.weights, e))?;
+    let mut opt = AdamWConfig::new()
+        .with_weight_decay(t.weight_decay as f32)
+        .init();
+    let mut hist = SurrogateHistory::default();
+    if ckpt.join("state.json").exists() {
+        (net, opt, hist) = load_checkpoint(net, opt, &ckpt).map_err(|e| ferr(&ckpt, e))?;
+        monitor.message(&format!("resuming at step {}", hist.step));
+    }
+    let schedule = Schedule::cosine(cfg.net.diffusion_steps);
+    let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
+    // Validation: fixed val pairs, their own noise and the teacher's draws of it.
+    let vp = validation_pairs(val, t.val_views, t.seed);
+    let val_views = Views::of(val, vp, &scales, t.seed.wrapping_add(0xbeef));
+    let val_target = if val_views.pairs.is_empty() {
+        Vec::new()
+    } else {
+        targets(
+            teacher,
+            &val_views,
+            n,
+            t.seed.wrapping_add(0xbeef),
+            &plain_inputs,
+            &out.join("val_targets.bin"),
+            &mut |_, _| {},
+        )?
+    };
+    let truth: Vec<f32> = val_views
+        .pairs
+        .iter()
+        .flat_map(|&(o, v)| val[o as usize].fields[v as usize].iter().copied())
+        .collect();
+    let (lo, hi) = scales.field_bounds();
+    while hist.step < t.steps {
+        let step = hist.step;
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(t.seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let idx: Vec<usize> = (0..t.batch.max(1))
+            .map(|_| rng.random_range(0..views.pairs.len()))
+            .collect();
+        let l = loss(&net, &views, &target, &idx, n, &schedule, &inputs);
+        let value = l.clone().into_scalar::<f32>();
+        if !value.is_finite() {
+            return Err(SurrogateTrainError::Data(format!(
+                "step {step}: the loss is not finite ({value})"
+            )));
+        }
+        let mut grads = GradientsParams::from_grads(l.backward(), &net);
+        let gnorm = clip_global_norm(&net, &mut grads, t.clip);
+        let lr = learning_rate(step, t.lr, t.warmup, t.steps, t.lr_floor);
+        net = opt.step(lr, net, grads);
+        hist.train.push(SurrogateStep {
+            step,
+            loss: value,
+            lr,
+            grad_norm: gnorm,
+        });
+        hist.step = step + 1;
+        let last = hist.step == t.steps;
+        if (hist.step % t.val_every.max(1) == 0 || last) && !val_views.pairs.is_empty() {
+            let plain = net.clone().no_grad();
+            let all_val: Vec<usize> = (0..val_views.pairs.len()).collect();
+            let vloss = loss(
+                &plain,
+                &val_views,
+                &val_target,
+                &all_val,
+                n,
+                &schedule,
+                &inputs,
+            )
+            .into_scalar::<f32>();
+            // The student's own one-step draws, scored against the true fields.
+            let mut x = sample_standardised(
+                &plain,
+                &val_views.g,
+                n,
+                &Sampler::Ddim { steps: 1 },
+                t.seed.wrapping_add(0xbeef),
+                0,
+                Some((&lo, &hi)),
+                &inputs,
+            );
+            scales.field.restore(&mut x);
+            for v in &mut x {
+                *v = v.clamp(0.0, 1.0);
+            }
+            let (rmse, pearson) = field_agreement(&x, &truth, n);
+            let v = SurrogateVal {
+                step: hist.step,
+                loss: vloss,
+                rmse,
+                pearson,
+            };
+            monitor.message(&format!(
+                "step {}: val distillation loss {:.4}, one-step RMSE {:.4}, Pearson {:.4}",
+                v.step, v.loss, v.rmse, v.pearson
+            ));
+            hist.val.push(v);
+            if hist.best.is_none_or(|(_, b)| v.loss < b) {
+                hist.best = Some((hist.step, v.loss));
+                let dir = out.join("best");
+                std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
+                crate::store::save(&net, &dir.join("weights.safetensors"))
+                    .map_err(|e| ferr(&dir, e))?;
+            }
+        }
+        if hist.step % t.checkpoint_every.max(1) == 0 || last {
+            save_checkpoint(&net, &opt, &hist, &ckpt).map_err(|e| ferr(&ckpt, e))?;
+        }
+        if !monitor.step(&hist) {
+            break;
+        }
+    }
+    Ok((net, hist, scales))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_students_noise_is_the_one_the_teachers_sampler_starts_from() {
+        // A fresh v-prediction network outputs v̂ = 0 (zero-initialised head), so
+        // its one-step DDIM draw is √ᾱ x_T: the sampler's own starting noise,
+        // which must be the noise the student is trained on.
+        let sensor = proximity3d_sensor::Preset::Hemisphere.build();
+        let n = sensor.len();
+        let objects: Vec<SurrogateObject> = (0..2)
+            .map(|o| SurrogateObject {
+                name: format!("o{o}"),
+                fields: (0..3)
+                    .map(|v| (0..n).map(|j| ((j + v + o) % 7) as f32 * 0.1).collect())
+                    .collect(),
+                prior: (0..3)
+                    .map(|v| (0..n).map(|j| ((j * 3 + v) % 5) as f32 * 0.1).collect())
+                    .collect(),
+            })
+            .collect();
+        let scales = SurrogateScales::of(&objects);
+        let pairs = vec![(0, 0), (0, 2), (1, 1)];
+        let views = Views::of(&objects, pairs, &scales, 7);
+        let cfg = super::super::net::SurrogateNetConfig::new()
+            .with_d_model(16)
+            .with_msa_layers(1)
+            .with_v_prediction(true);
+        let device = Device::flex();
+        let net = cfg.init(&device);
+        let inputs = SensorInputs::new(&sensor, cfg.position_scale, &device);
+        let x = sample_standardised(
+            &net,
+            &views.g,
+            n,
+            &Sampler::Ddim { steps: 1 },
+            7,
+            0,
+            None,
+            &inputs,
+        );
+        let (a, _) = Schedule::cosine(cfg.diffusion_steps).noising(cfg.diffusion_steps - 1);
+        for (got, z) in x.iter().zip(&views.noise) {
+            let want = a as f32 * z;
+            assert!(
+                (got - want).abs() <= 1e-5 * want.abs().max(1e-12),
+                "{got} vs {want}"
+            );
+        }
+    }
+}
