@@ -11,7 +11,7 @@
 //!   proximity3d-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
 //!   proximity3d-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
 //!   proximity3d-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
-//!   proximity3d-bench surrogate --mesh M.obj --points 512 (views) --model models/surrogate --physics-views 16
+//!   proximity3d-bench surrogate --mesh M.obj --points 512 (views) --model models/surrogate --physics-views 16 [--student DIR]
 //!
 //! Each prints one JSON object on stdout.
 
@@ -42,6 +42,8 @@ struct Args {
     refine: usize,
     /// Views physics is timed on in `surrogate` (the rest extrapolated).
     physics_views: usize,
+    /// A distilled surrogate timed beside `--model` at its own steps.
+    student: Option<PathBuf>,
 }
 
 fn parse_args() -> Result<Args> {
@@ -63,6 +65,7 @@ fn parse_args() -> Result<Args> {
         model: PathBuf::from("models/prior"),
         refine: proximity3d_model::prior::RefineOptions::default().steps,
         physics_views: 16,
+        student: None,
     };
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -79,6 +82,7 @@ fn parse_args() -> Result<Args> {
             "--model" => a.model = v.into(),
             "--refine" => a.refine = v.parse()?,
             "--physics-views" => a.physics_views = v.parse()?,
+            "--student" => a.student = Some(v.into()),
             _ => bail!("unknown option {k}"),
         }
     }
@@ -384,6 +388,22 @@ fn surrogate_speed(a: &Args, mesh: TriMesh) -> Result<()> {
         out?;
         surrogate.insert(format!("ddim_{steps}_s"), secs.into());
     }
+    let mut student = serde_json::Map::new();
+    if let Some(dir) = &a.student {
+        let m = Surrogate::load(dir).with_context(|| dir.display().to_string())?;
+        anyhow::ensure!(
+            m.sensor.content_hash() == sensor.content_hash() && m.file.prior == model.file.prior,
+            "--student {}: another sensor or prior settings than --model's",
+            dir.display()
+        );
+        let steps = m.file.sampler_steps.unwrap_or(20);
+        let (secs, out) = best_of(a.repeats, || {
+            m.generate(&g, &Sampler::Ddim { steps }, 1, a.seed)
+        });
+        out?;
+        student.insert("steps".into(), steps.into());
+        student.insert("seconds".into(), secs.into());
+    }
     let t = Instant::now();
     let physics = PhysicsModel::new(&sensor, PhysicsConfig::default())?;
     let sensor_setup_s = t.elapsed().as_secs_f64();
@@ -402,7 +422,8 @@ fn surrogate_speed(a: &Args, mesh: TriMesh) -> Result<()> {
             "surrogate": surrogate, "physics_sensor_setup_s": sensor_setup_s,
             "physics_one_view_s": one, "physics_per_view_s": per_view,
             "physics_timed_views": k, "physics_all_views_s_extrapolated": physics_all,
-            "speedup_ddim20": physics_all / ddim20,
+            "speedup_ddim20": physics_all / ddim20, "student": student,
+            "speedup_student": student.get("seconds").and_then(|x| x.as_f64()).map(|x| physics_all / x),
         })
     );
     Ok(())
