@@ -743,3 +743,57 @@ fn dataset_import_turns_captures_into_field_pairs_and_names_bad_ones() {
     ]);
     assert!(e.contains("but this needs 'palm'"), "{e}");
 }
+
+#[test]
+fn simulate_draws_from_the_bundled_surrogates() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("ball.ply");
+    write_mesh(&mesh, &icosphere(DVec3::ZERO, 0.03, 3)).unwrap();
+    let models = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
+    let draw = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(format!("{name}.safetensors"));
+        let mut args = vec![
+            "simulate",
+            "--mesh",
+            mesh.to_str().unwrap(),
+            "--views",
+            "4",
+            "--response",
+            "surrogate",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        run_json(&args);
+        proximity3d_sim::ScanSet::read(&out).unwrap()
+    };
+    // The default: the one-step student, drawn in its own one step.
+    let set = draw("default", &[]);
+    let student = proximity3d_model::surrogate::Surrogate::load(
+        &std::path::Path::new(models).join("surrogate-distilled"),
+    )
+    .unwrap();
+    assert_eq!(student.file.sampler_steps, Some(1));
+    assert_eq!(
+        set.metadata["surrogate_weights_sha256"],
+        student.file.weights_sha256
+    );
+    assert!(
+        set.metadata["surrogate_sampler"].starts_with("ddim 1 steps"),
+        "{:?}",
+        set.metadata
+    );
+    assert!(set.fields.iter().flatten().all(|x| (0.0..=1.0).contains(x)));
+    let g = set.prior_fields.as_ref().unwrap();
+    // A ball 3 cm across in front of the dome is felt, as g feels it.
+    assert!(set.fields.iter().flatten().any(|&x| x > 0.01));
+    assert_eq!(g.len(), 4);
+    // The pre-trained teacher at two steps, named.
+    let teacher = format!("{models}/surrogate");
+    let t = draw(
+        "teacher",
+        &["--surrogate", &teacher, "--sampler-steps", "2"],
+    );
+    assert!(t.metadata["surrogate_sampler"].starts_with("ddim 2 steps"));
+    assert_eq!(t.prior_fields.as_ref(), Some(g));
+}

@@ -323,7 +323,8 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
 #[derive(clap::Args)]
 pub struct DrawArgs {
     /// The surrogate model folder (with --response surrogate; default: the
-    /// bundled `models/surrogate`).
+    /// bundled `models/surrogate-distilled`, the one-step student of the
+    /// pre-trained `models/surrogate`).
     #[arg(long, value_name = "DIR")]
     pub surrogate: Option<PathBuf>,
     /// The surrogate's sampler: `ddim` (deterministic) or `ancestral`.
@@ -364,7 +365,7 @@ impl DrawArgs {
         );
         let dir = match &self.surrogate {
             Some(d) => d.clone(),
-            None => super::bundled_model("surrogate")?,
+            None => super::bundled_model("surrogate-distilled")?,
         };
         let surrogate =
             Surrogate::load(&dir).with_context(|| format!("--surrogate {}", dir.display()))?;
