@@ -191,6 +191,13 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
     let (net, hist, scales) = match (&teacher, &a.distill_from) {
         (Some(t), Some(dir)) => {
             let weights = dir.join("weights.safetensors");
+            if !a.out.join("targets.bin").exists() {
+                eprintln!(
+                    "drawing the teacher's DDIM-{} fields of every training view (once: kept in {}) …",
+                    a.teacher_steps,
+                    a.out.join("targets.bin").display()
+                );
+            }
             let pb = super::progress(0, "teacher's draws");
             let r = distill_surrogate(
                 &cfg,
