@@ -28,11 +28,11 @@ use super::net::SurrogateNet;
 use super::sample::{normal, sample_standardised, view_rng, CHUNK};
 use super::schedule::{Sampler, Schedule};
 use super::trainer::{
-    field_agreement, validation_pairs, SurrogateHistory, SurrogateScales, SurrogateStep,
-    SurrogateTrainError, SurrogateVal, TrainSurrogateConfig,
+    end_step, field_agreement, keep_validation, validation_pairs, SurrogateHistory,
+    SurrogateScales, SurrogateStep, SurrogateTrainError, SurrogateVal, TrainSurrogateConfig,
 };
 use crate::recon::net::SensorInputs;
-use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint, Monitor};
+use crate::train::{clip_global_norm, learning_rate, load_checkpoint, Monitor};
 use proximity3d_sensor::SensingManifold;
 
 /// The teacher of a distillation: a trained surrogate on the plain device, its
@@ -322,19 +322,9 @@ pub fn distill_surrogate(
                 "step {}: val distillation loss {:.4}, one-step RMSE {:.4}, Pearson {:.4}",
                 v.step, v.loss, v.rmse, v.pearson
             ));
-            hist.val.push(v);
-            if hist.best.is_none_or(|(_, b)| v.loss < b) {
-                hist.best = Some((hist.step, v.loss));
-                let dir = out.join("best");
-                std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
-                crate::store::save(&net, &dir.join("weights.safetensors"))
-                    .map_err(|e| ferr(&dir, e))?;
-            }
+            keep_validation(&net, &mut hist, v, out)?;
         }
-        if hist.step % t.checkpoint_every.max(1) == 0 || last {
-            save_checkpoint(&net, &opt, &hist, &ckpt).map_err(|e| ferr(&ckpt, e))?;
-        }
-        if !monitor.step(&hist) {
+        if !end_step(&net, &opt, &hist, &ckpt, t, monitor)? {
             break;
         }
     }

@@ -503,23 +503,47 @@ pub fn train_surrogate(
                 "step {}: val loss {:.4}, samples RMSE {:.4}, Pearson {:.4}",
                 hist.step, v.loss, v.rmse, v.pearson
             ));
-            hist.val.push(v);
-            if hist.best.is_none_or(|(_, b)| v.loss < b) {
-                hist.best = Some((hist.step, v.loss));
-                let dir = out.join("best");
-                std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
-                crate::store::save(&net, &dir.join("weights.safetensors"))
-                    .map_err(|e| ferr(&dir, e))?;
-            }
+            keep_validation(&net, &mut hist, v, out)?;
         }
-        if hist.step % t.checkpoint_every.max(1) == 0 || last {
-            save_checkpoint(&net, &opt, &hist, &ckpt).map_err(|e| ferr(&ckpt, e))?;
-        }
-        if !monitor.step(&hist) {
+        if !end_step(&net, &opt, &hist, &ckpt, t, monitor)? {
             break;
         }
     }
     Ok((net, hist, scales))
+}
+
+/// Records validation `v`, and saves the weights to `best/` when its loss is the
+/// lowest so far.
+pub(crate) fn keep_validation(
+    net: &SurrogateNet,
+    hist: &mut SurrogateHistory,
+    v: SurrogateVal,
+    out: &Path,
+) -> Result<(), SurrogateTrainError> {
+    hist.val.push(v);
+    if hist.best.is_none_or(|(_, b)| v.loss < b) {
+        hist.best = Some((v.step, v.loss));
+        let dir = out.join("best");
+        std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
+        crate::store::save(net, &dir.join("weights.safetensors")).map_err(|e| ferr(&dir, e))?;
+    }
+    Ok(())
+}
+
+/// The end of a step: the checkpoint when one is due (and after the last step),
+/// then the monitor; false when the monitor asks to stop.
+pub(crate) fn end_step(
+    net: &SurrogateNet,
+    opt: &burn::optim::ModuleOptimizer,
+    hist: &SurrogateHistory,
+    ckpt: &Path,
+    t: SurrogateSettings,
+    monitor: &mut dyn Monitor<SurrogateHistory>,
+) -> Result<bool, SurrogateTrainError> {
+    if hist.step.is_multiple_of(t.checkpoint_every.max(1)) || hist.step == t.steps {
+        save_checkpoint(net, opt, hist, ckpt).map_err(|e| ferr(ckpt, e))?;
+    }
+    Ok(monitor.step(hist))
 }
 
 /// The validation loss on the fixed batch, and DDIM samples of the same pairs
