@@ -18,21 +18,20 @@
 
 use std::path::Path;
 
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::AdamWConfig;
 use burn::prelude::*;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::Rng;
 
 use super::data::SurrogateObject;
 use super::net::SurrogateNet;
 use super::sample::{normal, sample_standardised, view_rng, CHUNK};
 use super::schedule::{Sampler, Schedule};
 use super::trainer::{
-    end_step, field_agreement, keep_validation, validation_pairs, SurrogateHistory,
-    SurrogateScales, SurrogateStep, SurrogateTrainError, SurrogateVal, TrainSurrogateConfig,
+    end_step, ferr, field_agreement, keep_validation, optimise, pairs, step_rng, validation_pairs,
+    SurrogateHistory, SurrogateScales, SurrogateTrainError, SurrogateVal, TrainSurrogateConfig,
 };
 use crate::recon::net::SensorInputs;
-use crate::train::{clip_global_norm, learning_rate, load_checkpoint, Monitor};
+use crate::train::{load_checkpoint, Monitor};
 use proximity3d_sensor::SensingManifold;
 
 /// The teacher of a distillation: a trained surrogate on the plain device, its
@@ -48,13 +47,6 @@ pub struct Teacher<'a> {
     pub scales: SurrogateScales,
     /// The deterministic sampler the student replaces (DDIM with η = 0).
     pub sampler: Sampler,
-}
-
-fn ferr(path: &Path, e: impl std::fmt::Display) -> SurrogateTrainError {
-    SurrogateTrainError::File {
-        path: path.into(),
-        reason: e.to_string(),
-    }
 }
 
 /// The (object, view) pairs of `objects`, their standardised conditions g and
@@ -199,11 +191,7 @@ pub fn distill_surrogate(
         )));
     }
     let scales = teacher.scales.clone();
-    let all: Vec<(u32, u32)> = train
-        .iter()
-        .enumerate()
-        .flat_map(|(o, ob)| (0..ob.len()).map(move |v| (o as u32, v as u32)))
-        .collect();
+    let all = pairs(train);
     if all.is_empty() {
         return Err(SurrogateTrainError::Data("no training views".into()));
     }
@@ -258,30 +246,12 @@ pub fn distill_surrogate(
         .collect();
     let (lo, hi) = scales.field_bounds();
     while hist.step < t.steps {
-        let step = hist.step;
-        let mut rng =
-            ChaCha8Rng::seed_from_u64(t.seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let mut rng = step_rng(t.seed, hist.step);
         let idx: Vec<usize> = (0..t.batch.max(1))
             .map(|_| rng.random_range(0..views.pairs.len()))
             .collect();
         let l = loss(&net, &views, &target, &idx, n, &schedule, &inputs);
-        let value = l.clone().into_scalar::<f32>();
-        if !value.is_finite() {
-            return Err(SurrogateTrainError::Data(format!(
-                "step {step}: the loss is not finite ({value})"
-            )));
-        }
-        let mut grads = GradientsParams::from_grads(l.backward(), &net);
-        let gnorm = clip_global_norm(&net, &mut grads, t.clip);
-        let lr = learning_rate(step, t.lr, t.warmup, t.steps, t.lr_floor);
-        net = opt.step(lr, net, grads);
-        hist.train.push(SurrogateStep {
-            step,
-            loss: value,
-            lr,
-            grad_norm: gnorm,
-        });
-        hist.step = step + 1;
+        net = optimise(net, &mut opt, l, t, &mut hist)?;
         let last = hist.step == t.steps;
         if (hist.step % t.val_every.max(1) == 0 || last) && !val_views.pairs.is_empty() {
             let plain = net.clone().no_grad();

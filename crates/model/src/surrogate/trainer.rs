@@ -215,7 +215,7 @@ pub enum SurrogateTrainError {
     Data(String),
 }
 
-fn ferr(path: &Path, e: impl std::fmt::Display) -> SurrogateTrainError {
+pub(crate) fn ferr(path: &Path, e: impl std::fmt::Display) -> SurrogateTrainError {
     SurrogateTrainError::File {
         path: path.into(),
         reason: e.to_string(),
@@ -262,7 +262,7 @@ pub struct SurrogateVal {
 }
 
 /// (object, view) pairs of `objects`, in order.
-fn pairs(objects: &[SurrogateObject]) -> Vec<(u32, u32)> {
+pub(crate) fn pairs(objects: &[SurrogateObject]) -> Vec<(u32, u32)> {
     objects
         .iter()
         .enumerate()
@@ -348,8 +348,8 @@ impl LossBatch {
     }
 }
 
-/// The pairs of step `step`: drawn from (seed, step) only.
-fn step_rng(seed: u64, step: usize) -> ChaCha8Rng {
+/// The draws of step `step`: from (seed, step) only.
+pub(crate) fn step_rng(seed: u64, step: usize) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
@@ -476,23 +476,7 @@ pub fn train_surrogate(
             .collect();
         let batch = LossBatch::draw(train, &picked, &scales, schedule.len(), &mut rng);
         let loss = batch.loss(&net, &inputs, &schedule);
-        let value = loss.clone().into_scalar::<f32>();
-        if !value.is_finite() {
-            return Err(SurrogateTrainError::Data(format!(
-                "step {step}: the loss is not finite ({value})"
-            )));
-        }
-        let mut grads = GradientsParams::from_grads(loss.backward(), &net);
-        let gnorm = clip_global_norm(&net, &mut grads, t.clip);
-        let lr = learning_rate(step, t.lr, t.warmup, t.steps, t.lr_floor);
-        net = opt.step(lr, net, grads);
-        hist.train.push(SurrogateStep {
-            step,
-            loss: value,
-            lr,
-            grad_norm: gnorm,
-        });
-        hist.step = step + 1;
+        net = optimise(net, &mut opt, loss, t, &mut hist)?;
         let last = hist.step == t.steps;
         if let (true, Some(vb)) = (hist.step % t.val_every.max(1) == 0 || last, &val_batch) {
             let v = validate(
@@ -510,6 +494,36 @@ pub fn train_surrogate(
         }
     }
     Ok((net, hist, scales))
+}
+
+/// One optimiser step on `loss` (refused when it is not finite): clipping, the
+/// learning rate of step `hist.step`, AdamW, and the step's record.
+pub(crate) fn optimise(
+    net: SurrogateNet,
+    opt: &mut burn::optim::ModuleOptimizer,
+    loss: Tensor<1>,
+    t: SurrogateSettings,
+    hist: &mut SurrogateHistory,
+) -> Result<SurrogateNet, SurrogateTrainError> {
+    let step = hist.step;
+    let value = loss.clone().into_scalar::<f32>();
+    if !value.is_finite() {
+        return Err(SurrogateTrainError::Data(format!(
+            "step {step}: the loss is not finite ({value})"
+        )));
+    }
+    let mut grads = GradientsParams::from_grads(loss.backward(), &net);
+    let gnorm = clip_global_norm(&net, &mut grads, t.clip);
+    let lr = learning_rate(step, t.lr, t.warmup, t.steps, t.lr_floor);
+    let net = opt.step(lr, net, grads);
+    hist.train.push(SurrogateStep {
+        step,
+        loss: value,
+        lr,
+        grad_norm: gnorm,
+    });
+    hist.step = step + 1;
+    Ok(net)
 }
 
 /// Records validation `v`, and saves the weights to `best/` when its loss is the
