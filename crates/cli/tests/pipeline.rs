@@ -334,6 +334,45 @@ fn train_recon_then_reconstruct_and_refuse_what_does_not_fit() {
     let a = export(&d.path().join("never"), &snap);
     let e = run_err(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(e.contains("no checkpoint to export from"), "{e}");
+
+    // A new run can start from the trained model (for another sensor, in use):
+    // its model names the source, and the source must suit the prior.
+    let from = |prior: &str, out: &Path| {
+        let out = s(out).to_string();
+        let data = s(&f.ds).to_string();
+        let a = [
+            "train",
+            "recon",
+            "--data",
+            &data,
+            "--prior",
+            prior,
+            "--config",
+            rcfg,
+            "--steps",
+            "2",
+            "--init-from",
+            s(&f.recon),
+            "--out",
+            &out,
+        ];
+        a.iter().map(|x| x.to_string()).collect::<Vec<_>>()
+    };
+    let tuned = d.path().join("tuned");
+    let a = from(s(&f.prior), &tuned);
+    run_json(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let t = proximity3d_model::recon::Reconstructor::load(&tuned).unwrap();
+    assert_eq!(
+        t.file.initialised_from.as_deref(),
+        Some(own.file.weights_sha256.as_str())
+    );
+    assert_eq!(t.file.net, own.file.net);
+    let a = from(other, &d.path().join("tuned2"));
+    let e = run_err(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        e.contains("--init-from") && e.contains("another prior"),
+        "{e}"
+    );
 }
 
 fn eval(f: &Fixture, report: &Path, extra: &[&str]) -> serde_json::Value {

@@ -123,6 +123,7 @@ fn a_model_accepts_the_priors_that_share_its_latent_space() {
         trained_views: None,
         field_units: Default::default(),
         training: Default::default(),
+        initialised_from: None,
     };
     // Trained against the base prior: every prior of its latent space decodes it.
     let on_base = file(&base, Some(space.clone()));
@@ -142,5 +143,100 @@ fn a_model_accepts_the_priors_that_share_its_latent_space() {
     let old = file(&tune_a, None);
     assert!(old.accepts(&tune_a));
     assert!(!old.accepts(&tune_b) && !old.accepts(&base));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_run_can_start_from_a_model_trained_for_another_sensor() {
+    use proximity3d_model::recon::trainer::{frozen_prior, train_recon, InitFrom};
+    let dir = std::env::temp_dir().join(format!("p3d-recon-init-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let prior = common::tiny_prior(&dir.join("prior"));
+    let frozen = frozen_prior(&dir.join("prior"), &prior).unwrap();
+    let fams = [Family::Capsule, Family::Box];
+    // A few steps on the hemisphere make the source model.
+    let hemi = common::sensor();
+    let src_cfg = common::tiny_config(4);
+    let run = |cfg: &proximity3d_model::recon::trainer::TrainReconConfig,
+               objs: &[proximity3d_model::recon::ReconObject],
+               sensor: &proximity3d_sensor::SensingManifold,
+               out: &str| {
+        let _ = std::fs::remove_dir_all(dir.join(out));
+        train_recon(
+            cfg,
+            objs,
+            &[],
+            sensor,
+            &frozen,
+            &prior.file.grid,
+            &dir.join(out),
+            &mut (),
+        )
+    };
+    let objs = common::objects(&prior, &fams, 16);
+    let (src, _) = run(&src_cfg, &objs, &hemi, "src").unwrap();
+    let file = ReconModelFile::new(
+        &src_cfg,
+        &hemi,
+        &prior,
+        proximity3d_model::recon::FeatureScale::of(&objs),
+        None,
+        Default::default(),
+    );
+    Reconstructor::save(&src, file, &hemi, &dir.join("a")).unwrap();
+    let a = Reconstructor::load(&dir.join("a")).unwrap();
+
+    // Another sensor with another channel count: the hemisphere's first eight
+    // rows of sites (80, not 100). The weights do not depend on the count.
+    let mut elbow = hemi.clone();
+    elbow.name = "eight-rows".into();
+    elbow.sites.truncate(80);
+    elbow.frames.truncate(80);
+    elbow.edges.retain(|e| e[1] < 80);
+    elbow.grid = Some([8, 10]);
+    elbow.electrodes = None;
+    elbow.validate("test").unwrap();
+    assert_ne!(elbow.len(), hemi.len());
+    let on_elbow = common::objects_on(&elbow, &prior, &fams, 16);
+    let mut cfg = common::tiny_config(0);
+    cfg.init_from = Some(InitFrom {
+        model: dir.join("a"),
+        weights_sha256: a.file.weights_sha256.clone(),
+    });
+    // No steps: the run's network is the source's, weight for weight.
+    let (net, _) = run(&cfg, &on_elbow, &elbow, "zero").unwrap();
+    let w = dir.join("zero.safetensors");
+    proximity3d_model::store::save(&net, &w).unwrap();
+    assert_eq!(
+        proximity3d_model::recon::model::sha256_file(&w).unwrap(),
+        a.file.weights_sha256
+    );
+    // It trains on from there, and its model file names the source.
+    cfg.train.steps = 3;
+    let (_, hist) = run(&cfg, &on_elbow, &elbow, "on").unwrap();
+    assert_eq!(hist.train.len(), 3);
+    assert!(hist.train.iter().all(|s| s.total.is_finite()));
+    let f = ReconModelFile::new(
+        &cfg,
+        &elbow,
+        &prior,
+        proximity3d_model::recon::FeatureScale::of(&on_elbow),
+        None,
+        Default::default(),
+    );
+    assert_eq!(
+        f.initialised_from.as_deref(),
+        Some(a.file.weights_sha256.as_str())
+    );
+    // A source replaced since is refused, with its file named.
+    cfg.init_from.as_mut().unwrap().weights_sha256 = "0".repeat(64);
+    let e = run(&cfg, &on_elbow, &elbow, "stale")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("weights.safetensors") && e.contains("SHA-256"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -8,8 +8,8 @@ use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::model::ReconModelFile;
 use proximity3d_model::recon::trainer::{
-    dataset_sensor, final_net, frozen_prior, load_objects, snapshot_net, train_recon, ReconHistory,
-    TrainReconConfig,
+    dataset_sensor, final_net, frozen_prior, load_objects, snapshot_net, train_recon, InitFrom,
+    ReconHistory, TrainReconConfig,
 };
 use proximity3d_model::recon::{Reconstructor, RefineConfig, RefineReport};
 use proximity3d_model::train::RunFolder;
@@ -47,6 +47,14 @@ pub struct ReconArgs {
     /// that step as its steps.
     #[arg(long, value_name = "DIR")]
     export: Option<PathBuf>,
+    /// Start the run from a trained reconstructor's weights (a model folder:
+    /// the bundled hemisphere model, say, to train one for another sensor
+    /// layout; the weights do not depend on the sensor). Its network settings
+    /// replace the config's; the config's schedule, loss and noise are kept. It
+    /// must predict the latents of --prior. A run that has a checkpoint goes on
+    /// from that.
+    #[arg(long, value_name = "DIR", conflicts_with = "aggregation")]
+    init_from: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -103,10 +111,31 @@ pub fn train(a: ReconArgs) -> Result<()> {
     if a.export.is_some() && !a.out.join("checkpoint/state.json").exists() {
         bail!("{}: no checkpoint to export from", a.out.display());
     }
-    let run = RunFolder::open(&a.out, &cfg)?;
-    let hist: Option<ReconHistory> = a.export.is_some().then(|| run.history()).transpose()?;
     let pdir = a.prior.folder()?;
     let prior = Prior::load(&pdir)?;
+    if let Some(m) = &a.init_from {
+        let src = Reconstructor::load(m).with_context(|| format!("--init-from {}", m.display()))?;
+        if !src.file.accepts(&prior) {
+            bail!(
+                "--init-from {}: it predicts the latents of another prior than {}",
+                m.display(),
+                pdir.display()
+            );
+        }
+        if src.file.net != cfg.net {
+            eprintln!(
+                "--init-from: the network's settings are {}'s, not the config's",
+                m.display()
+            );
+        }
+        cfg.net = src.file.net.clone();
+        cfg.init_from = Some(InitFrom {
+            model: std::fs::canonicalize(m).with_context(|| m.display().to_string())?,
+            weights_sha256: src.file.weights_sha256,
+        });
+    }
+    let run = RunFolder::open(&a.out, &cfg)?;
+    let hist: Option<ReconHistory> = a.export.is_some().then(|| run.history()).transpose()?;
     let (manifest, sensor) = dataset_sensor(&a.data)?;
     eprintln!("encoding the dataset's objects with the prior …");
     let train_objs = load_objects(&a.data, "train", &prior, cfg.train.surface_points)?;

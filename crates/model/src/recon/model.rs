@@ -71,6 +71,10 @@ pub struct ReconModelFile {
     pub field_units: FieldUnits,
     /// How it was trained.
     pub training: Provenance,
+    /// SHA-256 of the weights of the reconstructor its training started from
+    /// (`train recon --init-from`); absent: trained from scratch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initialised_from: Option<String>,
 }
 
 impl ReconModelFile {
@@ -105,6 +109,7 @@ impl ReconModelFile {
             // The trainer takes proximity fields only (`load_objects` checks).
             field_units: FieldUnits::Proximity,
             training,
+            initialised_from: cfg.init_from.as_ref().map(|i| i.weights_sha256.clone()),
         }
     }
 

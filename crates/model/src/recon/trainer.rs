@@ -34,6 +34,19 @@ pub struct TrainReconConfig {
     pub net: ReconNetConfig,
     /// The schedule, loss and noise.
     pub train: ReconSettings,
+    /// A trained reconstructor whose weights a new run starts from (for
+    /// another sensor layout, say); absent: a fresh initialisation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<InitFrom>,
+}
+
+/// The model a run starts from (`train recon --init-from`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct InitFrom {
+    /// Its folder.
+    pub model: PathBuf,
+    /// SHA-256 of its weights, checked when the run starts.
+    pub weights_sha256: String,
 }
 
 /// The schedule, loss and noise of a reconstructor training run.
@@ -108,6 +121,7 @@ impl TrainReconConfig {
                 lr_floor: default_lr_floor(),
                 split_views: None,
             },
+            init_from: None,
         }
     }
 
@@ -128,6 +142,7 @@ impl TrainReconConfig {
                 checkpoint_every: 100,
                 ..p.train
             },
+            init_from: None,
         }
     }
 
@@ -172,6 +187,7 @@ impl TrainReconConfig {
                 },
                 ..c.train
             },
+            init_from: None,
         }
     }
 
@@ -196,7 +212,7 @@ impl TrainReconConfig {
 }
 
 /// Fields a preset may leave out (TOML has no "none"), which a file may still set.
-const OPTIONAL_FIELDS: &[&str] = &["train.split_views"];
+const OPTIONAL_FIELDS: &[&str] = &["train.split_views", "init_from"];
 
 /// Writes `over` into `base`; keys `base` lacks are refused (a misspelt field
 /// would otherwise be ignored without a word), except the `optional` ones.
@@ -520,6 +536,9 @@ pub fn train_recon(
     if ckpt.join("state.json").exists() {
         (net, opt, hist) = load_checkpoint(net, opt, &ckpt).map_err(|e| ferr(&ckpt, e))?;
         monitor.message(&format!("resuming at step {}", hist.step));
+    } else if let Some(init) = &cfg.init_from {
+        net = init_weights(net, init)?;
+        monitor.message(&format!("starting from {}", init.model.display()));
     }
     let prior = prior.clone().no_grad();
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
@@ -611,6 +630,23 @@ pub fn train_recon(
         }
     }
     Ok((net, hist))
+}
+
+/// `init`'s weights in `net` (its hash checked, so a model replaced since the
+/// run was set up is refused).
+fn init_weights(net: ReconNet, init: &InitFrom) -> Result<ReconNet, ReconTrainError> {
+    let w = init.model.join("weights.safetensors");
+    let sha = super::model::sha256_file(&w).map_err(|e| ReconTrainError::Data(e.to_string()))?;
+    if sha != init.weights_sha256 {
+        return Err(ferr(
+            &w,
+            format!(
+                "its SHA-256 is {sha}, not the {} the run was started from",
+                init.weights_sha256
+            ),
+        ));
+    }
+    crate::store::load_into(net, &w).map_err(|e| ferr(&w, e))
 }
 
 /// The frozen prior on the training device, from its folder.

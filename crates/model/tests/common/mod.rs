@@ -92,9 +92,18 @@ pub fn tiny_prior_with(dir: &Path, seed: u64, latent_space: Option<String>) -> P
 
 /// Procedural objects with `views` simulated valid views each.
 pub fn objects(prior: &Prior, families: &[Family], views: usize) -> Vec<ReconObject> {
-    let s = sensor();
+    objects_on(&sensor(), prior, families, views)
+}
+
+/// [`objects`] scanned by the sensor `s`.
+pub fn objects_on(
+    s: &SensingManifold,
+    prior: &Prior,
+    families: &[Family],
+    views: usize,
+) -> Vec<ReconObject> {
     let gp = GeometricPrior::new(GeometricPriorConfig::default());
-    let scanner = Scanner::new(&gp, &s, ScanConfig::default());
+    let scanner = Scanner::new(&gp, s, ScanConfig::default());
     families
         .iter()
         .enumerate()
@@ -147,6 +156,7 @@ pub fn tiny_config(steps: usize) -> TrainReconConfig {
             lr_floor: 0.05,
             split_views: None,
         },
+        init_from: None,
     }
 }
 
