@@ -391,11 +391,8 @@ fn surrogate_speed(a: &Args, mesh: TriMesh) -> Result<()> {
     let mut student = serde_json::Map::new();
     if let Some(dir) = &a.student {
         let m = Surrogate::load(dir).with_context(|| dir.display().to_string())?;
-        anyhow::ensure!(
-            m.sensor.content_hash() == sensor.content_hash() && m.file.prior == model.file.prior,
-            "--student {}: another sensor or prior settings than --model's",
-            dir.display()
-        );
+        m.check_for(&sensor.name, &sensor.content_hash(), &model.file.prior)
+            .with_context(|| format!("--student {} beside --model", dir.display()))?;
         let steps = m.file.sampler_steps.unwrap_or(20);
         let (secs, out) = best_of(a.repeats, || {
             m.generate(&g, &Sampler::Ddim { steps }, 1, a.seed)

@@ -779,7 +779,7 @@ fn simulate_draws_from_the_bundled_surrogates() {
         student.file.weights_sha256
     );
     assert!(
-        set.metadata["surrogate_sampler"].starts_with("ddim 1 steps"),
+        set.metadata["surrogate_sampler"].starts_with("ddim 1 step,"),
         "{:?}",
         set.metadata
     );
@@ -796,4 +796,32 @@ fn simulate_draws_from_the_bundled_surrogates() {
     );
     assert!(t.metadata["surrogate_sampler"].starts_with("ddim 2 steps"));
     assert_eq!(t.prior_fields.as_ref(), Some(g));
+    // It is refused for another sensor, and for g made with other settings.
+    let out = dir.path().join("refused.safetensors");
+    let refused = |extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            "--mesh",
+            mesh.to_str().unwrap(),
+            "--views",
+            "1",
+            "--response",
+            "surrogate",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        run_err(&args)
+    };
+    let e = refused(&["--sensor", "palm"]);
+    assert!(
+        e.contains("--surrogate") && e.contains("trained for sensor hemisphere, not palm"),
+        "{e}"
+    );
+    let e = refused(&["--d-max", "0.05"]);
+    assert!(
+        e.contains("d_max = 0.03 m") && e.contains("d_max = 0.05 m"),
+        "{e}"
+    );
+    assert!(!out.exists());
 }

@@ -331,6 +331,9 @@ fn train_recon_then_reconstruct_and_refuse_what_does_not_fit() {
     );
     assert_eq!(got.file.weights_sha256, own.file.weights_sha256);
     assert_eq!(got.file.training.steps as u64, best);
+    // Both record the run's training time, not the export's.
+    let (tg, to) = (got.file.training.seconds, own.file.training.seconds);
+    assert!(tg > 0.0 && tg <= to, "{tg} {to}");
     let a = export(&d.path().join("never"), &snap);
     let e = run_err(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(e.contains("no checkpoint to export from"), "{e}");

@@ -156,16 +156,9 @@ pub fn run(a: Args) -> Result<()> {
         };
         let model =
             Surrogate::load(Path::new(dir)).with_context(|| format!("--surrogate {dir}"))?;
-        if model.sensor.content_hash() != manifest.sensor_hash {
-            bail!(
-                "--surrogate {dir}: trained for sensor {}, the reference is {}",
-                model.sensor.name,
-                manifest.sensor
-            );
-        }
-        if model.file.prior != manifest.prior {
-            bail!("--surrogate {dir}: conditioned on other prior settings than the reference's");
-        }
+        model
+            .check_for(&manifest.sensor, &manifest.sensor_hash, &manifest.prior)
+            .with_context(|| format!("--surrogate {dir} for the reference"))?;
         let sampler = Sampler::parse(
             &a.sampler,
             super::surrogate::steps_for(a.sampler_steps, &model),

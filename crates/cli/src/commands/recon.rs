@@ -160,7 +160,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
             .map(|x| x.total)
             .collect();
         let last = upto.iter().rev().take(50).sum::<f32>() / upto.len().clamp(1, 50) as f32;
-        ReconModelFile::new(
+        let mut file = ReconModelFile::new(
             &cfg,
             &sensor,
             &prior,
@@ -176,7 +176,10 @@ pub fn train(a: ReconArgs) -> Result<()> {
                 (last, hist.best.map_or(f32::NAN, |b| b.1)),
                 t0,
             ),
-        )
+        );
+        // The run's own training time, over all its sessions (0: not recorded).
+        file.training.seconds = hist.seconds;
+        file
     };
     if let (Some(dir), Some(hist)) = (&a.export, &hist) {
         let (net, step) = snapshot_net(&cfg, &a.out, hist)?;

@@ -143,20 +143,8 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
         (&teacher, "--distill-from", &a.distill_from),
     ] {
         if let (Some(m), Some(dir)) = (m, dir) {
-            if m.sensor.content_hash() != sensor.content_hash() {
-                bail!(
-                    "{flag} {}: trained for sensor {}, the dataset's is {}",
-                    dir.display(),
-                    m.sensor.name,
-                    sensor.name
-                );
-            }
-            if m.file.prior != manifest.prior {
-                bail!(
-                    "{flag} {}: conditioned on other prior settings than the dataset's",
-                    dir.display()
-                );
-            }
+            m.check_for(&sensor.name, &sensor.content_hash(), &manifest.prior)
+                .with_context(|| format!("{flag} {} for the dataset", dir.display()))?;
         }
     }
     let (train_objs, miss_t) = load_split(&a.data, "train", a.partial)?;
@@ -376,25 +364,14 @@ impl DrawArgs {
         };
         let surrogate =
             Surrogate::load(&dir).with_context(|| format!("--surrogate {}", dir.display()))?;
-        anyhow::ensure!(
-            surrogate.sensor.content_hash() == sensor.content_hash(),
-            "--surrogate {}: trained for sensor {}, not {}",
-            dir.display(),
-            surrogate.sensor.name,
-            sensor.name
-        );
-        let want = surrogate.file.prior;
-        anyhow::ensure!(
-            want == *prior,
-            "--surrogate {}: conditioned on prior fields with K = {}, d_max = {} m, direction seed {}; these are K = {}, d_max = {} m, direction seed {} (set --k and --d-max to match)",
-            dir.display(),
-            want.k,
-            want.d_max,
-            want.direction_seed,
-            prior.k,
-            prior.d_max,
-            prior.direction_seed
-        );
+        surrogate
+            .check_for(&sensor.name, &sensor.content_hash(), prior)
+            .with_context(|| {
+                format!(
+                    "--surrogate {} (--k and --d-max set the prior fields)",
+                    dir.display()
+                )
+            })?;
         let sampler = Sampler::parse(&self.sampler, steps_for(self.sampler_steps, &surrogate))
             .with_context(|| format!("--sampler {}", self.sampler))?;
         Ok(Loaded {
@@ -408,10 +385,11 @@ impl DrawArgs {
 impl Loaded {
     /// How the fields are drawn, as files record it.
     pub fn describe(&self, samples: usize) -> String {
+        let n = self.sampler.steps();
+        let plural = if n == 1 { "" } else { "s" };
         format!(
-            "{} {} steps, mean of {samples}",
-            self.sampler.name(),
-            self.sampler.steps()
+            "{} {n} step{plural}, mean of {samples}",
+            self.sampler.name()
         )
     }
 }

@@ -344,6 +344,10 @@ pub struct ReconHistory {
     pub val: Vec<ReconVal>,
     /// The step and validation loss of the best checkpoint.
     pub best: Option<(usize, f32)>,
+    /// Wall-clock seconds of training so far, summed over every session of the
+    /// run (0 in runs checkpointed before it was recorded).
+    #[serde(default)]
+    pub seconds: f64,
 }
 
 /// One training step's record.
@@ -547,6 +551,8 @@ pub fn train_recon(
     let input_scale = cfg.net.standardise_inputs.then(|| InputScale::of(train));
     let spec = batch_spec(cfg, grid, &scale, sensor, input_scale.as_ref());
     let val_batches = validation_batches(val, cfg, &spec, &device);
+    // Wall time since it was last added to `hist.seconds`.
+    let mut mark = std::time::Instant::now();
     while hist.step < t.steps {
         let step = hist.step;
         let (which, views, mut rng) = step_inputs(train, cfg, step);
@@ -623,12 +629,15 @@ pub fn train_recon(
             }
         }
         if hist.step % t.checkpoint_every.max(1) == 0 || last {
+            hist.seconds += mark.elapsed().as_secs_f64();
+            mark = std::time::Instant::now();
             save_checkpoint(&net, &opt, &hist, &ckpt).map_err(|e| ferr(&ckpt, e))?;
         }
         if !monitor.step(&hist) {
             break;
         }
     }
+    hist.seconds += mark.elapsed().as_secs_f64();
     Ok((net, hist))
 }
 

@@ -90,6 +90,31 @@ pub struct Surrogate {
 }
 
 impl Surrogate {
+    /// Refuses a sensor or geometric-prior settings it was not trained for: it
+    /// draws the channels of the sensor named `sensor` (content hash
+    /// `sensor_hash`), conditioned on g made with `prior`.
+    pub fn check_for(
+        &self,
+        sensor: &str,
+        sensor_hash: &str,
+        prior: &GeometricPriorConfig,
+    ) -> Result<(), SurrogateError> {
+        if self.sensor.content_hash() != sensor_hash {
+            return Err(SurrogateError::Mismatch(format!(
+                "trained for sensor {}, not {sensor}",
+                self.sensor.name
+            )));
+        }
+        let want = &self.file.prior;
+        if want != prior {
+            return Err(SurrogateError::Mismatch(format!(
+                "conditioned on prior fields with K = {}, d_max = {} m, direction seed {}; these are K = {}, d_max = {} m, direction seed {}",
+                want.k, want.d_max, want.direction_seed, prior.k, prior.d_max, prior.direction_seed
+            )));
+        }
+        Ok(())
+    }
+
     /// Loads a surrogate's folder.
     pub fn load(dir: &Path) -> Result<Surrogate, SurrogateError> {
         let mt = dir.join("model.toml");
