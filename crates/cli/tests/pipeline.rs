@@ -657,4 +657,36 @@ fn grasp_eval_plans_on_every_proxy_executes_on_the_truth_and_reuses_its_results(
     let t = std::time::Instant::now();
     assert_eq!(run_json(&args), summary);
     println!("rerun in {:.2} s", t.elapsed().as_secs_f64());
+
+    // With the shake test: a grasp holds only if it first succeeded.
+    let shaken = d.path().join("shaken");
+    let mut with = args.to_vec();
+    let n = with.len();
+    with[n - 1] = s(&shaken);
+    with.push("--shake");
+    let summary = run_json(&with);
+    for r in summary["all"].as_array().unwrap() {
+        let (held, ok) = (r["held"].as_f64().unwrap(), r["success"].as_f64().unwrap());
+        assert!((0.0..=ok + 1e-12).contains(&held), "{r}");
+    }
+    let table = std::fs::read_to_string(shaken.join("table.md")).unwrap();
+    assert!(table.contains("held in the shake"), "{table}");
+    let csv = std::fs::read_to_string(shaken.join("grasps.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().ends_with(",held"));
+    for l in csv.lines().skip(1) {
+        let cols: Vec<&str> = l.split(',').collect();
+        if cols[4] != "success" && cols[2] != "0" {
+            assert_eq!(cols[16], "false", "{l}");
+        }
+    }
+    // Bad settings are refused by name.
+    let bad = d.path().join("shake.toml");
+    std::fs::write(&bad, "grip_force = -1.0\n").unwrap();
+    with.pop();
+    with.extend(["--shake-config", s(&bad)]);
+    let e = run_err(&with);
+    assert!(
+        e.contains("shake.toml") && e.contains("shake.grip_force"),
+        "{e}"
+    );
 }

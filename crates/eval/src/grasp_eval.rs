@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
 use proximity3d_grasp::proxy::{aabb, convex_hull, min_volume_box_on};
-use proximity3d_grasp::{judge, plan, GraspObject, Gripper, PlanOptions};
+use proximity3d_grasp::{
+    judge, plan, shake, GraspObject, Gripper, PlanOptions, ShakeBody, ShakeConfig,
+};
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::{Reconstructor, RefineConfig};
 use proximity3d_sim::dataset::DatasetManifest;
@@ -44,6 +46,8 @@ pub struct GraspEvalSpec {
     pub plan: PlanOptions,
     /// A channel at or above this reading felt the surface (the felt points).
     pub felt_threshold: f64,
+    /// The shake test of every grasp that succeeds on the truth, if asked for.
+    pub shake: Option<ShakeConfig>,
 }
 
 /// The reconstruction proxy's model.
@@ -79,6 +83,10 @@ pub struct GraspRecord {
     pub axis: [f64; 3],
     /// Approach.
     pub approach: [f64; 3],
+    /// With the shake test: whether it succeeded on the truth and then held
+    /// through the tugs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held: Option<bool>,
 }
 
 /// One proxy of one object.
@@ -96,6 +104,10 @@ pub struct ProxyResult {
     pub successes: usize,
     /// successes / grasps; 0 when there is no grasp (one failed attempt).
     pub rate: f64,
+    /// With the shake test: the share of its grasps that also held (0 without
+    /// a grasp).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_rate: Option<f64>,
     /// Seconds to plan on it.
     pub plan_seconds: f64,
 }
@@ -132,6 +144,12 @@ pub struct ProxyRow {
     pub success: f64,
     /// Its 95 % interval over objects (percentile bootstrap, 2,000 resamples).
     pub ci95: [f64; 2],
+    /// With the shake test: the mean over objects of the share that also held.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub held: Option<f64>,
+    /// Its 95 % interval.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub held_ci95: Option<[f64; 2]>,
     /// Mean seconds to plan on one object.
     pub plan_seconds: f64,
 }
@@ -238,8 +256,8 @@ pub fn run(
         }
         let views = view_subset(spec.seed, &o.id, scans.fields.len(), spec.views);
         let key = format!(
-            "grasp 2 {recon_key} views {views:?} gripper {:?} plan {:?} felt {}",
-            spec.gripper, spec.plan, spec.felt_threshold
+            "grasp 2 {recon_key} views {views:?} gripper {:?} plan {:?} felt {} shake {:?}",
+            spec.gripper, spec.plan, spec.felt_threshold, spec.shake
         );
         let file = cache.join(format!("{}.json", o.id));
         if let Ok(text) = std::fs::read_to_string(&file) {
@@ -268,6 +286,8 @@ pub fn run(
         let dir = out.join("proxies").join(&o.id);
         std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
         let mut results = Vec::new();
+        // The truth as the shake test holds it, built at the first grasp shaken.
+        let mut shake_body: Option<ShakeBody> = None;
         for (name, mesh) in PROXIES.iter().zip(meshes) {
             if let (Ok(m), false) = (&mesh, *name == "truth") {
                 let p = dir.join(format!("{name}.ply"));
@@ -289,6 +309,21 @@ pub fn run(
             for (i, g) in grasps.iter().enumerate() {
                 let j = judge(&truth, &g.frame(), &spec.gripper).map_err(|e| ferr(&mp, e))?;
                 let outcome = j.outcome.name().to_string();
+                let held = match (&spec.shake, j.closure) {
+                    (None, _) => None,
+                    (Some(cfg), Some(c)) if j.outcome == proximity3d_grasp::Outcome::Success => {
+                        if shake_body.is_none() {
+                            shake_body = Some(
+                                ShakeBody::new(&truth, cfg.density).map_err(|e| ferr(&mp, e))?,
+                            );
+                        }
+                        let body = shake_body.as_ref().expect("built above");
+                        let r = shake(body, &g.frame(), &c, &spec.gripper, cfg)
+                            .map_err(|e| ferr(&mp, e))?;
+                        Some(r.held)
+                    }
+                    (Some(_), _) => Some(false),
+                };
                 records.push(GraspRecord {
                     object: o.id.clone(),
                     proxy: name.to_string(),
@@ -300,9 +335,14 @@ pub fn run(
                     center: g.center,
                     axis: g.axis,
                     approach: g.approach,
+                    held,
                 });
             }
             let successes = records.iter().filter(|r| r.outcome == "success").count();
+            let held_rate = spec.shake.map(|_| {
+                let n = records.iter().filter(|r| r.held == Some(true)).count();
+                n as f64 / records.len().max(1) as f64
+            });
             results.push(ProxyResult {
                 object: o.id.clone(),
                 proxy: name.to_string(),
@@ -313,6 +353,7 @@ pub fn run(
                     successes as f64 / records.len() as f64
                 },
                 successes,
+                held_rate,
                 grasps: records,
                 plan_seconds,
             });
@@ -363,6 +404,8 @@ fn row(name: &str, objects: &[ObjectGrasps], k: usize, seed: u64) -> ProxyRow {
     let results: Vec<&ProxyResult> = objects.iter().filter_map(|o| o.proxies.get(k)).collect();
     let rates: Vec<f64> = results.iter().map(|r| r.rate).collect();
     let n = rates.len().max(1) as f64;
+    let held: Option<Vec<f64>> = results.iter().map(|r| r.held_rate).collect();
+    let held = held.filter(|h| !h.is_empty());
     ProxyRow {
         proxy: name.to_string(),
         objects: results.len(),
@@ -370,6 +413,8 @@ fn row(name: &str, objects: &[ObjectGrasps], k: usize, seed: u64) -> ProxyRow {
         no_grasp: results.iter().filter(|r| r.grasps.is_empty()).count(),
         success: rates.iter().sum::<f64>() / n,
         ci95: bootstrap_ci(&rates, 2000, seed),
+        held: held.as_ref().map(|h| h.iter().sum::<f64>() / n),
+        held_ci95: held.as_ref().map(|h| bootstrap_ci(h, 2000, seed)),
         plan_seconds: results.iter().map(|r| r.plan_seconds).sum::<f64>() / n,
     }
 }
@@ -403,13 +448,26 @@ pub fn table_markdown(r: &GraspReport) -> String {
         "aabb" => "65 %",
         _ => "–",
     };
+    let shaken = r.rows.iter().any(|x| x.held.is_some());
     let table = |rows: &[ProxyRow]| {
-        let mut s = String::from(
-            "| proxy | success | 95 % interval | grasps | no grasp | plan s | paper |\n|---|---|---|---|---|---|---|\n",
-        );
+        let mut s = String::from(if shaken {
+            "| proxy | success | 95 % interval | held in the shake | 95 % interval | grasps | no grasp | plan s | paper |\n|---|---|---|---|---|---|---|---|---|\n"
+        } else {
+            "| proxy | success | 95 % interval | grasps | no grasp | plan s | paper |\n|---|---|---|---|---|---|---|\n"
+        });
         for row in rows {
+            let held = match (row.held, row.held_ci95) {
+                (Some(h), Some(ci)) if shaken => format!(
+                    " {:.1} % | {:.1}–{:.1} % |",
+                    100.0 * h,
+                    100.0 * ci[0],
+                    100.0 * ci[1]
+                ),
+                _ if shaken => " – | – |".into(),
+                _ => String::new(),
+            };
             s += &format!(
-                "| {} | {:.1} % | {:.1}–{:.1} % | {} | {} | {:.2} | {} |\n",
+                "| {} | {:.1} % | {:.1}–{:.1} % |{held} {} | {} | {:.2} | {} |\n",
                 row.proxy,
                 100.0 * row.success,
                 100.0 * row.ci95[0],
@@ -456,6 +514,7 @@ pub fn grasps_csv(r: &GraspReport) -> Result<String, EvalError> {
         "dx",
         "dy",
         "dz",
+        "held",
     ])
     .map_err(|e| EvalError::Input(e.to_string()))?;
     for o in &r.objects {
@@ -469,7 +528,7 @@ pub fn grasps_csv(r: &GraspReport) -> Result<String, EvalError> {
                     "".into(),
                     reason,
                 ];
-                row.extend(std::iter::repeat_n(String::new(), 11));
+                row.extend(std::iter::repeat_n(String::new(), 12));
                 w.write_record(&row)
                     .map_err(|e| EvalError::Input(e.to_string()))?;
             }
@@ -486,6 +545,7 @@ pub fn grasps_csv(r: &GraspReport) -> Result<String, EvalError> {
                 for v in [g.center, g.axis, g.approach] {
                     row.extend(v.iter().map(|x| format!("{x:.6}")));
                 }
+                row.push(g.held.map_or(String::new(), |h| h.to_string()));
                 w.write_record(&row)
                     .map_err(|e| EvalError::Input(e.to_string()))?;
             }

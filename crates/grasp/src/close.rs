@@ -24,6 +24,9 @@ pub struct FingerContact {
     /// cos of the angle between the finger's push and the inward normal: in the
     /// friction cone when at least [`Gripper::cone_cos`].
     pub alignment: f64,
+    /// Where the finger's inner face stopped: its grasp-frame x (+ for finger 1,
+    /// − for finger 2).
+    pub stop: f64,
 }
 
 /// The closed jaws.
@@ -79,6 +82,7 @@ pub fn close(object: &GraspObject, frame: &GraspFrame, g: &Gripper) -> Option<Cl
                 on_face,
                 on_pad: on_face[1] >= tip - g.pad_length - 1e-12,
                 alignment: dir.dot(normal),
+                stop: side * (half - first),
             },
         ))
     };

@@ -5,7 +5,8 @@
 //! In data-flow order: the gripper and its frame ([`gripper`]), the object with its
 //! queries ([`object`]), antipodal sampling ([`sample`]), the approach's collision
 //! ([`collide`]), closing the jaws ([`close`]), the contact wrenches and the
-//! Ferrari–Canny ε ([`quality`]), and planning and judging ([`plan`]).
+//! Ferrari–Canny ε ([`quality`]), planning and judging ([`plan`]), and the
+//! optional shake test in a rigid-body simulation ([`shake`]).
 
 pub mod close;
 pub mod collide;
@@ -15,8 +16,10 @@ pub mod plan;
 pub mod proxy;
 pub mod quality;
 pub mod sample;
+pub mod shake;
 
 pub use gripper::{GraspFrame, Gripper};
 pub use object::GraspObject;
 pub use plan::{judge, plan, Grasp, Judgement, Outcome, PlanOptions, PlanReport};
 pub use quality::{ferrari_canny, wrenches, Contact, GraspError, Wrench};
+pub use shake::{shake, ShakeBody, ShakeConfig, ShakeResult};

@@ -51,6 +51,16 @@ pub struct EvalArgs {
     /// Gripper settings (TOML; docs/grasp.md).
     #[arg(long, value_name = "FILE")]
     gripper: Option<PathBuf>,
+    /// Also the shake test of every grasp that succeeds on the truth: the jaws
+    /// close on it with a bounded grip force in a rigid-body simulation, then
+    /// tugs of 1 g pull it six ways (docs/grasp.md). Adds the "held in the shake"
+    /// column.
+    #[arg(long)]
+    shake: bool,
+    /// The shake test's settings (TOML: grip_force, density, tug_g, ...;
+    /// docs/grasp.md); implies --shake.
+    #[arg(long, value_name = "FILE")]
+    shake_config: Option<PathBuf>,
     /// Only the first N objects of the split.
     #[arg(long)]
     limit: Option<usize>,
@@ -120,6 +130,15 @@ pub fn load_gripper(path: Option<&Path>) -> Result<Gripper> {
         g.validate().with_context(|| path.display().to_string())?;
     }
     Ok(g)
+}
+
+/// The shake test's settings from a TOML file (every field optional), or the defaults.
+fn load_shake(path: Option<&Path>) -> Result<proximity3d_grasp::ShakeConfig> {
+    let c: proximity3d_grasp::ShakeConfig = super::settings_file(path, "shake settings")?;
+    if let Some(path) = path {
+        c.validate().with_context(|| path.display().to_string())?;
+    }
+    Ok(c)
 }
 
 pub fn run(c: GraspCommand) -> Result<()> {
@@ -298,6 +317,9 @@ fn eval_command(a: EvalArgs) -> Result<()> {
             ..PlanOptions::default()
         },
         felt_threshold: proximity3d_model::recon::evidence::EvidenceOptions::default().threshold,
+        shake: (a.shake || a.shake_config.is_some())
+            .then(|| load_shake(a.shake_config.as_deref()))
+            .transpose()?,
     };
     let total = manifest
         .split(&a.split)
