@@ -82,8 +82,11 @@ impl Views {
 
 /// The teacher's x̂_0 for every view of `views` (standardised), read from
 /// `path` when a file made by the same teacher, sampler, seed and views is
-/// there, else computed and written (atomically). `tick(done, total)` reports
-/// progress in views.
+/// there, else computed and written. The draws go chunk by chunk into
+/// `path.part` (the same header, then the values), so a run killed while
+/// drawing resumes from the last whole chunk: each chunk's draws depend only on
+/// the seed and the chunk's first view, so the result is the same. The finished
+/// file is renamed into place. `tick(done, total)` reports progress in views.
 fn targets(
     teacher: &Teacher,
     views: &Views,
@@ -93,6 +96,7 @@ fn targets(
     path: &Path,
     tick: &mut dyn FnMut(usize, usize),
 ) -> Result<Vec<f32>, SurrogateTrainError> {
+    use std::io::Write;
     let key = format!(
         "teacher {} sampler {:?} seed {} views {} channels {n}\n",
         teacher.sha256,
@@ -100,20 +104,44 @@ fn targets(
         seed,
         views.pairs.len()
     );
+    let values = |bytes: &[u8]| -> Vec<f32> {
+        bytes[key.len()..]
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect()
+    };
     if let Ok(bytes) = std::fs::read(path) {
         if bytes.len() == key.len() + 4 * views.g.len() && bytes.starts_with(key.as_bytes()) {
-            return Ok(bytes[key.len()..]
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect());
+            return Ok(values(&bytes));
         }
     }
-    let (lo, hi) = teacher.scales.field_bounds();
     let total = views.pairs.len();
-    let mut out = Vec::with_capacity(views.g.len());
-    for start in (0..total).step_by(CHUNK) {
+    let part = path.with_extension("part");
+    // The whole chunks a killed run left, if it drew for these same views.
+    let mut out = match std::fs::read(&part) {
+        Ok(bytes) if bytes.starts_with(key.as_bytes()) => {
+            let mut v = values(&bytes);
+            let whole = (v.len() / n / CHUNK * CHUNK).min(total);
+            v.truncate(whole * n);
+            v
+        }
+        _ => Vec::new(),
+    };
+    let mut bytes = key.clone().into_bytes();
+    bytes.extend(out.iter().flat_map(|x| x.to_le_bytes()));
+    std::fs::write(&part, &bytes).map_err(|e| ferr(&part, e))?;
+    let mut file = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&part)
+        .map_err(|e| ferr(&part, e))?;
+    let (lo, hi) = teacher.scales.field_bounds();
+    let done = out.len() / n;
+    if done > 0 {
+        tick(done, total);
+    }
+    for start in (done..total).step_by(CHUNK) {
         let end = (start + CHUNK).min(total);
-        out.extend(sample_standardised(
+        let chunk = sample_standardised(
             teacher.net,
             &views.g[start * n..end * n],
             n,
@@ -122,12 +150,15 @@ fn targets(
             start as u64,
             Some((&lo, &hi)),
             inputs,
-        ));
+        );
+        let b: Vec<u8> = chunk.iter().flat_map(|x| x.to_le_bytes()).collect();
+        file.write_all(&b).map_err(|e| ferr(&part, e))?;
+        out.extend(chunk);
         tick(end, total);
     }
-    let mut bytes = key.into_bytes();
-    bytes.extend(out.iter().flat_map(|x| x.to_le_bytes()));
-    proximity3d_geometry::io::atomic_write(path, &bytes).map_err(|e| ferr(path, e))?;
+    file.sync_all().map_err(|e| ferr(&part, e))?;
+    drop(file);
+    std::fs::rename(&part, path).map_err(|e| ferr(path, e))?;
     Ok(out)
 }
 
@@ -351,5 +382,76 @@ mod tests {
                 "{got} vs {want}"
             );
         }
+    }
+
+    #[test]
+    fn teacher_draws_killed_midway_resume_to_the_same_targets() {
+        let sensor = proximity3d_sensor::Preset::Hemisphere.build();
+        let n = sensor.len();
+        // Over two chunks of views.
+        let per = 2 * CHUNK / 3 + 20;
+        let objects: Vec<SurrogateObject> = (0..3)
+            .map(|o| SurrogateObject {
+                name: format!("o{o}"),
+                fields: (0..per)
+                    .map(|v| (0..n).map(|j| ((j + v + o) % 7) as f32 * 0.1).collect())
+                    .collect(),
+                prior: (0..per)
+                    .map(|v| (0..n).map(|j| ((j * 3 + v + o) % 5) as f32 * 0.1).collect())
+                    .collect(),
+            })
+            .collect();
+        let scales = SurrogateScales::of(&objects);
+        let pairs: Vec<(u32, u32)> = (0..3u32)
+            .flat_map(|o| (0..per as u32).map(move |v| (o, v)))
+            .collect();
+        let total = pairs.len();
+        assert!(total > 2 * CHUNK);
+        let views = Views::of(&objects, pairs, &scales, 3);
+        let cfg = super::super::net::SurrogateNetConfig::new()
+            .with_d_model(16)
+            .with_msa_layers(1);
+        let device = Device::flex();
+        let net = cfg.init(&device);
+        let inputs = SensorInputs::new(&sensor, cfg.position_scale, &device);
+        let dir = std::env::temp_dir().join(format!("p3d-distill-part-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let teacher = Teacher {
+            net: &net,
+            weights: &dir,
+            sha256: "abc",
+            scales: scales.clone(),
+            sampler: Sampler::Ddim { steps: 2 },
+        };
+        let draw = |t: &Teacher, name: &str| {
+            let mut ticks = Vec::new();
+            let path = dir.join(name);
+            let x = targets(t, &views, n, 3, &inputs, &path, &mut |d, _| ticks.push(d)).unwrap();
+            assert!(!path.with_extension("part").exists());
+            (x, ticks, std::fs::read(&path).unwrap())
+        };
+        let (a, ticks, bytes) = draw(&teacher, "whole.bin");
+        assert_eq!(ticks, [CHUNK, 2 * CHUNK, total]);
+        // Killed in the second chunk: one whole chunk (marked: every value 7)
+        // and part of the next.
+        let key_len = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
+        let mut left = bytes[..key_len].to_vec();
+        left.extend((0..CHUNK * n).flat_map(|_| 7f32.to_le_bytes()));
+        left.extend(&bytes[key_len + 4 * n * CHUNK..key_len + 4 * n * (CHUNK + 10)]);
+        std::fs::write(dir.join("resumed.part"), &left).unwrap();
+        let (b, ticks, _) = draw(&teacher, "resumed.bin");
+        // The whole chunk is kept, the rest drawn again, the same as before.
+        assert_eq!(ticks, [CHUNK, 2 * CHUNK, total]);
+        assert!(b[..CHUNK * n].iter().all(|&x| x == 7.0));
+        assert_eq!(b[CHUNK * n..], a[CHUNK * n..]);
+        // Another teacher's leftovers are not used.
+        let other = Teacher {
+            sha256: "def",
+            ..teacher
+        };
+        std::fs::write(dir.join("other.part"), &left).unwrap();
+        let (c, _, _) = draw(&other, "other.bin");
+        assert_eq!(c, a);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
