@@ -181,6 +181,61 @@ pub fn save_checkpoint<M: Module, H: serde::Serialize>(
     Ok(())
 }
 
+/// `best/weights.safetensors` under a run folder `out`: the weights with the
+/// lowest validation loss so far.
+pub fn best_weights(out: &Path) -> PathBuf {
+    out.join("best/weights.safetensors")
+}
+
+/// Records validation loss `loss` at `step` in `best`, and saves `net` to
+/// [`best_weights`] when it is the lowest so far. The error names the file.
+pub fn keep_best<M: Module>(
+    net: &M,
+    best: &mut Option<(usize, f32)>,
+    step: usize,
+    loss: f32,
+    out: &Path,
+) -> Result<(), RunError> {
+    let lowest = best.is_none_or(|(_, b)| loss < b);
+    if !lowest {
+        return Ok(());
+    }
+    *best = Some((step, loss));
+    let path = best_weights(out);
+    let err = |reason: String| RunError {
+        path: path.clone(),
+        reason,
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+    }
+    crate::store::save(net, &path).map_err(|e| err(e.to_string()))
+}
+
+/// The weights to ship from a finished run, loaded into `fresh` (and so on its
+/// device): [`best_weights`] when validation ran, else `last`, the last step's
+/// (written to a temporary file beside them and read back).
+pub fn final_weights<M: Module>(fresh: M, out: &Path, last: &M) -> Result<M, RunError> {
+    let best = best_weights(out);
+    let (path, temporary) = if best.exists() {
+        (best, false)
+    } else {
+        (out.join("last.safetensors"), true)
+    };
+    let err = |reason: String| RunError {
+        path: path.clone(),
+        reason,
+    };
+    if temporary {
+        crate::store::save(last, &path).map_err(|e| err(e.to_string()))?;
+    }
+    let net = crate::store::load_into(fresh, &path).map_err(|e| err(e.to_string()));
+    if temporary {
+        let _ = std::fs::remove_file(&path);
+    }
+    net
+}
+
 /// The model of a checkpoint [`save_checkpoint`] wrote, into a fresh `model`
 /// (on any device), without the optimizer.
 pub fn checkpoint_model<M: Module>(mut model: M, dir: &std::path::Path) -> Result<M, String> {

@@ -620,13 +620,8 @@ pub fn train_recon(
                 feature: v.2,
                 chamfer: v.3,
             });
-            if hist.best.is_none_or(|(_, b)| v.0 < b) {
-                hist.best = Some((hist.step, v.0));
-                let dir = out.join("best");
-                std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
-                crate::store::save(&net, &dir.join("weights.safetensors"))
-                    .map_err(|e| ferr(&dir, e))?;
-            }
+            crate::train::keep_best(&net, &mut hist.best, hist.step, v.0, out)
+                .map_err(|e| ferr(&e.path, e.reason))?;
         }
         if hist.step % t.checkpoint_every.max(1) == 0 || last {
             hist.seconds += mark.elapsed().as_secs_f64();
@@ -667,7 +662,7 @@ pub fn frozen_prior(dir: &Path, prior: &Prior) -> Result<ShapePrior, ReconTrainE
 
 /// The run's best weights so far (`best/`), on the CPU device.
 pub fn best_net(cfg: &TrainReconConfig, out: &Path) -> Result<ReconNet, ReconTrainError> {
-    let best = out.join("best/weights.safetensors");
+    let best = crate::train::best_weights(out);
     crate::store::load_into(cfg.net.init(&Device::flex()), &best).map_err(|e| ferr(&best, e))
 }
 
@@ -696,13 +691,6 @@ pub fn final_net(
     out: &Path,
     last: &ReconNet,
 ) -> Result<ReconNet, ReconTrainError> {
-    if out.join("best/weights.safetensors").exists() {
-        return best_net(cfg, out);
-    }
-    let tmp = out.join("last.safetensors");
-    crate::store::save(last, &tmp).map_err(|e| ferr(&tmp, e))?;
-    let net =
-        crate::store::load_into(cfg.net.init(&Device::flex()), &tmp).map_err(|e| ferr(&tmp, e))?;
-    let _ = std::fs::remove_file(&tmp);
-    Ok(net)
+    crate::train::final_weights(cfg.net.init(&Device::flex()), out, last)
+        .map_err(|e| ferr(&e.path, e.reason))
 }

@@ -336,6 +336,21 @@ pub fn distill_surrogate(
 mod tests {
     use super::*;
 
+    /// `objects` objects of `views` views each, with patterned fields and g.
+    fn fixture(objects: usize, views: usize, n: usize) -> Vec<SurrogateObject> {
+        (0..objects)
+            .map(|o| SurrogateObject {
+                name: format!("o{o}"),
+                fields: (0..views)
+                    .map(|v| (0..n).map(|j| ((j + v + o) % 7) as f32 * 0.1).collect())
+                    .collect(),
+                prior: (0..views)
+                    .map(|v| (0..n).map(|j| ((j * 3 + v + o) % 5) as f32 * 0.1).collect())
+                    .collect(),
+            })
+            .collect()
+    }
+
     #[test]
     fn the_students_noise_is_the_one_the_teachers_sampler_starts_from() {
         // A fresh v-prediction network outputs v̂ = 0 (zero-initialised head), so
@@ -343,17 +358,7 @@ mod tests {
         // which must be the noise the student is trained on.
         let sensor = proximity3d_sensor::Preset::Hemisphere.build();
         let n = sensor.len();
-        let objects: Vec<SurrogateObject> = (0..2)
-            .map(|o| SurrogateObject {
-                name: format!("o{o}"),
-                fields: (0..3)
-                    .map(|v| (0..n).map(|j| ((j + v + o) % 7) as f32 * 0.1).collect())
-                    .collect(),
-                prior: (0..3)
-                    .map(|v| (0..n).map(|j| ((j * 3 + v) % 5) as f32 * 0.1).collect())
-                    .collect(),
-            })
-            .collect();
+        let objects = fixture(2, 3, n);
         let scales = SurrogateScales::of(&objects);
         let pairs = vec![(0, 0), (0, 2), (1, 1)];
         let views = Views::of(&objects, pairs, &scales, 7);
@@ -390,17 +395,7 @@ mod tests {
         let n = sensor.len();
         // Over two chunks of views.
         let per = 2 * CHUNK / 3 + 20;
-        let objects: Vec<SurrogateObject> = (0..3)
-            .map(|o| SurrogateObject {
-                name: format!("o{o}"),
-                fields: (0..per)
-                    .map(|v| (0..n).map(|j| ((j + v + o) % 7) as f32 * 0.1).collect())
-                    .collect(),
-                prior: (0..per)
-                    .map(|v| (0..n).map(|j| ((j * 3 + v + o) % 5) as f32 * 0.1).collect())
-                    .collect(),
-            })
-            .collect();
+        let objects = fixture(3, per, n);
         let scales = SurrogateScales::of(&objects);
         let pairs: Vec<(u32, u32)> = (0..3u32)
             .flat_map(|o| (0..per as u32).map(move |v| (o, v)))

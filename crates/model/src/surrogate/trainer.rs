@@ -535,13 +535,8 @@ pub(crate) fn keep_validation(
     out: &Path,
 ) -> Result<(), SurrogateTrainError> {
     hist.val.push(v);
-    if hist.best.is_none_or(|(_, b)| v.loss < b) {
-        hist.best = Some((v.step, v.loss));
-        let dir = out.join("best");
-        std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
-        crate::store::save(net, &dir.join("weights.safetensors")).map_err(|e| ferr(&dir, e))?;
-    }
-    Ok(())
+    crate::train::keep_best(net, &mut hist.best, v.step, v.loss, out)
+        .map_err(|e| ferr(&e.path, e.reason))
 }
 
 /// The end of a step: the checkpoint when one is due (and after the last step),
@@ -615,18 +610,6 @@ pub fn final_net(
     out: &Path,
     last: &SurrogateNet,
 ) -> Result<SurrogateNet, SurrogateTrainError> {
-    let best = out.join("best/weights.safetensors");
-    let path = if best.exists() {
-        best
-    } else {
-        let tmp = out.join("last.safetensors");
-        crate::store::save(last, &tmp).map_err(|e| ferr(&tmp, e))?;
-        tmp
-    };
-    let net =
-        crate::store::load_into(cfg.net.init(&Device::flex()), &path).map_err(|e| ferr(&path, e));
-    if path.ends_with("last.safetensors") {
-        let _ = std::fs::remove_file(&path);
-    }
-    net
+    crate::train::final_weights(cfg.net.init(&Device::flex()), out, last)
+        .map_err(|e| ferr(&e.path, e.reason))
 }
