@@ -20,7 +20,7 @@ import os
 import subprocess
 
 OBJECTS = [("hand", 3, "hand-like"), ("box", 110, "cube"), ("ring", 1, "ring")]
-SENSORS = ["hemisphere-gnomonic", "palm", "elbow"]
+SENSORS = ["hemisphere", "palm", "elbow"]
 
 
 def main():

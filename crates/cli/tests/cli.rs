@@ -384,7 +384,7 @@ fn demo_runs_end_to_end_in_a_small_setting() {
     .unwrap();
     assert_eq!(v["views"], 8);
     assert!(v["hull"]["cd_l2"].as_f64().unwrap() > 0.0);
-    // The bundled reconstructor (models/recon-hemisphere-gnomonic) reconstructs.
+    // The bundled reconstructor (models/recon-hemisphere) reconstructs.
     assert!(v["reconstruction"]["cd_l2"].as_f64().unwrap() > 0.0, "{v}");
     for f in [
         "reconstruction.ply",
@@ -611,12 +611,12 @@ fn hardware_readouts_import_in_the_references_units_and_proximity_tools_refuse_t
 fn demo_takes_a_sensor_and_render_grid_draws_the_comparison() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("demo");
-    // The hardware dome has no bundled reconstructor yet: the hull alone, and
-    // the note says for which sensor.
+    // The palm has no bundled reconstructor yet: the hull alone, and the note
+    // says for which sensor.
     let v = run_json(&[
         "demo",
         "--sensor",
-        "hemisphere",
+        "palm",
         "--views",
         "8",
         "--resolution",
@@ -624,13 +624,13 @@ fn demo_takes_a_sensor_and_render_grid_draws_the_comparison() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(v["sensor"], "hemisphere");
+    assert_eq!(v["sensor"], "palm");
     assert!(v["reconstruction"].is_null(), "{v}");
     assert!(
         v["reconstruction_note"]
             .as_str()
             .unwrap()
-            .contains("'hemisphere'"),
+            .contains("'palm'"),
         "{v}"
     );
     let o = |f: &str| out.join(f).to_str().unwrap().to_string();

@@ -15,10 +15,9 @@ use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 use proximity3d_sim::{GeometricPrior, GeometricPriorConfig, ScanSet, Scene};
 use serde::Serialize;
 
-/// The sensor the demo simulates by default: the dome's layout the bundled
-/// hemisphere reconstructor was trained on (the hardware layout, `hemisphere`,
-/// gets its model with the next training run).
-const DEMO_SENSOR: &str = "hemisphere-gnomonic";
+/// The sensor the demo simulates by default: the hardware's dome, whose
+/// reconstructor is bundled as `models/recon-hemisphere`.
+const DEMO_SENSOR: &str = "hemisphere";
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -33,9 +32,10 @@ pub struct Args {
     /// Views to simulate and reconstruct from.
     #[arg(long, default_value_t = 64)]
     views: usize,
-    /// The sensor that scans the object: hemisphere-gnomonic, palm or elbow
-    /// (each has a bundled reconstructor), another preset, or a manifold file
-    /// (with --model).
+    /// The sensor that scans the object: a preset (hemisphere,
+    /// hemisphere-gnomonic, palm, elbow) or a manifold file (with --model).
+    /// `hemisphere` and `hemisphere-gnomonic` have bundled reconstructors; for
+    /// a sensor without one the demo shows the proximity hull alone and says so.
     #[arg(long, default_value = DEMO_SENSOR)]
     sensor: String,
     /// A reconstructor (default: the bundled one for the sensor, `models/recon-SENSOR`).
