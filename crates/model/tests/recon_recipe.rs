@@ -206,6 +206,34 @@ fn two_split_views_partition_every_sample_at_one_cut() {
 }
 
 #[test]
+fn trained_views_are_the_view_counts_one_pass_saw() {
+    // Against the passes themselves: every V of the range, many cuts each.
+    let seen = |t: &proximity3d_model::recon::trainer::ReconSettings| {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for v in t.views_min..=t.views_max {
+            let views = vec![(0..v).collect::<Vec<usize>>()];
+            for _ in 0..2000 {
+                for p in split_passes(views.clone(), t.split_views, &mut rng) {
+                    lo = lo.min(p[0].len());
+                    hi = hi.max(p[0].len());
+                }
+            }
+        }
+        [lo, hi]
+    };
+    let reference = TrainReconConfig::preset("reference").unwrap().train;
+    assert_eq!(reference.pass_views(), [32, 96]);
+    let cpu = TrainReconConfig::preset("cpu").unwrap().train;
+    assert_eq!(cpu.pass_views(), [16, 96]);
+    let mut few = reference;
+    (few.views_min, few.views_max) = (10, 40);
+    for t in [reference, cpu, few] {
+        assert_eq!(t.pass_views(), seen(&t), "{:?}", t.split_views);
+    }
+}
+
+#[test]
 fn presets_round_trip_and_older_configs_load_with_todays_behaviour() {
     let reference = TrainReconConfig::preset("reference").unwrap();
     assert!(reference.net.cell_self_attention && !reference.net.evidence);

@@ -105,7 +105,7 @@ impl ReconModelFile {
             feature_scale,
             input_scale,
             weights_sha256: String::new(),
-            trained_views: Some([cfg.train.views_min, cfg.train.views_max]),
+            trained_views: Some(cfg.train.pass_views()),
             // The trainer takes proximity fields only (`load_objects` checks).
             field_units: FieldUnits::Proximity,
             training,

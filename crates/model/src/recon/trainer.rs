@@ -93,6 +93,28 @@ pub struct ReconSettings {
     pub split_views: Option<[usize; 2]>,
 }
 
+impl ReconSettings {
+    /// The fewest and most views one forward pass sees in training: V drawn
+    /// from [views_min, views_max], and with two-split views each of the two
+    /// passes ([`split_passes`]). What `model.toml` records as `trained_views`.
+    pub fn pass_views(&self) -> [usize; 2] {
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for v in self.views_min..=self.views_max.max(self.views_min) {
+            let sizes = match self.split_views {
+                Some([a, b]) if v >= 2 => {
+                    let a = a.clamp(1, v - 1);
+                    let b = b.clamp(a, v - 1);
+                    [a.min(v - b), b.max(v - a)]
+                }
+                _ => [v, v],
+            };
+            lo = lo.min(sizes[0]);
+            hi = hi.max(sizes[1]);
+        }
+        [lo, hi]
+    }
+}
+
 fn default_lr_floor() -> f64 {
     0.05
 }
