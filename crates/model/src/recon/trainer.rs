@@ -100,13 +100,9 @@ impl ReconSettings {
     pub fn pass_views(&self) -> [usize; 2] {
         let (mut lo, mut hi) = (usize::MAX, 0);
         for v in self.views_min..=self.views_max.max(self.views_min) {
-            let sizes = match self.split_views {
-                Some([a, b]) if v >= 2 => {
-                    let a = a.clamp(1, v - 1);
-                    let b = b.clamp(a, v - 1);
-                    [a.min(v - b), b.max(v - a)]
-                }
-                _ => [v, v],
+            let sizes = match cut_range(v, self.split_views) {
+                Some((a, b)) => [a.min(v - b), b.max(v - a)],
+                None => [v, v],
             };
             lo = lo.min(sizes[0]);
             hi = hi.max(sizes[1]);
@@ -428,6 +424,18 @@ fn step_inputs(
     (which, views, rng)
 }
 
+/// The cuts s a two-split of `v` views may take: `split` kept inside 1..v, or
+/// none when there is no split or too few views to cut.
+fn cut_range(v: usize, split: Option<[usize; 2]>) -> Option<(usize, usize)> {
+    match split {
+        Some([lo, hi]) if v >= 2 => {
+            let lo = lo.clamp(1, v - 1);
+            Some((lo, hi.clamp(lo, v - 1)))
+        }
+        _ => None,
+    }
+}
+
 /// The view subsets of one step's passes: all views in one pass, or with
 /// `split` = [lo, hi] every sample's views cut at one s drawn from [lo, hi]
 /// (kept inside 1..V) into two passes.
@@ -437,10 +445,9 @@ pub fn split_passes(
     rng: &mut ChaCha8Rng,
 ) -> Vec<Vec<Vec<usize>>> {
     let v = views.first().map_or(0, Vec::len);
-    match split {
-        Some([lo, hi]) if v >= 2 => {
-            let lo = lo.clamp(1, v - 1);
-            let s = rng.random_range(lo..=hi.clamp(lo, v - 1));
+    match cut_range(v, split) {
+        Some((lo, hi)) => {
+            let s = rng.random_range(lo..=hi);
             let (a, b) = views
                 .iter()
                 .map(|vs| (vs[..s].to_vec(), vs[s..].to_vec()))
