@@ -65,6 +65,33 @@ enum Carve {
     },
 }
 
+impl Carve {
+    /// Its object-frame bounding box.
+    fn bounds(&self) -> (DVec3, DVec3) {
+        match self {
+            Carve::HalfBall { centre, radius, .. } => (
+                *centre - DVec3::splat(*radius),
+                *centre + DVec3::splat(*radius),
+            ),
+            Carve::Body { pose, lo, hi, .. } => {
+                let mut a = DVec3::splat(f64::INFINITY);
+                let mut b = DVec3::splat(f64::NEG_INFINITY);
+                for c in 0..8 {
+                    let p = DVec3::new(
+                        if c & 1 == 0 { lo.x } else { hi.x },
+                        if c & 2 == 0 { lo.y } else { hi.y },
+                        if c & 4 == 0 { lo.z } else { hi.z },
+                    );
+                    let q = pose.apply(p);
+                    a = a.min(q);
+                    b = b.max(q);
+                }
+                (a, b)
+            }
+        }
+    }
+}
+
 /// The hull of views `views` of a scan set. The radius a zero response
 /// certifies is the d_max the scans were simulated with (their `prior`
 /// metadata); scans that record none (measured ones) use `opts.d_max`. An
@@ -101,6 +128,18 @@ pub fn proximity_hull(
     fields: &[Vec<f32>],
     opts: &HullOptions,
 ) -> TriMesh {
+    carve_hull(sensor, poses, fields, opts, true)
+}
+
+/// [`proximity_hull`], with each carve visited only where it can matter
+/// (`bounded`) or at every lattice point (the brute force); see [`carve_field`].
+fn carve_hull(
+    sensor: &SensingManifold,
+    poses: &[Pose],
+    fields: &[Vec<f32>],
+    opts: &HullOptions,
+    bounded: bool,
+) -> TriMesh {
     let res = opts.resolution.max(2);
     let half = 0.5 * opts.workspace;
     let grid = Grid::cube(DVec3::ZERO, half, res);
@@ -130,82 +169,7 @@ pub fn proximity_hull(
     // (a signed distance to the body costs far more than a half-ball).
     carves.extend(bodies);
     let bvh = sensor.surface.clone().map(MeshBvh::new);
-    // Object-frame bounds of each carve, to visit only the voxels it can reach.
-    let bounds: Vec<(DVec3, DVec3)> = carves
-        .iter()
-        .map(|c| match c {
-            Carve::HalfBall { centre, radius, .. } => (
-                *centre - DVec3::splat(*radius),
-                *centre + DVec3::splat(*radius),
-            ),
-            Carve::Body { pose, lo, hi, .. } => {
-                let mut a = DVec3::splat(f64::INFINITY);
-                let mut b = DVec3::splat(f64::NEG_INFINITY);
-                for c in 0..8 {
-                    let p = DVec3::new(
-                        if c & 1 == 0 { lo.x } else { hi.x },
-                        if c & 2 == 0 { lo.y } else { hi.y },
-                        if c & 4 == 0 { lo.z } else { hi.z },
-                    );
-                    let q = pose.apply(p);
-                    a = a.min(q);
-                    b = b.max(q);
-                }
-                (a, b)
-            }
-        })
-        .collect();
-    let n = res + 1;
-    let index = |x: f64| ((x + half) / grid.cell).floor();
-    // F(p) = the deepest carve at p (positive = free); negative = the hull.
-    // Slabs of constant z in parallel: each writes only its own values.
-    let slabs: Vec<Vec<f64>> = (0..n)
-        .into_par_iter()
-        .map(|k| {
-            let z = grid.point(0, 0, k).z;
-            let mut f: Vec<f64> = (0..n * n)
-                .map(|ij| {
-                    let p = grid.point(ij % n, ij / n, k);
-                    // Outside the workspace is free: the box's (L∞) signed distance.
-                    p.abs().max_element() - half
-                })
-                .collect();
-            for (c, (lo, hi)) in carves.iter().zip(&bounds) {
-                if z < lo.z || z > hi.z {
-                    continue;
-                }
-                let i0 = index(lo.x).max(0.0) as usize;
-                let i1 = (index(hi.x) + 1.0).min(res as f64) as usize;
-                let j0 = index(lo.y).max(0.0) as usize;
-                let j1 = (index(hi.y) + 1.0).min(res as f64) as usize;
-                for jj in j0..=j1.min(res) {
-                    for ii in i0..=i1.min(res) {
-                        let p = grid.point(ii, jj, k);
-                        let v = &mut f[ii + n * jj];
-                        let depth = match c {
-                            Carve::HalfBall {
-                                centre,
-                                normal,
-                                radius,
-                            } => {
-                                let d = p - *centre;
-                                (radius - d.length()).min(d.dot(*normal) - opts.margin)
-                            }
-                            Carve::Body { to_sensor, .. } => match &bvh {
-                                Some(b) if *v <= 0.0 => -b.signed_distance(to_sensor.apply(p)),
-                                _ => f64::NEG_INFINITY,
-                            },
-                        };
-                        if depth > *v {
-                            *v = depth;
-                        }
-                    }
-                }
-            }
-            f
-        })
-        .collect();
-    let values: Vec<f64> = slabs.concat();
+    let values = carve_field(&grid, &carves, bvh.as_ref(), opts, bounded);
     let mut mesh = marching_cubes(&grid, &values);
     if opts.supported_only {
         let felt: Vec<(DVec3, DVec3)> = poses
@@ -227,6 +191,165 @@ pub fn proximity_hull(
         keep_supported(&mut mesh, &felt, opts.d_max);
     }
     mesh
+}
+
+/// F(p) on the lattice of `grid`: the deepest carve at p (positive = free),
+/// negative = the hull; outside the workspace is free (the box's L∞ signed
+/// distance). A body is tested only where nothing carved yet.
+///
+/// With `bounded`, each carve is visited only where its depth can exceed
+/// −1.5 voxels: a half-ball on the lattice points of each row within 1.5 voxels
+/// of it, a body where its surface is within 1.5 voxels or the point is inside
+/// it (along a row, a point farther than that lies on the same side as the one
+/// before). That is about a quarter of the points of the bounding boxes, and it
+/// leaves the mesh exactly as visiting every carve at every point would: each
+/// depth is 1-Lipschitz, so at both ends of an edge the surface crosses, the
+/// deepest carve is deeper than −1 voxel there and is visited; elsewhere F only
+/// becomes more negative, which keeps its sign. A unit test checks the two bit
+/// for bit.
+fn carve_field(
+    grid: &Grid,
+    carves: &[Carve],
+    bvh: Option<&MeshBvh>,
+    opts: &HullOptions,
+    bounded: bool,
+) -> Vec<f64> {
+    let res = grid.dims[0];
+    let n = res + 1;
+    let half = 0.5 * opts.workspace;
+    let reach = 1.5 * grid.cell;
+    let index = |x: f64| ((x + half) / grid.cell).floor();
+    // The lattice range [i0, i1] of an interval, one point wider on each side.
+    let span = |a: f64, b: f64| {
+        let i0 = (index(a) - 1.0).clamp(0.0, res as f64) as usize;
+        let i1 = (index(b) + 2.0).clamp(0.0, res as f64) as usize;
+        (i0, i1)
+    };
+    // Object-frame bounds of each carve, grown by the reach.
+    let bounds: Vec<(DVec3, DVec3)> = carves
+        .iter()
+        .map(|c| {
+            let (lo, hi) = c.bounds();
+            (lo - DVec3::splat(reach), hi + DVec3::splat(reach))
+        })
+        .collect();
+    // Slabs of constant z in parallel: each writes only its own values.
+    let slabs: Vec<Vec<f64>> = (0..n)
+        .into_par_iter()
+        .map(|k| {
+            let z = grid.point(0, 0, k).z;
+            let mut f: Vec<f64> = (0..n * n)
+                .map(|ij| {
+                    let p = grid.point(ij % n, ij / n, k);
+                    p.abs().max_element() - half
+                })
+                .collect();
+            for (c, (lo, hi)) in carves.iter().zip(&bounds) {
+                let ((i0, i1), (j0, j1)) = if bounded {
+                    if z < lo.z || z > hi.z {
+                        continue;
+                    }
+                    (span(lo.x, hi.x), span(lo.y, hi.y))
+                } else {
+                    ((0, res), (0, res))
+                };
+                for jj in j0..=j1 {
+                    let row = &mut f[n * jj..n * (jj + 1)];
+                    let y = grid.point(0, jj, k).y;
+                    match c {
+                        Carve::HalfBall {
+                            centre,
+                            normal,
+                            radius,
+                        } => {
+                            let (a, b) = if bounded {
+                                let r = radius + reach;
+                                match half_ball_row(*centre, *normal, r, opts.margin - reach, y, z)
+                                {
+                                    Some((x0, x1)) => {
+                                        let (a, b) = span(x0, x1);
+                                        (a.max(i0), b.min(i1))
+                                    }
+                                    None => continue,
+                                }
+                            } else {
+                                (i0, i1)
+                            };
+                            for (ii, v) in row.iter_mut().enumerate().take(b + 1).skip(a) {
+                                let d = grid.point(ii, jj, k) - *centre;
+                                let depth = (radius - d.length()).min(d.dot(*normal) - opts.margin);
+                                if depth > *v {
+                                    *v = depth;
+                                }
+                            }
+                        }
+                        Carve::Body { to_sensor, .. } => {
+                            let Some(body) = bvh else { continue };
+                            // Whether the point before lay farther than the
+                            // reach from the surface, and on which side.
+                            let mut far: Option<bool> = None;
+                            for (ii, v) in row.iter_mut().enumerate().take(i1 + 1).skip(i0) {
+                                if *v > 0.0 {
+                                    far = None;
+                                    continue;
+                                }
+                                let q = to_sensor.apply(grid.point(ii, jj, k));
+                                if !bounded {
+                                    *v = v.max(-body.signed_distance(q));
+                                    continue;
+                                }
+                                match body.closest_point_within(q, reach) {
+                                    Some(cp) => {
+                                        far = None;
+                                        let depth = if body.contains(q) {
+                                            cp.distance
+                                        } else {
+                                            -cp.distance
+                                        };
+                                        *v = v.max(depth);
+                                    }
+                                    None => {
+                                        let inside = far.unwrap_or_else(|| body.contains(q));
+                                        far = Some(inside);
+                                        if inside {
+                                            *v = v.max(body.distance(q));
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            f
+        })
+        .collect();
+    slabs.concat()
+}
+
+/// The x-interval of the row (·, y, z) inside the ball |p − c| ≤ r and the
+/// half-space (p − c) · n ≥ m, or None if the row misses them.
+fn half_ball_row(c: DVec3, n: DVec3, r: f64, m: f64, y: f64, z: f64) -> Option<(f64, f64)> {
+    let (dy, dz) = (y - c.y, z - c.z);
+    let rem = r * r - dy * dy - dz * dz;
+    if rem < 0.0 {
+        return None;
+    }
+    let w = rem.sqrt();
+    let (mut x0, mut x1) = (c.x - w, c.x + w);
+    // (x − c.x) n.x ≥ t along the row.
+    let t = m - dy * n.y - dz * n.z;
+    if n.x.abs() < 1e-3 {
+        // Nearly parallel to the row: x cannot matter by more than |n.x| r.
+        if t > n.x.abs() * r {
+            return None;
+        }
+    } else if n.x > 0.0 {
+        x0 = x0.max(c.x + t / n.x);
+    } else {
+        x1 = x1.min(c.x + t / n.x);
+    }
+    (x0 <= x1).then_some((x0, x1))
 }
 
 /// Drops the components no felt site (position, normal) points at.
@@ -263,4 +386,81 @@ fn keep_supported(mesh: &mut TriMesh, felt: &[(DVec3, DVec3)], d_max: f64) {
         .map(|(f, _)| *f)
         .collect();
     mesh.remove_unreferenced_vertices();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::response::{GeometricPrior, GeometricPriorConfig, Scene};
+    use crate::scanner::{object_key, ScanConfig, Scanner};
+    use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+
+    /// Visiting each carve only where it can matter gives the same mesh, bit
+    /// for bit, as visiting every carve at every lattice point.
+    #[test]
+    fn bounded_carving_is_the_brute_force_bit_for_bit() {
+        for (name, f, seed, views, res) in [
+            ("hemisphere", Family::Box, 1, 24, 40),
+            ("palm", Family::Torus, 2, 16, 48),
+            ("elbow", Family::Branched, 3, 12, 36),
+        ] {
+            let sensor = SensingManifold::load(name).unwrap().0;
+            let gp = GeometricPrior::new(GeometricPriorConfig::default());
+            let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
+            let mesh = generate(
+                f,
+                seed,
+                &ProceduralOptions {
+                    resolution: 32,
+                    ..Default::default()
+                },
+            );
+            let scene = Scene::new(mesh.clone());
+            let v = scanner.scan(&scene, 0, object_key(&mesh), views).unwrap();
+            let poses: Vec<_> = v.iter().map(|v| v.pose).collect();
+            let fields: Vec<_> = v.iter().map(|v| v.field.clone()).collect();
+            let opts = HullOptions {
+                resolution: res,
+                supported_only: false,
+                ..Default::default()
+            };
+            let fast = carve_hull(&sensor, &poses, &fields, &opts, true);
+            let brute = carve_hull(&sensor, &poses, &fields, &opts, false);
+            assert!(!brute.faces.is_empty(), "{name}: empty hull");
+            assert_eq!(fast.faces, brute.faces, "{name}");
+            assert_eq!(fast.vertices, brute.vertices, "{name}");
+        }
+    }
+
+    #[test]
+    fn a_half_ball_row_holds_every_point_inside() {
+        let c = DVec3::new(0.01, -0.02, 0.005);
+        let mut rng = 12345u64;
+        let mut next = || {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (rng >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        // Every fourth normal is (nearly) parallel to the rows' planes.
+        for it in 0..400 {
+            let scale = [1.0, 2e-3, 5e-4, 0.0][it % 4];
+            let n = DVec3::new(scale * next(), next(), next()).normalize();
+            let (r, m) = (0.03, 0.001 * next());
+            let (y, z) = (c.y + 0.035 * next(), c.z + 0.035 * next());
+            let row = half_ball_row(c, n, r, m, y, z);
+            for i in 0..200 {
+                let x = c.x - 0.04 + 0.0004 * i as f64;
+                let d = DVec3::new(x, y, z) - c;
+                let inside = d.length() <= r && d.dot(n) >= m;
+                if inside {
+                    let (x0, x1) = row.unwrap_or_else(|| panic!("{n:?} {y} {z}: missed x = {x}"));
+                    assert!(
+                        x0 - 1e-12 <= x && x <= x1 + 1e-12,
+                        "{x} outside [{x0}, {x1}]"
+                    );
+                }
+            }
+        }
+    }
 }

@@ -281,6 +281,15 @@ pub enum ReconTrainError {
     Data(String),
 }
 
+impl From<crate::train::RunError> for ReconTrainError {
+    fn from(e: crate::train::RunError) -> Self {
+        ReconTrainError::File {
+            path: e.path,
+            reason: e.reason,
+        }
+    }
+}
+
 fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconTrainError {
     ReconTrainError::File {
         path: path.into(),
@@ -649,8 +658,7 @@ pub fn train_recon(
                 feature: v.2,
                 chamfer: v.3,
             });
-            crate::train::keep_best(&net, &mut hist.best, hist.step, v.0, out)
-                .map_err(|e| ferr(&e.path, e.reason))?;
+            crate::train::keep_best(&net, &mut hist.best, hist.step, v.0, out)?;
         }
         if hist.step % t.checkpoint_every.max(1) == 0 || last {
             hist.seconds += mark.elapsed().as_secs_f64();
@@ -720,6 +728,5 @@ pub fn final_net(
     out: &Path,
     last: &ReconNet,
 ) -> Result<ReconNet, ReconTrainError> {
-    crate::train::final_weights(cfg.net.init(&Device::flex()), out, last)
-        .map_err(|e| ferr(&e.path, e.reason))
+    crate::train::final_weights(cfg.net.init(&Device::flex()), out, last).map_err(Into::into)
 }

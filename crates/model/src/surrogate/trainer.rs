@@ -215,6 +215,15 @@ pub enum SurrogateTrainError {
     Data(String),
 }
 
+impl From<crate::train::RunError> for SurrogateTrainError {
+    fn from(e: crate::train::RunError) -> Self {
+        SurrogateTrainError::File {
+            path: e.path,
+            reason: e.reason,
+        }
+    }
+}
+
 pub(crate) fn ferr(path: &Path, e: impl std::fmt::Display) -> SurrogateTrainError {
     SurrogateTrainError::File {
         path: path.into(),
@@ -535,8 +544,7 @@ pub(crate) fn keep_validation(
     out: &Path,
 ) -> Result<(), SurrogateTrainError> {
     hist.val.push(v);
-    crate::train::keep_best(net, &mut hist.best, v.step, v.loss, out)
-        .map_err(|e| ferr(&e.path, e.reason))
+    crate::train::keep_best(net, &mut hist.best, v.step, v.loss, out).map_err(Into::into)
 }
 
 /// The end of a step: the checkpoint when one is due (and after the last step),
@@ -610,6 +618,5 @@ pub fn final_net(
     out: &Path,
     last: &SurrogateNet,
 ) -> Result<SurrogateNet, SurrogateTrainError> {
-    crate::train::final_weights(cfg.net.init(&Device::flex()), out, last)
-        .map_err(|e| ferr(&e.path, e.reason))
+    crate::train::final_weights(cfg.net.init(&Device::flex()), out, last).map_err(Into::into)
 }
