@@ -386,6 +386,10 @@ fn demo_runs_end_to_end_in_a_small_setting() {
     assert!(v["hull"]["cd_l2"].as_f64().unwrap() > 0.0);
     // The bundled reconstructor (models/recon-hemisphere) reconstructs.
     assert!(v["reconstruction"]["cd_l2"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(
+        v["model"].as_str().unwrap().ends_with("recon-hemisphere"),
+        "{v}"
+    );
     for f in [
         "reconstruction.ply",
         "reconstruction.glb",
@@ -421,6 +425,7 @@ fn demo_runs_end_to_end_in_a_small_setting() {
     };
     let r = rec("3");
     assert_eq!(r["refine"]["steps"], 3, "{r}");
+    assert_eq!(r["model"], v["model"], "{r}");
     let m = &r["refine"]["misfit"];
     assert!(m[1].as_f64().unwrap() <= m[0].as_f64().unwrap(), "{r}");
     assert!(rec("0").get("refine").is_none());
@@ -611,12 +616,18 @@ fn hardware_readouts_import_in_the_references_units_and_proximity_tools_refuse_t
 fn demo_takes_a_sensor_and_render_grid_draws_the_comparison() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("demo");
-    // The palm has no bundled reconstructor yet: the hull alone, and the note
-    // says for which sensor.
+    // A sensor of the user's own, with no bundled reconstructor: the hull alone,
+    // and the note says for which sensor.
+    let file = d.path().join("my-palm.json");
+    run_ok(&["sensor", "export", "palm", "--out", file.to_str().unwrap()]);
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    m["name"] = "my-palm".into();
+    std::fs::write(&file, m.to_string()).unwrap();
     let v = run_json(&[
         "demo",
         "--sensor",
-        "palm",
+        file.to_str().unwrap(),
         "--views",
         "8",
         "--resolution",
@@ -624,13 +635,13 @@ fn demo_takes_a_sensor_and_render_grid_draws_the_comparison() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(v["sensor"], "palm");
+    assert_eq!(v["sensor"], "my-palm");
     assert!(v["reconstruction"].is_null(), "{v}");
     assert!(
         v["reconstruction_note"]
             .as_str()
             .unwrap()
-            .contains("'palm'"),
+            .contains("'my-palm'"),
         "{v}"
     );
     let o = |f: &str| out.join(f).to_str().unwrap().to_string();

@@ -62,6 +62,8 @@ struct Summary {
     views: usize,
     out: PathBuf,
     files: Vec<PathBuf>,
+    /// The reconstructor that made the reconstruction.
+    model: Option<PathBuf>,
     /// The reconstruction shown: refined unless --refine 0.
     reconstruction: Option<Metrics>,
     /// The network alone, when the reconstruction is refined.
@@ -146,6 +148,7 @@ pub fn run(a: Args) -> Result<()> {
     let all: Vec<usize> = (0..scans.fields.len()).collect();
     let mut network = None;
     let mut refine_report = None;
+    let model_used = model_dir.clone();
     let (recon, note): (Option<TriMesh>, Option<String>) = match (model_dir, prior_dir) {
         (Some(md), Some(pd)) => {
             let model = Reconstructor::load(&md)?;
@@ -295,6 +298,7 @@ pub fn run(a: Args) -> Result<()> {
         views: scans.fields.len(),
         out: a.out.clone(),
         files,
+        model: model_used.filter(|_| recon_metrics.is_some()),
         reconstruction: recon_metrics,
         network: network_metrics,
         refine: refine_report,

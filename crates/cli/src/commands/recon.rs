@@ -1,6 +1,6 @@
 //! `train recon` and `reconstruct`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -313,6 +313,9 @@ pub struct ReconstructArgs {
 #[derive(Serialize)]
 struct ReconstructSummary {
     out: PathBuf,
+    /// The reconstructor's folder (absent for the hull).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    model: Option<PathBuf>,
     views: usize,
     active_cells: usize,
     /// What the refinement did (absent for the hull and for --refine 0).
@@ -384,15 +387,14 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<()> {
             v
         );
     }
-    finish(
-        &a,
-        &mesh,
-        v,
-        p.latent.cells.len(),
-        (a.refine > 0).then_some(report),
-        &format!("reconstruction from {v} views"),
-        t0,
-    )
+    let made = Made {
+        model: Some(&mdir),
+        views: v,
+        active_cells: p.latent.cells.len(),
+        refine: (a.refine > 0).then_some(report),
+        title: format!("reconstruction from {v} views"),
+    };
+    finish(&a, &mesh, made, t0)
 }
 
 /// `--views`, checked against the scans.
@@ -409,15 +411,18 @@ fn view_count(a: &ReconstructArgs, scans: &ScanSet) -> Result<usize> {
 }
 
 /// Writes the mesh and the picture, prints the summary.
-fn finish(
-    a: &ReconstructArgs,
-    mesh: &TriMesh,
-    v: usize,
+/// How a reconstruction was made, for its summary.
+struct Made<'a> {
+    /// The reconstructor (None for the hull).
+    model: Option<&'a Path>,
+    views: usize,
     active_cells: usize,
     refine: Option<RefineReport>,
-    title: &str,
-    t0: Instant,
-) -> Result<()> {
+    title: String,
+}
+
+fn finish(a: &ReconstructArgs, mesh: &TriMesh, made: Made, t0: Instant) -> Result<()> {
+    let title = made.title.as_str();
     proximity3d_geometry::write_mesh(&a.out, mesh)?;
     if let Some(png) = &a.png {
         proximity3d_render::figures::mesh(mesh, [0.35, 0.55, 0.85], title, 800, 800)
@@ -426,9 +431,10 @@ fn finish(
     let r = mesh.report();
     let s = ReconstructSummary {
         out: a.out.clone(),
-        views: v,
-        active_cells,
-        refine,
+        model: made.model.map(Path::to_path_buf),
+        views: made.views,
+        active_cells: made.active_cells,
+        refine: made.refine,
         vertices: r.vertices,
         faces: r.faces,
         watertight: r.watertight,
@@ -482,13 +488,12 @@ fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
     if mesh.faces.is_empty() {
         bail!("the views carved the whole workspace: nothing is left to mesh");
     }
-    finish(
-        a,
-        &mesh,
-        v,
-        0,
-        None,
-        &format!("proximity hull of {v} views"),
-        t0,
-    )
+    let made = Made {
+        model: None,
+        views: v,
+        active_cells: 0,
+        refine: None,
+        title: format!("proximity hull of {v} views"),
+    };
+    finish(a, &mesh, made, t0)
 }
