@@ -67,7 +67,12 @@ impl Method {
                 }
                 k
             }
-            Method::Hull => format!("hull (supported components) res {}", spec.hull_resolution),
+            // "bounded carving": the hull as the brute force gives it (2026-12-18);
+            // before, each half-ball was cut off at its bounding box.
+            Method::Hull => format!(
+                "hull (supported components, bounded carving) res {}",
+                spec.hull_resolution
+            ),
         }
     }
 }
