@@ -432,6 +432,49 @@ fn demo_runs_end_to_end_in_a_small_setting() {
 }
 
 #[test]
+fn demo_and_reconstruct_find_the_palms_bundled_reconstructor() {
+    finds_its_bundled_reconstructor("palm");
+}
+
+/// `demo --sensor SENSOR` reconstructs with `models/recon-SENSOR`, and
+/// `reconstruct` finds the same model from the scans' sensor.
+fn finds_its_bundled_reconstructor(sensor: &str) {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("demo");
+    let v = run_json(&[
+        "demo",
+        "--sensor",
+        sensor,
+        "--views",
+        "8",
+        "--resolution",
+        "32",
+        "--refine",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(v["sensor"], sensor);
+    let model = format!("recon-{sensor}");
+    assert!(v["model"].as_str().unwrap().ends_with(&model), "{v}");
+    assert!(v["reconstruction"]["cd_l2"].as_f64().unwrap() > 0.0, "{v}");
+    // reconstruct finds it from the scans' sensor.
+    let r = run_json(&[
+        "reconstruct",
+        "--scans",
+        out.join("scans.safetensors").to_str().unwrap(),
+        "--refine",
+        "0",
+        "--resolution",
+        "32",
+        "--out",
+        d.path().join("r.ply").to_str().unwrap(),
+    ]);
+    assert!(r["model"].as_str().unwrap().ends_with(&model), "{r}");
+    assert!(r["faces"].as_u64().unwrap() > 0, "{r}");
+}
+
+#[test]
 fn reference_sensor_files_import_export_and_work_as_sensors() {
     let d = tempfile::tempdir().unwrap();
     let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();

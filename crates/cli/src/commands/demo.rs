@@ -34,8 +34,9 @@ pub struct Args {
     views: usize,
     /// The sensor that scans the object: a preset (hemisphere,
     /// hemisphere-gnomonic, palm, elbow) or a manifold file (with --model).
-    /// `hemisphere` and `hemisphere-gnomonic` have bundled reconstructors; for
-    /// a sensor without one the demo shows the proximity hull alone and says so.
+    /// `hemisphere`, `hemisphere-gnomonic` and `palm` have bundled
+    /// reconstructors; for a sensor without one the demo shows the proximity
+    /// hull alone and says so.
     #[arg(long, default_value = DEMO_SENSOR)]
     sensor: String,
     /// A reconstructor (default: the bundled one for the sensor, `models/recon-SENSOR`).
