@@ -70,7 +70,7 @@ impl Method {
             // "bounded carving": the hull as the brute force gives it (2026-12-18);
             // before, each half-ball was cut off at its bounding box.
             Method::Hull => format!(
-                "hull (supported components, bounded carving) res {}",
+                "hull (bounded carving, site enclosure, nearest support) res {}",
                 spec.hull_resolution
             ),
         }

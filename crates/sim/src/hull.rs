@@ -4,11 +4,13 @@
 //! A site whose response is zero certifies that no surface lies within d_max of
 //! it over its sensing hemisphere (every ray of the geometric prior missed), so
 //! that half-ball is free space; the sensor's own body is free space at every
-//! pose; and so is everything outside the workspace. What no view carved away
-//! is the hull, meshed by marching cubes. It contains the object wherever the
-//! certificates hold, and is larger than it where no view looked.
+//! pose; and so is everything outside the workspace and outside the scan's
+//! enclosure (the convex hull of the sites at every view). What no view carved
+//! away is the hull, meshed by marching cubes. It contains the object wherever
+//! the certificates hold, and is larger than it where no view looked.
 
 use glam::DVec3;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use proximity3d_geometry::isosurface::{marching_cubes, Grid};
 use proximity3d_geometry::{MeshBvh, TriMesh};
 use proximity3d_sensor::{Pose, SensingManifold};
@@ -30,10 +32,20 @@ pub struct HullOptions {
     /// The half-balls are shrunk by this (m) and start this far above the
     /// tangent plane: the K rays sample the hemisphere, they do not cover it.
     pub margin: f64,
-    /// Keep only the uncarved components that some response points at (a vertex
-    /// within d_max in front of a site that felt something); corners of the
-    /// workspace no view reached are dropped. If none qualifies, the largest stays.
+    /// Keep only the uncarved components that explain some response: the one
+    /// holding the hull's vertex nearest in front of each site that felt
+    /// something (within d_max). Pockets no felt site sees first are dropped.
+    /// If none qualifies, the largest stays.
     pub supported_only: bool,
+    /// Points farther than this (m; 0 by default) outside the scan's enclosure
+    /// are free. The enclosure is the convex hull of every site at every view
+    /// and of each felt site's reach, site + d_max · normal: the scanner stands
+    /// the sensor around the object, so with enough views the object lies
+    /// within it. Without it, workspace corners that no half-ball reaches stay
+    /// uncarved (a flat palm standing close to the object leaves them) and join
+    /// the object's component. `None` keeps the whole workspace; so do views
+    /// whose sites span no volume.
+    pub enclosure: Option<f64>,
 }
 
 impl Default for HullOptions {
@@ -45,6 +57,7 @@ impl Default for HullOptions {
             zero: 0.0,
             margin: 0.001,
             supported_only: true,
+            enclosure: Some(0.0),
         }
     }
 }
@@ -169,28 +182,106 @@ fn carve_hull(
     // (a signed distance to the body costs far more than a half-ball).
     carves.extend(bodies);
     let bvh = sensor.surface.clone().map(MeshBvh::new);
-    let values = carve_field(&grid, &carves, bvh.as_ref(), opts, bounded);
+    let mut values = carve_field(&grid, &carves, bvh.as_ref(), opts, bounded);
+    // Sites that felt something, as (position, normal) in the object frame.
+    let felt: Vec<(DVec3, DVec3)> = poses
+        .iter()
+        .zip(fields)
+        .flat_map(|(pose, field)| {
+            field
+                .iter()
+                .enumerate()
+                .filter(|(_, g)| **g > opts.zero)
+                .map(|(j, _)| {
+                    (
+                        pose.apply(sensor.sites[j]),
+                        pose.apply_vector(sensor.normal(j)),
+                    )
+                })
+        })
+        .collect();
+    if let Some(grow) = opts.enclosure {
+        let points: Vec<DVec3> = poses
+            .iter()
+            .flat_map(|pose| sensor.sites.iter().map(|s| pose.apply(*s)))
+            .chain(felt.iter().map(|(x, n)| *x + *n * opts.d_max))
+            .collect();
+        if let Some(planes) = enclosure_planes(&points) {
+            // Unbounded, every point; bounded, only where nothing carved by
+            // the reach (elsewhere the value stays positive, so no crossing
+            // edge changes: the same argument as in `carve_field`).
+            let skip = if bounded {
+                1.5 * grid.cell
+            } else {
+                f64::INFINITY
+            };
+            crop_to_enclosure(&grid, &mut values, &planes, grow, skip);
+        }
+    }
     let mut mesh = marching_cubes(&grid, &values);
     if opts.supported_only {
-        let felt: Vec<(DVec3, DVec3)> = poses
-            .iter()
-            .zip(fields)
-            .flat_map(|(pose, field)| {
-                field
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, g)| **g > opts.zero)
-                    .map(|(j, _)| {
-                        (
-                            pose.apply(sensor.sites[j]),
-                            pose.apply_vector(sensor.normal(j)),
-                        )
-                    })
-            })
-            .collect();
         keep_supported(&mut mesh, &felt, opts.d_max);
     }
     mesh
+}
+
+/// The outward face planes (unit normal n, offset d: n · p ≤ d inside) of the
+/// convex hull of `points` (parry3d's quickhull), or None where they span no
+/// volume (a single view of a flat palm).
+fn enclosure_planes(points: &[DVec3]) -> Option<Vec<(DVec3, f64)>> {
+    if points.len() < 4 {
+        return None;
+    }
+    let pts: Vec<parry3d::math::Point<f32>> = points
+        .iter()
+        .map(|p| parry3d::math::Point::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect();
+    let (v, f) = parry3d::transformation::try_convex_hull(&pts).ok()?;
+    let v: Vec<DVec3> = v
+        .iter()
+        .map(|p| DVec3::new(p.x as f64, p.y as f64, p.z as f64))
+        .collect();
+    if v.len() < 4 {
+        return None;
+    }
+    let centroid = v.iter().copied().sum::<DVec3>() / v.len() as f64;
+    let planes: Vec<(DVec3, f64)> = f
+        .iter()
+        .filter_map(|t| {
+            let (a, b, c) = (v[t[0] as usize], v[t[1] as usize], v[t[2] as usize]);
+            let mut n = (b - a).cross(c - a).try_normalize()?;
+            if n.dot(centroid - a) > 0.0 {
+                n = -n;
+            }
+            Some((n, n.dot(a)))
+        })
+        .collect();
+    // A flat set: the centroid lies on every plane.
+    let depth = planes
+        .iter()
+        .map(|(n, d)| d - n.dot(centroid))
+        .fold(f64::INFINITY, f64::min);
+    (planes.len() >= 4 && depth > 1e-6).then_some(planes)
+}
+
+/// F(p) ← max(F(p), H(p) − grow), where H is the largest distance above the
+/// enclosure's face planes (1-Lipschitz, positive exactly outside it), at the
+/// lattice points where F < `skip`.
+fn crop_to_enclosure(grid: &Grid, f: &mut [f64], planes: &[(DVec3, f64)], grow: f64, skip: f64) {
+    let n = grid.dims[0] + 1;
+    f.par_chunks_mut(n * n).enumerate().for_each(|(k, slab)| {
+        for (ij, v) in slab.iter_mut().enumerate() {
+            if *v >= skip {
+                continue;
+            }
+            let p = grid.point(ij % n, ij / n, k);
+            let h = planes
+                .iter()
+                .map(|(nrm, d)| nrm.dot(p) - d)
+                .fold(f64::NEG_INFINITY, f64::max);
+            *v = v.max(h - grow);
+        }
+    });
 }
 
 /// F(p) on the lattice of `grid`: the deepest carve at p (positive = free),
@@ -352,28 +443,40 @@ fn half_ball_row(c: DVec3, n: DVec3, r: f64, m: f64, y: f64, z: f64) -> Option<(
     (x0 <= x1).then_some((x0, x1))
 }
 
-/// Drops the components no felt site (position, normal) points at.
+/// Keeps the components that explain a felt site (position, normal): the
+/// hull's vertex nearest to the site, in front of it and within d_max, is where
+/// the hull puts the surface that site felt. A piece no felt site sees first
+/// (an uncarved pocket behind the object or beside the sensor) is dropped. If
+/// none qualifies, the largest component stays.
 fn keep_supported(mesh: &mut TriMesh, felt: &[(DVec3, DVec3)], d_max: f64) {
     let (labels, n) = mesh.components();
     if n <= 1 {
         return;
     }
-    let mut verts: Vec<Vec<u32>> = vec![Vec::new(); n];
+    let mut vertex_label = vec![u32::MAX; mesh.vertices.len()];
     for (f, &l) in mesh.faces.iter().zip(&labels) {
-        verts[l as usize].push(f[0]);
+        for &v in f {
+            vertex_label[v as usize] = l;
+        }
     }
-    let keep: Vec<bool> = verts
+    let points: Vec<[f64; 3]> = mesh.vertices.iter().map(|p| p.to_array()).collect();
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&points);
+    let seen: Vec<u32> = felt
         .par_iter()
-        .map(|vs| {
-            vs.iter().any(|&v| {
-                let p = mesh.vertices[v as usize];
-                felt.iter().any(|(x, nrm)| {
-                    let d = p - *x;
-                    d.length_squared() <= d_max * d_max && d.dot(*nrm) >= 0.0
-                })
-            })
+        .filter_map(|(x, nrm)| {
+            tree.within_unsorted::<SquaredEuclidean>(&x.to_array(), d_max * d_max)
+                .into_iter()
+                .filter(|nb| (mesh.vertices[nb.item as usize] - *x).dot(*nrm) >= 0.0)
+                // The nearest; ties go to the lower index, so any order of the
+                // query's results gives the same component.
+                .min_by(|a, b| a.distance.total_cmp(&b.distance).then(a.item.cmp(&b.item)))
+                .map(|nb| vertex_label[nb.item as usize])
         })
         .collect();
+    let mut keep = vec![false; n];
+    for l in seen {
+        keep[l as usize] = true;
+    }
     if !keep.iter().any(|k| *k) {
         proximity3d_geometry::procedural::keep_largest_component(mesh);
         return;
@@ -430,6 +533,26 @@ mod tests {
             assert_eq!(fast.faces, brute.faces, "{name}");
             assert_eq!(fast.vertices, brute.vertices, "{name}");
         }
+    }
+
+    /// A felt site keeps the piece it sees first, not every piece within d_max.
+    #[test]
+    fn support_is_the_piece_nearest_in_front_of_a_felt_site() {
+        let cube = |c: DVec3, h: f64| TriMesh::cuboid(c - DVec3::splat(h), c + DVec3::splat(h));
+        let (near, far) = (DVec3::new(0.0, 0.0, 0.01), DVec3::new(0.0, 0.0, 0.025));
+        let mut mesh = cube(near, 0.002);
+        mesh.append(&cube(far, 0.002));
+        // A third piece behind the site: within d_max, but not in front.
+        mesh.append(&cube(DVec3::new(0.0, 0.0, -0.01), 0.002));
+        let site = (DVec3::ZERO, DVec3::Z);
+        let mut kept = mesh.clone();
+        keep_supported(&mut kept, &[site], 0.03);
+        assert_eq!(kept.components().1, 1);
+        assert!((kept.bbox().center() - near).length() < 1e-9);
+        // Nothing felt in front: the largest piece stays.
+        let mut kept = mesh.clone();
+        keep_supported(&mut kept, &[(DVec3::ZERO, DVec3::X)], 0.001);
+        assert_eq!(kept.components().1, 1);
     }
 
     #[test]

@@ -10,10 +10,16 @@ use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 
 #[test]
 fn the_hull_contains_the_object_and_carves_the_rest() {
-    let sensor = SensingManifold::load("hemisphere").unwrap().0;
     let gp = GeometricPrior::new(GeometricPriorConfig::default());
-    let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
-    for (f, seed) in [(Family::Sphere, 0), (Family::Box, 1), (Family::Torus, 2)] {
+    for (name, f, seed) in [
+        ("hemisphere", Family::Sphere, 0),
+        ("hemisphere", Family::Box, 1),
+        ("hemisphere", Family::Torus, 2),
+        ("palm", Family::Box, 1),
+        ("elbow", Family::Torus, 2),
+    ] {
+        let sensor = SensingManifold::load(name).unwrap().0;
+        let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
         let mesh = generate(
             f,
             seed,
@@ -32,7 +38,7 @@ fn the_hull_contains_the_object_and_carves_the_rest() {
         };
         let hull = proximity_hull(&sensor, &poses, &fields, &opts);
         let r = hull.report();
-        assert!(r.watertight, "{f:?}: {r:?}");
+        assert!(r.watertight, "{name} {f:?}: {r:?}");
         let cell = opts.workspace / opts.resolution as f64;
         // Every point of the object (its surface, pulled one voxel inwards) is
         // inside the hull.
@@ -47,19 +53,73 @@ fn the_hull_contains_the_object_and_carves_the_rest() {
             .collect();
         assert!(
             outside.is_empty(),
-            "{f:?}: {} object points carved away, e.g. {:?}",
+            "{name} {f:?}: {} object points carved away, e.g. {:?}",
             outside.len(),
             outside.first()
         );
         // And the views carved: the hull is a fraction of the workspace, larger
         // than the object.
         let (vh, vo) = (r.signed_volume, mesh.signed_volume());
-        assert!(vh >= vo, "{f:?}: hull {vh} < object {vo}");
+        assert!(vh >= vo, "{name} {f:?}: hull {vh} < object {vo}");
         assert!(
             vh < 0.3 * opts.workspace.powi(3),
-            "{f:?}: hull {vh} of {}",
+            "{name} {f:?}: hull {vh} of {}",
             opts.workspace.powi(3)
         );
-        eprintln!("{f:?}: hull volume {:.2}× the object's", vh / vo);
+        eprintln!("{name} {f:?}: hull volume {:.2}× the object's", vh / vo);
     }
+}
+
+/// A flat palm standing 45–63 mm from the centre leaves the workspace's
+/// corners out of every half-ball's reach. Without the enclosure they stay
+/// uncarved and join the object; with it the hull is the object's size.
+#[test]
+fn the_enclosure_cuts_off_the_corners_no_view_reached() {
+    let sensor = SensingManifold::load("palm").unwrap().0;
+    let gp = GeometricPrior::new(GeometricPriorConfig::default());
+    let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
+    let mesh = generate(
+        Family::Sphere,
+        0,
+        &ProceduralOptions {
+            resolution: 48,
+            ..Default::default()
+        },
+    );
+    let scene = Scene::new(mesh.clone());
+    let views = scanner.scan(&scene, 0, object_key(&mesh), 64).unwrap();
+    let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
+    let fields: Vec<_> = views.iter().map(|v| v.field.clone()).collect();
+    let opts = HullOptions {
+        resolution: 64,
+        ..Default::default()
+    };
+    let hull =
+        |enclosure| proximity_hull(&sensor, &poses, &fields, &HullOptions { enclosure, ..opts });
+    let (cut, whole) = (hull(opts.enclosure), hull(None));
+    let box_volume = opts.workspace.powi(3);
+    let (vc, vw, vo) = (
+        cut.signed_volume(),
+        whole.signed_volume(),
+        mesh.signed_volume(),
+    );
+    eprintln!(
+        "palm: hull {:.2}× the object with the enclosure, {:.2}× without",
+        vc / vo,
+        vw / vo
+    );
+    assert!(cut.report().watertight);
+    assert!(vc >= vo && vc < 0.3 * box_volume, "{vc} of {box_volume}");
+    // The fault it fixes: the corners reach the workspace's faces.
+    let b = whole.bbox();
+    assert!(
+        b.max.max_element() > 0.45 * opts.workspace,
+        "without the enclosure the hull {b:?} stayed inside"
+    );
+    let b = cut.bbox();
+    let o = mesh.bbox();
+    assert!(
+        (b.max - o.max).max_element() < 0.03 && (o.min - b.min).max_element() < 0.03,
+        "hull {b:?} against object {o:?}"
+    );
 }
