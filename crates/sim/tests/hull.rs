@@ -2,15 +2,40 @@
 //! empty workspace.
 
 use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
+use proximity3d_geometry::TriMesh;
 use proximity3d_geometry::{sample_surface, DVec3, MeshBvh};
+use proximity3d_sensor::Pose;
 use proximity3d_sensor::SensingManifold;
 use proximity3d_sim::hull::{proximity_hull, HullOptions};
 use proximity3d_sim::response::{GeometricPrior, GeometricPriorConfig, Scene};
 use proximity3d_sim::scanner::{object_key, ScanConfig, Scanner};
 
+/// A procedural shape scanned in 64 views by a preset: (sensor, mesh, poses, fields).
+fn scanned(
+    sensor: &str,
+    f: Family,
+    seed: u64,
+) -> (SensingManifold, TriMesh, Vec<Pose>, Vec<Vec<f32>>) {
+    let sensor = SensingManifold::load(sensor).unwrap().0;
+    let gp = GeometricPrior::new(GeometricPriorConfig::default());
+    let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
+    let mesh = generate(
+        f,
+        seed,
+        &ProceduralOptions {
+            resolution: 48,
+            ..Default::default()
+        },
+    );
+    let scene = Scene::new(mesh.clone());
+    let views = scanner.scan(&scene, 0, object_key(&mesh), 64).unwrap();
+    let poses = views.iter().map(|v| v.pose).collect();
+    let fields = views.iter().map(|v| v.field.clone()).collect();
+    (sensor, mesh, poses, fields)
+}
+
 #[test]
 fn the_hull_contains_the_object_and_carves_the_rest() {
-    let gp = GeometricPrior::new(GeometricPriorConfig::default());
     for (name, f, seed) in [
         ("hemisphere", Family::Sphere, 0),
         ("hemisphere", Family::Box, 1),
@@ -18,20 +43,7 @@ fn the_hull_contains_the_object_and_carves_the_rest() {
         ("palm", Family::Box, 1),
         ("elbow", Family::Torus, 2),
     ] {
-        let sensor = SensingManifold::load(name).unwrap().0;
-        let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
-        let mesh = generate(
-            f,
-            seed,
-            &ProceduralOptions {
-                resolution: 48,
-                ..Default::default()
-            },
-        );
-        let scene = Scene::new(mesh.clone());
-        let views = scanner.scan(&scene, 0, object_key(&mesh), 64).unwrap();
-        let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
-        let fields: Vec<_> = views.iter().map(|v| v.field.clone()).collect();
+        let (sensor, mesh, poses, fields) = scanned(name, f, seed);
         let opts = HullOptions {
             resolution: 64,
             ..Default::default()
@@ -75,21 +87,7 @@ fn the_hull_contains_the_object_and_carves_the_rest() {
 /// uncarved and join the object; with it the hull is the object's size.
 #[test]
 fn the_enclosure_cuts_off_the_corners_no_view_reached() {
-    let sensor = SensingManifold::load("palm").unwrap().0;
-    let gp = GeometricPrior::new(GeometricPriorConfig::default());
-    let scanner = Scanner::new(&gp, &sensor, ScanConfig::default());
-    let mesh = generate(
-        Family::Sphere,
-        0,
-        &ProceduralOptions {
-            resolution: 48,
-            ..Default::default()
-        },
-    );
-    let scene = Scene::new(mesh.clone());
-    let views = scanner.scan(&scene, 0, object_key(&mesh), 64).unwrap();
-    let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
-    let fields: Vec<_> = views.iter().map(|v| v.field.clone()).collect();
+    let (sensor, mesh, poses, fields) = scanned("palm", Family::Sphere, 0);
     let opts = HullOptions {
         resolution: 64,
         ..Default::default()
