@@ -67,8 +67,9 @@ impl Method {
                 }
                 k
             }
-            // "bounded carving": the hull as the brute force gives it (2026-12-18);
-            // before, each half-ball was cut off at its bounding box.
+            // The key names what changed its meshes (2026-12-18): "bounded
+            // carving" (before, each half-ball was cut off at its bounding box),
+            // the scan's enclosure and the nearest-piece support rule.
             Method::Hull => format!(
                 "hull (bounded carving, site enclosure, nearest support) res {}",
                 spec.hull_resolution
