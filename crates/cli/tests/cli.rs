@@ -436,6 +436,11 @@ fn demo_and_reconstruct_find_the_palms_bundled_reconstructor() {
     finds_its_bundled_reconstructor("palm");
 }
 
+#[test]
+fn demo_and_reconstruct_find_the_elbows_bundled_reconstructor() {
+    finds_its_bundled_reconstructor("elbow");
+}
+
 /// `demo --sensor SENSOR` reconstructs with `models/recon-SENSOR`, and
 /// `reconstruct` finds the same model from the scans' sensor.
 fn finds_its_bundled_reconstructor(sensor: &str) {

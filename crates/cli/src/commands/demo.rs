@@ -34,9 +34,9 @@ pub struct Args {
     views: usize,
     /// The sensor that scans the object: a preset (hemisphere,
     /// hemisphere-gnomonic, palm, elbow) or a manifold file (with --model).
-    /// `hemisphere`, `hemisphere-gnomonic` and `palm` have bundled
-    /// reconstructors; for a sensor without one the demo shows the proximity
-    /// hull alone and says so.
+    /// Every preset has a bundled reconstructor; for a manifold file without
+    /// one (and no --model) the demo shows the proximity hull alone and says
+    /// so.
     #[arg(long, default_value = DEMO_SENSOR)]
     sensor: String,
     /// A reconstructor (default: the bundled one for the sensor, `models/recon-SENSOR`).
