@@ -5,6 +5,10 @@ test objects, read from each folder's results.csv and printed as markdown.
     python3 bench/sensor_table.py hemisphere=EVAL_DIR palm=EVAL_DIR elbow=EVAL_DIR \
         [--metric cd_l2] [--subset meshes|procedural|all]
 
+Each SENSOR=… takes a comma-separated list of eval folders (their results.csv)
+or CSV files, for a sweep and a refined run kept apart (an eval writes
+results.csv for what its own call asked for).
+
 Rows: sensor × method (msa = the network alone, msa+refine, hull); columns: V.
 Each cell is the metric's mean over the objects every sensor has a result for
 at that (method, V), so the sensors are compared on the same objects; the
@@ -18,20 +22,24 @@ import os
 from collections import defaultdict
 
 
-def load(folder, metric):
-    """{(method, views): {object: value}} from a folder's results.csv, failures left out."""
+def load(paths, metric):
+    """{(method, views): {object: value}} from eval folders' results.csv or CSV
+    files (comma separated), failures left out."""
     out = defaultdict(dict)
-    with open(os.path.join(folder, "results.csv")) as f:
-        for r in csv.DictReader(f):
-            if r.get("error") or not r.get(metric):
-                continue
-            out[(r["method"], int(r["views"]))][r["object"]] = float(r[metric])
+    for path in paths.split(","):
+        if os.path.isdir(path):
+            path = os.path.join(path, "results.csv")
+        with open(path) as f:
+            for r in csv.DictReader(f):
+                if r.get("error") or not r.get(metric):
+                    continue
+                out[(r["method"], int(r["views"]))][r["object"]] = float(r[metric])
     return out
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("evals", nargs="+", help="SENSOR=EVAL_DIR")
+    ap.add_argument("evals", nargs="+", help="SENSOR=EVAL_DIR[,EVAL_DIR or CSV ...]")
     ap.add_argument("--metric", default="cd_l2")
     ap.add_argument("--subset", default="meshes", choices=["meshes", "procedural", "all"])
     a = ap.parse_args()
