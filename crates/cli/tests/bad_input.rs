@@ -134,6 +134,28 @@ fn metric_options_past_their_bounds_are_refused() {
 }
 
 #[test]
+fn a_hull_zero_that_is_not_a_reading_is_refused_before_any_work() {
+    let d = tempfile::tempdir().unwrap();
+    for bad in ["-0.1", "NaN", "inf"] {
+        let e = run_err(&[
+            "eval",
+            "--data",
+            s(&d.path().join("no-such-dataset")),
+            "--baseline",
+            "hull",
+            &format!("--hull-zero={bad}"),
+            "--out",
+            s(&d.path().join("out")),
+        ]);
+        assert!(
+            e.contains("--hull-zero") && e.contains("not negative"),
+            "{bad}: {e}"
+        );
+    }
+    assert!(!d.path().join("out").exists());
+}
+
+#[test]
 fn thread_counts_are_bounded_by_the_cores() {
     for n in ["0", "100000"] {
         let e = run_err(&["--threads", n, "shapes", "list"]);

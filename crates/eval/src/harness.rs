@@ -70,10 +70,22 @@ impl Method {
             // The key names what changed its meshes (2026-12-18): "bounded
             // carving" (before, each half-ball was cut off at its bounding box),
             // the scan's enclosure and the nearest-piece support rule.
-            Method::Hull => format!(
-                "hull (bounded carving, site enclosure, nearest support) res {}",
-                spec.hull_resolution
-            ),
+            // Settings other than the defaults are named after it, so that
+            // the default's key (and cache) stays as it was.
+            Method::Hull => {
+                let h = &spec.hull;
+                let mut k = format!(
+                    "hull (bounded carving, site enclosure, nearest support) res {}",
+                    h.resolution
+                );
+                if h.zero != 0.0 {
+                    k += &format!(" zero {}", h.zero);
+                }
+                if h.dead_channels {
+                    k += " dead-channel rule";
+                }
+                k
+            }
         }
     }
 }
@@ -95,8 +107,9 @@ pub struct EvalSpec {
     pub views: Vec<usize>,
     /// Extraction resolution of the decoder (128 default).
     pub resolution: usize,
-    /// Voxels per workspace side of the proximity hull.
-    pub hull_resolution: usize,
+    /// The proximity hull's resolution and reading of the fields; its d_max and
+    /// workspace are the scans' and the prior's.
+    pub hull: HullOptions,
     /// Evaluate only the first `limit` objects of the split.
     pub limit: Option<usize>,
     /// Seed of the V-subsets of each object's views.
@@ -332,10 +345,9 @@ pub(crate) fn reconstruct(
             scans,
             views,
             &HullOptions {
-                resolution: spec.hull_resolution,
                 d_max,
                 workspace: prior.file.grid.workspace,
-                ..Default::default()
+                ..spec.hull
             },
         ),
     }

@@ -46,6 +46,12 @@ pub struct HullOptions {
     /// the object's component. `None` keeps the whole workspace; so do views
     /// whose sites span no volume.
     pub enclosure: Option<f64>,
+    /// A zero reading whose graph neighbours mostly felt something is taken for
+    /// a dead channel and carves nothing (the refinement's free-space rule,
+    /// [`SensingManifold::certified_free`]). Off by default: on clean fields
+    /// every zero is true. On a sensor with dead channels each of them would
+    /// otherwise carve a half-ball out of the object in every view it faces it.
+    pub dead_channels: bool,
 }
 
 impl Default for HullOptions {
@@ -58,6 +64,7 @@ impl Default for HullOptions {
             margin: 0.001,
             supported_only: true,
             enclosure: Some(0.0),
+            dead_channels: false,
         }
     }
 }
@@ -159,14 +166,17 @@ fn carve_hull(
     let mut carves = Vec::new();
     let mut bodies = Vec::new();
     for (pose, field) in poses.iter().zip(fields) {
-        for (j, &g) in field.iter().enumerate() {
-            if g <= opts.zero {
-                carves.push(Carve::HalfBall {
-                    centre: pose.apply(sensor.sites[j]),
-                    normal: pose.apply_vector(sensor.normal(j)),
-                    radius: opts.d_max - opts.margin,
-                });
-            }
+        let free: Vec<bool> = if opts.dead_channels {
+            sensor.certified_free(field, |g| g <= opts.zero)
+        } else {
+            field.iter().map(|&g| g <= opts.zero).collect()
+        };
+        for j in (0..free.len()).filter(|&j| free[j]) {
+            carves.push(Carve::HalfBall {
+                centre: pose.apply(sensor.sites[j]),
+                normal: pose.apply_vector(sensor.normal(j)),
+                radius: opts.d_max - opts.margin,
+            });
         }
         if let Some(body) = &sensor.surface {
             let b = body.bbox();

@@ -121,3 +121,65 @@ fn the_enclosure_cuts_off_the_corners_no_view_reached() {
         "hull {b:?} against object {o:?}"
     );
 }
+
+/// Object points (the surface pulled 1.5 voxels inwards) that `hull` leaves out.
+fn carved_away(mesh: &TriMesh, hull: &TriMesh, cell: f64) -> usize {
+    let s = sample_surface(mesh, 4000, 7);
+    let hb = MeshBvh::new(hull.clone());
+    s.points
+        .iter()
+        .zip(&s.normals)
+        .filter(|(p, n)| hb.winding_number(**p - **n * 1.5 * cell) < 0.5)
+        .count()
+}
+
+/// A dead channel reads zero in front of the object, and a zero carves the
+/// half-ball over its site: the object loses a bite in every view that has one.
+/// With the dead-channel rule a zero among felt neighbours carves nothing, and
+/// the hull holds the object again; on clean fields the rule keeps it too.
+#[test]
+fn the_dead_channel_rule_keeps_dead_channels_from_carving_the_object() {
+    let (sensor, mesh, poses, fields) = scanned("hemisphere", Family::Box, 1);
+    let nb = sensor.neighbours();
+    let mut dead = fields.clone();
+    let mut killed = 0;
+    for f in &mut dead {
+        // One channel per view that felt something, as all its neighbours did.
+        let inside =
+            (0..f.len()).find(|&j| f[j] > 0.0 && nb[j].iter().all(|&k| f[k as usize] > 0.0));
+        if let Some(j) = inside {
+            f[j] = 0.0;
+            killed += 1;
+        }
+    }
+    assert!(
+        killed > 10,
+        "only {killed} views have a channel inside the object's footprint"
+    );
+    let opts = HullOptions {
+        resolution: 64,
+        ..Default::default()
+    };
+    let rule = HullOptions {
+        dead_channels: true,
+        ..opts
+    };
+    let cell = opts.workspace / opts.resolution as f64;
+    let plain = carved_away(&mesh, &proximity_hull(&sensor, &poses, &dead, &opts), cell);
+    let kept = carved_away(&mesh, &proximity_hull(&sensor, &poses, &dead, &rule), cell);
+    let clean = carved_away(
+        &mesh,
+        &proximity_hull(&sensor, &poses, &fields, &rule),
+        cell,
+    );
+    eprintln!("{killed} dead channels: {plain} of 4000 object points carved away without the rule, {kept} with it");
+    assert!(
+        plain > 40,
+        "the dead channels carved only {plain} object points"
+    );
+    assert_eq!(kept, 0, "with the rule, {kept} object points carved away");
+    assert_eq!(
+        clean, 0,
+        "on clean fields, {clean} object points carved away"
+    );
+}

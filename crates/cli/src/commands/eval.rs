@@ -37,6 +37,8 @@ pub struct Args {
     /// Lattice resolution of the proximity hull.
     #[arg(long, default_value_t = 96)]
     hull_resolution: usize,
+    #[command(flatten)]
+    hull: super::HullArg,
     /// Only the first N objects of the split.
     #[arg(long)]
     limit: Option<usize>,
@@ -79,6 +81,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    let hull = a.hull.options(a.hull_resolution)?;
     let prior = a.prior.load()?;
     let mut methods = Vec::new();
     let mut paths = a.model.clone();
@@ -131,7 +134,7 @@ pub fn run(a: Args) -> Result<()> {
         split: a.split.clone(),
         views: a.views.clone(),
         resolution: a.resolution.voxels,
-        hull_resolution: a.hull_resolution,
+        hull,
         limit: a.limit,
         seed: a.seed,
         metrics: MetricOptions {

@@ -31,6 +31,38 @@ pub struct ResolutionArg {
     pub voxels: usize,
 }
 
+/// The proximity hull's reading of noisy or faulty fields, shared by `eval` and
+/// `reconstruct --baseline hull`.
+#[derive(clap::Args, Clone, Copy)]
+pub struct HullArg {
+    /// Readings at or below this count as zero for the hull (0 by default: exact
+    /// zeros, as simulated fields have). On noisy fields, a few times the noise
+    /// level, so that noise does not keep free space uncarved.
+    #[arg(long = "hull-zero", value_name = "READING", default_value_t = 0.0)]
+    pub zero: f32,
+    /// A zero reading whose graph neighbours mostly felt something is taken for a
+    /// dead channel and carves nothing (the refinement's rule; docs/recon.md).
+    #[arg(long = "hull-dead-channels")]
+    pub dead_channels: bool,
+}
+
+impl HullArg {
+    /// The hull's options at `resolution` voxels, the rest at their defaults.
+    pub fn options(&self, resolution: usize) -> anyhow::Result<proximity3d_sim::hull::HullOptions> {
+        anyhow::ensure!(
+            self.zero.is_finite() && self.zero >= 0.0,
+            "--hull-zero {}: a reading, finite and not negative",
+            self.zero
+        );
+        Ok(proximity3d_sim::hull::HullOptions {
+            resolution,
+            zero: self.zero,
+            dead_channels: self.dead_channels,
+            ..Default::default()
+        })
+    }
+}
+
 /// `--prior`: the frozen shape prior, shared by the commands that decode.
 #[derive(clap::Args, Clone)]
 pub struct PriorArg {

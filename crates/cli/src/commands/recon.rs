@@ -297,6 +297,8 @@ pub struct ReconstructArgs {
     /// The sensor for `--baseline` (a preset or a manifold file).
     #[arg(long)]
     sensor: Option<String>,
+    #[command(flatten)]
+    hull: super::HullArg,
     /// Refinement steps: the network's latent is fitted further until the
     /// decoded shape explains the measured fields (docs/recon.md,
     /// "Refinement"); 0 gives the network alone.
@@ -461,7 +463,7 @@ fn finish(a: &ReconstructArgs, mesh: &TriMesh, made: Made, t0: Instant) -> Resul
 }
 
 fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
-    use proximity3d_sim::hull::{hull_of_scans, HullOptions};
+    use proximity3d_sim::hull::hull_of_scans;
     let sensor = match &a.sensor {
         Some(s) => super::load_sensor(s)?,
         None => super::recorded_sensor(&scans.sensor_name, &scans.sensor_hash)
@@ -471,10 +473,7 @@ fn hull(a: &ReconstructArgs, scans: &ScanSet, t0: Instant) -> Result<()> {
         .check_sensor(&sensor)
         .with_context(|| a.scans.display().to_string())?;
     let v = view_count(a, scans)?;
-    let opts = HullOptions {
-        resolution: a.resolution.voxels,
-        ..Default::default()
-    };
+    let opts = a.hull.options(a.resolution.voxels)?;
     if scans.prior_config().ok().flatten().is_none() {
         eprintln!(
             "warning: {} records no sensing range (d_max); carving with {} mm",

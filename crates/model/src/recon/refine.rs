@@ -494,17 +494,9 @@ impl LatticeForward {
 
 /// Which readings certify free space: a zero reading (below `1e-4`) whose
 /// graph neighbours mostly read zero too, so that a dead channel inside the
-/// object's footprint certifies nothing.
+/// object's footprint certifies nothing ([`SensingManifold::certified_free`]).
 pub fn certified_free(sensor: &SensingManifold, field: &[f32]) -> Vec<bool> {
-    let zero = |j: usize| field.get(j).is_none_or(|&g| g < 1e-4);
-    let mut nb = vec![Vec::new(); sensor.len()];
-    for &[a, b] in &sensor.edges {
-        nb[a as usize].push(b as usize);
-        nb[b as usize].push(a as usize);
-    }
-    (0..sensor.len())
-        .map(|j| zero(j) && 2 * nb[j].iter().filter(|&&k| !zero(k)).count() < nb[j].len().max(1))
-        .collect()
+    sensor.certified_free(field, |g| g < 1e-4)
 }
 
 /// One view's misfit, hinge and sparse gradient.
