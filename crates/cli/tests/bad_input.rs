@@ -134,23 +134,28 @@ fn metric_options_past_their_bounds_are_refused() {
 }
 
 #[test]
-fn a_hull_zero_that_is_not_a_reading_is_refused_before_any_work() {
+fn hull_settings_out_of_range_are_refused_before_any_work() {
     let d = tempfile::tempdir().unwrap();
-    for bad in ["-0.1", "NaN", "inf"] {
+    let cases = [
+        ("--hull-zero", "-0.1", "not negative"),
+        ("--hull-zero", "NaN", "not negative"),
+        ("--hull-zero", "inf", "not negative"),
+        ("--hull-margin", "-0.001", "below d_max"),
+        ("--hull-margin", "0.5", "below d_max"),
+        ("--hull-margin", "NaN", "below d_max"),
+    ];
+    for (flag, bad, want) in cases {
         let e = run_err(&[
             "eval",
             "--data",
             s(&d.path().join("no-such-dataset")),
             "--baseline",
             "hull",
-            &format!("--hull-zero={bad}"),
+            &format!("{flag}={bad}"),
             "--out",
             s(&d.path().join("out")),
         ]);
-        assert!(
-            e.contains("--hull-zero") && e.contains("not negative"),
-            "{bad}: {e}"
-        );
+        assert!(e.contains(flag) && e.contains(want), "{flag} {bad}: {e}");
     }
     assert!(!d.path().join("out").exists());
 }

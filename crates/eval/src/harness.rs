@@ -82,7 +82,10 @@ impl Method {
                     k += &format!(" zero {}", h.zero);
                 }
                 if h.dead_channels {
-                    k += " dead-channel rule";
+                    k += " dead-channel rule (every neighbour felt)";
+                }
+                if h.margin != HullOptions::default().margin {
+                    k += &format!(" margin {}", h.margin);
                 }
                 k
             }

@@ -253,18 +253,23 @@ impl SensingManifold {
     }
 
     /// The readings of one field that certify free space: zero ones
-    /// (`is_zero`) whose graph neighbours mostly read zero too. A zero among
-    /// neighbours that mostly felt something is more likely a dead channel than
-    /// a gap in the object, so it certifies nothing. Channels past the end of
-    /// a short field read zero.
-    pub fn certified_free(&self, field: &[f32], is_zero: impl Fn(f32) -> bool) -> Vec<bool> {
+    /// (`is_zero`), except those at least `distrust` (a share, 0 to 1) of whose
+    /// graph neighbours felt something. Such a zero is more likely a dead
+    /// channel than a gap in the object. Channels past the end of a short field
+    /// read zero.
+    pub fn certified_free(
+        &self,
+        field: &[f32],
+        is_zero: impl Fn(f32) -> bool,
+        distrust: f64,
+    ) -> Vec<bool> {
         let zero = |j: usize| field.get(j).is_none_or(|&g| is_zero(g));
         self.neighbours()
             .iter()
             .enumerate()
             .map(|(j, nb)| {
                 let felt = nb.iter().filter(|&&k| !zero(k as usize)).count();
-                zero(j) && 2 * felt < nb.len().max(1)
+                zero(j) && (felt as f64) < distrust * nb.len().max(1) as f64
             })
             .collect()
     }

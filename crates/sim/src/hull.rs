@@ -46,11 +46,13 @@ pub struct HullOptions {
     /// the object's component. `None` keeps the whole workspace; so do views
     /// whose sites span no volume.
     pub enclosure: Option<f64>,
-    /// A zero reading whose graph neighbours mostly felt something is taken for
-    /// a dead channel and carves nothing (the refinement's free-space rule,
-    /// [`SensingManifold::certified_free`]). Off by default: on clean fields
-    /// every zero is true. On a sensor with dead channels each of them would
-    /// otherwise carve a half-ball out of the object in every view it faces it.
+    /// A zero reading all of whose graph neighbours felt something is taken
+    /// for a dead channel and carves nothing ([`SensingManifold::certified_free`];
+    /// the refinement distrusts a zero already when half of them felt, which
+    /// would leave the silhouette's zeros uncarved here). Off by default: on
+    /// clean fields every zero is true. On a sensor with dead channels each of
+    /// them would otherwise carve a half-ball out of the object in every view
+    /// that has it in front of the object.
     pub dead_channels: bool,
 }
 
@@ -167,7 +169,7 @@ fn carve_hull(
     let mut bodies = Vec::new();
     for (pose, field) in poses.iter().zip(fields) {
         let free: Vec<bool> = if opts.dead_channels {
-            sensor.certified_free(field, |g| g <= opts.zero)
+            sensor.certified_free(field, |g| g <= opts.zero, 1.0)
         } else {
             field.iter().map(|&g| g <= opts.zero).collect()
         };

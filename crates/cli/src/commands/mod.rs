@@ -40,10 +40,15 @@ pub struct HullArg {
     /// level, so that noise does not keep free space uncarved.
     #[arg(long = "hull-zero", value_name = "READING", default_value_t = 0.0)]
     pub zero: f32,
-    /// A zero reading whose graph neighbours mostly felt something is taken for a
-    /// dead channel and carves nothing (the refinement's rule; docs/recon.md).
+    /// A zero reading all of whose graph neighbours felt something is taken for
+    /// a dead channel and carves nothing (docs/recon.md).
     #[arg(long = "hull-dead-channels")]
     pub dead_channels: bool,
+    /// How far (metres) each carved half-ball is shrunk and lifted off its
+    /// site's tangent plane (1 mm by default: the rays sample the hemisphere,
+    /// they do not cover it). Poses known only to a few millimetres want more.
+    #[arg(long = "hull-margin", value_name = "METRES", default_value_t = 0.001)]
+    pub margin: f64,
 }
 
 impl HullArg {
@@ -54,11 +59,19 @@ impl HullArg {
             "--hull-zero {}: a reading, finite and not negative",
             self.zero
         );
+        let o = proximity3d_sim::hull::HullOptions::default();
+        anyhow::ensure!(
+            self.margin.is_finite() && (0.0..o.d_max).contains(&self.margin),
+            "--hull-margin {}: a length in metres, at least 0 and below d_max ({} m)",
+            self.margin,
+            o.d_max
+        );
         Ok(proximity3d_sim::hull::HullOptions {
             resolution,
             zero: self.zero,
             dead_channels: self.dead_channels,
-            ..Default::default()
+            margin: self.margin,
+            ..o
         })
     }
 }

@@ -496,7 +496,7 @@ impl LatticeForward {
 /// graph neighbours mostly read zero too, so that a dead channel inside the
 /// object's footprint certifies nothing ([`SensingManifold::certified_free`]).
 pub fn certified_free(sensor: &SensingManifold, field: &[f32]) -> Vec<bool> {
-    sensor.certified_free(field, |g| g < 1e-4)
+    sensor.certified_free(field, |g| g < 1e-4, 0.5)
 }
 
 /// One view's misfit, hinge and sparse gradient.
