@@ -140,9 +140,8 @@ fn hull_settings_out_of_range_are_refused_before_any_work() {
         ("--hull-zero", "-0.1", "not negative"),
         ("--hull-zero", "NaN", "not negative"),
         ("--hull-zero", "inf", "not negative"),
-        ("--hull-margin", "-0.001", "below d_max"),
-        ("--hull-margin", "0.5", "below d_max"),
-        ("--hull-margin", "NaN", "below d_max"),
+        ("--hull-margin", "-0.001", "not negative"),
+        ("--hull-margin", "NaN", "not negative"),
     ];
     for (flag, bad, want) in cases {
         let e = run_err(&[

@@ -393,6 +393,16 @@ pub fn run(
 ) -> Result<EvalReport, EvalError> {
     let (manifest, sensor) = open_dataset(&spec.data)?;
     let plans = split_objects(&manifest, &spec.data, &spec.split, spec.limit)?;
+    let d_max = manifest.prior.d_max;
+    if methods.iter().any(|m| matches!(m, Method::Hull))
+        && !(0.0..d_max).contains(&spec.hull.margin)
+    {
+        return Err(EvalError::Input(format!(
+            "the hull's carving margin {} m must be at least 0 and below the dataset's d_max ({d_max} m) in {}",
+            spec.hull.margin,
+            spec.data.display()
+        )));
+    }
     std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
     let mut results = Vec::new();
     let mut floors = Vec::new();

@@ -256,22 +256,15 @@ impl SensingManifold {
     /// (`is_zero`), except those at least `distrust` (a share, 0 to 1) of whose
     /// graph neighbours felt something. Such a zero is more likely a dead
     /// channel than a gap in the object. Channels past the end of a short field
-    /// read zero.
+    /// read zero. For many fields, build the neighbours once and call
+    /// [`certified_free_among`].
     pub fn certified_free(
         &self,
         field: &[f32],
         is_zero: impl Fn(f32) -> bool,
         distrust: f64,
     ) -> Vec<bool> {
-        let zero = |j: usize| field.get(j).is_none_or(|&g| is_zero(g));
-        self.neighbours()
-            .iter()
-            .enumerate()
-            .map(|(j, nb)| {
-                let felt = nb.iter().filter(|&&k| !zero(k as usize)).count();
-                zero(j) && (felt as f64) < distrust * nb.len().max(1) as f64
-            })
-            .collect()
+        certified_free_among(&self.neighbours(), field, is_zero, distrust)
     }
 
     /// Checks every element; `origin` names the source in errors. Returns warnings
@@ -716,4 +709,23 @@ impl ManifoldFile {
         edges.sort_unstable();
         Ok((SensingManifold { edges, ..m }, warnings))
     }
+}
+
+/// [`SensingManifold::certified_free`] with the neighbour lists
+/// ([`SensingManifold::neighbours`]) built once by the caller.
+pub fn certified_free_among(
+    neighbours: &[Vec<u32>],
+    field: &[f32],
+    is_zero: impl Fn(f32) -> bool,
+    distrust: f64,
+) -> Vec<bool> {
+    let zero = |j: usize| field.get(j).is_none_or(|&g| is_zero(g));
+    neighbours
+        .iter()
+        .enumerate()
+        .map(|(j, nb)| {
+            let felt = nb.iter().filter(|&&k| !zero(k as usize)).count();
+            zero(j) && (felt as f64) < distrust * nb.len().max(1) as f64
+        })
+        .collect()
 }

@@ -13,6 +13,7 @@ use glam::DVec3;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use proximity3d_geometry::isosurface::{marching_cubes, Grid};
 use proximity3d_geometry::{MeshBvh, TriMesh};
+use proximity3d_sensor::manifold::certified_free_among;
 use proximity3d_sensor::{Pose, SensingManifold};
 use rayon::prelude::*;
 
@@ -133,6 +134,12 @@ pub fn hull_of_scans(
         .check_field_units(&proximity3d_sensor::FieldUnits::Proximity)
         .map_err(|e| format!("{e} (the hull carves by proximity fields)"))?;
     let d_max = scans.prior_config()?.map_or(opts.d_max, |p| p.d_max);
+    if !(0.0..d_max).contains(&opts.margin) {
+        return Err(format!(
+            "the carving margin {} m must be at least 0 and below the scans' d_max ({d_max} m)",
+            opts.margin
+        ));
+    }
     let poses: Vec<Pose> = views.iter().map(|&k| scans.poses[k]).collect();
     let fields: Vec<Vec<f32>> = views.iter().map(|&k| scans.fields[k].clone()).collect();
     Ok(proximity_hull(
@@ -167,9 +174,14 @@ fn carve_hull(
     let grid = Grid::cube(DVec3::ZERO, half, res);
     let mut carves = Vec::new();
     let mut bodies = Vec::new();
+    let neighbours = if opts.dead_channels {
+        sensor.neighbours()
+    } else {
+        Vec::new()
+    };
     for (pose, field) in poses.iter().zip(fields) {
         let free: Vec<bool> = if opts.dead_channels {
-            sensor.certified_free(field, |g| g <= opts.zero, 1.0)
+            certified_free_among(&neighbours, field, |g| g <= opts.zero, 1.0)
         } else {
             field.iter().map(|&g| g <= opts.zero).collect()
         };

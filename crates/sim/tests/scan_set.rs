@@ -421,3 +421,28 @@ impl Tap for serde_json::Value {
         self
     }
 }
+
+#[test]
+fn a_carving_margin_past_d_max_is_refused_naming_both() {
+    use proximity3d_sim::hull::{hull_of_scans, HullOptions};
+    let m = Preset::Hemisphere.build();
+    let a = set();
+    // The set records no d_max, so the hull's own (30 mm) is the range.
+    for margin in [0.03, 0.5, -0.001, f64::NAN] {
+        let opts = HullOptions {
+            resolution: 8,
+            margin,
+            ..Default::default()
+        };
+        let e = hull_of_scans(&m, &a, &[0, 1], &opts).unwrap_err();
+        assert!(
+            e.contains("margin") && e.contains("0.03 m"),
+            "{margin}: {e}"
+        );
+    }
+    let opts = HullOptions {
+        resolution: 8,
+        ..Default::default()
+    };
+    assert!(hull_of_scans(&m, &a, &[0, 1], &opts).is_ok());
+}

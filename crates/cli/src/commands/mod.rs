@@ -59,13 +59,14 @@ impl HullArg {
             "--hull-zero {}: a reading, finite and not negative",
             self.zero
         );
-        let o = proximity3d_sim::hull::HullOptions::default();
+        // Whether it is below d_max is checked against the scans' d_max
+        // (`hull_of_scans`, and the eval before its first object).
         anyhow::ensure!(
-            self.margin.is_finite() && (0.0..o.d_max).contains(&self.margin),
-            "--hull-margin {}: a length in metres, at least 0 and below d_max ({} m)",
-            self.margin,
-            o.d_max
+            self.margin.is_finite() && self.margin >= 0.0,
+            "--hull-margin {}: a length in metres, finite and not negative",
+            self.margin
         );
+        let o = proximity3d_sim::hull::HullOptions::default();
         Ok(proximity3d_sim::hull::HullOptions {
             resolution,
             zero: self.zero,

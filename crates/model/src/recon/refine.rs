@@ -496,7 +496,12 @@ impl LatticeForward {
 /// graph neighbours mostly read zero too, so that a dead channel inside the
 /// object's footprint certifies nothing ([`SensingManifold::certified_free`]).
 pub fn certified_free(sensor: &SensingManifold, field: &[f32]) -> Vec<bool> {
-    sensor.certified_free(field, |g| g < 1e-4, 0.5)
+    free_among(&sensor.neighbours(), field)
+}
+
+/// [`certified_free`] with the neighbour lists built once.
+fn free_among(neighbours: &[Vec<u32>], field: &[f32]) -> Vec<bool> {
+    proximity3d_sensor::manifold::certified_free_among(neighbours, field, |g| g < 1e-4, 0.5)
 }
 
 /// One view's misfit, hinge and sparse gradient.
@@ -628,10 +633,11 @@ pub fn refine(
     }
     let tau = prior.model.decoder.truncation();
     let fwd = LatticeForward::new(m.sensor, m.poses, cfg.rays, cfg.ray_seed, cfg.d_max, tau);
+    let neighbours = m.sensor.neighbours();
     let free: Vec<Vec<bool>> = m
         .fields
         .iter()
-        .map(|f| certified_free(m.sensor, f))
+        .map(|f| free_among(&neighbours, f))
         .collect();
     let mut lat = SdfLattice::layout(&grid, z, cfg.lattice, tau);
     let points: Vec<DVec3> = lat.decoded.iter().map(|&i| lat.vertex(i)).collect();
