@@ -4,7 +4,9 @@
 //! 2 cores): 12 procedural shapes (80 mm, 96³ marching cubes, about 20k–50k
 //! triangles) and any mesh files given (scaled to 100 mm). Per object, the set-up
 //! (checks, ray tree, collision shape) and the plan (sampling, judging, ranking) are
-//! timed apart. Prints a JSON line per object, then the means.
+//! timed apart, and the plan also without the robust ranking (`robust = 0`), to
+//! show what the ranking's perturbed copies cost. Prints a JSON line per object,
+//! then the means.
 
 use std::time::Instant;
 
@@ -36,7 +38,8 @@ fn main() -> Result<()> {
         candidates,
         ..PlanOptions::default()
     };
-    let (mut setup_sum, mut plan_sum) = (0.0, 0.0);
+    let plain = PlanOptions { robust: 0, ..po };
+    let (mut setup_sum, mut plan_sum, mut plain_sum) = (0.0, 0.0, 0.0);
     for (name, mesh) in &meshes {
         let faces = mesh.faces.len();
         let t = Instant::now();
@@ -45,12 +48,17 @@ fn main() -> Result<()> {
         let t = Instant::now();
         let (grasps, report) = plan(&object, &g, &po)?;
         let planning = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        plan(&object, &g, &plain)?;
+        let unranked = t.elapsed().as_secs_f64();
         setup_sum += setup;
         plan_sum += planning;
+        plain_sum += unranked;
         println!(
             "{}",
             serde_json::json!({"object": name, "faces": faces, "setup_s": setup,
-                "plan_s": planning, "candidates": report.candidates, "grasps": grasps.len()})
+                "plan_s": planning, "plan_s_not_robust": unranked,
+                "candidates": report.candidates, "grasps": grasps.len()})
         );
     }
     let n = meshes.len() as f64;
@@ -59,6 +67,7 @@ fn main() -> Result<()> {
         serde_json::json!({"objects": meshes.len(), "candidates": candidates,
             "threads": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
             "setup_s_mean": setup_sum / n, "plan_s_mean": plan_sum / n,
+            "plan_s_not_robust_mean": plain_sum / n,
             "total_s_mean": (setup_sum + plan_sum) / n})
     );
     Ok(())

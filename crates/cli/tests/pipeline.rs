@@ -657,6 +657,25 @@ fn grasp_eval_plans_on_every_proxy_executes_on_the_truth_and_reuses_its_results(
     let t = std::time::Instant::now();
     assert_eq!(run_json(&args), summary);
     println!("rerun in {:.2} s", t.elapsed().as_secs_f64());
+    // Without the per-object results, the reconstructions are reused from
+    // proxies/ and every grasp is planned again: the same grasps and outcomes.
+    std::fs::remove_dir_all(out.join("results")).unwrap();
+    let stamps = std::fs::read_dir(out.join("proxies"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .join("reconstruction.key")
+                .exists()
+        })
+        .count();
+    assert!(stamps > 0);
+    run_json(&args);
+    assert_eq!(
+        std::fs::read_to_string(out.join("grasps.csv")).unwrap(),
+        csv
+    );
 
     // With the shake test: a grasp holds only if it first succeeded.
     let shaken = d.path().join("shaken");

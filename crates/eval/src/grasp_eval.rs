@@ -183,10 +183,12 @@ fn proxies(
     views: &[usize],
     felt: &[DVec3],
     truth: &TriMesh,
+    kept: Option<TriMesh>,
 ) -> Vec<Result<TriMesh, String>> {
-    let reconstruction = match recon {
-        None => Err("no reconstructor given".to_string()),
-        Some(r) => match &r.refine {
+    let reconstruction = match (recon, kept) {
+        (_, Some(m)) => Ok(m),
+        (None, None) => Err("no reconstructor given".to_string()),
+        (Some(r), None) => match &r.refine {
             Some(cfg) => r
                 .model
                 .reconstruct_refined(scans, views, r.prior, spec.resolution, cfg, &mut |_, _| {})
@@ -200,6 +202,11 @@ fn proxies(
             // Small detached blobs are noise of the reconstruction, not parts a
             // planner should grasp or avoid.
             proximity3d_geometry::procedural::keep_largest_component(&mut m);
+            // As the PLY keeps it (f32), so that a reused reconstruction plans
+            // the same grasps as a fresh one.
+            for v in &mut m.vertices {
+                *v = v.as_vec3().as_dvec3();
+            }
             m
         })
         .map_err(|e| e.to_string()),
@@ -282,9 +289,22 @@ pub fn run(
             spec.felt_threshold,
             manifest.prior.d_max,
         );
-        let meshes = proxies(spec, recon, &scans, &views, &felt, &truth_mesh);
         let dir = out.join("proxies").join(&o.id);
         std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
+        // The reconstruction of an earlier run with the same model, settings and
+        // views is reused (it is the slow proxy): a planner or gripper change
+        // replans without reconstructing again. `reconstruction.key` is written
+        // after the mesh, so a mesh cut off mid-write is never taken for done.
+        let (recon_ply, recon_stamp) = (
+            dir.join("reconstruction.ply"),
+            dir.join("reconstruction.key"),
+        );
+        let stamp = format!("{recon_key} views {views:?}");
+        let kept = (recon.is_some()
+            && std::fs::read_to_string(&recon_stamp).is_ok_and(|k| k == stamp))
+        .then(|| read_mesh(&recon_ply).ok())
+        .flatten();
+        let meshes = proxies(spec, recon, &scans, &views, &felt, &truth_mesh, kept);
         let mut results = Vec::new();
         // The truth as the shake test holds it, built at the first grasp shaken.
         let mut shake_body: Option<ShakeBody> = None;
@@ -292,6 +312,9 @@ pub fn run(
             if let (Ok(m), false) = (&mesh, *name == "truth") {
                 let p = dir.join(format!("{name}.ply"));
                 write_mesh(&p, m).map_err(|e| ferr(&p, e))?;
+                if *name == "reconstruction" {
+                    std::fs::write(&recon_stamp, &stamp).map_err(|e| ferr(&recon_stamp, e))?;
+                }
             }
             let clock = std::time::Instant::now();
             let planned = mesh.and_then(|m| {

@@ -6,6 +6,13 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::mesh::TriMesh;
 
+/// A standard normal draw (Box–Muller), the same on every platform; shared by
+/// every seeded draw of the project.
+pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let (u, v): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
 /// Points on a surface with the face each came from and its unit normal.
 #[derive(Debug, Clone, Default)]
 pub struct SurfaceSamples {

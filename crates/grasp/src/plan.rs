@@ -2,7 +2,10 @@
 //! a gripper frame the same way ([`judge`]): the planner on the mesh it plans on,
 //! the execution on the true object.
 
-use glam::DVec3;
+use glam::{DQuat, DVec3};
+use proximity3d_geometry::sampling::normal;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -31,6 +34,20 @@ pub struct PlanOptions {
     pub separation: f64,
     /// The sampler's seed.
     pub seed: u64,
+    /// Perturbed copies of each successful frame judged to rank it by its
+    /// robust ε (Dex-Net 1.0's robust Ferrari–Canny quality): the mean, over
+    /// the frame and its copies, of ε where the copy succeeds and 0 where not.
+    /// A grasp on a proxy is executed on a surface that is not quite the
+    /// proxy's; one that holds only at its exact frame (a bump, an edge) ranks
+    /// below one that holds around it. 0 ranks by ε alone.
+    pub robust: usize,
+    /// How many of the successes, the best by ε, are ranked by robust ε (the
+    /// rest follow them by ε): the copies cost a judgement each.
+    pub robust_pool: usize,
+    /// The copies' centre shift: σ per axis (m).
+    pub robust_shift: f64,
+    /// The copies' rotation: σ of the rotation vector per axis (degrees).
+    pub robust_tilt: f64,
 }
 
 impl Default for PlanOptions {
@@ -42,6 +59,10 @@ impl Default for PlanOptions {
             top: 10,
             separation: 0.005,
             seed: 0,
+            robust: 6,
+            robust_pool: 16,
+            robust_shift: 0.002,
+            robust_tilt: 5.0,
         }
     }
 }
@@ -151,6 +172,10 @@ pub struct Grasp {
     pub epsilon: f64,
     /// Whether the contacts are in force closure.
     pub force_closure: bool,
+    /// The robust ε the ranking used ([`PlanOptions::robust`]), for the
+    /// grasps of the pool; none past it, or when `robust` is 0. The grasps with
+    /// one come first.
+    pub robust_epsilon: Option<f64>,
 }
 
 impl Grasp {
@@ -231,14 +256,15 @@ pub fn plan(
         candidates: frames.len(),
         ..Default::default()
     };
-    let mut good: Vec<Grasp> = Vec::new();
-    for (f, j) in frames.iter().zip(&judged) {
+    // The successes with their index in the sampling order.
+    let mut good: Vec<(usize, Grasp)> = Vec::new();
+    for (k, (f, j)) in frames.iter().zip(&judged).enumerate() {
         *report
             .outcomes
             .entry(j.outcome.name().to_string())
             .or_default() += 1;
         if let (Outcome::Success, Some(c)) = (j.outcome, j.closure) {
-            good.push(Grasp {
+            let grasp = Grasp {
                 center: f.center.to_array(),
                 axis: f.axis.to_array(),
                 approach: f.approach.to_array(),
@@ -246,14 +272,29 @@ pub fn plan(
                 contacts: c.fingers.map(|x| x.contact.point.to_array()),
                 epsilon: j.epsilon.unwrap_or(0.0),
                 force_closure: j.epsilon.is_some(),
-            });
+                robust_epsilon: None,
+            };
+            good.push((k, grasp));
         }
     }
-    // Best first; ties by position in the sampling order (a stable sort).
-    good.sort_by(|a, b| b.epsilon.total_cmp(&a.epsilon));
+    // Best first; ties by position in the sampling order (stable sorts).
+    good.sort_by(|a, b| b.1.epsilon.total_cmp(&a.1.epsilon));
+    if opts.robust > 0 {
+        let n = opts.robust_pool.min(good.len());
+        let pool = &mut good[..n];
+        let robust: Vec<f64> = pool
+            .par_iter()
+            .map(|(k, c)| robust_epsilon(object, g, c, *k, opts))
+            .collect::<Result<_, _>>()?;
+        for ((_, c), r) in pool.iter_mut().zip(robust) {
+            c.robust_epsilon = Some(r);
+        }
+        let r = |x: &(usize, Grasp)| x.1.robust_epsilon.unwrap_or(0.0);
+        pool.sort_by(|a, b| r(b).total_cmp(&r(a)));
+    }
     let cos15 = 15f64.to_radians().cos();
     let mut top: Vec<Grasp> = Vec::new();
-    for c in good {
+    for (_, c) in good {
         if top.len() == opts.top {
             break;
         }
@@ -266,4 +307,38 @@ pub fn plan(
         }
     }
     Ok((top, report))
+}
+
+/// The mean ε of `c` and `opts.robust` perturbed copies of its frame (0 for a
+/// copy that fails), on the mesh it was planned on. The copies are drawn from the
+/// plan's seed and the grasp's index `k` in the sampling order alone, so the same
+/// at any thread count and in any units.
+fn robust_epsilon(
+    object: &GraspObject,
+    g: &Gripper,
+    c: &Grasp,
+    k: usize,
+    opts: &PlanOptions,
+) -> Result<f64, GraspError> {
+    let f = c.frame();
+    let seed =
+        (opts.seed ^ 0x0b5e_55ed).wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let tilt = opts.robust_tilt.to_radians();
+    let mut sum = c.epsilon;
+    for _ in 0..opts.robust {
+        let mut draw = || DVec3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng));
+        let shift = opts.robust_shift * draw();
+        let turn = DQuat::from_scaled_axis(tilt * draw());
+        let copy = GraspFrame {
+            center: f.center + shift,
+            axis: (turn * f.axis).normalize(),
+            approach: (turn * f.approach).normalize(),
+        };
+        let j = judge(object, &copy, g)?;
+        if j.outcome == Outcome::Success {
+            sum += j.epsilon.unwrap_or(0.0);
+        }
+    }
+    Ok(sum / (opts.robust + 1) as f64)
 }

@@ -41,13 +41,57 @@ fn a_box_is_grasped_across_opposite_faces_in_force_closure() {
         assert!((c0[k] - side / 2.0).abs() < 1e-6 || (c0[k] + side / 2.0).abs() < 1e-6);
         assert!((c0[k] + c1[k]).abs() < 1e-6, "{c0} {c1}");
     }
-    // Best first.
-    assert!(grasps.windows(2).all(|w| w[0].epsilon >= w[1].epsilon));
+    // Best first: by robust ε in the pool, then by ε.
+    let pooled = grasps
+        .iter()
+        .take_while(|x| x.robust_epsilon.is_some())
+        .count();
+    assert!(pooled > 0);
+    assert!(grasps[pooled..].iter().all(|x| x.robust_epsilon.is_none()));
+    assert!(grasps[..pooled]
+        .windows(2)
+        .all(|w| w[0].robust_epsilon >= w[1].robust_epsilon));
+    assert!(grasps[pooled..]
+        .windows(2)
+        .all(|w| w[0].epsilon >= w[1].epsilon));
     // Seeded: the same plan twice.
     assert_eq!(
         plan(&object, &g, &PlanOptions::default()).unwrap().0,
         grasps
     );
+}
+
+#[test]
+fn the_robust_epsilon_is_the_mean_epsilon_around_the_frame() {
+    let object = cuboid(0.05, 0.04, 0.03);
+    let g = Gripper::default();
+    let at = |shift: f64, tilt: f64| {
+        let opts = PlanOptions {
+            robust_shift: shift,
+            robust_tilt: tilt,
+            ..PlanOptions::default()
+        };
+        plan(&object, &g, &opts).unwrap().0
+    };
+    // Copies that do not move are the frame itself.
+    for gr in at(0.0, 0.0).iter().filter(|x| x.robust_epsilon.is_some()) {
+        assert!(
+            (gr.robust_epsilon.unwrap() - gr.epsilon).abs() < 1e-12,
+            "{gr:?}"
+        );
+    }
+    // Tilted past the friction cone's half-angle (26.6° at μ = 0.5), most
+    // copies slip: the robust ε falls well below ε.
+    let tilted: Vec<_> = at(0.005, 40.0)
+        .into_iter()
+        .filter(|x| x.robust_epsilon.is_some())
+        .collect();
+    assert!(!tilted.is_empty());
+    let mean = |f: &dyn Fn(&proximity3d_grasp::Grasp) -> f64| {
+        tilted.iter().map(f).sum::<f64>() / tilted.len() as f64
+    };
+    let (robust, plain) = (mean(&|x| x.robust_epsilon.unwrap()), mean(&|x| x.epsilon));
+    assert!(robust < 0.8 * plain, "{robust} against {plain}");
 }
 
 #[test]

@@ -40,12 +40,7 @@ impl Default for Perturbation {
     }
 }
 
-/// A standard normal draw (Box–Muller), the same on every platform; shared by
-/// every seeded draw of the project.
-pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let (u, v): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
-    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-}
+pub use proximity3d_geometry::sampling::normal;
 
 fn unit(rng: &mut ChaCha8Rng) -> DVec3 {
     DVec3::new(normal(rng), normal(rng), normal(rng)).normalize_or(DVec3::Z)

@@ -48,6 +48,11 @@ pub struct EvalArgs {
     /// Candidate grasps judged per proxy.
     #[arg(long, default_value_t = 100)]
     candidates: usize,
+    /// Perturbed copies of each of the 16 best successful grasps judged to
+    /// rank them by robust ε, the mean ε around the frame (centre σ 2 mm,
+    /// rotation σ 5°; docs/grasp.md); 0 ranks by ε alone.
+    #[arg(long, default_value_t = PlanOptions::default().robust)]
+    robust: usize,
     /// Gripper settings (TOML; docs/grasp.md).
     #[arg(long, value_name = "FILE")]
     gripper: Option<PathBuf>,
@@ -89,6 +94,11 @@ pub struct PlanArgs {
     /// Candidate grasps to judge (antipodal pairs × approaches).
     #[arg(long, default_value_t = 100)]
     candidates: usize,
+    /// Perturbed copies of each of the 16 best successful grasps judged to
+    /// rank them by robust ε, the mean ε around the frame (centre σ 2 mm,
+    /// rotation σ 5°; docs/grasp.md); 0 ranks by ε alone.
+    #[arg(long, default_value_t = PlanOptions::default().robust)]
+    robust: usize,
     /// The mesh's length unit: m, cm or mm. The output is in it too.
     #[arg(long, default_value = "m", conflicts_with = "size")]
     units: String,
@@ -181,6 +191,7 @@ fn plan_command(a: PlanArgs) -> Result<()> {
         candidates: a.candidates,
         top: a.top,
         seed: a.seed,
+        robust: a.robust,
         ..PlanOptions::default()
     };
     let clock = std::time::Instant::now();
@@ -314,6 +325,7 @@ fn eval_command(a: EvalArgs) -> Result<()> {
             candidates: a.candidates,
             top: a.top,
             seed: a.seed,
+            robust: a.robust,
             ..PlanOptions::default()
         },
         felt_threshold: proximity3d_model::recon::evidence::EvidenceOptions::default().threshold,
