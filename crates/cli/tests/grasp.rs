@@ -61,7 +61,7 @@ fn a_plan_in_json_is_in_the_mesh_units() {
     }
     let e: Vec<f64> = grasps
         .iter()
-        .map(|g| g["robust_epsilon"].as_f64().unwrap_or(-1.0))
+        .map(|g| g["epsilon"].as_f64().unwrap())
         .collect();
     assert!(e.windows(2).all(|w| w[0] >= w[1]), "{e:?}");
     assert_eq!(v["metres_per_unit"], 0.001);

@@ -39,7 +39,9 @@ pub struct PlanOptions {
     /// the frame and its copies, of ε where the copy succeeds and 0 where not.
     /// A grasp on a proxy is executed on a surface that is not quite the
     /// proxy's; one that holds only at its exact frame (a bump, an edge) ranks
-    /// below one that holds around it. 0 ranks by ε alone.
+    /// below one that holds around it. 0 (the default) ranks by ε alone: on the
+    /// test split's proxies 6 copies did not raise the success on the truth
+    /// (docs/grasp.md, "Robust ranking").
     pub robust: usize,
     /// How many of the successes, the best by ε, are ranked by robust ε (the
     /// rest follow them by ε): the copies cost a judgement each.
@@ -59,7 +61,7 @@ impl Default for PlanOptions {
             top: 10,
             separation: 0.005,
             seed: 0,
-            robust: 6,
+            robust: 0,
             robust_pool: 16,
             robust_shift: 0.002,
             robust_tilt: 5.0,

@@ -18,7 +18,11 @@ fn cuboid(x: f64, y: f64, z: f64) -> GraspObject {
 fn a_box_is_grasped_across_opposite_faces_in_force_closure() {
     let object = cuboid(0.05, 0.04, 0.03);
     let g = Gripper::default();
-    let (grasps, report) = plan(&object, &g, &PlanOptions::default()).unwrap();
+    let opts = PlanOptions {
+        robust: 6,
+        ..PlanOptions::default()
+    };
+    let (grasps, report) = plan(&object, &g, &opts).unwrap();
     assert!(grasps.len() >= 5, "{report:?}");
     for gr in &grasps {
         assert!(gr.force_closure && gr.epsilon >= g.min_epsilon, "{gr:?}");
@@ -55,10 +59,11 @@ fn a_box_is_grasped_across_opposite_faces_in_force_closure() {
         .windows(2)
         .all(|w| w[0].epsilon >= w[1].epsilon));
     // Seeded: the same plan twice.
-    assert_eq!(
-        plan(&object, &g, &PlanOptions::default()).unwrap().0,
-        grasps
-    );
+    assert_eq!(plan(&object, &g, &opts).unwrap().0, grasps);
+    // Without the robust ranking: by ε alone, and none has a robust ε.
+    let plain = plan(&object, &g, &PlanOptions::default()).unwrap().0;
+    assert!(plain.iter().all(|x| x.robust_epsilon.is_none()));
+    assert!(plain.windows(2).all(|w| w[0].epsilon >= w[1].epsilon));
 }
 
 #[test]
@@ -67,6 +72,7 @@ fn the_robust_epsilon_is_the_mean_epsilon_around_the_frame() {
     let g = Gripper::default();
     let at = |shift: f64, tilt: f64| {
         let opts = PlanOptions {
+            robust: 6,
             robust_shift: shift,
             robust_tilt: tilt,
             ..PlanOptions::default()

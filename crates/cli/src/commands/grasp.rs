@@ -50,7 +50,7 @@ pub struct EvalArgs {
     candidates: usize,
     /// Perturbed copies of each of the 16 best successful grasps judged to
     /// rank them by robust ε, the mean ε around the frame (centre σ 2 mm,
-    /// rotation σ 5°; docs/grasp.md); 0 ranks by ε alone.
+    /// rotation σ 5°; docs/grasp.md); 0, the default, ranks by ε alone.
     #[arg(long, default_value_t = PlanOptions::default().robust)]
     robust: usize,
     /// Gripper settings (TOML; docs/grasp.md).
@@ -96,7 +96,7 @@ pub struct PlanArgs {
     candidates: usize,
     /// Perturbed copies of each of the 16 best successful grasps judged to
     /// rank them by robust ε, the mean ε around the frame (centre σ 2 mm,
-    /// rotation σ 5°; docs/grasp.md); 0 ranks by ε alone.
+    /// rotation σ 5°; docs/grasp.md); 0, the default, ranks by ε alone.
     #[arg(long, default_value_t = PlanOptions::default().robust)]
     robust: usize,
     /// The mesh's length unit: m, cm or mm. The output is in it too.
