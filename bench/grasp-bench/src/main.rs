@@ -4,8 +4,8 @@
 //! 2 cores): 12 procedural shapes (80 mm, 96³ marching cubes, about 20k–50k
 //! triangles) and any mesh files given (scaled to 100 mm). Per object, the set-up
 //! (checks, ray tree, collision shape) and the plan (sampling, judging, ranking) are
-//! timed apart, and the plan also without the robust ranking (`robust = 0`), to
-//! show what the ranking's perturbed copies cost. Prints a JSON line per object,
+//! timed apart, and the plan also with the robust ranking (`robust = 6`, off by
+//! default), to show what its perturbed copies cost. Prints a JSON line per object,
 //! then the means.
 
 use std::time::Instant;
@@ -38,8 +38,8 @@ fn main() -> Result<()> {
         candidates,
         ..PlanOptions::default()
     };
-    let plain = PlanOptions { robust: 0, ..po };
-    let (mut setup_sum, mut plan_sum, mut plain_sum) = (0.0, 0.0, 0.0);
+    let robust = PlanOptions { robust: 6, ..po };
+    let (mut setup_sum, mut plan_sum, mut robust_sum) = (0.0, 0.0, 0.0);
     for (name, mesh) in &meshes {
         let faces = mesh.faces.len();
         let t = Instant::now();
@@ -49,15 +49,15 @@ fn main() -> Result<()> {
         let (grasps, report) = plan(&object, &g, &po)?;
         let planning = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        plan(&object, &g, &plain)?;
-        let unranked = t.elapsed().as_secs_f64();
+        plan(&object, &g, &robust)?;
+        let ranked = t.elapsed().as_secs_f64();
         setup_sum += setup;
         plan_sum += planning;
-        plain_sum += unranked;
+        robust_sum += ranked;
         println!(
             "{}",
             serde_json::json!({"object": name, "faces": faces, "setup_s": setup,
-                "plan_s": planning, "plan_s_not_robust": unranked,
+                "plan_s": planning, "plan_s_robust": ranked,
                 "candidates": report.candidates, "grasps": grasps.len()})
         );
     }
@@ -67,7 +67,7 @@ fn main() -> Result<()> {
         serde_json::json!({"objects": meshes.len(), "candidates": candidates,
             "threads": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
             "setup_s_mean": setup_sum / n, "plan_s_mean": plan_sum / n,
-            "plan_s_not_robust_mean": plain_sum / n,
+            "plan_s_robust_mean": robust_sum / n,
             "total_s_mean": (setup_sum + plan_sum) / n})
     );
     Ok(())
