@@ -44,6 +44,8 @@ struct Args {
     physics_views: usize,
     /// A distilled surrogate timed beside `--model` at its own steps.
     student: Option<PathBuf>,
+    /// The reconstructor `refine` runs (its sensor scans the mesh).
+    recon: PathBuf,
 }
 
 fn parse_args() -> Result<Args> {
@@ -66,6 +68,7 @@ fn parse_args() -> Result<Args> {
         refine: proximity3d_model::prior::RefineOptions::default().steps,
         physics_views: 16,
         student: None,
+        recon: PathBuf::from("models/recon-hemisphere"),
     };
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -83,6 +86,7 @@ fn parse_args() -> Result<Args> {
             "--refine" => a.refine = v.parse()?,
             "--physics-views" => a.physics_views = v.parse()?,
             "--student" => a.student = Some(v.into()),
+            "--recon" => a.recon = v.into(),
             _ => bail!("unknown option {k}"),
         }
     }
@@ -791,7 +795,7 @@ fn recon_latency(a: &Args, mesh: TriMesh) -> Result<()> {
 }
 
 /// The measurement-consistent refinement at V = `--points` views (64 in
-/// BENCHMARKS.md) with the bundled gnomonic reconstructor: seconds per object
+/// BENCHMARKS.md) with `--recon` (the bundled hemisphere reconstructor): seconds per object
 /// and the per-step breakdown (lattice decode, rays, decoder backward,
 /// optimiser), the median of `--repeats` runs after a warm-up, with the CD-L2²
 /// before and after.
@@ -800,7 +804,7 @@ fn refine_latency(a: &Args, mesh: TriMesh) -> Result<()> {
     use proximity3d_model::prior::Prior;
     use proximity3d_model::recon::{Reconstructor, RefineConfig};
     let prior = Prior::load(&a.model)?;
-    let recon = Reconstructor::load(std::path::Path::new("models/recon-hemisphere-gnomonic"))?;
+    let recon = Reconstructor::load(&a.recon)?;
     let sensor = recon.sensor.clone();
     let scene = proximity3d_sim::response::Scene::new(mesh.clone());
     let gp = proximity3d_sim::response::GeometricPrior::new(Default::default());
@@ -842,6 +846,7 @@ fn refine_latency(a: &Args, mesh: TriMesh) -> Result<()> {
         serde_json::json!({
             "bench": "refine",
             "mesh": a.mesh,
+            "recon": a.recon,
             "views": v,
             "threads": a.threads,
             "steps": cfg.steps,
