@@ -293,8 +293,9 @@ pub fn run(
         std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
         // The reconstruction of an earlier run with the same model, settings and
         // views is reused (it is the slow proxy): a planner or gripper change
-        // replans without reconstructing again. `reconstruction.key` is written
-        // after the mesh, so a mesh cut off mid-write is never taken for done.
+        // replans without reconstructing again. `reconstruction.key` is removed
+        // before the mesh is written and written after it, so a mesh cut off
+        // mid-write is never taken for done.
         let (recon_ply, recon_stamp) = (
             dir.join("reconstruction.ply"),
             dir.join("reconstruction.key"),
@@ -311,6 +312,10 @@ pub fn run(
         for (name, mesh) in PROXIES.iter().zip(meshes) {
             if let (Ok(m), false) = (&mesh, *name == "truth") {
                 let p = dir.join(format!("{name}.ply"));
+                if *name == "reconstruction" {
+                    // An older run's key must not vouch for a mesh being replaced.
+                    let _ = std::fs::remove_file(&recon_stamp);
+                }
                 write_mesh(&p, m).map_err(|e| ferr(&p, e))?;
                 if *name == "reconstruction" {
                     std::fs::write(&recon_stamp, &stamp).map_err(|e| ferr(&recon_stamp, e))?;
