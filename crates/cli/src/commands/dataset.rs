@@ -33,13 +33,17 @@ pub enum DatasetCommand {
     Import(ImportArgs),
     /// Summarise a dataset: settings, splits, how much is built.
     Info {
+        /// The dataset folder.
         dir: PathBuf,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
     /// Check every object of a dataset and name what is missing or broken.
     Verify {
+        /// The dataset folder.
         dir: PathBuf,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -70,6 +74,8 @@ pub struct BuildArgs {
     /// Valid views per object.
     #[arg(long, default_value_t = 512)]
     views: usize,
+    /// The seed every object's draws derive from: the procedural shapes, the
+    /// splits and the poses.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// hemisphere, palm, elbow, or a manifold file.
@@ -113,6 +119,7 @@ pub struct BuildArgs {
     /// the rest of the plan can be built into the same folder later.
     #[arg(long, value_name = "SPLIT,...", value_delimiter = ',')]
     splits: Option<Vec<String>>,
+    /// Print the result as one JSON object on stdout.
     #[arg(long)]
     json: bool,
 }
@@ -145,6 +152,7 @@ pub struct ImportArgs {
     /// d_max in metres of the prior's fields.
     #[arg(long, default_value_t = 0.03)]
     d_max: f64,
+    /// Print the result as one JSON object on stdout.
     #[arg(long)]
     json: bool,
 }

@@ -21,6 +21,7 @@ pub struct Args {
     /// The dataset (`dataset build`).
     #[arg(long)]
     data: PathBuf,
+    /// The split to evaluate (test, val or train).
     #[arg(long, default_value = "test")]
     split: String,
     /// View counts V, comma separated.
@@ -45,8 +46,10 @@ pub struct Args {
     /// Seed of the V-subsets and of the metric sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Surface points per mesh for Chamfer, F-score and surface error.
     #[arg(long, default_value_t = 4096)]
     points: usize,
+    /// Points per mesh for the exact EMD (docs/metrics.md).
     #[arg(long, default_value_t = 2048)]
     emd_points: usize,
     /// Objects per gallery (spread from the best to the worst).
@@ -76,6 +79,7 @@ pub struct Args {
     /// docs/recon.md), the rest at their defaults.
     #[arg(long, value_name = "FILE")]
     refine_config: Option<PathBuf>,
+    /// Print the result as one JSON object on stdout.
     #[arg(long)]
     json: bool,
 }

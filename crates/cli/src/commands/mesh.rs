@@ -17,11 +17,14 @@ pub enum MeshCommand {
     /// Convert between formats (the output format follows the extension:
     /// .ply binary, .obj, .glb). Coincident vertices are merged.
     Convert {
+        /// The mesh to read (OBJ, STL, PLY or OFF).
         input: PathBuf,
+        /// The mesh to write (.ply, .obj or .glb).
         output: PathBuf,
         /// Centre the bounding box and scale the longest side to SIZE metres (ARCHITECTURE.md §2).
         #[arg(long, value_name = "SIZE")]
         normalize: Option<f64>,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },

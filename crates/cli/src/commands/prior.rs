@@ -11,25 +11,30 @@ pub enum PriorCommand {
     /// Encode a mesh with the prior (the encoder, then --refine steps of latent
     /// refinement) and decode it again; OUT is in MESH's own frame and units.
     Roundtrip {
+        /// The mesh to round-trip.
         #[arg(long)]
         mesh: PathBuf,
         /// A prior (model.toml + weights.safetensors); default: the bundled one.
         #[arg(long)]
         model: Option<PathBuf>,
+        /// Output mesh (.ply, .obj or .glb).
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
         resolution: super::ResolutionArg,
         #[command(flatten)]
         refine: RefineArg,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
     /// Encode a mesh (normalised to the model's object size) to a latent file:
     /// the encoder's latent, refined for --refine steps.
     Encode {
+        /// The mesh to encode.
         #[arg(long)]
         mesh: PathBuf,
+        /// A prior (model.toml + weights.safetensors); default: the bundled one.
         #[arg(long)]
         model: Option<PathBuf>,
         /// Output latent (.safetensors: cells, features, state).
@@ -37,19 +42,24 @@ pub enum PriorCommand {
         out: PathBuf,
         #[command(flatten)]
         refine: RefineArg,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
     /// Decode a latent file to a mesh (in the object frame, metres).
     Decode {
+        /// A latent file (`prior encode`).
         #[arg(long)]
         latent: PathBuf,
+        /// A prior (model.toml + weights.safetensors); default: the bundled one.
         #[arg(long)]
         model: Option<PathBuf>,
+        /// Output mesh (.ply, .obj or .glb).
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
         resolution: super::ResolutionArg,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -72,6 +82,7 @@ pub enum PriorCommand {
         /// Object size before extraction (m), as the datasets normalise.
         #[arg(long, default_value_t = 0.10)]
         object_size: f64,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -106,6 +117,7 @@ pub struct EvalArgs {
     /// Also this many held-out procedural shapes (seeds the training never drew).
     #[arg(long, default_value_t = 0)]
     procedural: usize,
+    /// A prior (model.toml + weights.safetensors); default: the bundled one.
     #[arg(long)]
     model: Option<PathBuf>,
     #[command(flatten)]
@@ -115,8 +127,10 @@ pub struct EvalArgs {
     gallery: usize,
     #[command(flatten)]
     refine: RefineArg,
+    /// Output folder: roundtrip.csv, summary.json, gallery.png.
     #[arg(long)]
     out: PathBuf,
+    /// Print the result as one JSON object on stdout.
     #[arg(long)]
     json: bool,
 }

@@ -36,8 +36,10 @@ pub struct ReconArgs {
     /// weights.safetensors, sensor.json, loss.png.
     #[arg(long)]
     out: PathBuf,
+    /// Steps to run (over the config's).
     #[arg(long)]
     steps: Option<usize>,
+    /// The seed of the initialisation and of every draw (over the config's).
     #[arg(long)]
     seed: Option<u64>,
     /// Do not train: write the run's best weights so far (its `best/`, or the
@@ -55,6 +57,7 @@ pub struct ReconArgs {
     /// from that.
     #[arg(long, value_name = "DIR", conflicts_with = "aggregation")]
     init_from: Option<PathBuf>,
+    /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
 }
@@ -308,6 +311,7 @@ pub struct ReconstructArgs {
     /// `RefineConfig` (docs/recon.md), the rest at their defaults.
     #[arg(long, value_name = "FILE")]
     refine_config: Option<PathBuf>,
+    /// Print the result as one JSON object on stdout.
     #[arg(long)]
     json: bool,
 }

@@ -20,16 +20,21 @@ pub enum RenderCommand {
         /// Draw only this view's field.
         #[arg(long)]
         view: Option<usize>,
+        /// Output PNG.
         #[arg(long)]
         out: PathBuf,
     },
     /// A shaded mesh.
     Mesh {
+        /// The mesh (OBJ, STL, PLY or OFF).
         mesh: PathBuf,
+        /// Output PNG.
         #[arg(long)]
         out: PathBuf,
+        /// Image width in pixels.
         #[arg(long, default_value_t = 800)]
         width: usize,
+        /// Image height in pixels.
         #[arg(long, default_value_t = 640)]
         height: usize,
     },
@@ -44,6 +49,7 @@ pub enum RenderCommand {
         /// Panel size in pixels (square).
         #[arg(long, default_value_t = 360)]
         size: usize,
+        /// Output PNG.
         #[arg(long)]
         out: PathBuf,
     },

@@ -25,6 +25,7 @@ pub enum ScansCommand {
         /// Output scans file (.safetensors or .json).
         #[arg(long)]
         out: PathBuf,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -32,6 +33,7 @@ pub enum ScansCommand {
     Info {
         /// A scans file (.safetensors or .json).
         file: PathBuf,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },

@@ -10,11 +10,13 @@ pub enum SensorCommand {
         /// hemisphere, palm, elbow, or a manifold file (.json or .toml).
         #[arg(default_value = "hemisphere")]
         sensor: String,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
     /// Write a sensor as a manifold file (.json or .toml, metres).
     Export {
+        /// hemisphere, palm, elbow, or a manifold file (.json or .toml).
         #[arg(default_value = "hemisphere")]
         sensor: String,
         /// Output file (.json or .toml; .json with --reference).
@@ -30,6 +32,7 @@ pub enum SensorCommand {
         /// The radius (m) the positions are divided by, with --reference.
         #[arg(long, default_value_t = proximity3d_sensor::reference::DEFAULT_RADIUS)]
         radius: f64,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -50,18 +53,22 @@ pub enum SensorCommand {
         /// Output manifold file (.json or .toml), in metres.
         #[arg(long)]
         out: PathBuf,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
     /// Draw a sensor: surface, sites, frames (t¹ red, t² green, n blue) and graph.
     Render {
+        /// hemisphere, palm, elbow, or a manifold file (.json or .toml).
         #[arg(default_value = "hemisphere")]
         sensor: String,
         /// Output PNG.
         #[arg(long)]
         out: PathBuf,
+        /// Image width in pixels.
         #[arg(long, default_value_t = 900)]
         width: usize,
+        /// Image height in pixels.
         #[arg(long, default_value_t = 700)]
         height: usize,
         /// Draw the electrodes instead: the weft and warp strips of the physics

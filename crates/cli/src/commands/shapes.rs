@@ -11,6 +11,7 @@ use serde::Serialize;
 pub enum ShapesCommand {
     /// List the shape families.
     List {
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -25,6 +26,7 @@ pub enum ShapesCommand {
         /// How many shapes.
         #[arg(long, default_value_t = 15)]
         count: u64,
+        /// Seed of the first shape; shape i uses seed + i.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Marching-cubes cells along the longest side (default 96; 224 for
@@ -40,6 +42,7 @@ pub enum ShapesCommand {
         /// Mesh format: ply, obj or glb.
         #[arg(long, default_value = "ply")]
         format: String,
+        /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
     },

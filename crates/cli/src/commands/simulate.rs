@@ -86,6 +86,7 @@ pub struct Args {
     /// Also draw the scan set and three fields to a PNG.
     #[arg(long)]
     png: Option<PathBuf>,
+    /// Print the result as one JSON object on stdout.
     #[arg(long)]
     json: bool,
 }

@@ -58,8 +58,10 @@ pub struct PriorArgs {
     /// Override the number of procedural training shapes.
     #[arg(long)]
     procedural: Option<usize>,
+    /// The seed of the initialisation and of every draw (over the config's).
     #[arg(long)]
     seed: Option<u64>,
+    /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
 }
