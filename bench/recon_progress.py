@@ -1,7 +1,8 @@
 """Validation CD against samples seen, for reconstructor training runs.
 
     python3 bench/recon_progress.py OUT.png RUN_DIR[=label] [RUN_DIR[=label] ...]
-        [--snapshot MODEL_DIR:EVAL_DIR[=label] ...] [--batch 8]
+        [--snapshot MODEL_DIR:EVAL_DIR[=label] ...] [--parent MODEL_DIR ...]
+        [--point label:SAMPLES:CD ...] [--batch 8]
 
 Reads each run's history (`checkpoint/state.json`, written by `proximity3d train
 recon`): at every validation, the decoder's Chamfer term on the validation batches
@@ -13,8 +14,12 @@ That curve is noisy: a few validation batches. `--snapshot` adds a second panel
 with the evaluated CD-L2² of exported snapshots (`train recon --export` into
 MODEL_DIR, then `eval --views 64` into EVAL_DIR): the network-alone row at V = 64
 of EVAL_DIR/summary.json, at training.steps × --batch samples (from
-MODEL_DIR/model.toml). Snapshots with the same label are joined by a line.
-Prints the points as JSON lines too.
+MODEL_DIR/model.toml). A model trained with `--init-from` counts its parent's
+samples too: its `initialised_from` hash is looked up among the snapshots' and
+the `--parent` models' weights, recursively (a parent that is not given is an
+error, not a silent zero). `--point` adds a recorded value (a run whose folder is
+gone, from docs/recon.md's tables) to that panel. Snapshots and points with the
+same label are joined by a line. Prints the points as JSON lines too.
 """
 
 import json
@@ -35,10 +40,32 @@ def load(run: Path):
     return [(v["step"] * batch, v["chamfer"], v["total"]) for v in state["val"]]
 
 
-def snapshot(arg: str, batch: int):
+def model_toml(model: Path):
+    return tomllib.loads((model / "model.toml").read_text())
+
+
+def cumulative_steps(model: Path, by_sha: dict) -> int:
+    """Steps of `model` plus those of the models it was initialised from."""
+    m = model_toml(model)
+    steps = m["training"]["steps"]
+    parent = m.get("initialised_from")
+    seen = {m["weights_sha256"]}
+    while parent:
+        if parent not in by_sha:
+            sys.exit(f"{model}: initialised from weights {parent[:12]}…, which no --snapshot or --parent names")
+        if parent in seen:
+            sys.exit(f"{model}: its initialised_from chain loops")
+        seen.add(parent)
+        p = by_sha[parent]
+        steps += p["training"]["steps"]
+        parent = p.get("initialised_from")
+    return steps
+
+
+def snapshot(arg: str, batch: int, by_sha: dict):
     spec, _, label = arg.partition("=")
     model, _, ev = spec.partition(":")
-    steps = tomllib.loads((Path(model) / "model.toml").read_text())["training"]["steps"]
+    steps = cumulative_steps(Path(model), by_sha)
     summary = json.loads((Path(ev) / "summary.json").read_text())
     row = next(
         r for r in summary["rows"] if r["views"] == 64 and "+" not in r["method"] and r["method"] != "hull"
@@ -53,37 +80,57 @@ def main():
         i = args.index("--batch")
         batch = int(args[i + 1])
         del args[i : i + 2]
-    snaps = []
-    while "--snapshot" in args:
-        i = args.index("--snapshot")
-        snaps.append(args[i + 1])
-        del args[i : i + 2]
-    if len(args) < 2 and not (args and snaps):
+    def take(flag):
+        got = []
+        while flag in args:
+            i = args.index(flag)
+            got.append(args[i + 1])
+            del args[i : i + 2]
+        return got
+
+    snaps = take("--snapshot")
+    parents = take("--parent")
+    points = []
+    for p in take("--point"):
+        label, samples, cd = p.rsplit(":", 2)
+        points.append((label, int(samples), float(cd)))
+    by_sha = {}
+    for m in [s.partition("=")[0].partition(":")[0] for s in snaps] + parents:
+        t = model_toml(Path(m))
+        by_sha[t["weights_sha256"]] = t
+    second = bool(snaps or points)
+    if len(args) < 2 and not (args and second):
         sys.exit(__doc__)
     out = Path(args[0])
-    fig, axes = plt.subplots(1, 2 if snaps else 1, figsize=(11 if snaps else 6.4, 4.0), dpi=120)
-    ax = axes[0] if snaps else axes
-    for arg in args[1:]:
-        path, _, label = arg.partition("=")
-        run = Path(path)
-        points = load(run)
-        label = label or run.name
-        for samples, cd, total in points:
-            print(json.dumps({"run": label, "samples": samples, "val_cd": cd, "val_loss": total}))
-        if points:
-            ax.plot([p[0] for p in points], [p[1] for p in points], marker="o", label=label)
-    ax.set_xlabel("samples seen")
-    ax.set_ylabel("validation Chamfer term through the decoder")
-    ax.set_yscale("log")
-    ax.grid(True, which="both", alpha=0.3)
-    if args[1:]:
+    runs = args[1:]
+    panels = int(bool(runs)) + int(second)
+    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 4.0), dpi=120, squeeze=False)
+    axes = list(axes[0])
+    if runs:
+        ax = axes.pop(0)
+        for arg in runs:
+            path, _, label = arg.partition("=")
+            run = Path(path)
+            hist = load(run)
+            label = label or run.name
+            for samples, cd, total in hist:
+                print(json.dumps({"run": label, "samples": samples, "val_cd": cd, "val_loss": total}))
+            if hist:
+                ax.plot([p[0] for p in hist], [p[1] for p in hist], marker="o", label=label)
+        ax.set_xlabel("samples seen")
+        ax.set_ylabel("validation Chamfer term through the decoder")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
         ax.legend()
-    if snaps:
-        bx = axes[1]
+    if second:
+        bx = axes[0]
         series = {}
         for arg in snaps:
-            label, samples, cd = snapshot(arg, batch)
+            label, samples, cd = snapshot(arg, batch, by_sha)
             print(json.dumps({"snapshot": label, "samples": samples, "cd_l2": cd}))
+            series.setdefault(label, []).append((samples, cd))
+        for label, samples, cd in points:
+            print(json.dumps({"recorded": label, "samples": samples, "cd_l2": cd}))
             series.setdefault(label, []).append((samples, cd))
         for label, pts in series.items():
             pts.sort()
