@@ -44,9 +44,10 @@ def model_toml(model: Path):
     return tomllib.loads((model / "model.toml").read_text())
 
 
-def cumulative_steps(model: Path, by_sha: dict) -> int:
-    """Steps of `model` plus those of the models it was initialised from."""
-    m = model_toml(model)
+def cumulative_steps(m: dict, by_sha: dict) -> int:
+    """Steps of the model `m` (its model.toml) plus those of the models it was
+    initialised from."""
+    model = m["path"]
     steps = m["training"]["steps"]
     parent = m.get("initialised_from")
     seen = {m["weights_sha256"]}
@@ -62,10 +63,10 @@ def cumulative_steps(model: Path, by_sha: dict) -> int:
     return steps
 
 
-def snapshot(arg: str, batch: int, by_sha: dict):
+def snapshot(arg: str, batch: int, models: dict, by_sha: dict):
     spec, _, label = arg.partition("=")
     model, _, ev = spec.partition(":")
-    steps = cumulative_steps(Path(model), by_sha)
+    steps = cumulative_steps(models[Path(model)], by_sha)
     summary = json.loads((Path(ev) / "summary.json").read_text())
     row = next(
         r for r in summary["rows"] if r["views"] == 64 and "+" not in r["method"] and r["method"] != "hull"
@@ -75,11 +76,7 @@ def snapshot(arg: str, batch: int, by_sha: dict):
 
 def main():
     args = sys.argv[1:]
-    batch = 8
-    if "--batch" in args:
-        i = args.index("--batch")
-        batch = int(args[i + 1])
-        del args[i : i + 2]
+
     def take(flag):
         got = []
         while flag in args:
@@ -88,16 +85,17 @@ def main():
             del args[i : i + 2]
         return got
 
+    batch = int((take("--batch") or [8])[-1])
     snaps = take("--snapshot")
     parents = take("--parent")
     points = []
     for p in take("--point"):
         label, samples, cd = p.rsplit(":", 2)
         points.append((label, int(samples), float(cd)))
-    by_sha = {}
+    models = {}
     for m in [s.partition("=")[0].partition(":")[0] for s in snaps] + parents:
-        t = model_toml(Path(m))
-        by_sha[t["weights_sha256"]] = t
+        models[Path(m)] = model_toml(Path(m)) | {"path": Path(m)}
+    by_sha = {t["weights_sha256"]: t for t in models.values()}
     second = bool(snaps or points)
     if len(args) < 2 and not (args and second):
         sys.exit(__doc__)
@@ -126,7 +124,7 @@ def main():
         bx = axes[0]
         series = {}
         for arg in snaps:
-            label, samples, cd = snapshot(arg, batch, by_sha)
+            label, samples, cd = snapshot(arg, batch, models, by_sha)
             print(json.dumps({"snapshot": label, "samples": samples, "cd_l2": cd}))
             series.setdefault(label, []).append((samples, cd))
         for label, samples, cd in points:

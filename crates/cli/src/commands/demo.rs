@@ -27,7 +27,7 @@ pub struct Args {
     /// The procedural family when no --mesh is given (`shapes list`), or `hand`.
     #[arg(long, default_value = "branched")]
     family: String,
-    /// Seed of the procedural shape, the poses and the views.
+    /// Seed of the procedural shape and of the scan's poses.
     #[arg(long, default_value_t = 3)]
     seed: u64,
     /// Views to simulate and reconstruct from.
@@ -51,7 +51,7 @@ pub struct Args {
     /// shows the network alone.
     #[arg(long, default_value_t = RefineConfig::default().steps)]
     refine: usize,
-    /// Output folder (demo.md, meshes, pictures).
+    /// Output folder: the meshes, scans.safetensors, metrics.json and the pictures.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     /// Print the result as one JSON object on stdout.
