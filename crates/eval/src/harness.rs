@@ -61,6 +61,15 @@ impl Method {
                     if r.pull > 0.0 {
                         k += &format!(" pull {}", r.pull);
                     }
+                    if r.gains {
+                        k += &format!(" gains {}", r.gain_prior);
+                    }
+                    if r.pose_rotation > 0.0 && r.pose_translation > 0.0 {
+                        k += &format!(
+                            " poses {} {} {}",
+                            r.pose_rotation, r.pose_translation, r.pose_prior
+                        );
+                    }
                 }
                 if prior.file.weights_sha256 != model.file.prior_sha256 {
                     k += &format!(" prior {}", prior.file.weights_sha256);

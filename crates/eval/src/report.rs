@@ -219,6 +219,7 @@ pub fn write_report(
             "resolution": spec.resolution,
             "seed": spec.seed,
             "perturbed": spec.perturb.is_some(),
+            "perturbation": spec.perturb,
             "calibrated": spec.calibration.is_some(),
             "rows": r.rows,
             "floor": r.floor,
@@ -238,10 +239,17 @@ pub fn write_report(
         r.emd_points,
         spec.resolution
     );
-    if spec.perturb.is_some() {
-        md +=
+    if let Some(p) = &spec.perturb {
+        md += &format!(
             "Every scan was perturbed as a real sensor's before any method saw it (`--perturbed`, \
-               docs/metrics.md).\n\n";
+             docs/metrics.md): gain ×(1 ± {}) per channel, N(0, {}²) per reading, {} % dead channels, \
+             poses told {:.2}° and {} mm off.\n\n",
+            p.gain,
+            p.noise,
+            100.0 * p.dead,
+            p.rotation.to_degrees(),
+            1000.0 * p.translation
+        );
     }
     if spec.calibration.is_some() {
         md += "Every scan's fields were mapped into the prior's units before any method saw them: \

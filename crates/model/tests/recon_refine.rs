@@ -8,7 +8,8 @@ use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::model::Prior;
 use proximity3d_model::recon::refine::{
-    certified_free, objective, refine, LatticeForward, Measured, RefineConfig, SdfLattice,
+    certified_free, channel_gains, misfit, objective, refine, LatticeForward, Measured,
+    RefineConfig, SdfLattice,
 };
 use proximity3d_model::recon::Reconstructor;
 use proximity3d_sensor::{Pose, SensingManifold};
@@ -102,8 +103,9 @@ fn the_lattice_forward_model_matches_the_simulator_on_a_sphere() {
     );
 }
 
-#[test]
-fn the_misfit_gradient_is_its_finite_difference() {
+/// The misfit's lattice gradient against central differences, for `cfg` and
+/// the measured field `measured` (one view).
+fn check_misfit_gradient(cfg: &RefineConfig, measured: Vec<f32>) {
     let tau = 0.0175;
     let lat = sphere_lattice(32, 0.035, tau);
     let sensor = SensingManifold::load("hemisphere").unwrap().0;
@@ -112,14 +114,9 @@ fn the_misfit_gradient_is_its_finite_difference() {
         DVec3::new(0.0, 0.0, -0.035 - 0.015 - 0.05),
     )];
     let fwd = LatticeForward::new(&sensor, &poses, 16, 1, 0.03, tau);
-    let measured = vec![vec![0.2f32; sensor.len()]];
+    let measured = vec![measured];
     let free = vec![vec![false; sensor.len()]];
-    let cfg = RefineConfig {
-        huber: 10.0,
-        hinge: 0.0,
-        ..RefineConfig::default()
-    };
-    let (f0, _, grad) = objective(&fwd, &lat, &measured, &free, 1.0, &cfg);
+    let (f0, _, grad) = objective(&fwd, &lat, &measured, &free, 1.0, cfg);
     // The vertices with the largest gradients, moved one at a time.
     let mut order: Vec<usize> = (0..grad.len()).filter(|&i| grad[i] != 0.0).collect();
     assert!(order.len() > 20, "{} vertices got a gradient", order.len());
@@ -131,8 +128,8 @@ fn the_misfit_gradient_is_its_finite_difference() {
         up.values[i] += e as f32;
         let mut down = sphere_lattice(32, 0.035, tau);
         down.values[i] -= e as f32;
-        let fu = objective(&fwd, &up, &measured, &free, 1.0, &cfg).0;
-        let fdn = objective(&fwd, &down, &measured, &free, 1.0, &cfg).0;
+        let fu = objective(&fwd, &up, &measured, &free, 1.0, cfg).0;
+        let fdn = objective(&fwd, &down, &measured, &free, 1.0, cfg).0;
         let fd = (fu - fdn) / (2.0 * e);
         assert!(
             (fd - grad[i]).abs() < 0.1 * grad[i].abs() + 1e-6,
@@ -142,6 +139,154 @@ fn the_misfit_gradient_is_its_finite_difference() {
         checked += 1;
     }
     assert_eq!(checked, 8);
+}
+
+#[test]
+fn the_misfit_gradient_is_its_finite_difference() {
+    let cfg = RefineConfig {
+        huber: 10.0,
+        hinge: 0.0,
+        ..RefineConfig::default()
+    };
+    let n = SensingManifold::load("hemisphere").unwrap().0.len();
+    check_misfit_gradient(&cfg, vec![0.2f32; n]);
+}
+
+#[test]
+fn the_misfit_gradient_holds_with_fitted_gains() {
+    // With the gains at the misfit's minimum, the shape's gradient is the
+    // misfit's with the gains held: the finite differences refit them.
+    let cfg = RefineConfig {
+        huber: 10.0,
+        hinge: 0.0,
+        gains: true,
+        gain_prior: 0.01,
+        ..RefineConfig::default()
+    };
+    let n = SensingManifold::load("hemisphere").unwrap().0.len();
+    let measured = (0..n).map(|j| 0.1 + 0.002 * (j % 50) as f32).collect();
+    check_misfit_gradient(&cfg, measured);
+}
+
+#[test]
+fn the_misfit_gradient_in_each_pose_is_its_finite_difference() {
+    let tau = 0.0175;
+    let lat = sphere_lattice(32, 0.035, tau);
+    let sensor = SensingManifold::load("hemisphere").unwrap().0;
+    let given = Pose::new(
+        glam::DMat3::from_rotation_y(0.15),
+        DVec3::new(0.004, -0.002, -0.035 - 0.013 - 0.05),
+    );
+    let measured = vec![(0..sensor.len())
+        .map(|j| 0.1 + 0.002 * (j % 50) as f32)
+        .collect::<Vec<f32>>()];
+    let free = vec![vec![false; sensor.len()]];
+    let cfg = RefineConfig {
+        huber: 10.0,
+        hinge: 0.0,
+        ..RefineConfig::default()
+    };
+    let at = |p: Pose| {
+        let fwd = LatticeForward::new(&sensor, &[p], 16, 1, 0.03, tau);
+        misfit(&fwd, &lat, &measured, &free, 1.0, &cfg)
+    };
+    let grad = at(given).poses[0];
+    assert!(
+        grad.iter().any(|g| g.abs() > 1e-3),
+        "no pose gradient: {grad:?}"
+    );
+    for d in 0..6 {
+        let e = if d < 3 { 1e-5 } else { 1e-4 };
+        let moved = |s: f64| {
+            let mut v = [0.0; 3];
+            v[d % 3] = s * e;
+            let v = DVec3::from(v);
+            if d < 3 {
+                Pose::new(given.rotation, given.translation + v)
+            } else {
+                let turn = glam::DMat3::from_axis_angle(v.normalize(), v.length());
+                Pose::new(turn * given.rotation, given.translation)
+            }
+        };
+        let fd = (at(moved(1.0)).fit - at(moved(-1.0)).fit) / (2.0 * e);
+        // Shifts (m) and turns (rad) have their own scales.
+        let group = if d < 3 { &grad[..3] } else { &grad[3..] };
+        let scale = group.iter().fold(0f64, |a, g| a.max(g.abs()));
+        assert!(
+            scale > 1e-4,
+            "component {d}: no gradient in its group {grad:?}"
+        );
+        assert!(
+            (fd - grad[d]).abs() < 0.1 * grad[d].abs() + 0.02 * scale,
+            "pose component {d}: finite difference {fd} against {}",
+            grad[d]
+        );
+    }
+}
+
+#[test]
+fn fitted_gains_find_a_scaled_and_a_dead_channel() {
+    let tau = 0.0175;
+    let lat = sphere_lattice(32, 0.035, tau);
+    let sensor = SensingManifold::load("hemisphere").unwrap().0;
+    let poses: Vec<Pose> = (0..6)
+        .map(|k| {
+            let a = k as f64 * 0.3;
+            Pose::new(
+                glam::DMat3::from_rotation_x(0.2 * a),
+                DVec3::new(0.004 * a, 0.0, -0.035 - 0.012 - 0.05),
+            )
+        })
+        .collect();
+    let fwd = LatticeForward::new(&sensor, &poses, 32, 1, 0.03, tau);
+    let clean: Vec<Vec<f64>> = fwd
+        .fields(&lat)
+        .iter()
+        .map(|v| v.iter().map(|&g| g as f64).collect())
+        .collect();
+    // The channel that feels most, read 20 % high; the next one dead.
+    let felt: Vec<f64> = (0..sensor.len())
+        .map(|j| clean.iter().map(|v| v[j]).sum())
+        .collect();
+    let mut order: Vec<usize> = (0..sensor.len()).collect();
+    order.sort_by(|&a, &b| felt[b].total_cmp(&felt[a]));
+    let (hot, dead) = (order[0], order[1]);
+    assert!(
+        felt[dead] > 0.5,
+        "the sphere is barely felt ({})",
+        felt[dead]
+    );
+    let measured: Vec<Vec<f32>> = clean
+        .iter()
+        .map(|v| {
+            v.iter()
+                .enumerate()
+                .map(|(j, &g)| match j {
+                    j if j == hot => 1.2 * g as f32,
+                    j if j == dead => 0.0,
+                    _ => g as f32,
+                })
+                .collect()
+        })
+        .collect();
+    let cfg = RefineConfig {
+        gains: true,
+        gain_prior: 1e-4,
+        ..RefineConfig::default()
+    };
+    let a = channel_gains(&clean, &measured, &cfg);
+    assert!(
+        (a[hot] - 1.2).abs() < 0.01,
+        "gain {} for a 1.2 channel",
+        a[hot]
+    );
+    assert!(a[dead] < 0.01, "gain {} for a dead channel", a[dead]);
+    let others = (0..sensor.len()).filter(|&j| j != hot && j != dead);
+    assert!(others.clone().all(|j| (a[j] - 1.0).abs() < 1e-6));
+    let off = RefineConfig::default();
+    assert!(channel_gains(&clean, &measured, &off)
+        .iter()
+        .all(|&g| g == 1.0));
 }
 
 #[test]
@@ -274,6 +419,65 @@ fn refinement_lowers_the_misfit_and_the_chamfer_distance_and_is_deterministic() 
     let (z1, _) = run(1);
     assert_eq!(z1.features, zr.features);
     assert_eq!(run(2).0.features, zr.features);
+}
+
+#[test]
+fn refining_gains_and_poses_too_is_deterministic_and_stays_near_the_poses_given() {
+    let prior = Prior::load(&bundled("prior")).unwrap();
+    let model = Reconstructor::load(&bundled("recon-hemisphere-gnomonic")).unwrap();
+    let sensor = model.sensor.clone();
+    let (_, poses, fields) = scanned(&sensor);
+    let scans = proximity3d_sim::scan_set::ScanSet::from_views(
+        &sensor,
+        "prior",
+        poses.clone(),
+        fields.clone(),
+        Default::default(),
+    );
+    let views: Vec<usize> = (0..poses.len()).collect();
+    let z = model.predict(&scans, &views).latent;
+    let m = Measured {
+        sensor: &sensor,
+        poses: &poses,
+        fields: &fields,
+        scale: 1.0,
+    };
+    let cfg = RefineConfig {
+        steps: 12,
+        gains: true,
+        pose_rotation: 1f64.to_radians(),
+        pose_translation: 0.001,
+        ..RefineConfig::default()
+    };
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                refine(
+                    &prior,
+                    &z,
+                    &model.file.feature_scale.std,
+                    &m,
+                    &cfg,
+                    &mut |_, _| {},
+                )
+                .unwrap()
+            })
+    };
+    let (z2, report) = run(2);
+    eprintln!("refine with gains and poses: {report:?}");
+    assert!(report.misfit[1] < report.misfit[0], "{report:?}");
+    let [turn, shift] = report.pose_correction;
+    assert!(
+        turn > 0.0 && shift > 0.0,
+        "the poses did not move: {report:?}"
+    );
+    assert!(turn < 3.0 && shift < 3.0, "the poses ran off: {report:?}");
+    let (z1, r1) = run(1);
+    assert_eq!(z1.features, z2.features);
+    assert_eq!(r1.pose_correction, report.pose_correction);
 }
 
 #[test]

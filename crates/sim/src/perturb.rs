@@ -14,6 +14,7 @@ use crate::scan_set::ScanSet;
 
 /// How far a perturbed scan departs from the simulator.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Perturbation {
     /// Each channel's gain is drawn from ×(1 ± gain), once per scan.
     pub gain: f64,

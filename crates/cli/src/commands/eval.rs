@@ -63,6 +63,11 @@ pub struct Args {
     /// channels, poses told 1° and 1 mm off (docs/metrics.md). Use its own --out.
     #[arg(long)]
     perturbed: bool,
+    /// The perturbation's settings, implying --perturbed: a TOML file with any
+    /// of gain, noise, dead (a share of the channels), rotation (rad) and
+    /// translation (m), the rest at --perturbed's values; 0 turns one off.
+    #[arg(long, value_name = "FILE")]
+    perturb_config: Option<PathBuf>,
     /// Map every scan's fields into the prior's units before any method sees
     /// them, for fields the network was not trained on (physics, a sensor): a
     /// per-channel linear fit g ≈ a·C + b over this dataset's `train` split,
@@ -75,7 +80,8 @@ pub struct Args {
     #[arg(long, default_value_t = RefineConfig::default().steps)]
     refine: usize,
     /// The refinement's other settings: a TOML file with any fields of
-    /// `RefineConfig` (lr, rays, ray_seed, lattice, anchor, hinge, huber;
+    /// `RefineConfig` (lr, rays, ray_seed, lattice, anchor, hinge, huber, pull,
+    /// gains, gain_prior, pose_rotation, pose_translation, pose_prior;
     /// docs/recon.md), the rest at their defaults.
     #[arg(long, value_name = "FILE")]
     refine_config: Option<PathBuf>,
@@ -131,9 +137,11 @@ pub fn run(a: Args) -> Result<()> {
     };
     let spec = EvalSpec {
         calibration,
-        perturb: a
-            .perturbed
-            .then(proximity3d_sim::perturb::Perturbation::default),
+        perturb: match (&a.perturb_config, a.perturbed) {
+            (Some(f), _) => Some(super::settings_file(Some(f), "a perturbation")?),
+            (None, true) => Some(proximity3d_sim::perturb::Perturbation::default()),
+            (None, false) => None,
+        },
         data: a.data.clone(),
         split: a.split.clone(),
         views: a.views.clone(),

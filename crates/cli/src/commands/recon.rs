@@ -308,7 +308,9 @@ pub struct ReconstructArgs {
     #[arg(long, default_value_t = RefineConfig::default().steps)]
     refine: usize,
     /// The refinement's other settings: a TOML file with any fields of
-    /// `RefineConfig` (docs/recon.md), the rest at their defaults.
+    /// `RefineConfig` (lr, rays, ray_seed, lattice, anchor, hinge, huber, pull,
+    /// gains, gain_prior, pose_rotation, pose_translation, pose_prior;
+    /// docs/recon.md), the rest at their defaults.
     #[arg(long, value_name = "FILE")]
     refine_config: Option<PathBuf>,
     /// Print the result as one JSON object on stdout.

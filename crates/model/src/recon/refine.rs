@@ -13,11 +13,14 @@
 //! differentiates the hits.
 //!
 //! The objective is
-//!   mean_ij ρ_δ((ĝ_ij − g_ij) / σ) + λ mean ‖(z − ẑ) / σ_f‖² + μ hinge,
+//!   mean_ij ρ_δ((a_j ĝ_ij − g_ij) / σ) + λ mean ‖(z − ẑ) / σ_f‖² + μ hinge,
 //! with ρ_δ the Huber loss (robust to dead channels, gain spread and noise), σ
 //! the network's input scale (1 for proximity inputs), σ_f the latent's
 //! per-channel scale, and the hinge the depth of decoded matter inside the
-//! free space that zero readings certify.
+//! free space that zero readings certify. Two options for a real sensor:
+//! a gain a_j per channel fitted in closed form each step (1 otherwise), and
+//! each view's pose refined beside the shape (a tracker's error), pulled
+//! towards the pose given.
 
 use std::time::Instant;
 
@@ -62,6 +65,25 @@ pub struct RefineConfig {
     pub pull: f64,
     /// d_max (m), the reach of a ray; the scans' own when they record one.
     pub d_max: f64,
+    /// Fit a gain a_j per channel beside the shape (the misfit compares
+    /// a_j · ĝ_ij with g_ij): a real sensor's channels differ in gain, a
+    /// dead one has a gain of 0, and without a_j the shape bends to explain
+    /// either.
+    pub gains: bool,
+    /// κ, the pull of each gain towards 1, in squared readings: a_j =
+    /// (Σ_i ĝ_ij g_ij + κ) / (Σ_i ĝ_ij² + κ). (0.02 / 0.1)² when the
+    /// model's misfit is about 0.02 and gains spread by about 10 %.
+    pub gain_prior: f64,
+    /// σ_r (rad), how far each view's pose may be off in rotation: each
+    /// view's pose is refined beside the shape, a rotation about the
+    /// sensor's origin and a shift, pulled towards the pose given (0: poses
+    /// held as given). A tracker's error otherwise bends the shape.
+    pub pose_rotation: f64,
+    /// σ_t (m), the same for the shift.
+    pub pose_translation: f64,
+    /// κ_p, the weight of each view's pose prior ½(|ω/σ_r|² + |u/σ_t|²)
+    /// against one felt reading's misfit.
+    pub pose_prior: f64,
 }
 
 impl Default for RefineConfig {
@@ -77,12 +99,18 @@ impl Default for RefineConfig {
             huber: 0.05,
             pull: 0.0,
             d_max: 0.03,
+            gains: false,
+            gain_prior: 0.04,
+            pose_rotation: 0.0,
+            pose_translation: 0.0,
+            pose_prior: 0.1,
         }
     }
 }
 
 /// What one refinement did.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
 pub struct RefineReport {
     /// Steps taken.
     pub steps: usize,
@@ -98,6 +126,9 @@ pub struct RefineReport {
     pub backward_s: f64,
     /// Seconds in the optimiser.
     pub optimiser_s: f64,
+    /// The views' pose corrections at the end: the mean rotation (degrees)
+    /// and shift (mm); 0 when poses are held.
+    pub pose_correction: [f64; 2],
 }
 
 /// The decoded truncated SDF on a regular lattice over the workspace: decoded
@@ -268,6 +299,9 @@ pub struct RayHit {
     /// For a miss, the trilinear weights at the march sample nearest to the
     /// surface (the smallest f), where a pull would make it hit.
     pub nearest: Vec<(usize, f64)>,
+    /// For a hit, its point p and ∂t/∂x = −∇f / (∇f · r), how the hit
+    /// distance moves as the ray is shifted rigidly by x (zero for a miss).
+    pub moved: (DVec3, DVec3),
 }
 
 /// The geometric prior on a decoded lattice, for the views of one scan.
@@ -280,6 +314,8 @@ pub struct LatticeForward {
     pub d_max: f64,
     /// The far value (τ) off the lattice.
     pub far: f64,
+    /// Per view, the sensor's origin (the centre its pose turns about).
+    pub centers: Vec<DVec3>,
 }
 
 /// One site's response and its derivatives.
@@ -292,6 +328,9 @@ struct SiteTerms {
     /// The pull of the rays that missed: ∂g/∂f as if each had hit at its
     /// sample nearest to the surface, with ∂t/∂f = 1.
     pull: Vec<(usize, f64)>,
+    /// ∂g/∂(u, ω): how g moves with the view's pose shifted by u and turned
+    /// by ω about the sensor's origin.
+    dpose: [f64; 6],
 }
 
 /// The smallest |∇f · r| the implicit rule divides by: a grazing hit moves
@@ -326,6 +365,7 @@ impl LatticeForward {
             directions: hemisphere_directions(rays.max(1), seed),
             d_max,
             far,
+            centers: poses.iter().map(|p| p.translation).collect(),
         }
     }
 
@@ -346,6 +386,7 @@ impl LatticeForward {
                 t: 0.0,
                 dt: Vec::new(),
                 nearest: Vec::new(),
+                moved: (o, DVec3::ZERO),
             };
         }
         let step = 0.5 * lat.h;
@@ -370,6 +411,7 @@ impl LatticeForward {
                     t: self.d_max,
                     dt: Vec::new(),
                     nearest,
+                    moved: (o, DVec3::ZERO),
                 };
             }
             // No zero lies within f / L of a point where the value is f (the
@@ -395,6 +437,7 @@ impl LatticeForward {
                         t,
                         dt: Vec::new(),
                         nearest: Vec::new(),
+                        moved: (o + dir * t, DVec3::ZERO),
                     };
                 };
                 let slope = s.grad.dot(dir).min(-MIN_SLOPE);
@@ -409,6 +452,7 @@ impl LatticeForward {
                     t,
                     dt,
                     nearest: Vec::new(),
+                    moved: (o + dir * t, -s.grad / slope),
                 };
             }
             if fb < closest.0 {
@@ -422,16 +466,18 @@ impl LatticeForward {
     pub fn fields(&self, lat: &SdfLattice) -> Vec<Vec<f32>> {
         self.sites
             .par_iter()
-            .map(|view| {
+            .zip(&self.centers)
+            .map(|(view, c)| {
                 view.iter()
-                    .map(|(x, r)| self.site(lat, *x, r, false).g as f32)
+                    .map(|(x, r)| self.site(lat, *x, r, *c, false).g as f32)
                     .collect()
             })
             .collect()
     }
 
-    /// g at one site, and when `grad` its derivatives per vertex.
-    fn site(&self, lat: &SdfLattice, x: DVec3, r: &DMat3, grad: bool) -> SiteTerms {
+    /// g at one site, and when `grad` its derivatives per vertex and in the
+    /// pose of its view, whose sensor origin is `c`.
+    fn site(&self, lat: &SdfLattice, x: DVec3, r: &DMat3, c: DVec3, grad: bool) -> SiteTerms {
         let mut out = SiteTerms::default();
         if !self.in_reach(lat, x) {
             return out;
@@ -443,6 +489,18 @@ impl LatticeForward {
             num += w * (1.0 - hit.t / self.d_max);
             den += w;
             if grad {
+                // A rigid motion of the view moves the hit point p by
+                // u + ω × (p − c), and t by ∂t/∂x · that.
+                let (p, dx) = hit.moved;
+                let k = -w / self.d_max;
+                let turn = (p - c).cross(dx);
+                for (a, v) in out
+                    .dpose
+                    .iter_mut()
+                    .zip([dx.x, dx.y, dx.z, turn.x, turn.y, turn.z])
+                {
+                    *a += k * v;
+                }
                 out.dg
                     .extend(hit.dt.into_iter().map(|(c, v)| (c, -w * v / self.d_max)));
                 out.pull.extend(
@@ -454,6 +512,9 @@ impl LatticeForward {
         }
         for g in out.dg.iter_mut().chain(out.pull.iter_mut()) {
             g.1 /= den;
+        }
+        for a in &mut out.dpose {
+            *a /= den;
         }
         out.g = num / den;
         out
@@ -492,9 +553,9 @@ impl LatticeForward {
     }
 }
 
-/// Which readings certify free space: a zero reading (below `1e-4`) whose
-/// graph neighbours mostly read zero too, so that a dead channel inside the
-/// object's footprint certifies nothing ([`SensingManifold::certified_free`]).
+/// Which readings certify free space: a zero reading (below `1e-4`) whose graph neighbours mostly read zero too, so that a dead
+/// channel inside the object's footprint certifies nothing
+/// ([`SensingManifold::certified_free`]).
 pub fn certified_free(sensor: &SensingManifold, field: &[f32]) -> Vec<bool> {
     free_among(&sensor.neighbours(), field)
 }
@@ -504,8 +565,8 @@ fn free_among(neighbours: &[Vec<u32>], field: &[f32]) -> Vec<bool> {
     proximity3d_sensor::manifold::certified_free_among(neighbours, field, |g| g < 1e-4, 0.5)
 }
 
-/// One view's misfit, hinge and sparse gradient.
-type ViewTerms = (f64, f64, Vec<(usize, f64)>);
+/// One view's misfit, hinge, sparse gradient and pose gradient.
+type ViewTerms = (f64, f64, Vec<(usize, f64)>, [f64; 6]);
 
 /// The misfit of a lattice against measured fields: (Huber per felt reading,
 /// hinge per felt reading, the
@@ -519,6 +580,34 @@ pub fn objective(
     scale: f64,
     cfg: &RefineConfig,
 ) -> (f64, f64, Vec<f64>) {
+    let o = misfit(fwd, lat, measured, free, scale, cfg);
+    (o.fit, o.hinge, o.lattice)
+}
+
+/// What [`misfit`] gives.
+pub struct Misfit {
+    /// The Huber misfit per felt reading (with the gains' prior).
+    pub fit: f64,
+    /// The hinge per felt reading.
+    pub hinge: f64,
+    /// ∂(fit + μ · hinge)/∂f per lattice vertex.
+    pub lattice: Vec<f64>,
+    /// ∂fit/∂(u, ω) per view: its pose shifted by u, turned by ω about the
+    /// sensor's origin (the hinge's part is left out).
+    pub poses: Vec<[f64; 6]>,
+    /// Felt readings (the normaliser).
+    pub readings: usize,
+}
+
+/// [`objective`] with the gradient in each view's pose as well.
+pub fn misfit(
+    fwd: &LatticeForward,
+    lat: &SdfLattice,
+    measured: &[Vec<f32>],
+    free: &[Vec<bool>],
+    scale: f64,
+    cfg: &RefineConfig,
+) -> Misfit {
     // Per felt reading: most readings of a scan are zero and stay zero, and
     // averaging over them would make the misfit's scale depend on how much of
     // the dome faces away from the object.
@@ -528,23 +617,55 @@ pub fn objective(
         .filter(|&&g| g >= 1e-4)
         .count()
         .max(1);
+    let terms: Vec<Vec<SiteTerms>> = fwd
+        .sites
+        .par_iter()
+        .zip(&fwd.centers)
+        .map(|(view, c)| {
+            view.iter()
+                .map(|(x, r)| fwd.site(lat, *x, r, *c, true))
+                .collect()
+        })
+        .collect();
+    let predicted: Vec<Vec<f64>> = terms
+        .iter()
+        .map(|v| v.iter().map(|t| t.g).collect())
+        .collect();
+    let gains = channel_gains(&predicted, measured, cfg);
+    // The gains' pull towards 1, in the misfit's quadratic units, so that the
+    // gains are the misfit's minimiser wherever the Huber loss is quadratic
+    // and its gradient in the shape holds with the gains held.
+    let prior: f64 = if cfg.gains {
+        gains
+            .iter()
+            .map(|a| 0.5 * cfg.gain_prior * (a - 1.0).powi(2) / (scale * scale))
+            .sum()
+    } else {
+        0.0
+    };
     let per_view: Vec<ViewTerms> = fwd
         .sites
         .par_iter()
+        .zip(terms.into_par_iter())
         .zip(measured.par_iter().zip(free))
-        .map(|(view, (meas, free))| {
+        .map(|((view, terms), (meas, free))| {
             let (mut fit, mut hinge, mut grad) = (0.0, 0.0, Vec::new());
-            for (j, (x, r)) in view.iter().enumerate() {
-                let SiteTerms { g, dg, pull } = fwd.site(lat, *x, r, true);
-                let res = (g - meas[j] as f64) / scale;
+            let mut pose = [0f64; 6];
+            for (j, ((x, r), t)) in view.iter().zip(terms).enumerate() {
+                let SiteTerms { g, dg, pull, dpose } = t;
+                let a = gains[j];
+                let res = (a * g - meas[j] as f64) / scale;
                 let d = cfg.huber;
                 fit += if res.abs() <= d {
                     0.5 * res * res
                 } else {
                     d * (res.abs() - 0.5 * d)
                 };
-                let w = res.clamp(-d, d) / scale / readings as f64;
+                let w = a * res.clamp(-d, d) / scale / readings as f64;
                 grad.extend(dg.into_iter().map(|(c, v)| (c, w * v)));
+                for (p, d) in pose.iter_mut().zip(dpose) {
+                    *p += w * d;
+                }
                 // A site that read more than the shape gives: its missing rays
                 // pull the nearest decoded surface towards them.
                 if res < 0.0 && cfg.pull > 0.0 {
@@ -557,19 +678,55 @@ pub fn objective(
                     grad.extend(hg.into_iter().map(|(c, v)| (c, k * v)));
                 }
             }
-            (fit, hinge, grad)
+            (fit, hinge, grad, pose)
         })
         .collect();
     let mut total = vec![0f64; lat.values.len()];
-    let (mut fit, mut hinge) = (0.0, 0.0);
-    for (f, h, g) in per_view {
+    let (mut fit, mut hinge) = (prior, 0.0);
+    let mut poses = Vec::with_capacity(per_view.len());
+    for (f, h, g, p) in per_view {
         fit += f;
         hinge += h;
         for (c, v) in g {
             total[c] += v;
         }
+        poses.push(p);
     }
-    (fit / readings as f64, hinge / readings as f64, total)
+    Misfit {
+        fit: fit / readings as f64,
+        hinge: hinge / readings as f64,
+        lattice: total,
+        poses,
+        readings,
+    }
+}
+
+/// The gain a_j of each channel that best explains the measured readings
+/// with the predicted ones, pulled towards 1 by κ and held in [0, 2]; all 1
+/// when gains are not fitted. Closed form: the least-squares gain of
+/// Σ_i (a ĝ_ij − g_ij)² + κ (a − 1)².
+/// `predicted` is ĝ, [views][N].
+pub fn channel_gains(
+    predicted: &[Vec<f64>],
+    measured: &[Vec<f32>],
+    cfg: &RefineConfig,
+) -> Vec<f64> {
+    let n = predicted.first().map_or(0, Vec::len);
+    if !cfg.gains {
+        return vec![1.0; n];
+    }
+    let (mut gm, mut gg) = (vec![0f64; n], vec![0f64; n]);
+    for (view, meas) in predicted.iter().zip(measured) {
+        for (j, (&g, &m)) in view.iter().zip(meas).enumerate() {
+            gm[j] += g * m as f64;
+            gg[j] += g * g;
+        }
+    }
+    let k = cfg.gain_prior.max(1e-12);
+    gm.iter()
+        .zip(&gg)
+        .map(|(gm, gg)| ((gm + k) / (gg + k)).clamp(0.0, 2.0))
+        .collect()
 }
 
 /// An input that refinement cannot use.
@@ -632,7 +789,8 @@ pub fn refine(
         return Ok((z.clone(), report));
     }
     let tau = prior.model.decoder.truncation();
-    let fwd = LatticeForward::new(m.sensor, m.poses, cfg.rays, cfg.ray_seed, cfg.d_max, tau);
+    let mut fwd = LatticeForward::new(m.sensor, m.poses, cfg.rays, cfg.ray_seed, cfg.d_max, tau);
+    let mut poses = PoseCorrections::new(m.poses, cfg);
     let neighbours = m.sensor.neighbours();
     let free: Vec<Vec<bool>> = m
         .fields
@@ -658,7 +816,15 @@ pub fn refine(
         }
         report.decode_s += t0.elapsed().as_secs_f64();
         let t0 = Instant::now();
-        let (fit, hinge, grad) = objective(&fwd, &lat, m.fields, &free, m.scale, cfg);
+        if let Some(p) = &poses {
+            fwd = LatticeForward::new(m.sensor, &p.poses(), cfg.rays, cfg.ray_seed, cfg.d_max, tau);
+        }
+        let o = misfit(&fwd, &lat, m.fields, &free, m.scale, cfg);
+        let (fit, hinge, grad) = (
+            o.fit + poses.as_ref().map_or(0.0, |p| p.prior(o.readings)),
+            o.hinge,
+            o.lattice,
+        );
         report.rays_s += t0.elapsed().as_secs_f64();
         if step == 0 {
             report.misfit[0] = fit;
@@ -704,10 +870,112 @@ pub fn refine(
         let t2 = Instant::now();
         let lr = learning_rate(step, cfg.lr, 0, cfg.steps, 0.1);
         zt = zt - (adam.direction(g) * sigma.clone()).mul_scalar(lr);
+        if let Some(p) = &mut poses {
+            p.step(&o.poses, o.readings, lr);
+        }
         report.optimiser_s += t2.elapsed().as_secs_f64();
         report.steps = step + 1;
     }
+    if let Some(p) = &poses {
+        report.pose_correction = p.mean_correction();
+    }
     Ok((latent, report))
+}
+
+/// Each view's pose refined beside the shape: a shift u and a turn ω about
+/// the sensor's origin, in units of their σ, by Adam, pulled towards the
+/// poses given by κ_p ½ |q|² per view (against one felt reading's misfit).
+struct PoseCorrections {
+    /// The poses given.
+    given: Vec<Pose>,
+    /// q = (u / σ_t, ω / σ_r) per view.
+    q: Vec<[f64; 6]>,
+    /// Adam's moments.
+    m: Vec<[f64; 6]>,
+    v: Vec<[f64; 6]>,
+    k: i32,
+    sigma: [f64; 2],
+    kappa: f64,
+}
+
+impl PoseCorrections {
+    /// `None` when the poses are held.
+    fn new(given: &[Pose], cfg: &RefineConfig) -> Option<Self> {
+        (cfg.pose_rotation > 0.0 && cfg.pose_translation > 0.0).then(|| PoseCorrections {
+            given: given.to_vec(),
+            q: vec![[0.0; 6]; given.len()],
+            m: vec![[0.0; 6]; given.len()],
+            v: vec![[0.0; 6]; given.len()],
+            k: 0,
+            sigma: [cfg.pose_translation, cfg.pose_rotation],
+            kappa: cfg.pose_prior,
+        })
+    }
+
+    /// (u, ω) of view `i`, in metres and radians.
+    fn correction(&self, i: usize) -> (DVec3, DVec3) {
+        let q = &self.q[i];
+        (
+            DVec3::new(q[0], q[1], q[2]) * self.sigma[0],
+            DVec3::new(q[3], q[4], q[5]) * self.sigma[1],
+        )
+    }
+
+    /// The corrected poses: (exp(ω) R̄, b + u).
+    fn poses(&self) -> Vec<Pose> {
+        (0..self.given.len())
+            .map(|i| {
+                let (u, w) = self.correction(i);
+                let turn = if w.length() > 0.0 {
+                    DMat3::from_axis_angle(w.normalize(), w.length())
+                } else {
+                    DMat3::IDENTITY
+                };
+                let p = &self.given[i];
+                Pose::new(turn * p.rotation, p.translation + u)
+            })
+            .collect()
+    }
+
+    /// κ_p Σ_views ½ |q|², per felt reading like the misfit.
+    fn prior(&self, readings: usize) -> f64 {
+        let s: f64 = self.q.iter().flatten().map(|x| 0.5 * x * x).sum();
+        self.kappa * s / readings.max(1) as f64
+    }
+
+    /// One Adam step of size `lr` (in σ) on the misfit's gradient `grad`
+    /// (∂/∂(u, ω) per view) and the prior's.
+    fn step(&mut self, grad: &[[f64; 6]], readings: usize, lr: f64) {
+        const B1: f64 = 0.9;
+        const B2: f64 = 0.999;
+        self.k += 1;
+        let (c1, c2) = (1.0 - B1.powi(self.k), 1.0 - B2.powi(self.k));
+        let n = readings.max(1) as f64;
+        for (g, ((q, m), v)) in grad
+            .iter()
+            .zip(self.q.iter_mut().zip(&mut self.m).zip(&mut self.v))
+        {
+            for d in 0..6 {
+                // ∂/∂q = σ ∂/∂(u, ω), plus the prior's κ_p q / n.
+                let gq = g[d] * self.sigma[d / 3] + self.kappa * q[d] / n;
+                m[d] = B1 * m[d] + (1.0 - B1) * gq;
+                v[d] = B2 * v[d] + (1.0 - B2) * gq * gq;
+                q[d] -= lr * (m[d] / c1) / ((v[d] / c2).sqrt() + 1e-12);
+            }
+        }
+    }
+
+    /// The mean turn (degrees) and shift (mm) over the views.
+    fn mean_correction(&self) -> [f64; 2] {
+        let n = self.given.len().max(1) as f64;
+        let (mut r, mut t) = (0.0, 0.0);
+        for i in 0..self.given.len() {
+            let (u, w) = self.correction(i);
+            r += w.length().to_degrees();
+            t += 1000.0 * u.length();
+        }
+        [r / n, t / n]
+    }
 }
 
 /// The decoder's inputs for latent `z`'s layout and query points `q`.
