@@ -367,81 +367,98 @@ fn scanned(sensor: &SensingManifold) -> (TriMesh, Vec<Pose>, Vec<Vec<f32>>) {
     (mesh, poses, fields)
 }
 
-#[test]
-fn refinement_lowers_the_misfit_and_the_chamfer_distance_and_is_deterministic() {
-    let prior = Prior::load(&bundled("prior")).unwrap();
-    let model = Reconstructor::load(&bundled("recon-hemisphere-gnomonic")).unwrap();
-    let sensor = model.sensor.clone();
-    let (mesh, poses, fields) = scanned(&sensor);
-    let scans = proximity3d_sim::scan_set::ScanSet::from_views(
-        &sensor,
-        "prior",
-        poses.clone(),
-        fields.clone(),
-        Default::default(),
-    );
-    let views: Vec<usize> = (0..poses.len()).collect();
-    let z = model.predict(&scans, &views).latent;
-    let m = Measured {
-        sensor: &sensor,
-        poses: &poses,
-        fields: &fields,
-        scale: 1.0,
-    };
-    let opts = MetricOptions::default();
-    let before = evaluate(&prior.decode(&z, 96), &mesh, &opts).unwrap().cd_l2;
-    let cfg = RefineConfig::default();
-    let run = |threads: usize| {
+/// The bundled network's latent for the perturbed capsule scan, ready to be
+/// refined.
+struct Refinable {
+    prior: Prior,
+    model: Reconstructor,
+    mesh: TriMesh,
+    poses: Vec<Pose>,
+    fields: Vec<Vec<f32>>,
+    z: proximity3d_model::prior::model::Latent,
+}
+
+impl Refinable {
+    fn new() -> Self {
+        let prior = Prior::load(&bundled("prior")).unwrap();
+        let model = Reconstructor::load(&bundled("recon-hemisphere-gnomonic")).unwrap();
+        let (mesh, poses, fields) = scanned(&model.sensor);
+        let scans = proximity3d_sim::scan_set::ScanSet::from_views(
+            &model.sensor,
+            "prior",
+            poses.clone(),
+            fields.clone(),
+            Default::default(),
+        );
+        let views: Vec<usize> = (0..poses.len()).collect();
+        let z = model.predict(&scans, &views).latent;
+        Refinable {
+            prior,
+            model,
+            mesh,
+            poses,
+            fields,
+            z,
+        }
+    }
+
+    /// The refined latent and its report, on `threads` threads.
+    fn run(
+        &self,
+        cfg: &RefineConfig,
+        threads: usize,
+    ) -> (
+        proximity3d_model::prior::model::Latent,
+        proximity3d_model::recon::RefineReport,
+    ) {
+        let m = Measured {
+            sensor: &self.model.sensor,
+            poses: &self.poses,
+            fields: &self.fields,
+            scale: 1.0,
+        };
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap()
             .install(|| {
                 refine(
-                    &prior,
-                    &z,
-                    &model.file.feature_scale.std,
+                    &self.prior,
+                    &self.z,
+                    &self.model.file.feature_scale.std,
                     &m,
-                    &cfg,
+                    cfg,
                     &mut |_, _| {},
                 )
                 .unwrap()
             })
-    };
-    let (zr, report) = run(2);
-    let after = evaluate(&prior.decode(&zr, 96), &mesh, &opts)
+    }
+}
+
+#[test]
+fn refinement_lowers_the_misfit_and_the_chamfer_distance_and_is_deterministic() {
+    let r = Refinable::new();
+    let opts = MetricOptions::default();
+    let before = evaluate(&r.prior.decode(&r.z, 96), &r.mesh, &opts)
+        .unwrap()
+        .cd_l2;
+    let cfg = RefineConfig::default();
+    let (zr, report) = r.run(&cfg, 2);
+    let after = evaluate(&r.prior.decode(&zr, 96), &r.mesh, &opts)
         .unwrap()
         .cd_l2;
     eprintln!("refine: {report:?}; CD {before} → {after}");
     assert!(report.misfit[1] < 0.9 * report.misfit[0], "{report:?}");
     assert!(after < 0.85 * before, "CD {before} → {after}");
     // The same latent at one thread, and again.
-    let (z1, _) = run(1);
+    let (z1, _) = r.run(&cfg, 1);
     assert_eq!(z1.features, zr.features);
-    assert_eq!(run(2).0.features, zr.features);
+    assert_eq!(r.run(&cfg, 2).0.features, zr.features);
 }
 
 #[test]
 fn refining_gains_and_poses_too_is_deterministic_and_stays_near_the_poses_given() {
-    let prior = Prior::load(&bundled("prior")).unwrap();
-    let model = Reconstructor::load(&bundled("recon-hemisphere-gnomonic")).unwrap();
-    let sensor = model.sensor.clone();
-    let (_, poses, fields) = scanned(&sensor);
-    let scans = proximity3d_sim::scan_set::ScanSet::from_views(
-        &sensor,
-        "prior",
-        poses.clone(),
-        fields.clone(),
-        Default::default(),
-    );
-    let views: Vec<usize> = (0..poses.len()).collect();
-    let z = model.predict(&scans, &views).latent;
-    let m = Measured {
-        sensor: &sensor,
-        poses: &poses,
-        fields: &fields,
-        scale: 1.0,
-    };
+    let r = Refinable::new();
     let cfg = RefineConfig {
         steps: 12,
         gains: true,
@@ -449,24 +466,7 @@ fn refining_gains_and_poses_too_is_deterministic_and_stays_near_the_poses_given(
         pose_translation: 0.001,
         ..RefineConfig::default()
     };
-    let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                refine(
-                    &prior,
-                    &z,
-                    &model.file.feature_scale.std,
-                    &m,
-                    &cfg,
-                    &mut |_, _| {},
-                )
-                .unwrap()
-            })
-    };
-    let (z2, report) = run(2);
+    let (z2, report) = r.run(&cfg, 2);
     eprintln!("refine with gains and poses: {report:?}");
     assert!(report.misfit[1] < report.misfit[0], "{report:?}");
     let [turn, shift] = report.pose_correction;
@@ -475,7 +475,7 @@ fn refining_gains_and_poses_too_is_deterministic_and_stays_near_the_poses_given(
         "the poses did not move: {report:?}"
     );
     assert!(turn < 3.0 && shift < 3.0, "the poses ran off: {report:?}");
-    let (z1, r1) = run(1);
+    let (z1, r1) = r.run(&cfg, 1);
     assert_eq!(z1.features, z2.features);
     assert_eq!(r1.pose_correction, report.pose_correction);
 }
