@@ -64,7 +64,7 @@ impl Method {
                     if r.gains {
                         k += &format!(" gains {}", r.gain_prior);
                     }
-                    if r.pose_rotation > 0.0 && r.pose_translation > 0.0 {
+                    if r.refines_poses() {
                         k += &format!(
                             " poses {} {} {}",
                             r.pose_rotation, r.pose_translation, r.pose_prior

@@ -8,8 +8,8 @@ use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::model::Prior;
 use proximity3d_model::recon::refine::{
-    certified_free, channel_gains, misfit, objective, refine, LatticeForward, Measured,
-    RefineConfig, SdfLattice,
+    certified_free, channel_gains, misfit, refine, LatticeForward, Measured, Misfit, RefineConfig,
+    SdfLattice,
 };
 use proximity3d_model::recon::Reconstructor;
 use proximity3d_sensor::{Pose, SensingManifold};
@@ -116,7 +116,11 @@ fn check_misfit_gradient(cfg: &RefineConfig, measured: Vec<f32>) {
     let fwd = LatticeForward::new(&sensor, &poses, 16, 1, 0.03, tau);
     let measured = vec![measured];
     let free = vec![vec![false; sensor.len()]];
-    let (f0, _, grad) = objective(&fwd, &lat, &measured, &free, 1.0, cfg);
+    let Misfit {
+        fit: f0,
+        lattice: grad,
+        ..
+    } = misfit(&fwd, &lat, &measured, &free, 1.0, cfg);
     // The vertices with the largest gradients, moved one at a time.
     let mut order: Vec<usize> = (0..grad.len()).filter(|&i| grad[i] != 0.0).collect();
     assert!(order.len() > 20, "{} vertices got a gradient", order.len());
@@ -128,8 +132,8 @@ fn check_misfit_gradient(cfg: &RefineConfig, measured: Vec<f32>) {
         up.values[i] += e as f32;
         let mut down = sphere_lattice(32, 0.035, tau);
         down.values[i] -= e as f32;
-        let fu = objective(&fwd, &up, &measured, &free, 1.0, cfg).0;
-        let fdn = objective(&fwd, &down, &measured, &free, 1.0, cfg).0;
+        let fu = misfit(&fwd, &up, &measured, &free, 1.0, cfg).fit;
+        let fdn = misfit(&fwd, &down, &measured, &free, 1.0, cfg).fit;
         let fd = (fu - fdn) / (2.0 * e);
         assert!(
             (fd - grad[i]).abs() < 0.1 * grad[i].abs() + 1e-6,

@@ -86,6 +86,13 @@ pub struct RefineConfig {
     pub pose_prior: f64,
 }
 
+impl RefineConfig {
+    /// Whether each view's pose is refined too (both σ set).
+    pub fn refines_poses(&self) -> bool {
+        self.pose_rotation > 0.0 && self.pose_translation > 0.0
+    }
+}
+
 impl Default for RefineConfig {
     fn default() -> Self {
         RefineConfig {
@@ -350,23 +357,31 @@ impl LatticeForward {
         d_max: f64,
         far: f64,
     ) -> Self {
-        LatticeForward {
-            sites: poses
-                .iter()
-                .map(|p| {
-                    sensor
-                        .sites
-                        .iter()
-                        .zip(&sensor.frames)
-                        .map(|(x, r)| (p.apply(*x), p.rotation * *r))
-                        .collect()
-                })
-                .collect(),
+        let mut fwd = LatticeForward {
+            sites: Vec::new(),
             directions: hemisphere_directions(rays.max(1), seed),
             d_max,
             far,
-            centers: poses.iter().map(|p| p.translation).collect(),
-        }
+            centers: Vec::new(),
+        };
+        fwd.repose(sensor, poses);
+        fwd
+    }
+
+    /// The same rays from the sites of `sensor` at `poses` instead.
+    pub fn repose(&mut self, sensor: &SensingManifold, poses: &[Pose]) {
+        self.sites = poses
+            .iter()
+            .map(|p| {
+                sensor
+                    .sites
+                    .iter()
+                    .zip(&sensor.frames)
+                    .map(|(x, r)| (p.apply(*x), p.rotation * *r))
+                    .collect()
+            })
+            .collect();
+        self.centers = poses.iter().map(|p| p.translation).collect();
     }
 
     /// Whether a site at `x` can feel anything decoded at all.
@@ -553,9 +568,9 @@ impl LatticeForward {
     }
 }
 
-/// Which readings certify free space: a zero reading (below `1e-4`) whose graph neighbours mostly read zero too, so that a dead
-/// channel inside the object's footprint certifies nothing
-/// ([`SensingManifold::certified_free`]).
+/// Which readings certify free space: a zero reading (below `1e-4`) whose
+/// graph neighbours mostly read zero too, so that a dead channel inside the
+/// object's footprint certifies nothing ([`SensingManifold::certified_free`]).
 pub fn certified_free(sensor: &SensingManifold, field: &[f32]) -> Vec<bool> {
     free_among(&sensor.neighbours(), field)
 }
@@ -567,22 +582,6 @@ fn free_among(neighbours: &[Vec<u32>], field: &[f32]) -> Vec<bool> {
 
 /// One view's misfit, hinge, sparse gradient and pose gradient.
 type ViewTerms = (f64, f64, Vec<(usize, f64)>, [f64; 6]);
-
-/// The misfit of a lattice against measured fields: (Huber per felt reading,
-/// hinge per felt reading, the
-/// gradient of `huber + μ · hinge` per decoded vertex, summed in view order so
-/// the result is the same at any thread count).
-pub fn objective(
-    fwd: &LatticeForward,
-    lat: &SdfLattice,
-    measured: &[Vec<f32>],
-    free: &[Vec<bool>],
-    scale: f64,
-    cfg: &RefineConfig,
-) -> (f64, f64, Vec<f64>) {
-    let o = misfit(fwd, lat, measured, free, scale, cfg);
-    (o.fit, o.hinge, o.lattice)
-}
 
 /// What [`misfit`] gives.
 pub struct Misfit {
@@ -599,7 +598,9 @@ pub struct Misfit {
     pub readings: usize,
 }
 
-/// [`objective`] with the gradient in each view's pose as well.
+/// The misfit of a lattice against measured fields, per felt reading, with
+/// its gradients in the lattice values and in each view's pose, summed in
+/// view order so that the result is the same at any thread count.
 pub fn misfit(
     fwd: &LatticeForward,
     lat: &SdfLattice,
@@ -627,11 +628,15 @@ pub fn misfit(
                 .collect()
         })
         .collect();
-    let predicted: Vec<Vec<f64>> = terms
-        .iter()
-        .map(|v| v.iter().map(|t| t.g).collect())
-        .collect();
-    let gains = channel_gains(&predicted, measured, cfg);
+    let gains = if cfg.gains {
+        let predicted: Vec<Vec<f64>> = terms
+            .iter()
+            .map(|v| v.iter().map(|t| t.g).collect())
+            .collect();
+        channel_gains(&predicted, measured, cfg)
+    } else {
+        vec![1.0; terms.first().map_or(0, Vec::len)]
+    };
     // The gains' pull towards 1, in the misfit's quadratic units, so that the
     // gains are the misfit's minimiser wherever the Huber loss is quadratic
     // and its gradient in the shape holds with the gains held.
@@ -817,7 +822,7 @@ pub fn refine(
         report.decode_s += t0.elapsed().as_secs_f64();
         let t0 = Instant::now();
         if let Some(p) = &poses {
-            fwd = LatticeForward::new(m.sensor, &p.poses(), cfg.rays, cfg.ray_seed, cfg.d_max, tau);
+            fwd.repose(m.sensor, &p.poses());
         }
         let o = misfit(&fwd, &lat, m.fields, &free, m.scale, cfg);
         let (fit, hinge, grad) = (
@@ -901,7 +906,7 @@ struct PoseCorrections {
 impl PoseCorrections {
     /// `None` when the poses are held.
     fn new(given: &[Pose], cfg: &RefineConfig) -> Option<Self> {
-        (cfg.pose_rotation > 0.0 && cfg.pose_translation > 0.0).then(|| PoseCorrections {
+        cfg.refines_poses().then(|| PoseCorrections {
             given: given.to_vec(),
             q: vec![[0.0; 6]; given.len()],
             m: vec![[0.0; 6]; given.len()],
