@@ -70,6 +70,9 @@ impl Method {
                             r.pose_rotation, r.pose_translation, r.pose_prior
                         );
                     }
+                    if r.grows() {
+                        k += &format!(" grow {}", r.grow);
+                    }
                 }
                 if prior.file.weights_sha256 != model.file.prior_sha256 {
                     k += &format!(" prior {}", prior.file.weights_sha256);

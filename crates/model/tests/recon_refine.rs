@@ -8,8 +8,8 @@ use proximity3d_geometry::procedural::{generate, Family, ProceduralOptions};
 use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::model::Prior;
 use proximity3d_model::recon::refine::{
-    certified_free, channel_gains, misfit, refine, LatticeForward, Measured, Misfit, RefineConfig,
-    SdfLattice,
+    certified_free, channel_gains, misfit, refine, without_empty, LatticeForward, Measured, Misfit,
+    RefineConfig, SdfLattice,
 };
 use proximity3d_model::recon::Reconstructor;
 use proximity3d_sensor::{Pose, SensingManifold};
@@ -512,4 +512,62 @@ fn a_scan_that_felt_nothing_is_refused_not_hallucinated() {
         .expect("all-zero fields are refused")
         .to_string();
     assert!(e.contains("felt nothing"), "{e}");
+}
+
+#[test]
+fn growing_adds_the_likely_empty_cells_at_the_boundary_with_their_predicted_features() {
+    use proximity3d_model::prior::model::Latent;
+    use proximity3d_model::recon::Prediction;
+    use proximity3d_model::{CellState, LatentGrid};
+    let grid = LatentGrid::default();
+    let w = 2;
+    let centre = grid.index(3, 3, 3);
+    let mut occupancy = vec![0.0f32; grid.cells()];
+    occupancy[centre] = 0.9;
+    occupancy[grid.index(4, 3, 3)] = 0.4; // a face neighbour, likely
+    occupancy[grid.index(2, 2, 2)] = 0.35; // a corner neighbour, likely
+    occupancy[grid.index(2, 3, 3)] = 0.2; // a neighbour, unlikely
+    occupancy[grid.index(6, 6, 6)] = 0.45; // likely, but far from the surface
+    let pool: Vec<f32> = (0..grid.cells() * w).map(|i| i as f32).collect();
+    let p = Prediction {
+        latent: Latent::from_cells(grid, vec![centre], pool[centre * w..][..w].to_vec(), w),
+        occupancy,
+        pool: pool.clone(),
+    };
+    assert_eq!(
+        p.grown(0.5).cells,
+        vec![centre],
+        "0.5 or more grows nothing"
+    );
+    let z = p.grown(0.3);
+    let mut want = vec![grid.index(2, 2, 2), centre, grid.index(4, 3, 3)];
+    want.sort();
+    assert_eq!(z.cells, want);
+    for (t, &l) in z.cells.iter().enumerate() {
+        assert_eq!(&z.features[t * w..(t + 1) * w], &pool[l * w..(l + 1) * w]);
+        assert_eq!(z.state[l], CellState::Active);
+    }
+    assert_eq!(z.state[grid.index(6, 6, 6)], CellState::Outside);
+    assert_eq!(z.subset(&[1]).cells, vec![centre]);
+}
+
+#[test]
+fn shrinking_drops_the_cells_the_surface_left_and_keeps_those_it_may_cross() {
+    use proximity3d_model::prior::model::Latent;
+    use proximity3d_model::LatentGrid;
+    // A sphere of radius 30 mm on the 32-lattice (4.4 mm spacing, so the
+    // margin L h √3 / 2 is 5.7 mm).
+    let lat = sphere_lattice(32, 0.03, 0.01);
+    let grid = LatentGrid::default();
+    let crossed = grid.index(5, 4, 4); // x from 17.5 to 35 mm: the surface at 30
+    let near = grid.index(6, 4, 4); // 5 mm off the surface: within the margin
+    let far = grid.index(7, 7, 7); // empty
+    let z = Latent::from_cells(grid, vec![crossed, near, far], vec![0.0; 3], 1);
+    let s = without_empty(&z, &lat).expect("the far cell is empty");
+    assert_eq!(s.cells, vec![crossed, near]);
+    assert!(
+        without_empty(&s, &lat).is_none(),
+        "nothing more to drop: {:?}",
+        s.cells
+    );
 }

@@ -81,7 +81,7 @@ pub struct Args {
     refine: usize,
     /// The refinement's other settings: a TOML file with any fields of
     /// `RefineConfig` (lr, rays, ray_seed, lattice, anchor, hinge, huber, pull,
-    /// gains, gain_prior, pose_rotation, pose_translation, pose_prior;
+    /// gains, gain_prior, pose_rotation, pose_translation, pose_prior, grow;
     /// docs/recon.md), the rest at their defaults.
     #[arg(long, value_name = "FILE")]
     refine_config: Option<PathBuf>,

@@ -331,6 +331,40 @@ fn with_dummy_query(mut s: PriorSamples) -> PriorSamples {
 }
 
 impl Latent {
+    /// The latent of active cells `cells` (in token order) with `features`
+    /// ([cells × width]); every other cell's state by [`LatentGrid::classify`].
+    pub fn from_cells(
+        grid: LatentGrid,
+        cells: Vec<usize>,
+        features: Vec<f32>,
+        width: usize,
+    ) -> Latent {
+        let mut active = vec![false; grid.cells()];
+        for &c in &cells {
+            active[c] = true;
+        }
+        Latent {
+            state: grid.classify(&active),
+            grid,
+            cells,
+            features,
+            width,
+        }
+    }
+
+    /// The latent of the tokens `keep` (indices into `cells`, ascending).
+    pub fn subset(&self, keep: &[usize]) -> Latent {
+        let w = self.width;
+        Latent::from_cells(
+            self.grid,
+            keep.iter().map(|&t| self.cells[t]).collect(),
+            keep.iter()
+                .flat_map(|&t| self.features[t * w..(t + 1) * w].iter().copied())
+                .collect(),
+            w,
+        )
+    }
+
     /// Samples that carry only this latent's layout (its active cells and every
     /// cell's state) and the query points `queries`, with a placeholder surface
     /// point: what a decoder batch needs to decode the latent without a mesh.

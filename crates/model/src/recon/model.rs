@@ -168,6 +168,34 @@ pub struct Prediction {
     pub occupancy: Vec<f32>,
     /// ẑ: the cells with ŝ > 0.5 and their features.
     pub latent: Latent,
+    /// The features the network predicted for every cell, active or not
+    /// ([cells × width], in the prior's units): what a grown cell starts from.
+    pub pool: Vec<f32>,
+}
+
+impl Prediction {
+    /// ẑ with the empty cells at its boundary (26-neighbourhood) whose ŝ
+    /// exceeds `threshold` made active, with their predicted features.
+    pub fn grown(&self, threshold: f64) -> Latent {
+        let z = &self.latent;
+        let (grid, w) = (z.grid, z.width);
+        let mut active = vec![false; grid.cells()];
+        for &c in &z.cells {
+            active[c] = true;
+        }
+        let near = grid.support(&active);
+        let cells: Vec<usize> = (0..grid.cells())
+            .filter(|&l| active[l] || (near[l] && f64::from(self.occupancy[l]) > threshold))
+            .collect();
+        if cells.len() == z.cells.len() || self.pool.len() != grid.cells() * w {
+            return z.clone();
+        }
+        let features = cells
+            .iter()
+            .flat_map(|&l| self.pool[l * w..(l + 1) * w].iter().copied())
+            .collect();
+        Latent::from_cells(grid, cells, features, w)
+    }
 }
 
 impl Reconstructor {
@@ -336,28 +364,22 @@ impl Reconstructor {
         let width = self.file.net.latent;
         let cells: Vec<usize> = (0..occ.len()).filter(|&l| occ[l] > 0.5).collect();
         let fs = &self.file.feature_scale;
-        let features = cells
-            .iter()
-            .flat_map(|&l| {
-                feats[l * width..(l + 1) * width]
-                    .iter()
+        let pool: Vec<f32> = feats
+            .chunks(width)
+            .flat_map(|f| {
+                f.iter()
                     .enumerate()
                     .map(|(c, x)| x * fs.std[c] + fs.mean[c])
             })
             .collect();
-        let mut active = vec![false; g.cells()];
-        for &c in &cells {
-            active[c] = true;
-        }
+        let features = cells
+            .iter()
+            .flat_map(|&l| pool[l * width..(l + 1) * width].iter().copied())
+            .collect();
         Prediction {
             occupancy: occ,
-            latent: Latent {
-                grid: g,
-                cells,
-                features,
-                width,
-                state: g.classify(&active),
-            },
+            latent: Latent::from_cells(g, cells, features, width),
+            pool,
         }
     }
 
@@ -451,21 +473,28 @@ impl Reconstructor {
             scale,
         };
         let cfg = RefineConfig { d_max, ..*cfg };
-        let (latent, report) = refine(
+        let start = if cfg.grows() {
+            p.grown(cfg.grow)
+        } else {
+            p.latent.clone()
+        };
+        let (latent, mut report) = refine(
             prior,
-            &p.latent,
+            &start,
             &self.file.feature_scale.std,
             &measured,
             &cfg,
             progress,
         )
         .map_err(|e| ReconError::Mismatch(e.to_string()))?;
+        report.cells[0] = p.latent.cells.len();
         let mesh = prior.decode(&latent, resolution);
         Ok((
             mesh,
             Prediction {
                 latent,
                 occupancy: p.occupancy.clone(),
+                pool: p.pool.clone(),
             },
             report,
         ))

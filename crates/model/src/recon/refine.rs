@@ -84,12 +84,23 @@ pub struct RefineConfig {
     /// κ_p, the weight of each view's pose prior ½(|ω/σ_r|² + |u/σ_t|²)
     /// against one felt reading's misfit.
     pub pose_prior: f64,
+    /// The occupancy ŝ above which an empty cell at the boundary of the
+    /// active ones (26-neighbourhood) joins them for the refinement, with
+    /// the features the network predicted for it (0.5 or more: off). The
+    /// network misses cells of thin sheets; grown, the fields decide
+    /// whether their surface stays, and cells it left are dropped.
+    pub grow: f64,
 }
 
 impl RefineConfig {
     /// Whether each view's pose is refined too (both σ set).
     pub fn refines_poses(&self) -> bool {
         self.pose_rotation > 0.0 && self.pose_translation > 0.0
+    }
+
+    /// Whether the active cells grow at their boundary.
+    pub fn grows(&self) -> bool {
+        self.grow < 0.5
     }
 }
 
@@ -111,6 +122,7 @@ impl Default for RefineConfig {
             pose_rotation: 0.0,
             pose_translation: 0.0,
             pose_prior: 0.1,
+            grow: 0.5,
         }
     }
 }
@@ -136,6 +148,9 @@ pub struct RefineReport {
     /// The views' pose corrections at the end: the mean rotation (degrees)
     /// and shift (mm); 0 when poses are held.
     pub pose_correction: [f64; 2],
+    /// Active cells: the network's, after growing, and at the end (all
+    /// three the same when the cells do not grow).
+    pub cells: [usize; 3],
 }
 
 /// The decoded truncated SDF on a regular lattice over the workspace: decoded
@@ -884,7 +899,53 @@ pub fn refine(
     if let Some(p) = &poses {
         report.pose_correction = p.mean_correction();
     }
+    report.cells = [z.cells.len(); 3];
+    if cfg.grows() {
+        // Shrink: the cells the decoded surface left, kept only if the fields
+        // are explained no worse without them (the decoder attends across
+        // cells, so dropping one moves the rest a little).
+        if let Some(smaller) = without_empty(&latent, &lat) {
+            let mut lat2 = SdfLattice::layout(&grid, &smaller, cfg.lattice, tau);
+            let points: Vec<DVec3> = lat2.decoded.iter().map(|&i| lat2.vertex(i)).collect();
+            let shape = prior.decoded(&smaller);
+            for (&i, v) in lat2.decoded.iter().zip(shape.distances(&points)) {
+                lat2.values[i] = v as f32;
+            }
+            let o = misfit(&fwd, &lat2, m.fields, &free, m.scale, cfg);
+            let fit = o.fit + poses.as_ref().map_or(0.0, |p| p.prior(o.readings));
+            let before = report.misfit[1] + cfg.hinge * report.hinge[1];
+            if fit + cfg.hinge * o.hinge <= before {
+                report.misfit[1] = fit;
+                report.hinge[1] = o.hinge;
+                latent = smaller;
+            }
+        }
+    }
+    report.cells[2] = latent.cells.len();
     Ok((latent, report))
+}
+
+/// `z` without the active cells whose lattice values all lie farther from
+/// the surface than the lattice can hide a zero (f > L h √3 / 2 at every
+/// vertex), or `None` when there are none (or only such cells).
+pub fn without_empty(z: &Latent, lat: &SdfLattice) -> Option<Latent> {
+    let grid = z.grid;
+    let per = (lat.n - 1) / grid.res;
+    let margin = LIPSCHITZ * lat.h * 0.5 * 3f64.sqrt();
+    let empty = |l: usize| {
+        let [i, j, k] = grid.coords(l);
+        (k * per..=(k + 1) * per).all(|c| {
+            (j * per..=(j + 1) * per).all(|b| {
+                (i * per..=(i + 1) * per)
+                    .all(|a| lat.values[a + lat.n * (b + lat.n * c)] as f64 > margin)
+            })
+        })
+    };
+    let keep: Vec<usize> = (0..z.cells.len()).filter(|&t| !empty(z.cells[t])).collect();
+    if keep.len() == z.cells.len() || keep.is_empty() {
+        return None;
+    }
+    Some(z.subset(&keep))
 }
 
 /// Each view's pose refined beside the shape: a shift u and a turn ω about
