@@ -11,6 +11,7 @@
 //!   proximity3d-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
 //!   proximity3d-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
 //!   proximity3d-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
+//!   proximity3d-bench refine --mesh M.obj --points 64 (views) --repeats 3 [--refine-steps 30] [--band 1] [--ray-resample false]
 //!   proximity3d-bench surrogate --mesh M.obj --points 512 (views) --model models/surrogate --physics-views 16 [--student DIR]
 //!
 //! Each prints one JSON object on stdout.
@@ -46,6 +47,10 @@ struct Args {
     student: Option<PathBuf>,
     /// The reconstructor `refine` runs (its sensor scans the mesh).
     recon: PathBuf,
+    /// `refine`'s settings other than the defaults: steps, band, rays resampled.
+    refine_steps: Option<usize>,
+    band: usize,
+    ray_resample: bool,
 }
 
 fn parse_args() -> Result<Args> {
@@ -69,6 +74,9 @@ fn parse_args() -> Result<Args> {
         physics_views: 16,
         student: None,
         recon: PathBuf::from("models/recon-hemisphere"),
+        refine_steps: None,
+        band: 1,
+        ray_resample: false,
     };
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -87,6 +95,9 @@ fn parse_args() -> Result<Args> {
             "--physics-views" => a.physics_views = v.parse()?,
             "--student" => a.student = Some(v.into()),
             "--recon" => a.recon = v.into(),
+            "--refine-steps" => a.refine_steps = Some(v.parse()?),
+            "--band" => a.band = v.parse()?,
+            "--ray-resample" => a.ray_resample = v.parse()?,
             _ => bail!("unknown option {k}"),
         }
     }
@@ -823,7 +834,13 @@ fn refine_latency(a: &Args, mesh: TriMesh) -> Result<()> {
         meta,
     );
     let idx: Vec<usize> = (0..v).collect();
-    let cfg = RefineConfig::default();
+    let d = RefineConfig::default();
+    let cfg = RefineConfig {
+        steps: a.refine_steps.unwrap_or(d.steps),
+        band: a.band,
+        ray_resample: a.ray_resample,
+        ..d
+    };
     let mut runs = Vec::new();
     let mut out = None;
     for _ in 0..a.repeats.max(1) + 1 {
@@ -850,6 +867,8 @@ fn refine_latency(a: &Args, mesh: TriMesh) -> Result<()> {
             "views": v,
             "threads": a.threads,
             "steps": cfg.steps,
+            "band": cfg.band,
+            "ray_resample": cfg.ray_resample,
             "total_s": med(&|r| r.0),
             "per_step_decode_s": med(&|r| r.1.decode_s) / steps,
             "per_step_rays_s": med(&|r| r.1.rays_s) / steps,

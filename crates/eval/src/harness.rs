@@ -73,6 +73,12 @@ impl Method {
                     if r.grows() {
                         k += &format!(" grow {}", r.grow);
                     }
+                    if r.ray_resample {
+                        k += " rays resampled";
+                    }
+                    if r.band > 1 {
+                        k += &format!(" band {}", r.band);
+                    }
                 }
                 if prior.file.weights_sha256 != model.file.prior_sha256 {
                     k += &format!(" prior {}", prior.file.weights_sha256);

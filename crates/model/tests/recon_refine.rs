@@ -571,3 +571,102 @@ fn shrinking_drops_the_cells_the_surface_left_and_keeps_those_it_may_cross() {
         s.cells
     );
 }
+
+#[test]
+fn the_band_lets_the_rays_see_a_sheet_thinner_than_the_lattice() {
+    // A 1 mm sheet at z = 2.3 mm, between two planes of the 32-lattice's
+    // vertices (4.4 mm apart): every vertex reads positive, so the rays pass
+    // through it. Split 4 times in the band (1.1 mm), a vertex lies in it.
+    let (z0, half, tau) = (0.0023, 0.0005, 0.01);
+    let sheet = |p: DVec3| ((p.z - z0).abs() - half).clamp(-tau, tau);
+    let n = 33;
+    let h = 0.14 / 32.0;
+    let origin = DVec3::splat(-0.07);
+    let mut values = Vec::new();
+    for c in 0..n {
+        for b in 0..n {
+            for a in 0..n {
+                values.push(sheet(origin + h * DVec3::new(a as f64, b as f64, c as f64)) as f32);
+            }
+        }
+    }
+    let coarse = SdfLattice {
+        n,
+        h,
+        origin,
+        decoded: (0..n * n * n).collect(),
+        values,
+        bounds: (origin, -origin),
+    };
+    assert!(coarse.values.iter().all(|&v| v > 0.0));
+    let mut fine = coarse.banded(4);
+    assert_eq!(fine.n, 129);
+    // Outside the band the finer lattice is the coarse one's interpolant.
+    for p in [DVec3::new(0.01, 0.02, 0.03), DVec3::new(-0.03, 0.0, -0.02)] {
+        let (a, b) = (
+            coarse.sample(p).unwrap().value,
+            fine.sample(p).unwrap().value,
+        );
+        assert!((a - b).abs() < 1e-6, "{a} against {b} at {p}");
+    }
+    // The band holds the cells near the sheet, and no cell far from it.
+    let zs: Vec<f64> = fine.decoded.iter().map(|&i| fine.vertex(i).z).collect();
+    assert!(!zs.is_empty());
+    assert!(
+        zs.iter().all(|z| (z - z0).abs() < 0.012),
+        "{:?}",
+        zs.iter().fold(0f64, |m, z| m.max((z - z0).abs()))
+    );
+    for &i in &fine.decoded.clone() {
+        fine.values[i] = sheet(fine.vertex(i)) as f32;
+    }
+    let fwd = |lat: &SdfLattice| {
+        let f = LatticeForward {
+            sites: Vec::new(),
+            directions: Vec::new(),
+            d_max: 0.03,
+            far: tau,
+            centers: Vec::new(),
+        };
+        f.cast(lat, DVec3::new(0.001, 0.002, 0.02), DVec3::NEG_Z).t
+    };
+    assert_eq!(
+        fwd(&coarse),
+        0.03,
+        "the coarse lattice cannot see the sheet"
+    );
+    let t = fwd(&fine);
+    let want = 0.02 - (z0 + half);
+    assert!((t - want).abs() < 0.001, "hit at {t}, the sheet at {want}");
+}
+
+#[test]
+fn refining_on_the_band_with_resampled_rays_lowers_the_misfit_and_is_deterministic() {
+    let r = Refinable::new();
+    let cfg = RefineConfig {
+        steps: 8,
+        band: 2,
+        ray_resample: true,
+        ..RefineConfig::default()
+    };
+    let (z2, report) = r.run(&cfg, 2);
+    eprintln!("refine on the band, rays resampled: {report:?}");
+    assert!(report.misfit[1] < report.misfit[0], "{report:?}");
+    assert_eq!(r.run(&cfg, 1).0.features, z2.features);
+    let bad = RefineConfig { band: 0, ..cfg };
+    let m = Measured {
+        sensor: &r.model.sensor,
+        poses: &r.poses,
+        fields: &r.fields,
+        scale: 1.0,
+    };
+    let e = refine(
+        &r.prior,
+        &r.z,
+        &r.model.file.feature_scale.std,
+        &m,
+        &bad,
+        &mut |_, _| {},
+    );
+    assert!(e.is_err_and(|e| e.to_string().contains("band = 0")));
+}

@@ -308,7 +308,7 @@ pub struct ReconstructArgs {
     #[arg(long, default_value_t = RefineConfig::default().steps)]
     refine: usize,
     /// The refinement's other settings: a TOML file with any fields of
-    /// `RefineConfig` (lr, rays, ray_seed, lattice, anchor, hinge, huber, pull,
+    /// `RefineConfig` (lr, rays, ray_seed, ray_resample, lattice, band, anchor, hinge, huber, pull,
     /// gains, gain_prior, pose_rotation, pose_translation, pose_prior, grow;
     /// docs/recon.md), the rest at their defaults.
     #[arg(long, value_name = "FILE")]

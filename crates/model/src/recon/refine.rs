@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::grid::{CellState, LatentGrid};
 use crate::prior::batch::PriorBatch;
+use crate::prior::infer::DecodedShape;
 use crate::prior::model::{Latent, Prior};
 use crate::prior::net::BatchTensors;
 use crate::train::{learning_rate, TensorAdam};
@@ -51,8 +52,19 @@ pub struct RefineConfig {
     pub rays: usize,
     /// Seed of the ray directions.
     pub ray_seed: u64,
+    /// Draw new ray directions at every step (seed `ray_seed + step`): the
+    /// steps then average the rays' sampling error out instead of fitting
+    /// the shape to one draw of K directions.
+    pub ray_resample: bool,
     /// Lattice vertices per workspace side (a multiple of the latent grid's).
     pub lattice: usize,
+    /// Each lattice cell the surface may pass through is split this many
+    /// times per side and decoded at its new vertices; elsewhere the finer
+    /// lattice interpolates the coarse one (1: off). A sheet thinner than the
+    /// lattice's spacing is invisible to the rays on it (every vertex reads
+    /// positive), so without this the refinement thickens thin sheets until
+    /// the lattice sees them.
+    pub band: usize,
     /// λ, the weight of ‖(z − ẑ) / σ_f‖² (mean over the latent's entries).
     pub anchor: f64,
     /// μ, the weight of the free-space hinge.
@@ -111,7 +123,9 @@ impl Default for RefineConfig {
             lr: 0.05,
             rays: 48,
             ray_seed: 17,
+            ray_resample: false,
             lattice: 32,
+            band: 1,
             anchor: 1e-4,
             hinge: 1.0,
             huber: 0.05,
@@ -252,6 +266,70 @@ impl SdfLattice {
         self.origin + self.h * DVec3::new(a as f64, b as f64, c as f64)
     }
 
+    /// The lattice `factor` times finer: the coarse one's trilinear
+    /// interpolant everywhere, except in the cells the surface may pass
+    /// through (a corner within L h √3 / 2 of a zero, all corners decoded),
+    /// whose new vertices are returned to be decoded (`decoded` of the finer
+    /// lattice lists them). Its values there are the coarse interpolant until
+    /// they are set.
+    pub fn banded(&self, factor: usize) -> SdfLattice {
+        let n = self.n;
+        let nf = (n - 1) * factor + 1;
+        let hf = self.h / factor as f64;
+        let mut exact = vec![false; n * n * n];
+        for &i in &self.decoded {
+            exact[i] = true;
+        }
+        let margin = LIPSCHITZ * self.h * 0.5 * 3f64.sqrt();
+        let mut band = vec![false; nf * nf * nf];
+        let corner = |a: usize, b: usize, c: usize| a + n * (b + n * c);
+        for c in 0..n - 1 {
+            for b in 0..n - 1 {
+                for a in 0..n - 1 {
+                    let corners =
+                        (0..8).map(|k| corner(a + (k & 1), b + ((k >> 1) & 1), c + (k >> 2)));
+                    let (mut all, mut near) = (true, false);
+                    for i in corners {
+                        all &= exact[i];
+                        near |= (self.values[i] as f64).abs() < margin;
+                    }
+                    if !(all && near) {
+                        continue;
+                    }
+                    for z in c * factor..=(c + 1) * factor {
+                        for y in b * factor..=(b + 1) * factor {
+                            for x in a * factor..=(a + 1) * factor {
+                                band[x + nf * (y + nf * z)] = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut values = Vec::with_capacity(nf * nf * nf);
+        let mut decoded = Vec::new();
+        for z in 0..nf {
+            for y in 0..nf {
+                for x in 0..nf {
+                    let idx = x + nf * (y + nf * z);
+                    let p = self.origin + hf * DVec3::new(x as f64, y as f64, z as f64);
+                    values.push(self.value(p, self.values[0] as f64) as f32);
+                    if band[idx] {
+                        decoded.push(idx);
+                    }
+                }
+            }
+        }
+        SdfLattice {
+            n: nf,
+            h: hf,
+            origin: self.origin,
+            values,
+            decoded,
+            bounds: self.bounds,
+        }
+    }
+
     /// The trilinear sample at `p`; `None` outside the lattice.
     pub fn sample(&self, p: DVec3) -> Option<Sample> {
         let q = (p - self.origin) / self.h;
@@ -305,9 +383,29 @@ impl SdfLattice {
         })
     }
 
-    /// f(p), with points off the lattice outside the object.
+    /// f(p), with points off the lattice outside the object: the value of
+    /// [`Self::sample`] without its gradient, for the march.
     fn value(&self, p: DVec3, far: f64) -> f64 {
-        self.sample(p).map_or(far, |s| s.value)
+        let q = (p - self.origin) / self.h;
+        let m = (self.n - 1) as f64;
+        if q.min_element() < 0.0 || q.max_element() > m {
+            return far;
+        }
+        let base = q.floor().min(DVec3::splat(m - 1.0));
+        let (u, v, w) = (q.x - base.x, q.y - base.y, q.z - base.z);
+        let (a, b, c) = (base.x as usize, base.y as usize, base.z as usize);
+        let n = self.n;
+        let mut weights = [0f64; 8];
+        let mut vals = [0f64; 8];
+        for (k, (weight, val)) in weights.iter_mut().zip(vals.iter_mut()).enumerate() {
+            let (dx, dy, dz) = (k & 1, (k >> 1) & 1, k >> 2);
+            let wx = if dx == 1 { u } else { 1.0 - u };
+            let wy = if dy == 1 { v } else { 1.0 - v };
+            let wz = if dz == 1 { w } else { 1.0 - w };
+            *weight = wx * wy * wz;
+            *val = self.values[(a + dx) + n * ((b + dy) + n * (c + dz))] as f64;
+        }
+        weights.iter().zip(&vals).map(|(w, v)| w * v).sum()
     }
 }
 
@@ -564,6 +662,10 @@ impl LatticeForward {
             let dir = *r * *d;
             for s in 0..=samples {
                 let p = x + dir * (s as f64 * step).min(self.d_max);
+                // The value alone first: most samples are in free space.
+                if lat.value(p, self.far) >= 0.0 {
+                    continue;
+                }
                 if let Some(smp) = lat.sample(p).filter(|s| s.value < 0.0) {
                     sum -= smp.value / self.d_max;
                     grad.extend(
@@ -804,6 +906,12 @@ pub fn refine(
             cfg.lattice, grid.res
         )));
     }
+    if cfg.band == 0 || cfg.band > 8 {
+        return Err(RefineError::Input(format!(
+            "band = {}: each lattice cell is split 1 (off) to 8 times per side",
+            cfg.band
+        )));
+    }
     let mut report = RefineReport::default();
     if cfg.steps == 0 || z.cells.is_empty() {
         return Ok((z.clone(), report));
@@ -834,12 +942,18 @@ pub fn refine(
         for (&i, v) in lat.decoded.iter().zip(shape.distances(&points)) {
             lat.values[i] = v as f32;
         }
+        let fine = band_decoded(&lat, cfg.band, &shape);
+        let rays_on = fine.as_ref().unwrap_or(&lat);
         report.decode_s += t0.elapsed().as_secs_f64();
         let t0 = Instant::now();
         if let Some(p) = &poses {
             fwd.repose(m.sensor, &p.poses());
         }
-        let o = misfit(&fwd, &lat, m.fields, &free, m.scale, cfg);
+        if cfg.ray_resample && step > 0 {
+            fwd.directions =
+                hemisphere_directions(cfg.rays.max(1), cfg.ray_seed.wrapping_add(step as u64));
+        }
+        let o = misfit(&fwd, rays_on, m.fields, &free, m.scale, cfg);
         let (fit, hinge, grad) = (
             o.fit + poses.as_ref().map_or(0.0, |p| p.prior(o.readings)),
             o.hinge,
@@ -859,12 +973,41 @@ pub fn refine(
         // The decoder once over the vertices that got a gradient: Σ f_v · ∂L/∂f_v
         // has the misfit's gradient in the latent.
         let t1 = Instant::now();
-        let touched: Vec<usize> = lat
-            .decoded
-            .iter()
-            .copied()
-            .filter(|&i| grad[i] != 0.0)
-            .collect();
+        // (point, ∂L/∂f there): the decoded vertices that got a gradient; on
+        // the finer lattice, a vertex interpolated from the coarse one passes
+        // its gradient on to the coarse corners.
+        let touched: Vec<(DVec3, f64)> = match &fine {
+            None => lat
+                .decoded
+                .iter()
+                .filter(|&&i| grad[i] != 0.0)
+                .map(|&i| (lat.vertex(i), grad[i]))
+                .collect(),
+            Some(f) => {
+                let mut exact = vec![false; f.values.len()];
+                for &i in &f.decoded {
+                    exact[i] = true;
+                }
+                let mut coarse = vec![0f64; lat.values.len()];
+                let mut out = Vec::new();
+                for (i, &g) in grad.iter().enumerate().filter(|(_, &g)| g != 0.0) {
+                    if exact[i] {
+                        out.push((f.vertex(i), g));
+                    } else if let Some(smp) = lat.sample(f.vertex(i)) {
+                        for (&c, &w) in smp.corners.iter().zip(&smp.weights) {
+                            coarse[c] += w * g;
+                        }
+                    }
+                }
+                out.extend(
+                    lat.decoded
+                        .iter()
+                        .filter(|&&i| coarse[i] != 0.0)
+                        .map(|&i| (lat.vertex(i), coarse[i])),
+                );
+                out
+            }
+        };
         let zg = zt.clone().autodiff().require_grad();
         let anchor = ((zg.clone() - z0.clone()) / sigma.clone())
             .powf_scalar(2.0)
@@ -873,8 +1016,8 @@ pub fn refine(
         let loss = if touched.is_empty() {
             anchor
         } else {
-            let q: Vec<DVec3> = touched.iter().map(|&i| lat.vertex(i)).collect();
-            let g: Vec<f32> = touched.iter().map(|&i| grad[i] as f32).collect();
+            let q: Vec<DVec3> = touched.iter().map(|t| t.0).collect();
+            let g: Vec<f32> = touched.iter().map(|t| t.1 as f32).collect();
             let t = decoder_inputs(&grid, &latent, q, device);
             let dense = prior.model.decoder.cell_features(zg.clone(), &t);
             let pred = prior.model.decoder.query(dense, &t);
@@ -911,7 +1054,15 @@ pub fn refine(
             for (&i, v) in lat2.decoded.iter().zip(shape.distances(&points)) {
                 lat2.values[i] = v as f32;
             }
-            let o = misfit(&fwd, &lat2, m.fields, &free, m.scale, cfg);
+            let fine2 = band_decoded(&lat2, cfg.band, &shape);
+            let o = misfit(
+                &fwd,
+                fine2.as_ref().unwrap_or(&lat2),
+                m.fields,
+                &free,
+                m.scale,
+                cfg,
+            );
             let fit = o.fit + poses.as_ref().map_or(0.0, |p| p.prior(o.readings));
             let before = report.misfit[1] + cfg.hinge * report.hinge[1];
             if fit + cfg.hinge * o.hinge <= before {
@@ -923,6 +1074,19 @@ pub fn refine(
     }
     report.cells[2] = latent.cells.len();
     Ok((latent, report))
+}
+
+/// The lattice `factor` times finer in the band ([`SdfLattice::banded`]),
+/// decoded by `shape` at its new vertices; `None` for a factor of 1.
+fn band_decoded(lat: &SdfLattice, factor: usize, shape: &DecodedShape) -> Option<SdfLattice> {
+    (factor > 1).then(|| {
+        let mut f = lat.banded(factor);
+        let q: Vec<DVec3> = f.decoded.iter().map(|&i| f.vertex(i)).collect();
+        for (&i, v) in f.decoded.iter().zip(shape.distances(&q)) {
+            f.values[i] = v as f32;
+        }
+        f
+    })
 }
 
 /// `z` without the active cells whose lattice values all lie farther from
