@@ -312,8 +312,11 @@ impl SdfLattice {
             for y in 0..nf {
                 for x in 0..nf {
                     let idx = x + nf * (y + nf * z);
-                    let p = self.origin + hf * DVec3::new(x as f64, y as f64, z as f64);
-                    values.push(self.value(p, self.values[0] as f64) as f32);
+                    // The coarse cell and the fractions in it, from the indices.
+                    let cell = [x, y, z].map(|i| (i / factor).min(n - 2));
+                    let t =
+                        [0, 1, 2].map(|d| ([x, y, z][d] - cell[d] * factor) as f64 / factor as f64);
+                    values.push(self.trilinear(cell, t) as f32);
                     if band[idx] {
                         decoded.push(idx);
                     }
@@ -394,6 +397,12 @@ impl SdfLattice {
         let base = q.floor().min(DVec3::splat(m - 1.0));
         let (u, v, w) = (q.x - base.x, q.y - base.y, q.z - base.z);
         let (a, b, c) = (base.x as usize, base.y as usize, base.z as usize);
+        self.trilinear([a, b, c], [u, v, w])
+    }
+
+    /// The trilinear interpolant in the lattice cell whose first vertex is
+    /// `[a, b, c]`, at fractions `[u, v, w]` of it.
+    fn trilinear(&self, [a, b, c]: [usize; 3], [u, v, w]: [f64; 3]) -> f64 {
         let n = self.n;
         let mut weights = [0f64; 8];
         let mut vals = [0f64; 8];
