@@ -333,16 +333,24 @@ impl SdfLattice {
         }
     }
 
-    /// The trilinear sample at `p`; `None` outside the lattice.
-    pub fn sample(&self, p: DVec3) -> Option<Sample> {
+    /// The lattice cell holding `p` (its first vertex) and `p`'s fractions in
+    /// it; `None` outside the lattice.
+    fn locate(&self, p: DVec3) -> Option<([usize; 3], [f64; 3])> {
         let q = (p - self.origin) / self.h;
         let m = (self.n - 1) as f64;
         if q.min_element() < 0.0 || q.max_element() > m {
             return None;
         }
         let base = q.floor().min(DVec3::splat(m - 1.0));
-        let (u, v, w) = (q.x - base.x, q.y - base.y, q.z - base.z);
-        let (a, b, c) = (base.x as usize, base.y as usize, base.z as usize);
+        Some((
+            [base.x as usize, base.y as usize, base.z as usize],
+            [q.x - base.x, q.y - base.y, q.z - base.z],
+        ))
+    }
+
+    /// The trilinear sample at `p`; `None` outside the lattice.
+    pub fn sample(&self, p: DVec3) -> Option<Sample> {
+        let ([a, b, c], [u, v, w]) = self.locate(p)?;
         let n = self.n;
         let mut corners = [0usize; 8];
         let mut weights = [0f64; 8];
@@ -389,15 +397,8 @@ impl SdfLattice {
     /// f(p), with points off the lattice outside the object: the value of
     /// [`Self::sample`] without its gradient, for the march.
     fn value(&self, p: DVec3, far: f64) -> f64 {
-        let q = (p - self.origin) / self.h;
-        let m = (self.n - 1) as f64;
-        if q.min_element() < 0.0 || q.max_element() > m {
-            return far;
-        }
-        let base = q.floor().min(DVec3::splat(m - 1.0));
-        let (u, v, w) = (q.x - base.x, q.y - base.y, q.z - base.z);
-        let (a, b, c) = (base.x as usize, base.y as usize, base.z as usize);
-        self.trilinear([a, b, c], [u, v, w])
+        self.locate(p)
+            .map_or(far, |(cell, t)| self.trilinear(cell, t))
     }
 
     /// The trilinear interpolant in the lattice cell whose first vertex is
