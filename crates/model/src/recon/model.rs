@@ -16,7 +16,7 @@ use super::evidence::{cell_evidence, CellEvidence};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use super::refine::{refine, Measured, RefineConfig, RefineReport};
 use super::trainer::TrainReconConfig;
-use crate::grid::LatentGrid;
+use crate::grid::{CellState, LatentGrid};
 use crate::prior::{Latent, Prior, Provenance};
 
 /// The `kind` of a reconstructor's `model.toml`.
@@ -179,10 +179,7 @@ impl Prediction {
     pub fn grown(&self, threshold: f64) -> Latent {
         let z = &self.latent;
         let (grid, w) = (z.grid, z.width);
-        let mut active = vec![false; grid.cells()];
-        for &c in &z.cells {
-            active[c] = true;
-        }
+        let active: Vec<bool> = z.state.iter().map(|s| *s == CellState::Active).collect();
         let near = grid.support(&active);
         let cells: Vec<usize> = (0..grid.cells())
             .filter(|&l| active[l] || (near[l] && f64::from(self.occupancy[l]) > threshold))

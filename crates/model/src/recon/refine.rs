@@ -27,13 +27,12 @@ use std::time::Instant;
 use burn::prelude::*;
 use glam::{DMat3, DVec3};
 use proximity3d_sensor::{Pose, SensingManifold};
-use proximity3d_sim::response::hemisphere_directions;
+use proximity3d_sim::response::{hemisphere_directions, GeometricPrior};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::grid::{CellState, LatentGrid};
 use crate::prior::batch::PriorBatch;
-use crate::prior::infer::DecodedShape;
 use crate::prior::model::{Latent, Prior};
 use crate::prior::net::BatchTensors;
 use crate::train::{learning_rate, TensorAdam};
@@ -280,7 +279,7 @@ impl SdfLattice {
         for &i in &self.decoded {
             exact[i] = true;
         }
-        let margin = LIPSCHITZ * self.h * 0.5 * 3f64.sqrt();
+        let margin = self.hiding_margin();
         let mut band = vec![false; nf * nf * nf];
         let corner = |a: usize, b: usize, c: usize| a + n * (b + n * c);
         for c in 0..n - 1 {
@@ -331,6 +330,13 @@ impl SdfLattice {
             decoded,
             bounds: self.bounds,
         }
+    }
+
+    /// How far from every vertex of a cell a zero of the decoded distance can
+    /// hide: L h √3 / 2 (half the cell's diagonal, at the march's bound L on
+    /// |∇f|). A cell whose vertices all read more holds no surface.
+    fn hiding_margin(&self) -> f64 {
+        LIPSCHITZ * self.h * 0.5 * 3f64.sqrt()
     }
 
     /// The lattice cell holding `p` (its first vertex) and `p`'s fractions in
@@ -495,14 +501,7 @@ impl LatticeForward {
     pub fn repose(&mut self, sensor: &SensingManifold, poses: &[Pose]) {
         self.sites = poses
             .iter()
-            .map(|p| {
-                sensor
-                    .sites
-                    .iter()
-                    .zip(&sensor.frames)
-                    .map(|(x, r)| (p.apply(*x), p.rotation * *r))
-                    .collect()
-            })
+            .map(|p| GeometricPrior::posed_sites(sensor, p))
             .collect();
         self.centers = poses.iter().map(|p| p.translation).collect();
     }
@@ -948,11 +947,7 @@ pub fn refine(
     for step in 0..=cfg.steps {
         let t0 = Instant::now();
         latent.features = host(zt.clone());
-        let shape = prior.decoded(&latent);
-        for (&i, v) in lat.decoded.iter().zip(shape.distances(&points)) {
-            lat.values[i] = v as f32;
-        }
-        let fine = band_decoded(&lat, cfg.band, &shape);
+        let fine = decode_lattice(prior, &latent, &mut lat, &points, cfg.band);
         let rays_on = fine.as_ref().unwrap_or(&lat);
         report.decode_s += t0.elapsed().as_secs_f64();
         let t0 = Instant::now();
@@ -1060,11 +1055,7 @@ pub fn refine(
         if let Some(smaller) = without_empty(&latent, &lat) {
             let mut lat2 = SdfLattice::layout(&grid, &smaller, cfg.lattice, tau);
             let points: Vec<DVec3> = lat2.decoded.iter().map(|&i| lat2.vertex(i)).collect();
-            let shape = prior.decoded(&smaller);
-            for (&i, v) in lat2.decoded.iter().zip(shape.distances(&points)) {
-                lat2.values[i] = v as f32;
-            }
-            let fine2 = band_decoded(&lat2, cfg.band, &shape);
+            let fine2 = decode_lattice(prior, &smaller, &mut lat2, &points, cfg.band);
             let o = misfit(
                 &fwd,
                 fine2.as_ref().unwrap_or(&lat2),
@@ -1086,11 +1077,23 @@ pub fn refine(
     Ok((latent, report))
 }
 
-/// The lattice `factor` times finer in the band ([`SdfLattice::banded`]),
-/// decoded by `shape` at its new vertices; `None` for a factor of 1.
-fn band_decoded(lat: &SdfLattice, factor: usize, shape: &DecodedShape) -> Option<SdfLattice> {
-    (factor > 1).then(|| {
-        let mut f = lat.banded(factor);
+/// Decodes `z` into `lat` at its decoded vertices (`points`, their
+/// positions), and returns the lattice `band` times finer in the band
+/// ([`SdfLattice::banded`]) decoded at its new vertices; `None` for a band
+/// of 1.
+fn decode_lattice(
+    prior: &Prior,
+    z: &Latent,
+    lat: &mut SdfLattice,
+    points: &[DVec3],
+    band: usize,
+) -> Option<SdfLattice> {
+    let shape = prior.decoded(z);
+    for (&i, v) in lat.decoded.iter().zip(shape.distances(points)) {
+        lat.values[i] = v as f32;
+    }
+    (band > 1).then(|| {
+        let mut f = lat.banded(band);
         let q: Vec<DVec3> = f.decoded.iter().map(|&i| f.vertex(i)).collect();
         for (&i, v) in f.decoded.iter().zip(shape.distances(&q)) {
             f.values[i] = v as f32;
@@ -1105,7 +1108,7 @@ fn band_decoded(lat: &SdfLattice, factor: usize, shape: &DecodedShape) -> Option
 pub fn without_empty(z: &Latent, lat: &SdfLattice) -> Option<Latent> {
     let grid = z.grid;
     let per = (lat.n - 1) / grid.res;
-    let margin = LIPSCHITZ * lat.h * 0.5 * 3f64.sqrt();
+    let margin = lat.hiding_margin();
     let empty = |l: usize| {
         let [i, j, k] = grid.coords(l);
         (k * per..=(k + 1) * per).all(|c| {
