@@ -11,7 +11,7 @@
 //!   proximity3d-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
 //!   proximity3d-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
 //!   proximity3d-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
-//!   proximity3d-bench refine --mesh M.obj --points 64 (views) --repeats 3 [--refine-steps 30] [--band 1] [--ray-resample false]
+//!   proximity3d-bench refine --mesh M.obj --points 64 (views) --repeats 3 [--refine-steps 30] [--band 1] [--refine-rays 48] [--ray-resample false]
 //!   proximity3d-bench surrogate --mesh M.obj --points 512 (views) --model models/surrogate --physics-views 16 [--student DIR]
 //!
 //! Each prints one JSON object on stdout.
@@ -47,10 +47,12 @@ struct Args {
     student: Option<PathBuf>,
     /// The reconstructor `refine` runs (its sensor scans the mesh).
     recon: PathBuf,
-    /// `refine`'s settings other than the defaults: steps, band, rays resampled.
+    /// `refine`'s settings other than the defaults: steps, band, rays per
+    /// site, rays resampled.
     refine_steps: Option<usize>,
-    band: usize,
-    ray_resample: bool,
+    band: Option<usize>,
+    refine_rays: Option<usize>,
+    ray_resample: Option<bool>,
 }
 
 fn parse_args() -> Result<Args> {
@@ -75,8 +77,9 @@ fn parse_args() -> Result<Args> {
         student: None,
         recon: PathBuf::from("models/recon-hemisphere"),
         refine_steps: None,
-        band: 1,
-        ray_resample: false,
+        band: None,
+        refine_rays: None,
+        ray_resample: None,
     };
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -96,8 +99,9 @@ fn parse_args() -> Result<Args> {
             "--student" => a.student = Some(v.into()),
             "--recon" => a.recon = v.into(),
             "--refine-steps" => a.refine_steps = Some(v.parse()?),
-            "--band" => a.band = v.parse()?,
-            "--ray-resample" => a.ray_resample = v.parse()?,
+            "--band" => a.band = Some(v.parse()?),
+            "--refine-rays" => a.refine_rays = Some(v.parse()?),
+            "--ray-resample" => a.ray_resample = Some(v.parse()?),
             _ => bail!("unknown option {k}"),
         }
     }
@@ -837,8 +841,9 @@ fn refine_latency(a: &Args, mesh: TriMesh) -> Result<()> {
     let d = RefineConfig::default();
     let cfg = RefineConfig {
         steps: a.refine_steps.unwrap_or(d.steps),
-        band: a.band,
-        ray_resample: a.ray_resample,
+        band: a.band.unwrap_or(d.band),
+        rays: a.refine_rays.unwrap_or(d.rays),
+        ray_resample: a.ray_resample.unwrap_or(d.ray_resample),
         ..d
     };
     let mut runs = Vec::new();
@@ -868,7 +873,10 @@ fn refine_latency(a: &Args, mesh: TriMesh) -> Result<()> {
             "threads": a.threads,
             "steps": cfg.steps,
             "band": cfg.band,
+            "rays": cfg.rays,
             "ray_resample": cfg.ray_resample,
+            "vertices_lattice": warm.last().map_or(0, |r| r.1.vertices[0]),
+            "vertices_band": warm.last().map_or(0, |r| r.1.vertices[1]),
             "total_s": med(&|r| r.0),
             "per_step_decode_s": med(&|r| r.1.decode_s) / steps,
             "per_step_rays_s": med(&|r| r.1.rays_s) / steps,

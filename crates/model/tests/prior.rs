@@ -189,6 +189,43 @@ fn a_tiny_prior_overfits_one_shape_and_reloads_exactly() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     assert!(worst < 1e-6, "fused and burn decoders differ by {worst} m");
+    // Its hand-written backward gives burn's gradient of Σ g_i f(p_i) in the
+    // cells' first-layer terms.
+    let g: Vec<f64> = (0..pts.len())
+        .map(|i| ((i % 7) as f64 - 3.0) * 0.5)
+        .collect();
+    let fused = shape.mlp.hidden_gradient(&shape.grid, &pts, &g);
+    let h = shape.hidden.clone().detach().require_grad();
+    let q = proximity3d_model::prior::batch::QueryGeometry::new(&shape.grid, &pts);
+    let qt = BatchTensors::queries_only(&q, pts.len(), &device);
+    let f = model.decoder.query_from_cells(h.clone(), &qt);
+    let weights = Tensor::<2>::from_data(
+        TensorData::new(
+            g.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            [1, pts.len()],
+        ),
+        &device,
+    );
+    let grads = (f * weights).sum().backward();
+    let want: Vec<f32> = h
+        .grad(&grads)
+        .unwrap()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    assert_eq!(fused.len(), want.len());
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+    assert!(scale > 0.0, "no gradient reached the cells");
+    let worst = fused
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
+    assert!(
+        worst < 1e-4 * scale,
+        "fused and burn gradients differ by {worst} (largest {scale})"
+    );
     let mesh = shape.mesh(64);
     let m = evaluate(
         &mesh,

@@ -30,14 +30,7 @@ fn sphere_lattice(res: usize, r: f64, tau: f64) -> SdfLattice {
             }
         }
     }
-    SdfLattice {
-        n,
-        h,
-        origin,
-        decoded: (0..n * n * n).collect(),
-        values,
-        bounds: (origin, -origin),
-    }
+    SdfLattice::dense(n, h, origin, values)
 }
 
 #[test]
@@ -590,14 +583,7 @@ fn the_band_lets_the_rays_see_a_sheet_thinner_than_the_lattice() {
             }
         }
     }
-    let coarse = SdfLattice {
-        n,
-        h,
-        origin,
-        decoded: (0..n * n * n).collect(),
-        values,
-        bounds: (origin, -origin),
-    };
+    let coarse = SdfLattice::dense(n, h, origin, values);
     assert!(coarse.values.iter().all(|&v| v > 0.0));
     let mut fine = coarse.banded(4);
     assert_eq!(fine.n, 129);

@@ -74,7 +74,9 @@ impl QueryMlp {
         tiles.concat()
     }
 
-    fn tile(&self, q: &QueryGeometry, n: usize) -> Vec<f64> {
+    /// The activations of a tile's 8 · n corner rows: the first and second
+    /// hidden layers after their ReLUs, and the output before its tanh.
+    fn activations(&self, q: &QueryGeometry, n: usize) -> (Array2<f32>, Array2<f32>, Array1<f32>) {
         let rows = 8 * n;
         let h = self.cell_hidden.ncols();
         let mut x = Array2::<f32>::zeros((rows, self.w1.nrows()));
@@ -110,16 +112,77 @@ impl QueryMlp {
         h2 += &self.b2;
         general_mat_mul(1.0, &h1, &self.w2, 1.0, &mut h2);
         h2.mapv_inplace(|v| v.max(0.0));
-        let raw = h2.dot(&self.w3);
+        let raw = h2.dot(&self.w3) + self.b3;
+        (h1, h2, raw)
+    }
+
+    fn tile(&self, q: &QueryGeometry, n: usize) -> Vec<f64> {
+        let (_, _, raw) = self.activations(q, n);
         (0..n)
             .map(|i| {
                 (0..8)
                     .map(|k| {
                         let r = 8 * i + k;
-                        (q.weight[r] * self.tau * (raw[r] + self.b3).tanh()) as f64
+                        (q.weight[r] * self.tau * raw[r].tanh()) as f64
                     })
                     .sum()
             })
             .collect()
+    }
+
+    /// ∂(Σ_i g_i f(p_i)) / ∂h for the per-cell first-layer terms h (the
+    /// `cell_hidden` this was built from), [cells · H] row-major: the query
+    /// MLP's backward pass on the host, so that burn's autodiff only has to
+    /// run from h back to the latent, once per cell instead of eight times
+    /// per point. Tiles are summed in order, so the result is the same at
+    /// any thread count.
+    pub fn hidden_gradient(&self, grid: &LatentGrid, points: &[DVec3], g: &[f64]) -> Vec<f32> {
+        let (cells, h) = self.cell_hidden.dim();
+        let parts: Vec<(Vec<usize>, Array2<f32>)> = points
+            .par_chunks(TILE)
+            .zip(g.par_chunks(TILE))
+            .map(|(chunk, g)| self.tile_gradient(&QueryGeometry::new(grid, chunk), g))
+            .collect();
+        let mut out = vec![0f32; cells * h];
+        for (corners, rows) in parts {
+            for (&c, row) in corners.iter().zip(rows.axis_iter(Axis(0))) {
+                for (o, v) in out[c * h..(c + 1) * h].iter_mut().zip(row) {
+                    *o += v;
+                }
+            }
+        }
+        out
+    }
+
+    /// One tile's share of [`Self::hidden_gradient`]: the cells its corners
+    /// name (sorted) and the gradient rows of those cells.
+    fn tile_gradient(&self, q: &QueryGeometry, g: &[f64]) -> (Vec<usize>, Array2<f32>) {
+        let n = g.len();
+        let (h1, mut d2, raw) = self.activations(q, n);
+        // δ at the second layer: g w τ (1 − tanh²) w₃, through its ReLU.
+        for (r, mut row) in d2.axis_iter_mut(Axis(0)).enumerate() {
+            let s = raw[r].tanh();
+            let d = g[r / 8] as f32 * q.weight[r] * self.tau * (1.0 - s * s);
+            for (v, w) in row.iter_mut().zip(&self.w3) {
+                *v = if *v > 0.0 { d * w } else { 0.0 };
+            }
+        }
+        // δ at the first layer: through W₂ᵀ and its ReLU.
+        let mut d1 = d2.dot(&self.w2.t());
+        d1.zip_mut_with(&h1, |d, &a| {
+            if a <= 0.0 {
+                *d = 0.0
+            }
+        });
+        let mut corners: Vec<usize> = q.corner.iter().map(|&c| c as usize).collect();
+        corners.sort_unstable();
+        corners.dedup();
+        let mut acc = Array2::<f32>::zeros((corners.len(), d1.ncols()));
+        for (r, row) in d1.axis_iter(Axis(0)).enumerate() {
+            let k = corners.partition_point(|&c| c < q.corner[r] as usize);
+            let mut out = acc.row_mut(k);
+            out += &row;
+        }
+        (corners, acc)
     }
 }

@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::grid::{CellState, LatentGrid};
 use crate::prior::batch::PriorBatch;
+use crate::prior::infer::DecodedShape;
 use crate::prior::model::{Latent, Prior};
 use crate::prior::net::BatchTensors;
 use crate::train::{learning_rate, TensorAdam};
@@ -164,6 +165,9 @@ pub struct RefineReport {
     /// Active cells: the network's, after growing, and at the end (all
     /// three the same when the cells do not grow).
     pub cells: [usize; 3],
+    /// Vertices decoded at the last step: the lattice's, and the band's new
+    /// ones (0 without the band).
+    pub vertices: [usize; 2],
 }
 
 /// The decoded truncated SDF on a regular lattice over the workspace: decoded
@@ -181,6 +185,12 @@ pub struct SdfLattice {
     pub decoded: Vec<usize>,
     /// The box around the decoded vertices: past d_max from it nothing is felt.
     pub bounds: (DVec3, DVec3),
+    /// How many times finer than the lattice it was split from (1: not split).
+    pub factor: usize,
+    /// Per cell of the lattice it was split from: whether it or a neighbour
+    /// (26-neighbourhood) is in the band, where the march takes the finer
+    /// steps (empty when not split).
+    pub refined: Vec<bool>,
 }
 
 /// A trilinear sample: the value, its gradient, and the 8 corners with weights.
@@ -255,6 +265,24 @@ impl SdfLattice {
             values,
             decoded,
             bounds: (lo, hi),
+            factor: 1,
+            refined: Vec::new(),
+        }
+    }
+
+    /// A lattice of `n` vertices per side, spacing `h`, first vertex
+    /// `origin`, every vertex decoded with `values` (x fastest).
+    pub fn dense(n: usize, h: f64, origin: DVec3, values: Vec<f32>) -> SdfLattice {
+        let far = origin + h * (n - 1) as f64 * DVec3::ONE;
+        SdfLattice {
+            n,
+            h,
+            origin,
+            decoded: (0..values.len()).collect(),
+            values,
+            bounds: (origin, far),
+            factor: 1,
+            refined: Vec::new(),
         }
     }
 
@@ -269,8 +297,8 @@ impl SdfLattice {
     /// interpolant everywhere, except in the cells the surface may pass
     /// through (a corner within L h √3 / 2 of a zero, all corners decoded),
     /// whose new vertices are returned to be decoded (`decoded` of the finer
-    /// lattice lists them). Its values there are the coarse interpolant until
-    /// they are set.
+    /// lattice lists them; the coarse vertices among them keep their values).
+    /// Its values there are the coarse interpolant until they are set.
     pub fn banded(&self, factor: usize) -> SdfLattice {
         let n = self.n;
         let nf = (n - 1) * factor + 1;
@@ -280,11 +308,13 @@ impl SdfLattice {
             exact[i] = true;
         }
         let margin = self.hiding_margin();
-        let mut band = vec![false; nf * nf * nf];
+        let cells = n - 1;
+        let cell_index = |a: usize, b: usize, c: usize| a + cells * (b + cells * c);
+        let mut in_band = vec![false; cells * cells * cells];
         let corner = |a: usize, b: usize, c: usize| a + n * (b + n * c);
-        for c in 0..n - 1 {
-            for b in 0..n - 1 {
-                for a in 0..n - 1 {
+        for c in 0..cells {
+            for b in 0..cells {
+                for a in 0..cells {
                     let corners =
                         (0..8).map(|k| corner(a + (k & 1), b + ((k >> 1) & 1), c + (k >> 2)));
                     let (mut all, mut near) = (true, false);
@@ -292,13 +322,30 @@ impl SdfLattice {
                         all &= exact[i];
                         near |= (self.values[i] as f64).abs() < margin;
                     }
-                    if !(all && near) {
+                    in_band[cell_index(a, b, c)] = all && near;
+                }
+            }
+        }
+        let mut band = vec![false; nf * nf * nf];
+        let mut refined = vec![false; in_band.len()];
+        for c in 0..cells {
+            for b in 0..cells {
+                for a in 0..cells {
+                    if !in_band[cell_index(a, b, c)] {
                         continue;
                     }
                     for z in c * factor..=(c + 1) * factor {
                         for y in b * factor..=(b + 1) * factor {
                             for x in a * factor..=(a + 1) * factor {
                                 band[x + nf * (y + nf * z)] = true;
+                            }
+                        }
+                    }
+                    let near = |i: usize| i.saturating_sub(1)..=(i + 1).min(cells - 1);
+                    for z in near(c) {
+                        for y in near(b) {
+                            for x in near(a) {
+                                refined[cell_index(x, y, z)] = true;
                             }
                         }
                     }
@@ -311,12 +358,11 @@ impl SdfLattice {
             for y in 0..nf {
                 for x in 0..nf {
                     let idx = x + nf * (y + nf * z);
-                    // The coarse cell and the fractions in it, from the indices.
-                    let cell = [x, y, z].map(|i| (i / factor).min(n - 2));
-                    let t =
-                        [0, 1, 2].map(|d| ([x, y, z][d] - cell[d] * factor) as f64 / factor as f64);
+                    let (cell, t) = parent([x, y, z], factor, n);
                     values.push(self.trilinear(cell, t) as f32);
-                    if band[idx] {
+                    // A coarse vertex keeps the value decoded there.
+                    let on_coarse = x % factor == 0 && y % factor == 0 && z % factor == 0;
+                    if band[idx] && !on_coarse {
                         decoded.push(idx);
                     }
                 }
@@ -329,6 +375,53 @@ impl SdfLattice {
             values,
             decoded,
             bounds: self.bounds,
+            factor,
+            refined,
+        }
+    }
+
+    /// For vertex `idx` of a lattice split `factor` times from this one: this
+    /// lattice's corners around it and their trilinear weights (a vertex on
+    /// a coarse one has weight 1 there).
+    pub fn parent_weights(&self, idx: usize, factor: usize) -> ([usize; 8], [f64; 8]) {
+        let nf = (self.n - 1) * factor + 1;
+        let v = [idx % nf, (idx / nf) % nf, idx / (nf * nf)];
+        let (cell, t) = parent(v, factor, self.n);
+        self.corner_weights(cell, t)
+    }
+
+    /// The corners of cell `[a, b, c]` and their trilinear weights at
+    /// fractions `[u, v, w]` of it.
+    fn corner_weights(&self, [a, b, c]: [usize; 3], [u, v, w]: [f64; 3]) -> ([usize; 8], [f64; 8]) {
+        let n = self.n;
+        let mut corners = [0usize; 8];
+        let mut weights = [0f64; 8];
+        for (k, (corner, weight)) in corners.iter_mut().zip(weights.iter_mut()).enumerate() {
+            let (dx, dy, dz) = (k & 1, (k >> 1) & 1, k >> 2);
+            *corner = (a + dx) + n * ((b + dy) + n * (c + dz));
+            let wx = if dx == 1 { u } else { 1.0 - u };
+            let wy = if dy == 1 { v } else { 1.0 - v };
+            let wz = if dz == 1 { w } else { 1.0 - w };
+            *weight = wx * wy * wz;
+        }
+        (corners, weights)
+    }
+
+    /// The march's step at `p`: half the spacing, or half the coarse
+    /// spacing of the lattice this one was split from outside the band and
+    /// its neighbours, where the two interpolants are the same function.
+    fn march_step(&self, p: DVec3) -> f64 {
+        if self.factor == 1 {
+            return 0.5 * self.h;
+        }
+        let hc = self.h * self.factor as f64;
+        let cells = (self.n - 1) / self.factor;
+        let q = (p - self.origin) / hc;
+        let i = |x: f64| (x.max(0.0) as usize).min(cells - 1);
+        if self.refined[i(q.x) + cells * (i(q.y) + cells * i(q.z))] {
+            0.5 * self.h
+        } else {
+            0.5 * hc
         }
     }
 
@@ -356,24 +449,9 @@ impl SdfLattice {
 
     /// The trilinear sample at `p`; `None` outside the lattice.
     pub fn sample(&self, p: DVec3) -> Option<Sample> {
-        let ([a, b, c], [u, v, w]) = self.locate(p)?;
-        let n = self.n;
-        let mut corners = [0usize; 8];
-        let mut weights = [0f64; 8];
-        let mut vals = [0f64; 8];
-        for (k, (corner, (weight, val))) in corners
-            .iter_mut()
-            .zip(weights.iter_mut().zip(vals.iter_mut()))
-            .enumerate()
-        {
-            let (dx, dy, dz) = (k & 1, (k >> 1) & 1, k >> 2);
-            *corner = (a + dx) + n * ((b + dy) + n * (c + dz));
-            let wx = if dx == 1 { u } else { 1.0 - u };
-            let wy = if dy == 1 { v } else { 1.0 - v };
-            let wz = if dz == 1 { w } else { 1.0 - w };
-            *weight = wx * wy * wz;
-            *val = self.values[*corner] as f64;
-        }
+        let (cell, [u, v, w]) = self.locate(p)?;
+        let (corners, weights) = self.corner_weights(cell, [u, v, w]);
+        let vals = corners.map(|c| self.values[c] as f64);
         let value = weights.iter().zip(&vals).map(|(w, v)| w * v).sum();
         // ∂/∂u of the trilinear form, then the same for v and w.
         let lerp = |x0: f64, x1: f64, t: f64| x0 + (x1 - x0) * t;
@@ -410,19 +488,22 @@ impl SdfLattice {
     /// The trilinear interpolant in the lattice cell whose first vertex is
     /// `[a, b, c]`, at fractions `[u, v, w]` of it.
     fn trilinear(&self, [a, b, c]: [usize; 3], [u, v, w]: [f64; 3]) -> f64 {
-        let n = self.n;
-        let mut weights = [0f64; 8];
-        let mut vals = [0f64; 8];
-        for (k, (weight, val)) in weights.iter_mut().zip(vals.iter_mut()).enumerate() {
-            let (dx, dy, dz) = (k & 1, (k >> 1) & 1, k >> 2);
-            let wx = if dx == 1 { u } else { 1.0 - u };
-            let wy = if dy == 1 { v } else { 1.0 - v };
-            let wz = if dz == 1 { w } else { 1.0 - w };
-            *weight = wx * wy * wz;
-            *val = self.values[(a + dx) + n * ((b + dy) + n * (c + dz))] as f64;
-        }
-        weights.iter().zip(&vals).map(|(w, v)| w * v).sum()
+        let (corners, weights) = self.corner_weights([a, b, c], [u, v, w]);
+        weights
+            .iter()
+            .zip(corners)
+            .map(|(w, c)| w * self.values[c] as f64)
+            .sum()
     }
+}
+
+/// The coarse cell (clamped to the last) of fine vertex `v` of a lattice
+/// split `factor` times from one of `n` vertices per side, and its fractions
+/// there, from the indices.
+fn parent(v: [usize; 3], factor: usize, n: usize) -> ([usize; 3], [f64; 3]) {
+    let cell = v.map(|i| (i / factor).min(n - 2));
+    let t = [0, 1, 2].map(|d| (v[d] - cell[d] * factor) as f64 / factor as f64);
+    (cell, t)
 }
 
 /// One ray's first hit on the lattice: its distance, and ∂t/∂f at the corners
@@ -526,7 +607,6 @@ impl LatticeForward {
                 moved: (o, DVec3::ZERO),
             };
         }
-        let step = 0.5 * lat.h;
         let (mut ta, mut fa) = (0.0, f0);
         let mut closest = (f0, 0.0);
         loop {
@@ -555,6 +635,7 @@ impl LatticeForward {
             // decoded distance changes at most L = 1.5 times as fast as a
             // true one, as in mesh extraction), and none is skipped at half
             // the lattice spacing (trilinear zeros are that far apart).
+            let step = lat.march_step(o + dir * ta);
             let tb = (ta + step.max(fa / LIPSCHITZ)).min(self.d_max);
             let fb = f(tb);
             if fb <= 0.0 {
@@ -664,7 +745,9 @@ impl LatticeForward {
         if !self.in_reach(lat, x) {
             return (0.0, Vec::new());
         }
-        let step = 0.5 * lat.h;
+        // At the coarse lattice's spacing: the hinge measures matter in free
+        // space, which the finer band does not need to resolve.
+        let step = 0.5 * lat.h * lat.factor as f64;
         let samples = (self.d_max / step).ceil() as usize;
         let (mut sum, mut grad) = (0.0, Vec::new());
         for d in &self.directions {
@@ -944,10 +1027,14 @@ pub fn refine(
     let mut zt = z0.clone();
     let mut adam = TensorAdam::new(&z0);
     let mut latent = z.clone();
+    // The decoder's cell inputs (the layout does not change across steps;
+    // the one query is not read).
+    let cells_in = decoder_inputs(&grid, z, vec![DVec3::ZERO], device);
     for step in 0..=cfg.steps {
         let t0 = Instant::now();
         latent.features = host(zt.clone());
-        let fine = decode_lattice(prior, &latent, &mut lat, &points, cfg.band);
+        let shape = prior.decoded(&latent);
+        let fine = decode_lattice(&shape, &mut lat, &points, cfg.band);
         let rays_on = fine.as_ref().unwrap_or(&lat);
         report.decode_s += t0.elapsed().as_secs_f64();
         let t0 = Instant::now();
@@ -971,6 +1058,10 @@ pub fn refine(
         }
         report.misfit[1] = fit;
         report.hinge[1] = hinge;
+        report.vertices = [
+            lat.decoded.len(),
+            fine.as_ref().map_or(0, |f| f.decoded.len()),
+        ];
         if step == cfg.steps {
             break;
         }
@@ -998,8 +1089,9 @@ pub fn refine(
                 for (i, &g) in grad.iter().enumerate().filter(|(_, &g)| g != 0.0) {
                     if exact[i] {
                         out.push((f.vertex(i), g));
-                    } else if let Some(smp) = lat.sample(f.vertex(i)) {
-                        for (&c, &w) in smp.corners.iter().zip(&smp.weights) {
+                    } else {
+                        let (corners, weights) = lat.parent_weights(i, f.factor);
+                        for (c, w) in corners.into_iter().zip(weights) {
                             coarse[c] += w * g;
                         }
                     }
@@ -1021,13 +1113,16 @@ pub fn refine(
         let loss = if touched.is_empty() {
             anchor
         } else {
+            // The query MLP's part by hand (∂L/∂h per cell), then burn from
+            // the cells' first-layer terms h back to the latent.
             let q: Vec<DVec3> = touched.iter().map(|t| t.0).collect();
-            let g: Vec<f32> = touched.iter().map(|t| t.1 as f32).collect();
-            let t = decoder_inputs(&grid, &latent, q, device);
-            let dense = prior.model.decoder.cell_features(zg.clone(), &t);
-            let pred = prior.model.decoder.query(dense, &t);
-            let gt = Tensor::<2>::from_data(TensorData::new(g, [1, touched.len()]), device);
-            (pred * gt).sum() + anchor
+            let g: Vec<f64> = touched.iter().map(|t| t.1).collect();
+            let dh = shape.mlp.hidden_gradient(&grid, &q, &g);
+            let dense = prior.model.decoder.cell_features(zg.clone(), &cells_in);
+            let h = prior.model.decoder.cell_hidden(dense);
+            let dims = h.dims();
+            let dh = Tensor::<3>::from_data(TensorData::new(dh, dims), device);
+            (h * dh).sum() + anchor
         };
         let grads = loss.backward();
         let g = zg
@@ -1055,7 +1150,7 @@ pub fn refine(
         if let Some(smaller) = without_empty(&latent, &lat) {
             let mut lat2 = SdfLattice::layout(&grid, &smaller, cfg.lattice, tau);
             let points: Vec<DVec3> = lat2.decoded.iter().map(|&i| lat2.vertex(i)).collect();
-            let fine2 = decode_lattice(prior, &smaller, &mut lat2, &points, cfg.band);
+            let fine2 = decode_lattice(&prior.decoded(&smaller), &mut lat2, &points, cfg.band);
             let o = misfit(
                 &fwd,
                 fine2.as_ref().unwrap_or(&lat2),
@@ -1077,18 +1172,16 @@ pub fn refine(
     Ok((latent, report))
 }
 
-/// Decodes `z` into `lat` at its decoded vertices (`points`, their
+/// Decodes `shape` into `lat` at its decoded vertices (`points`, their
 /// positions), and returns the lattice `band` times finer in the band
 /// ([`SdfLattice::banded`]) decoded at its new vertices; `None` for a band
 /// of 1.
 fn decode_lattice(
-    prior: &Prior,
-    z: &Latent,
+    shape: &DecodedShape,
     lat: &mut SdfLattice,
     points: &[DVec3],
     band: usize,
 ) -> Option<SdfLattice> {
-    let shape = prior.decoded(z);
     for (&i, v) in lat.decoded.iter().zip(shape.distances(points)) {
         lat.values[i] = v as f32;
     }
