@@ -77,7 +77,9 @@ impl Method {
                         k += " rays resampled";
                     }
                     if r.band > 1 {
-                        k += &format!(" band {}", r.band);
+                        // "coarse outside" (2026-12-23): the march and the
+                        // hinge step at the coarse spacing outside the band.
+                        k += &format!(" band {} coarse outside", r.band);
                     }
                 }
                 if prior.file.weights_sha256 != model.file.prior_sha256 {

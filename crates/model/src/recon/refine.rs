@@ -119,13 +119,13 @@ impl RefineConfig {
 impl Default for RefineConfig {
     fn default() -> Self {
         RefineConfig {
-            steps: 30,
+            steps: 60,
             lr: 0.05,
             rays: 48,
             ray_seed: 17,
-            ray_resample: false,
+            ray_resample: true,
             lattice: 32,
-            band: 1,
+            band: 2,
             anchor: 1e-4,
             hinge: 1.0,
             huber: 0.05,
