@@ -407,7 +407,11 @@ fn demo_runs_end_to_end_in_a_small_setting() {
     }
     // The default refines the network's latent, and says what it did.
     assert!(v["network"]["cd_l2"].as_f64().unwrap() > 0.0, "{v}");
-    assert_eq!(v["refine"]["steps"], 30, "{v}");
+    assert_eq!(
+        v["refine"]["steps"],
+        proximity3d_model::recon::RefineConfig::default().steps,
+        "{v}"
+    );
     // reconstruct refines as many steps as asked, and --refine 0 not at all.
     let scans = out.join("scans.safetensors");
     let rec = |steps: &str| {
