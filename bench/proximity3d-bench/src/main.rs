@@ -11,7 +11,7 @@
 //!   proximity3d-bench recon-latency --mesh M.obj --points 64 (views) --repeats 3
 //!   proximity3d-bench decode --mesh M.obj --points 128 (resolution) --repeats 5 [--model DIR] [--refine 100]
 //!   proximity3d-bench encode --mesh M.obj --refine 100 --repeats 3 [--model DIR]
-//!   proximity3d-bench refine --mesh M.obj --points 64 (views) --repeats 3 [--refine-steps 30] [--band 1] [--refine-rays 48] [--ray-resample false]
+//!   proximity3d-bench refine --mesh M.obj --points 64 (views) --repeats 3 [--refine-steps 60] [--band 2] [--refine-rays 48] [--ray-resample true] (the defaults)
 //!   proximity3d-bench surrogate --mesh M.obj --points 512 (views) --model models/surrogate --physics-views 16 [--student DIR]
 //!
 //! Each prints one JSON object on stdout.
