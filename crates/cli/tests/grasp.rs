@@ -75,6 +75,41 @@ fn a_plan_in_json_is_in_the_mesh_units() {
 }
 
 #[test]
+fn smoothing_lets_the_planner_past_a_bumpy_surface() {
+    use proximity3d_geometry::isosurface::{extract_sparse, Grid, SparseOptions};
+    // A 50 × 40 × 30 mm block meshed on a 1.5 mm grid, every vertex then moved
+    // by up to ±0.75 mm along each axis: a reconstruction's bumps.
+    let half = DVec3::new(0.025, 0.02, 0.015);
+    let sdf = move |p: DVec3| {
+        let q = p.abs() - half;
+        q.max(DVec3::ZERO).length() + q.max_element().min(0.0)
+    };
+    let grid = Grid::cube(DVec3::ZERO, 0.03, 40);
+    let (mut mesh, _) = extract_sparse(&sdf, &grid, &SparseOptions::default());
+    // A fixed pseudo-random sequence in [-1, 1) (an LCG: no rand crate here).
+    let mut state = 3u64;
+    let mut draw = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    };
+    for v in &mut mesh.vertices {
+        *v += DVec3::new(draw(), draw(), draw()) * 0.00075;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bumpy.ply");
+    write_mesh(&p, &mesh).unwrap();
+    let count = |smooth: &str| {
+        let v = run_json(&["grasp", "plan", "--mesh", s(&p), "--smooth", smooth]);
+        v["grasps"].as_array().unwrap().len()
+    };
+    let (raw, smoothed) = (count("0"), count("10"));
+    println!("{raw} grasps as it is, {smoothed} smoothed");
+    assert!(smoothed > raw, "{raw} grasps as it is, {smoothed} smoothed");
+}
+
+#[test]
 fn an_object_too_wide_for_the_jaws_has_no_grasp() {
     let dir = tempfile::tempdir().unwrap();
     let big = block(dir.path(), "big.ply", DVec3::splat(0.06));

@@ -676,6 +676,13 @@ fn grasp_eval_plans_on_every_proxy_executes_on_the_truth_and_reuses_its_results(
         std::fs::read_to_string(out.join("grasps.csv")).unwrap(),
         csv
     );
+    // The reconstruction is kept as reconstructed beside the smoothed proxy.
+    for e in std::fs::read_dir(out.join("proxies")).unwrap() {
+        let p = e.unwrap().path();
+        if p.join("reconstruction.key").exists() {
+            assert!(p.join("reconstruction.raw.ply").exists(), "{}", p.display());
+        }
+    }
 
     // With the shake test: a grasp holds only if it first succeeded.
     let shaken = d.path().join("shaken");

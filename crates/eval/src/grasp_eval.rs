@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use glam::DVec3;
-use proximity3d_geometry::{read_mesh, write_mesh, TriMesh};
+use proximity3d_geometry::{read_mesh, write_mesh, Taubin, TriMesh};
 use proximity3d_grasp::proxy::{aabb, convex_hull, min_volume_box_on};
 use proximity3d_grasp::{
     judge, plan, shake, GraspObject, Gripper, PlanOptions, ShakeBody, ShakeConfig,
@@ -48,6 +48,10 @@ pub struct GraspEvalSpec {
     pub felt_threshold: f64,
     /// The shake test of every grasp that succeeds on the truth, if asked for.
     pub shake: Option<ShakeConfig>,
+    /// Taubin smoothing of the reconstruction before it is planned on (0
+    /// passes: none). The refinement leaves millimetre bumps that the planner's
+    /// friction cones and collision checks would read as surface.
+    pub smooth: Taubin,
 }
 
 /// The reconstruction proxy's model.
@@ -263,8 +267,8 @@ pub fn run(
         }
         let views = view_subset(spec.seed, &o.id, scans.fields.len(), spec.views);
         let key = format!(
-            "grasp 2 {recon_key} views {views:?} gripper {:?} plan {:?} felt {} shake {:?}",
-            spec.gripper, spec.plan, spec.felt_threshold, spec.shake
+            "grasp 2 {recon_key} views {views:?} gripper {:?} plan {:?} felt {} shake {:?} smooth {:?}",
+            spec.gripper, spec.plan, spec.felt_threshold, spec.shake, spec.smooth
         );
         let file = cache.join(format!("{}.json", o.id));
         if let Ok(text) = std::fs::read_to_string(&file) {
@@ -292,12 +296,13 @@ pub fn run(
         let dir = out.join("proxies").join(&o.id);
         std::fs::create_dir_all(&dir).map_err(|e| ferr(&dir, e))?;
         // The reconstruction of an earlier run with the same model, settings and
-        // views is reused (it is the slow proxy): a planner or gripper change
-        // replans without reconstructing again. `reconstruction.key` is removed
-        // before the mesh is written and written after it, so a mesh cut off
-        // mid-write is never taken for done.
+        // views is reused (it is the slow proxy): a planner, gripper or smoothing
+        // change replans without reconstructing again. It is kept unsmoothed in
+        // `reconstruction.raw.ply`; `reconstruction.key` is removed before that
+        // mesh is written and written after it, so a mesh cut off mid-write is
+        // never taken for done.
         let (recon_ply, recon_stamp) = (
-            dir.join("reconstruction.ply"),
+            dir.join("reconstruction.raw.ply"),
             dir.join("reconstruction.key"),
         );
         let stamp = format!("{recon_key} views {views:?}");
@@ -309,17 +314,17 @@ pub fn run(
         let mut results = Vec::new();
         // The truth as the shake test holds it, built at the first grasp shaken.
         let mut shake_body: Option<ShakeBody> = None;
-        for (name, mesh) in PROXIES.iter().zip(meshes) {
+        for (name, mut mesh) in PROXIES.iter().zip(meshes) {
+            if let (Ok(m), true) = (&mut mesh, *name == "reconstruction") {
+                // An older run's key must not vouch for a mesh being replaced.
+                let _ = std::fs::remove_file(&recon_stamp);
+                write_mesh(&recon_ply, m).map_err(|e| ferr(&recon_ply, e))?;
+                std::fs::write(&recon_stamp, &stamp).map_err(|e| ferr(&recon_stamp, e))?;
+                m.taubin_smooth(&spec.smooth);
+            }
             if let (Ok(m), false) = (&mesh, *name == "truth") {
                 let p = dir.join(format!("{name}.ply"));
-                if *name == "reconstruction" {
-                    // An older run's key must not vouch for a mesh being replaced.
-                    let _ = std::fs::remove_file(&recon_stamp);
-                }
                 write_mesh(&p, m).map_err(|e| ferr(&p, e))?;
-                if *name == "reconstruction" {
-                    std::fs::write(&recon_stamp, &stamp).map_err(|e| ferr(&recon_stamp, e))?;
-                }
             }
             let clock = std::time::Instant::now();
             let planned = mesh.and_then(|m| {

@@ -23,3 +23,5 @@ mod bvh4;
 pub mod metrics;
 pub mod procedural;
 pub mod sdf;
+pub mod smooth;
+pub use smooth::Taubin;

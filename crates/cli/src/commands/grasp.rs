@@ -1,7 +1,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use proximity3d_geometry::{read_mesh, Similarity};
+use proximity3d_geometry::{read_mesh, Similarity, Taubin};
 use proximity3d_grasp::{plan, Grasp, GraspObject, Gripper, PlanOptions, PlanReport};
 use serde::Serialize;
 
@@ -72,6 +72,11 @@ pub struct EvalArgs {
     /// Seed of the view subsets and of the planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Taubin smoothing passes (λ 0.5, μ −0.53) on the reconstruction before it
+    /// is planned on, so that the planner does not read the refinement's
+    /// millimetre bumps as surface (docs/grasp.md); 0 plans on it as it is.
+    #[arg(long, default_value_t = 10)]
+    smooth: usize,
     /// Objects in the picture (spread from the reconstruction's best to worst).
     #[arg(long, default_value_t = 6)]
     gallery: usize,
@@ -111,6 +116,12 @@ pub struct PlanArgs {
     /// Robotiq 2F-85 with μ = 0.5.
     #[arg(long, value_name = "FILE")]
     gripper: Option<PathBuf>,
+    /// Taubin smoothing passes (λ 0.5, μ −0.53) before planning: for a
+    /// reconstruction, whose small bumps the planner would read as surface
+    /// (`grasp eval` smooths its reconstructions by 10). 0 plans on the mesh as
+    /// it is.
+    #[arg(long, default_value_t = 0)]
+    smooth: usize,
     /// Seed of the sampler.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -185,6 +196,7 @@ fn plan_command(a: PlanArgs) -> Result<()> {
             t
         }
     };
+    mesh.taubin_smooth(&Taubin::passes(a.smooth));
     let name = a.mesh.display().to_string();
     let object = GraspObject::new(&name, mesh)?;
     let opts = PlanOptions {
@@ -332,6 +344,7 @@ fn eval_command(a: EvalArgs) -> Result<()> {
         shake: (a.shake || a.shake_config.is_some())
             .then(|| load_shake(a.shake_config.as_deref()))
             .transpose()?,
+        smooth: Taubin::passes(a.smooth),
     };
     let total = manifest
         .split(&a.split)
