@@ -5,11 +5,13 @@
 //! In data-flow order: the gripper and its frame ([`gripper`]), the object with its
 //! queries ([`object`]), antipodal sampling ([`sample`]), the approach's collision
 //! ([`collide`]), closing the jaws ([`close`]), the contact wrenches and the
-//! Ferrari–Canny ε ([`quality`]), planning and judging ([`plan`]), and the
+//! Ferrari–Canny ε ([`quality`]), deformed copies of a proxy ([`deform`]),
+//! planning and judging ([`plan`]), and the
 //! optional shake test in a rigid-body simulation ([`shake`]).
 
 pub mod close;
 pub mod collide;
+pub mod deform;
 pub mod gripper;
 pub mod object;
 pub mod plan;

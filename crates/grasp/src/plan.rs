@@ -11,6 +11,7 @@ use serde::Serialize;
 
 use crate::close::{close, Closure};
 use crate::collide::collides;
+use crate::deform::deformed_copies;
 use crate::gripper::{GraspFrame, Gripper};
 use crate::object::GraspObject;
 use crate::quality::{ferrari_canny, wrenches};
@@ -50,6 +51,15 @@ pub struct PlanOptions {
     pub robust_shift: f64,
     /// The copies' rotation: σ of the rotation vector per axis (degrees).
     pub robust_tilt: f64,
+    /// Smoothly deformed copies of the mesh ([`crate::deform`]) on which each
+    /// of the pool's grasps is judged again at its own frame, and the robust ε
+    /// averaged over them too: a grasp planned on a reconstruction is executed
+    /// on a shape that differs from it by about the reconstruction's error,
+    /// so one that holds only on the proxy's exact surface ranks lower. 0 (the
+    /// default): none.
+    pub shape_copies: usize,
+    /// The copies' displacement along the normals: σ (m).
+    pub shape_sigma: f64,
 }
 
 impl Default for PlanOptions {
@@ -65,6 +75,8 @@ impl Default for PlanOptions {
             robust_pool: 16,
             robust_shift: 0.002,
             robust_tilt: 5.0,
+            shape_copies: 0,
+            shape_sigma: 0.001,
         }
     }
 }
@@ -174,8 +186,9 @@ pub struct Grasp {
     pub epsilon: f64,
     /// Whether the contacts are in force closure.
     pub force_closure: bool,
-    /// The robust ε the ranking used ([`PlanOptions::robust`]), for the
-    /// grasps of the pool; none past it, or when `robust` is 0. The grasps with
+    /// The robust ε the ranking used ([`PlanOptions::robust`],
+    /// [`PlanOptions::shape_copies`]), for the grasps of the pool; none past
+    /// it, or when both are 0. The grasps with
     /// one come first.
     pub robust_epsilon: Option<f64>,
 }
@@ -225,6 +238,12 @@ pub fn plan(
     opts: &PlanOptions,
 ) -> Result<(Vec<Grasp>, PlanReport), GraspError> {
     g.validate()?;
+    if !(opts.shape_sigma.is_finite() && opts.shape_sigma >= 0.0) {
+        return Err(GraspError::Invalid {
+            what: "shape_sigma".into(),
+            reason: "must be finite and ≥ 0".into(),
+        });
+    }
     let approaches = opts.approaches.max(1);
     let pairs = antipodal_pairs(
         object,
@@ -281,12 +300,17 @@ pub fn plan(
     }
     // Best first; ties by position in the sampling order (stable sorts).
     good.sort_by(|a, b| b.1.epsilon.total_cmp(&a.1.epsilon));
-    if opts.robust > 0 {
+    if opts.robust > 0 || opts.shape_copies > 0 {
         let n = opts.robust_pool.min(good.len());
+        let copies = if n > 0 && opts.shape_copies > 0 {
+            deformed_copies(object, opts.shape_copies, opts.shape_sigma, opts.seed)?
+        } else {
+            Vec::new()
+        };
         let pool = &mut good[..n];
         let robust: Vec<f64> = pool
             .par_iter()
-            .map(|(k, c)| robust_epsilon(object, g, c, *k, opts))
+            .map(|(k, c)| robust_epsilon(object, &copies, g, c, *k, opts))
             .collect::<Result<_, _>>()?;
         for ((_, c), r) in pool.iter_mut().zip(robust) {
             c.robust_epsilon = Some(r);
@@ -311,12 +335,14 @@ pub fn plan(
     Ok((top, report))
 }
 
-/// The mean ε of `c` and `opts.robust` perturbed copies of its frame (0 for a
-/// copy that fails), on the mesh it was planned on. The copies are drawn from the
+/// The mean ε of `c`, of `opts.robust` perturbed copies of its frame on the
+/// mesh it was planned on, and of its own frame on each deformed copy of that
+/// mesh in `shapes` (0 for one that fails). The frame copies are drawn from the
 /// plan's seed and the grasp's index `k` in the sampling order alone, so the same
 /// at any thread count and in any units.
 fn robust_epsilon(
     object: &GraspObject,
+    shapes: &[GraspObject],
     g: &Gripper,
     c: &Grasp,
     k: usize,
@@ -342,5 +368,11 @@ fn robust_epsilon(
             sum += j.epsilon.unwrap_or(0.0);
         }
     }
-    Ok(sum / (opts.robust + 1) as f64)
+    for shape in shapes {
+        let j = judge(shape, &f, g)?;
+        if j.outcome == Outcome::Success {
+            sum += j.epsilon.unwrap_or(0.0);
+        }
+    }
+    Ok(sum / (opts.robust + shapes.len() + 1) as f64)
 }

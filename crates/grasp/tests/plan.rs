@@ -101,6 +101,90 @@ fn the_robust_epsilon_is_the_mean_epsilon_around_the_frame() {
 }
 
 #[test]
+fn deformed_copies_are_smooth_seeded_and_sized_by_sigma() {
+    use proximity3d_grasp::deform::deformed_copies;
+    let ball = GraspObject::new("ball", mesh_sdf(&Sdf::Sphere { r: 1.0 }, 40, 0.06)).unwrap();
+    let sigma = 0.001;
+    let copies = deformed_copies(&ball, 3, sigma, 5).unwrap();
+    assert_eq!(copies.len(), 3);
+    let c = ball.center_of_mass;
+    let mut spreads = Vec::new();
+    for copy in &copies {
+        assert_eq!(copy.mesh().faces, ball.mesh().faces);
+        // On a sphere the displacement along the normal is the change of radius.
+        let d: Vec<f64> = copy
+            .mesh()
+            .vertices
+            .iter()
+            .zip(&ball.mesh().vertices)
+            .map(|(a, b)| a.distance(c) - b.distance(c))
+            .collect();
+        let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+        spreads.push(rms);
+        // Smooth: neighbouring vertices move alike (an edge is ~1.5 mm here, the
+        // waves' lengths 3–12 cm; independent noise of the same σ would differ
+        // by ~1.4σ between neighbours).
+        for f in &copy.mesh().faces {
+            let (a, b) = (d[f[0] as usize], d[f[1] as usize]);
+            assert!((a - b).abs() < 0.6 * sigma, "{a} against {b}");
+        }
+    }
+    let mean = spreads.iter().sum::<f64>() / spreads.len() as f64;
+    assert!(mean > 0.3 * sigma && mean < 2.0 * sigma, "{spreads:?}");
+    // Seeded, and different from one copy to the next.
+    let again = deformed_copies(&ball, 3, sigma, 5).unwrap();
+    assert_eq!(again[1].mesh().vertices, copies[1].mesh().vertices);
+    assert_ne!(copies[0].mesh().vertices, copies[1].mesh().vertices);
+    // σ = 0 leaves the mesh as it is.
+    let still = deformed_copies(&ball, 1, 0.0, 5).unwrap();
+    assert_eq!(still[0].mesh().vertices, ball.mesh().vertices);
+}
+
+#[test]
+fn shape_copies_rank_the_pool_by_the_mean_epsilon_over_them() {
+    let object = cuboid(0.05, 0.04, 0.03);
+    let g = Gripper::default();
+    let at = |sigma: f64| {
+        let opts = PlanOptions {
+            shape_copies: 4,
+            shape_sigma: sigma,
+            ..PlanOptions::default()
+        };
+        plan(&object, &g, &opts).unwrap().0
+    };
+    // Undeformed copies are the proxy itself: the robust ε is ε.
+    let same = at(0.0);
+    assert!(same.iter().any(|x| x.robust_epsilon.is_some()));
+    for gr in same.iter().filter(|x| x.robust_epsilon.is_some()) {
+        assert!(
+            (gr.robust_epsilon.unwrap() - gr.epsilon).abs() < 1e-12,
+            "{gr:?}"
+        );
+    }
+    // Copies bent by 3 mm are not the box: some grasps fail or weaken on them.
+    let bent = at(0.003);
+    let pooled: Vec<_> = bent.iter().filter(|x| x.robust_epsilon.is_some()).collect();
+    assert!(!pooled.is_empty());
+    assert!(pooled
+        .windows(2)
+        .all(|w| w[0].robust_epsilon >= w[1].robust_epsilon));
+    assert!(
+        pooled
+            .iter()
+            .any(|x| x.robust_epsilon.unwrap() < x.epsilon - 1e-9),
+        "{pooled:?}"
+    );
+    // A σ that is not a length is refused by name.
+    let bad = PlanOptions {
+        shape_copies: 1,
+        shape_sigma: f64::NAN,
+        ..PlanOptions::default()
+    };
+    let e = plan(&object, &g, &bad).unwrap_err().to_string();
+    assert!(e.contains("shape_sigma"), "{e}");
+}
+
+#[test]
 fn a_sphere_needs_friction() {
     let ball = mesh_sdf(&Sdf::Sphere { r: 1.0 }, 40, 0.06);
     let object = GraspObject::new("ball", ball).unwrap();

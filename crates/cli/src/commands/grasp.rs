@@ -53,6 +53,16 @@ pub struct EvalArgs {
     /// rotation σ 5°; docs/grasp.md); 0, the default, ranks by ε alone.
     #[arg(long, default_value_t = PlanOptions::default().robust)]
     robust: usize,
+    /// Smoothly deformed copies of the proxy on which each of the 16 best
+    /// successful grasps is judged again, ranked then by its mean ε over them
+    /// (with --robust's frame copies, if any): a grasp that holds only on the
+    /// proxy's exact surface ranks lower (docs/grasp.md, "Robust ranking").
+    /// 0, the default: none.
+    #[arg(long, default_value_t = PlanOptions::default().shape_copies)]
+    shape_copies: usize,
+    /// The deformed copies' displacement along the normals, σ in metres.
+    #[arg(long, default_value_t = PlanOptions::default().shape_sigma)]
+    shape_sigma: f64,
     /// Gripper settings (TOML; docs/grasp.md).
     #[arg(long, value_name = "FILE")]
     gripper: Option<PathBuf>,
@@ -104,6 +114,16 @@ pub struct PlanArgs {
     /// rotation σ 5°; docs/grasp.md); 0, the default, ranks by ε alone.
     #[arg(long, default_value_t = PlanOptions::default().robust)]
     robust: usize,
+    /// Smoothly deformed copies of the proxy on which each of the 16 best
+    /// successful grasps is judged again, ranked then by its mean ε over them
+    /// (with --robust's frame copies, if any): a grasp that holds only on the
+    /// proxy's exact surface ranks lower (docs/grasp.md, "Robust ranking").
+    /// 0, the default: none.
+    #[arg(long, default_value_t = PlanOptions::default().shape_copies)]
+    shape_copies: usize,
+    /// The deformed copies' displacement along the normals, σ in metres.
+    #[arg(long, default_value_t = PlanOptions::default().shape_sigma)]
+    shape_sigma: f64,
     /// The mesh's length unit: m, cm or mm. The output is in it too.
     #[arg(long, default_value = "m", conflicts_with = "size")]
     units: String,
@@ -204,6 +224,8 @@ fn plan_command(a: PlanArgs) -> Result<()> {
         top: a.top,
         seed: a.seed,
         robust: a.robust,
+        shape_copies: a.shape_copies,
+        shape_sigma: a.shape_sigma,
         ..PlanOptions::default()
     };
     let clock = std::time::Instant::now();
@@ -338,6 +360,8 @@ fn eval_command(a: EvalArgs) -> Result<()> {
             top: a.top,
             seed: a.seed,
             robust: a.robust,
+            shape_copies: a.shape_copies,
+            shape_sigma: a.shape_sigma,
             ..PlanOptions::default()
         },
         felt_threshold: proximity3d_model::recon::evidence::EvidenceOptions::default().threshold,
