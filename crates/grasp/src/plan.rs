@@ -353,6 +353,14 @@ fn robust_epsilon(
         (opts.seed ^ 0x0b5e_55ed).wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let tilt = opts.robust_tilt.to_radians();
+    // ε of a frame on a mesh where it succeeds, 0 where not.
+    let held = |on: &GraspObject, frame: &GraspFrame| -> Result<f64, GraspError> {
+        let j = judge(on, frame, g)?;
+        Ok(match j.outcome {
+            Outcome::Success => j.epsilon.unwrap_or(0.0),
+            _ => 0.0,
+        })
+    };
     let mut sum = c.epsilon;
     for _ in 0..opts.robust {
         let mut draw = || DVec3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng));
@@ -363,16 +371,10 @@ fn robust_epsilon(
             axis: (turn * f.axis).normalize(),
             approach: (turn * f.approach).normalize(),
         };
-        let j = judge(object, &copy, g)?;
-        if j.outcome == Outcome::Success {
-            sum += j.epsilon.unwrap_or(0.0);
-        }
+        sum += held(object, &copy)?;
     }
     for shape in shapes {
-        let j = judge(shape, &f, g)?;
-        if j.outcome == Outcome::Success {
-            sum += j.epsilon.unwrap_or(0.0);
-        }
+        sum += held(shape, &f)?;
     }
     Ok(sum / (opts.robust + shapes.len() + 1) as f64)
 }

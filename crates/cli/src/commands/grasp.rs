@@ -48,21 +48,8 @@ pub struct EvalArgs {
     /// Candidate grasps judged per proxy.
     #[arg(long, default_value_t = 100)]
     candidates: usize,
-    /// Perturbed copies of each of the 16 best successful grasps judged to
-    /// rank them by robust ε, the mean ε around the frame (centre σ 2 mm,
-    /// rotation σ 5°; docs/grasp.md); 0, the default, ranks by ε alone.
-    #[arg(long, default_value_t = PlanOptions::default().robust)]
-    robust: usize,
-    /// Smoothly deformed copies of the proxy on which each of the 16 best
-    /// successful grasps is judged again, ranked then by its mean ε over them
-    /// (with --robust's frame copies, if any): a grasp that holds only on the
-    /// proxy's exact surface ranks lower (docs/grasp.md, "Robust ranking").
-    /// 0, the default: none.
-    #[arg(long, default_value_t = PlanOptions::default().shape_copies)]
-    shape_copies: usize,
-    /// The deformed copies' displacement along the normals, σ in metres.
-    #[arg(long, default_value_t = PlanOptions::default().shape_sigma)]
-    shape_sigma: f64,
+    #[command(flatten)]
+    ranking: RankingArgs,
     /// Gripper settings (TOML; docs/grasp.md).
     #[arg(long, value_name = "FILE")]
     gripper: Option<PathBuf>,
@@ -85,7 +72,7 @@ pub struct EvalArgs {
     /// Taubin smoothing passes (λ 0.5, μ −0.53) on the reconstruction before it
     /// is planned on, so that the planner does not read the refinement's
     /// millimetre bumps as surface (docs/grasp.md); 0 plans on it as it is.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = Taubin::default().iterations)]
     smooth: usize,
     /// Objects in the picture (spread from the reconstruction's best to worst).
     #[arg(long, default_value_t = 6)]
@@ -98,17 +85,9 @@ pub struct EvalArgs {
     json: bool,
 }
 
+/// How the planner ranks its successes (`grasp plan` and `grasp eval` alike).
 #[derive(clap::Args)]
-pub struct PlanArgs {
-    /// The object's mesh (closed).
-    #[arg(long)]
-    mesh: PathBuf,
-    /// Grasps to return, best first.
-    #[arg(long, default_value_t = 10)]
-    top: usize,
-    /// Candidate grasps to judge (antipodal pairs × approaches).
-    #[arg(long, default_value_t = 100)]
-    candidates: usize,
+pub struct RankingArgs {
     /// Perturbed copies of each of the 16 best successful grasps judged to
     /// rank them by robust ε, the mean ε around the frame (centre σ 2 mm,
     /// rotation σ 5°; docs/grasp.md); 0, the default, ranks by ε alone.
@@ -124,6 +103,36 @@ pub struct PlanArgs {
     /// The deformed copies' displacement along the normals, σ in metres.
     #[arg(long, default_value_t = PlanOptions::default().shape_sigma)]
     shape_sigma: f64,
+}
+
+impl RankingArgs {
+    /// The planner's settings with this ranking.
+    fn options(&self, candidates: usize, top: usize, seed: u64) -> PlanOptions {
+        PlanOptions {
+            candidates,
+            top,
+            seed,
+            robust: self.robust,
+            shape_copies: self.shape_copies,
+            shape_sigma: self.shape_sigma,
+            ..PlanOptions::default()
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct PlanArgs {
+    /// The object's mesh (closed).
+    #[arg(long)]
+    mesh: PathBuf,
+    /// Grasps to return, best first.
+    #[arg(long, default_value_t = 10)]
+    top: usize,
+    /// Candidate grasps to judge (antipodal pairs × approaches).
+    #[arg(long, default_value_t = 100)]
+    candidates: usize,
+    #[command(flatten)]
+    ranking: RankingArgs,
     /// The mesh's length unit: m, cm or mm. The output is in it too.
     #[arg(long, default_value = "m", conflicts_with = "size")]
     units: String,
@@ -219,15 +228,7 @@ fn plan_command(a: PlanArgs) -> Result<()> {
     mesh.taubin_smooth(&Taubin::passes(a.smooth));
     let name = a.mesh.display().to_string();
     let object = GraspObject::new(&name, mesh)?;
-    let opts = PlanOptions {
-        candidates: a.candidates,
-        top: a.top,
-        seed: a.seed,
-        robust: a.robust,
-        shape_copies: a.shape_copies,
-        shape_sigma: a.shape_sigma,
-        ..PlanOptions::default()
-    };
+    let opts = a.ranking.options(a.candidates, a.top, a.seed);
     let clock = std::time::Instant::now();
     let (grasps, report) = plan(&object, &gripper, &opts)?;
     let seconds = clock.elapsed().as_secs_f64();
@@ -355,15 +356,7 @@ fn eval_command(a: EvalArgs) -> Result<()> {
         seed: a.seed,
         resolution: a.resolution.voxels,
         gripper,
-        plan: PlanOptions {
-            candidates: a.candidates,
-            top: a.top,
-            seed: a.seed,
-            robust: a.robust,
-            shape_copies: a.shape_copies,
-            shape_sigma: a.shape_sigma,
-            ..PlanOptions::default()
-        },
+        plan: a.ranking.options(a.candidates, a.top, a.seed),
         felt_threshold: proximity3d_model::recon::evidence::EvidenceOptions::default().threshold,
         shake: (a.shake || a.shake_config.is_some())
             .then(|| load_shake(a.shake_config.as_deref()))
