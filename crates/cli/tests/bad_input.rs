@@ -401,3 +401,30 @@ fn output_into_a_closed_pipe_ends_quietly() {
     assert!(!err.contains("panicked"), "{err}");
     assert_ne!(status.code(), Some(101), "{err}");
 }
+
+#[test]
+fn a_bad_procedural_train_request_is_refused_by_name() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("ds");
+    for (bad, want) in [
+        ("plate:3", "unknown shape family 'plate'"),
+        ("thin_part", "FAMILY:COUNT"),
+        ("thin_part:-1", "not a whole number"),
+    ] {
+        let e = run_err(&[
+            "dataset",
+            "build",
+            "--procedural-train",
+            bad,
+            "--views",
+            "2",
+            "--out",
+            s(&out),
+        ]);
+        assert!(
+            e.contains("--procedural-train") && e.contains(want),
+            "{bad}: {e}"
+        );
+    }
+    assert!(!out.exists());
+}

@@ -163,6 +163,10 @@ pub struct BuildSpec {
     pub mesh_dirs: Vec<(PathBuf, String)>,
     /// Procedural shapes to add (cycling through the families).
     pub procedural: usize,
+    /// More procedural shapes of chosen families, all in the train split,
+    /// numbered after the `procedural` ones (which they leave as they are): to
+    /// weight training toward a kind of shape without changing val or test.
+    pub procedural_train: Vec<(Family, usize)>,
     /// Fractions of the procedural shapes for val and test (the rest is train).
     pub procedural_val: f64,
     /// Share of the procedural shapes in the test split.
@@ -277,6 +281,25 @@ pub(crate) fn sanitize(s: &str) -> String {
         .collect()
 }
 
+/// The `i`-th procedural object of a build: its id, split, source and the
+/// hash of its spec. Its shape's seed derives from the build's seed and `i`.
+fn procedural_object(
+    spec: &BuildSpec,
+    i: usize,
+    family: Family,
+    split: &str,
+) -> (String, String, String, String) {
+    let s = spec.seed.wrapping_mul(1_000_003).wrapping_add(i as u64);
+    let src = format!("procedural:{}:{s}", family.name());
+    let spec_str = format!("{src}:{}", spec.procedural_resolution);
+    (
+        format!("proc_{i:05}_{}", family.name()),
+        split.into(),
+        src,
+        sha256(spec_str.as_bytes()),
+    )
+}
+
 impl DatasetManifest {
     /// The plan for a build: every object, its split, source hash and augmentation.
     pub fn plan(
@@ -306,8 +329,6 @@ impl DatasetManifest {
         }
         for i in 0..spec.procedural {
             let family = Family::for_index(i as u64);
-            let s = spec.seed.wrapping_mul(1_000_003).wrapping_add(i as u64);
-            let src = format!("procedural:{}:{s}", family.name());
             // Deterministic split by a hash of the index.
             let u =
                 (object_seed(spec.seed, &format!("split{i}")) >> 11) as f64 / (1u64 << 53) as f64;
@@ -318,13 +339,15 @@ impl DatasetManifest {
             } else {
                 "train"
             };
-            let spec_str = format!("{src}:{}", spec.procedural_resolution);
-            objects.push((
-                format!("proc_{i:05}_{}", family.name()),
-                split.into(),
-                src,
-                sha256(spec_str.as_bytes()),
-            ));
+            objects.push(procedural_object(spec, i, family, split));
+        }
+        let mut i = spec.procedural;
+        for &(family, count) in &spec.procedural_train {
+            sources.push(format!("procedural-train:{}:{count}", family.name()));
+            for _ in 0..count {
+                objects.push(procedural_object(spec, i, family, "train"));
+                i += 1;
+            }
         }
         let mut seen = std::collections::HashSet::new();
         let mut plans = Vec::with_capacity(objects.len());

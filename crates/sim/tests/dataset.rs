@@ -13,6 +13,7 @@ fn spec(mesh_dirs: Vec<(PathBuf, String)>, procedural: usize) -> BuildSpec {
     BuildSpec {
         mesh_dirs,
         procedural,
+        procedural_train: vec![],
         procedural_val: 0.0,
         procedural_test: 0.0,
         procedural_resolution: 24,
@@ -313,4 +314,56 @@ fn a_bench_stand_in_dataset_is_named_so_and_departs_from_physics_at_the_same_pos
     }
     let (rp, rs) = (p.raw.as_ref().unwrap(), s.raw.as_ref().unwrap());
     assert_ne!(rp.baseline, rs.baseline);
+}
+
+#[test]
+fn procedural_train_shapes_come_after_the_others_and_leave_them_as_they_were() {
+    use proximity3d_geometry::procedural::Family;
+    let sensor = Preset::Hemisphere.build();
+    let base = BuildSpec {
+        procedural_val: 0.3,
+        procedural_test: 0.3,
+        ..spec(vec![], 6)
+    };
+    let more = BuildSpec {
+        procedural_train: vec![(Family::ThinPart, 2), (Family::Concave, 1)],
+        ..base.clone()
+    };
+    let (a, b) = (
+        DatasetManifest::plan(&base, &sensor).unwrap(),
+        DatasetManifest::plan(&more, &sensor).unwrap(),
+    );
+    assert_eq!(b.objects.len(), 9);
+    assert_eq!(
+        &b.objects[..6],
+        &a.objects[..],
+        "the first six must not move"
+    );
+    let extra: Vec<_> = b.objects[6..]
+        .iter()
+        .map(|o| (o.id.as_str(), o.split.as_str()))
+        .collect();
+    assert_eq!(
+        extra,
+        [
+            ("proc_00006_thin_part", "train"),
+            ("proc_00007_thin_part", "train"),
+            ("proc_00008_concave", "train"),
+        ]
+    );
+    assert!(b.objects[6].source.starts_with("procedural:thin_part:"));
+    assert_ne!(b.objects[6].source, b.objects[7].source);
+    assert!(b
+        .sources
+        .contains(&"procedural-train:thin_part:2".to_string()));
+
+    // They build like any other procedural shape.
+    let d = tempfile::tempdir().unwrap();
+    let only = BuildSpec {
+        procedural_train: vec![(Family::ThinPart, 1)],
+        ..spec(vec![], 0)
+    };
+    let r = build(&only, &sensor, d.path(), (0, 1), &|_, _, _| {}).unwrap();
+    assert_eq!((r.built, r.failed.len()), (1, 0), "{r:?}");
+    assert!(problems(d.path()).is_empty());
 }

@@ -2,6 +2,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use proximity3d_geometry::procedural::Family;
 use proximity3d_sim::dataset::{
     verify_object, Augment, BuildReport, BuildSpec, DatasetManifest, Problem,
 };
@@ -62,6 +63,12 @@ pub struct BuildArgs {
     /// Add this many procedural shapes (cycling through the families).
     #[arg(long, default_value_t = 0)]
     procedural: usize,
+    /// Add COUNT more procedural shapes of FAMILY, all to the train split and
+    /// numbered after the --procedural ones, which stay as they are: to weight
+    /// training toward a kind of shape (thin_part, concave, ...) without
+    /// changing val or test. Repeatable.
+    #[arg(long = "procedural-train", value_name = "FAMILY:COUNT", value_parser = family_count)]
+    procedural_train: Vec<(Family, usize)>,
     /// Share of the procedural shapes in the val split.
     #[arg(long, default_value_t = 0.1)]
     procedural_val: f64,
@@ -169,6 +176,19 @@ fn parse_shard(s: &str) -> Result<(usize, usize)> {
     Ok((i, n))
 }
 
+/// `--procedural-train FAMILY:COUNT`.
+fn family_count(s: &str) -> Result<(Family, usize), String> {
+    let (f, n) = s
+        .split_once(':')
+        .ok_or_else(|| format!("'{s}': want FAMILY:COUNT, e.g. thin_part:200"))?;
+    let family: Family = f.trim().parse()?;
+    let count = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}': the count '{n}' is not a whole number"))?;
+    Ok((family, count))
+}
+
 fn mesh_dir(spec: &str) -> (PathBuf, String) {
     if let Some((d, s)) = spec.rsplit_once(':') {
         if !s.is_empty() && !s.contains('/') && Path::new(d).is_dir() {
@@ -208,8 +228,8 @@ pub fn run(c: DatasetCommand) -> Result<()> {
 fn build(a: BuildArgs) -> Result<()> {
     let t0 = Instant::now();
     anyhow::ensure!(
-        !a.meshes.is_empty() || a.procedural > 0,
-        "give --meshes DIR and/or --procedural N"
+        !a.meshes.is_empty() || a.procedural > 0 || a.procedural_train.iter().any(|&(_, n)| n > 0),
+        "give --meshes DIR and/or --procedural N (or --procedural-train FAMILY:COUNT)"
     );
     anyhow::ensure!(a.views > 0, "--views must be at least 1");
     anyhow::ensure!(
@@ -243,6 +263,7 @@ fn build(a: BuildArgs) -> Result<()> {
     let spec = BuildSpec {
         mesh_dirs: a.meshes.iter().map(|m| mesh_dir(m)).collect(),
         procedural: a.procedural,
+        procedural_train: a.procedural_train.clone(),
         procedural_val: a.procedural_val,
         procedural_test: a.procedural_test,
         procedural_resolution: a.resolution,
