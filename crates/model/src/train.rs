@@ -187,8 +187,26 @@ pub fn best_weights(out: &Path) -> PathBuf {
     out.join("best/weights.safetensors")
 }
 
+/// `best/best.json` under a run folder `out`: the step and validation loss of
+/// [`best_weights`], written with them. The checkpoint's history reaches that
+/// step only at the next checkpoint, so a snapshot taken in between reads the
+/// step from here.
+pub fn best_record(out: &Path) -> PathBuf {
+    out.join("best/best.json")
+}
+
+/// The step and validation loss of the weights in [`best_weights`], if a run
+/// recorded them ([`keep_best`]); `None` for a run folder from before it did.
+pub fn read_best_record(out: &Path) -> Option<(usize, f32)> {
+    let text = std::fs::read_to_string(best_record(out)).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    Some((v["step"].as_u64()? as usize, v["loss"].as_f64()? as f32))
+}
+
 /// Records validation loss `loss` at `step` in `best`, and saves `net` to
-/// [`best_weights`] when it is the lowest so far. The error names the file.
+/// [`best_weights`] when it is the lowest so far, with its step and loss in
+/// [`best_record`] (written after the weights, atomically). The error names the
+/// file.
 pub fn keep_best<M: Module>(
     net: &M,
     best: &mut Option<(usize, f32)>,
@@ -209,7 +227,13 @@ pub fn keep_best<M: Module>(
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
     }
-    crate::store::save(net, &path).map_err(|e| err(e.to_string()))
+    crate::store::save(net, &path).map_err(|e| err(e.to_string()))?;
+    let record = best_record(out);
+    let json = serde_json::json!({ "step": step, "loss": loss }).to_string();
+    proximity3d_geometry::io::atomic_write(&record, json.as_bytes()).map_err(|e| RunError {
+        path: record.clone(),
+        reason: e.to_string(),
+    })
 }
 
 /// The weights to ship from a finished run, loaded into `fresh` (and so on its

@@ -338,3 +338,20 @@ fn the_reference_switches_keep_the_output_shapes_and_the_view_order_invariance()
         "permuting the views changed the features by {worst}"
     );
 }
+
+#[test]
+fn the_best_weights_carry_their_own_step_ahead_of_any_checkpoint() {
+    use proximity3d_model::train::{best_weights, keep_best, read_best_record};
+    let d = tempfile::tempdir().unwrap();
+    let net = tiny(Aggregation::Msa).init(&Device::flex());
+    let mut best = None;
+    assert_eq!(read_best_record(d.path()), None);
+    keep_best(&net, &mut best, 250, 5.5, d.path()).unwrap();
+    keep_best(&net, &mut best, 500, 6.0, d.path()).unwrap();
+    assert_eq!(read_best_record(d.path()), Some((250, 5.5)));
+    // A new best is on disk, with its step, before a checkpoint records it.
+    keep_best(&net, &mut best, 750, 5.0, d.path()).unwrap();
+    assert_eq!(read_best_record(d.path()), Some((750, 5.0)));
+    assert_eq!(best, Some((750, 5.0)));
+    assert!(best_weights(d.path()).exists());
+}

@@ -185,8 +185,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
         file
     };
     if let (Some(dir), Some(hist)) = (&a.export, &hist) {
-        let (net, step) = snapshot_net(&cfg, &a.out, hist)?;
-        let val = hist.best.map(|b| b.1);
+        let (net, step, val) = snapshot_net(&cfg, &a.out, hist)?;
         Reconstructor::save(&net, model_file(hist, step), &sensor, dir)?;
         if a.json {
             return super::print_json(&serde_json::json!({

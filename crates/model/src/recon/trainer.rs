@@ -704,19 +704,21 @@ pub fn best_net(cfg: &TrainReconConfig, out: &Path) -> Result<ReconNet, ReconTra
 }
 
 /// What `train recon --export` writes from a run in progress: its best weights
-/// and step, or the checkpoint's (its last step) when no validation has run.
+/// and their step (from `best/best.json`, which can be ahead of the checkpoint's
+/// history), with their validation loss, or the checkpoint's (its last step,
+/// and no loss) when no validation has run.
 pub fn snapshot_net(
     cfg: &TrainReconConfig,
     out: &Path,
     hist: &ReconHistory,
-) -> Result<(ReconNet, usize), ReconTrainError> {
-    match hist.best {
-        Some((step, _)) => Ok((best_net(cfg, out)?, step)),
+) -> Result<(ReconNet, usize, Option<f32>), ReconTrainError> {
+    match crate::train::read_best_record(out).or(hist.best) {
+        Some((step, loss)) => Ok((best_net(cfg, out)?, step, Some(loss))),
         None => {
             let ckpt = out.join("checkpoint");
             let net = crate::train::checkpoint_model(cfg.net.init(&Device::flex()), &ckpt)
                 .map_err(|e| ferr(&ckpt, e))?;
-            Ok((net, hist.step))
+            Ok((net, hist.step, None))
         }
     }
 }
