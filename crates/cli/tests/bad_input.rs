@@ -410,6 +410,7 @@ fn a_bad_procedural_train_request_is_refused_by_name() {
         ("plate:3", "unknown shape family 'plate'"),
         ("thin_part", "FAMILY:COUNT"),
         ("thin_part:-1", "not a whole number"),
+        ("thin_part:0", "the count is 0"),
     ] {
         let e = run_err(&[
             "dataset",

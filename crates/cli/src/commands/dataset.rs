@@ -186,6 +186,9 @@ fn family_count(s: &str) -> Result<(Family, usize), String> {
         .trim()
         .parse()
         .map_err(|_| format!("'{s}': the count '{n}' is not a whole number"))?;
+    if count == 0 {
+        return Err(format!("'{s}': the count is 0; leave the flag out instead"));
+    }
     Ok((family, count))
 }
 
