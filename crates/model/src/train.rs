@@ -199,8 +199,15 @@ pub fn best_record(out: &Path) -> PathBuf {
 /// recorded them ([`keep_best`]); `None` for a run folder from before it did.
 pub fn read_best_record(out: &Path) -> Option<(usize, f32)> {
     let text = std::fs::read_to_string(best_record(out)).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    Some((v["step"].as_u64()? as usize, v["loss"].as_f64()? as f32))
+    let r: BestRecord = serde_json::from_str(&text).ok()?;
+    Some((r.step, r.loss))
+}
+
+/// The contents of [`best_record`].
+#[derive(serde::Serialize, serde::Deserialize)]
+struct BestRecord {
+    step: usize,
+    loss: f32,
 }
 
 /// Records validation loss `loss` at `step` in `best`, and saves `net` to
@@ -229,11 +236,14 @@ pub fn keep_best<M: Module>(
     }
     crate::store::save(net, &path).map_err(|e| err(e.to_string()))?;
     let record = best_record(out);
-    let json = serde_json::json!({ "step": step, "loss": loss }).to_string();
-    proximity3d_geometry::io::atomic_write(&record, json.as_bytes()).map_err(|e| RunError {
+    let record_err = |reason: String| RunError {
         path: record.clone(),
-        reason: e.to_string(),
-    })
+        reason,
+    };
+    let json =
+        serde_json::to_string(&BestRecord { step, loss }).map_err(|e| record_err(e.to_string()))?;
+    proximity3d_geometry::io::atomic_write(&record, json.as_bytes())
+        .map_err(|e| record_err(e.to_string()))
 }
 
 /// The weights to ship from a finished run, loaded into `fresh` (and so on its
