@@ -796,6 +796,15 @@ fn simulate_draws_from_the_bundled_surrogates() {
     );
     assert!(t.metadata["surrogate_sampler"].starts_with("ddim 2 steps"));
     assert_eq!(t.prior_fields.as_ref(), Some(g));
+    // The bundled student is the bundled teacher's.
+    let teacher_file =
+        proximity3d_model::surrogate::Surrogate::load(std::path::Path::new(&teacher))
+            .unwrap()
+            .file;
+    assert_eq!(
+        student.file.distilled_from.as_deref(),
+        Some(teacher_file.weights_sha256.as_str())
+    );
     // It is refused for another sensor, and for g made with other settings.
     let out = dir.path().join("refused.safetensors");
     let refused = |extra: &[&str]| {

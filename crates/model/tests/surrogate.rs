@@ -194,6 +194,20 @@ fn a_tiny_run_learns_a_field_that_needs_the_neighbours() {
         .generate(&val[0].prior[..5], &Sampler::Ddim { steps: 10 }, 1, 0)
         .unwrap();
     assert_eq!(&again[..], &drawn[..5]);
+    // The sampler's batches of 64 views run side by side: 150 views (three
+    // batches) draw the same fields on one thread and on three.
+    let many: Vec<Vec<f32>> = val[0].prior.iter().cycle().take(150).cloned().collect();
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| s.generate(&many, &Sampler::Ddim { steps: 4 }, 1, 3))
+            .unwrap()
+    };
+    let one = on(1);
+    assert_eq!(one, on(3));
+    assert_eq!(one.len(), 150);
     // Ancestral draws differ by seed; their mean over draws is near DDIM's.
     let a = s
         .generate(&val[0].prior[..5], &Sampler::Ancestral { steps: 50 }, 1, 1)

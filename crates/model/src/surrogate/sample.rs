@@ -8,13 +8,21 @@
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use super::net::SurrogateNet;
 use super::schedule::{Sampler, Schedule};
 use crate::recon::net::SensorInputs;
 
-/// Views denoised together (one forward pass each step).
+/// Views drawn per call of the sampler by the callers that write as they go
+/// (the distillation's targets file).
 pub const CHUNK: usize = 512;
+
+/// Views denoised together (one forward pass each step), the batches side by
+/// side on the thread pool. Against one batch of 512 on two threads, batches of
+/// 64 made the one-step student's 512 views about 1.4× faster, and running them
+/// side by side 1.6× more (interleaved runs; BENCHMARKS.md).
+const BATCH: usize = 64;
 
 /// A standard normal draw in f32 ([`proximity3d_sim::perturb::normal`]).
 pub fn normal(rng: &mut ChaCha8Rng) -> f32 {
@@ -27,8 +35,8 @@ pub fn view_rng(seed: u64, index: u64) -> ChaCha8Rng {
 }
 
 /// x_0 (standardised) for the standardised conditions `g` [V · N] of views
-/// `first .. first + V` under `seed`: `sampler`'s reverse process, in chunks of
-/// [`CHUNK`] views, with x̂_0 clipped per channel to `bounds` (lowest, highest)
+/// `first .. first + V` under `seed`: `sampler`'s reverse process, in batches of
+/// [`BATCH`] views, with x̂_0 clipped per channel to `bounds` (lowest, highest)
 /// when given. Call it with a network on a plain (non-autodiff) device, or one
 /// that records no graph.
 #[allow(clippy::too_many_arguments)]
@@ -48,50 +56,55 @@ pub fn sample_standardised(
     let n = channels.max(1);
     let views = g.len() / n;
     let device = sensor.chi.device();
-    let mut out = Vec::with_capacity(g.len());
-    for start in (0..views).step_by(CHUNK) {
-        let v = CHUNK.min(views - start);
-        let mut rngs: Vec<ChaCha8Rng> = (0..v)
-            .map(|i| view_rng(seed, first + (start + i) as u64))
-            .collect();
-        let mut x: Vec<f32> = rngs
-            .iter_mut()
-            .flat_map(|r| (0..n).map(|_| normal(r)).collect::<Vec<_>>())
-            .collect();
-        let cond = Tensor::<2>::from_data(
-            TensorData::new(g[start * n..(start + v) * n].to_vec(), [v, n]),
-            &device,
-        );
-        for &(t, up) in &plan {
-            let xt = Tensor::<2>::from_data(TensorData::new(x.clone(), [v, n]), &device);
-            let eps: Vec<f32> = net
-                .forward(xt, cond.clone(), &vec![t; v], sensor)
-                .into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .unwrap_or_else(|_| vec![0.0; v * n]);
-            for (i, r) in rngs.iter_mut().enumerate() {
-                for j in 0..n {
-                    let k = i * n + j;
-                    let (xk, ek) = (x[k] as f64, eps[k] as f64);
-                    let mut x0 = if v_pred {
-                        up.x0_from_v(xk, ek)
-                    } else {
-                        up.x0(xk, ek)
-                    };
-                    if let Some((lo, hi)) = bounds {
-                        x0 = x0.clamp(lo[j] as f64, hi[j] as f64);
+    // The batches are independent (each view has its own generator), so they
+    // run side by side; their order in the output is kept.
+    let starts: Vec<usize> = (0..views).step_by(BATCH).collect();
+    let batches: Vec<Vec<f32>> = starts
+        .par_iter()
+        .map(|&start| {
+            let v = BATCH.min(views - start);
+            let mut rngs: Vec<ChaCha8Rng> = (0..v)
+                .map(|i| view_rng(seed, first + (start + i) as u64))
+                .collect();
+            let mut x: Vec<f32> = rngs
+                .iter_mut()
+                .flat_map(|r| (0..n).map(|_| normal(r)).collect::<Vec<_>>())
+                .collect();
+            let cond = Tensor::<2>::from_data(
+                TensorData::new(g[start * n..(start + v) * n].to_vec(), [v, n]),
+                &device,
+            );
+            for &(t, up) in &plan {
+                let xt = Tensor::<2>::from_data(TensorData::new(x.clone(), [v, n]), &device);
+                let eps: Vec<f32> = net
+                    .forward(xt, cond.clone(), &vec![t; v], sensor)
+                    .into_data()
+                    .convert::<f32>()
+                    .try_into_vec::<f32>()
+                    .unwrap_or_else(|_| vec![0.0; v * n]);
+                for (i, r) in rngs.iter_mut().enumerate() {
+                    for j in 0..n {
+                        let k = i * n + j;
+                        let (xk, ek) = (x[k] as f64, eps[k] as f64);
+                        let mut x0 = if v_pred {
+                            up.x0_from_v(xk, ek)
+                        } else {
+                            up.x0(xk, ek)
+                        };
+                        if let Some((lo, hi)) = bounds {
+                            x0 = x0.clamp(lo[j] as f64, hi[j] as f64);
+                        }
+                        let z = if up.sigma > 0.0 {
+                            normal(r) as f64
+                        } else {
+                            0.0
+                        };
+                        x[k] = up.prev(xk, x0, z) as f32;
                     }
-                    let z = if up.sigma > 0.0 {
-                        normal(r) as f64
-                    } else {
-                        0.0
-                    };
-                    x[k] = up.prev(xk, x0, z) as f32;
                 }
             }
-        }
-        out.extend(x);
-    }
-    out
+            x
+        })
+        .collect();
+    batches.concat()
 }

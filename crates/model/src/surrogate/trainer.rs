@@ -61,10 +61,14 @@ pub struct SurrogateSettings {
 }
 
 impl TrainSurrogateConfig {
-    /// Pre-training on physics fields on two CPU cores.
+    /// Pre-training on physics fields on two CPU cores: the bundled
+    /// `models/surrogate`'s recipe, four MSA blocks then two of global
+    /// attention, with v-prediction (docs/surrogate.md, "Pre-training").
     pub fn cpu() -> Self {
         TrainSurrogateConfig {
-            net: SurrogateNetConfig::new(),
+            net: SurrogateNetConfig::new()
+                .with_global_layers(2)
+                .with_v_prediction(true),
             train: SurrogateSettings {
                 seed: 0,
                 steps: 20_000,
