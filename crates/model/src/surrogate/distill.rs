@@ -24,7 +24,7 @@ use rand::Rng;
 
 use super::data::SurrogateObject;
 use super::net::SurrogateNet;
-use super::sample::{normal, sample_standardised, view_rng, CHUNK};
+use super::sample::{normal, sample_standardised, view_rng};
 use super::schedule::{Sampler, Schedule};
 use super::trainer::{
     end_step, ferr, field_agreement, keep_validation, optimise, pairs, step_rng, validation_pairs,
@@ -33,6 +33,10 @@ use super::trainer::{
 use crate::recon::net::SensorInputs;
 use crate::train::{load_checkpoint, Monitor};
 use proximity3d_sensor::SensingManifold;
+
+/// Teacher draws per write of the targets file (`RUN/targets.part`): a run
+/// killed while drawing resumes from its last whole chunk.
+const CHUNK: usize = 512;
 
 /// The teacher of a distillation: a trained surrogate on the plain device, its
 /// scales (the student keeps them) and the sampler whose draws it learns.

@@ -11,12 +11,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::net::SurrogateNet;
-use super::schedule::{Sampler, Schedule};
+use super::schedule::{Sampler, Schedule, Update};
 use crate::recon::net::SensorInputs;
-
-/// Views drawn per call of the sampler by the callers that write as they go
-/// (the distillation's targets file).
-pub const CHUNK: usize = 512;
 
 /// Views denoised together (one forward pass each step), the batches side by
 /// side on the thread pool. Against one batch of 512 on two threads, batches of
@@ -50,12 +46,9 @@ pub fn sample_standardised(
     bounds: Option<(&[f32], &[f32])>,
     sensor: &SensorInputs,
 ) -> Vec<f32> {
-    let schedule = Schedule::cosine(net.diffusion_steps());
-    let v_pred = net.predicts_v();
-    let plan = sampler.plan(&schedule);
+    let plan = sampler.plan(&Schedule::cosine(net.diffusion_steps()));
     let n = channels.max(1);
     let views = g.len() / n;
-    let device = sensor.chi.device();
     // The batches are independent (each view has its own generator), so they
     // run side by side; their order in the output is kept.
     let starts: Vec<usize> = (0..views).step_by(BATCH).collect();
@@ -63,48 +56,63 @@ pub fn sample_standardised(
         .par_iter()
         .map(|&start| {
             let v = BATCH.min(views - start);
-            let mut rngs: Vec<ChaCha8Rng> = (0..v)
-                .map(|i| view_rng(seed, first + (start + i) as u64))
-                .collect();
-            let mut x: Vec<f32> = rngs
-                .iter_mut()
-                .flat_map(|r| (0..n).map(|_| normal(r)).collect::<Vec<_>>())
-                .collect();
-            let cond = Tensor::<2>::from_data(
-                TensorData::new(g[start * n..(start + v) * n].to_vec(), [v, n]),
-                &device,
-            );
-            for &(t, up) in &plan {
-                let xt = Tensor::<2>::from_data(TensorData::new(x.clone(), [v, n]), &device);
-                let eps: Vec<f32> = net
-                    .forward(xt, cond.clone(), &vec![t; v], sensor)
-                    .into_data()
-                    .convert::<f32>()
-                    .try_into_vec::<f32>()
-                    .unwrap_or_else(|_| vec![0.0; v * n]);
-                for (i, r) in rngs.iter_mut().enumerate() {
-                    for j in 0..n {
-                        let k = i * n + j;
-                        let (xk, ek) = (x[k] as f64, eps[k] as f64);
-                        let mut x0 = if v_pred {
-                            up.x0_from_v(xk, ek)
-                        } else {
-                            up.x0(xk, ek)
-                        };
-                        if let Some((lo, hi)) = bounds {
-                            x0 = x0.clamp(lo[j] as f64, hi[j] as f64);
-                        }
-                        let z = if up.sigma > 0.0 {
-                            normal(r) as f64
-                        } else {
-                            0.0
-                        };
-                        x[k] = up.prev(xk, x0, z) as f32;
-                    }
-                }
-            }
-            x
+            let g = &g[start * n..(start + v) * n];
+            draw_batch(net, g, n, &plan, seed, first + start as u64, bounds, sensor)
         })
         .collect();
     batches.concat()
+}
+
+/// One batch of [`sample_standardised`]: the views `first ..` whose
+/// conditions are `g` [v · n], denoised together along `plan`.
+#[allow(clippy::too_many_arguments)]
+fn draw_batch(
+    net: &SurrogateNet,
+    g: &[f32],
+    n: usize,
+    plan: &[(usize, Update)],
+    seed: u64,
+    first: u64,
+    bounds: Option<(&[f32], &[f32])>,
+    sensor: &SensorInputs,
+) -> Vec<f32> {
+    let v = g.len() / n;
+    let v_pred = net.predicts_v();
+    let device = sensor.chi.device();
+    let mut rngs: Vec<ChaCha8Rng> = (0..v).map(|i| view_rng(seed, first + i as u64)).collect();
+    let mut x: Vec<f32> = rngs
+        .iter_mut()
+        .flat_map(|r| (0..n).map(|_| normal(r)).collect::<Vec<_>>())
+        .collect();
+    let cond = Tensor::<2>::from_data(TensorData::new(g.to_vec(), [v, n]), &device);
+    for &(t, up) in plan {
+        let xt = Tensor::<2>::from_data(TensorData::new(x.clone(), [v, n]), &device);
+        let eps: Vec<f32> = net
+            .forward(xt, cond.clone(), &vec![t; v], sensor)
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_else(|_| vec![0.0; v * n]);
+        for (i, r) in rngs.iter_mut().enumerate() {
+            for j in 0..n {
+                let k = i * n + j;
+                let (xk, ek) = (x[k] as f64, eps[k] as f64);
+                let mut x0 = if v_pred {
+                    up.x0_from_v(xk, ek)
+                } else {
+                    up.x0(xk, ek)
+                };
+                if let Some((lo, hi)) = bounds {
+                    x0 = x0.clamp(lo[j] as f64, hi[j] as f64);
+                }
+                let z = if up.sigma > 0.0 {
+                    normal(r) as f64
+                } else {
+                    0.0
+                };
+                x[k] = up.prev(xk, x0, z) as f32;
+            }
+        }
+    }
+    x
 }
