@@ -228,7 +228,7 @@ pub fn train(a: ReconArgs) -> Result<()> {
     Reconstructor::save(&final_net, model_file(&hist, hist.step), &sensor, &a.out)?;
     super::save_loss_curve(
         &a.out.join("loss.png"),
-        "reconstructor: SoftIoU + feature L2 + 0.1 Chamfer-L1",
+        &format!("reconstructor: {}", cfg.train.weights.describe()),
         (
             "train (total)",
             hist.train

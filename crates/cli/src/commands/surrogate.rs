@@ -267,6 +267,8 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
         &a.out.join("loss.png"),
         if teacher.is_some() {
             "surrogate, distilled: one-step ‖x̂₀ − x̂₀(teacher)‖²"
+        } else if cfg.net.v_prediction {
+            "surrogate: v-prediction ‖v − v̂‖²"
         } else {
             "surrogate: noise prediction ‖ε − ε̂‖²"
         },

@@ -25,6 +25,35 @@ pub struct LossWeights {
     pub feature_units: FeatureUnits,
 }
 
+impl LossWeights {
+    /// The loss as a formula with its weights, for titles and logs: the terms
+    /// with a zero weight are left out.
+    pub fn describe(&self) -> String {
+        let term = |w: f64, name: &str| match w {
+            w if w == 0.0 => None,
+            w if w == 1.0 => Some(name.to_string()),
+            w => Some(format!("{w} {name}")),
+        };
+        let feature = match self.feature_units {
+            FeatureUnits::Standardised => "feature L2 (standardised)",
+            FeatureUnits::Raw => "feature L2 (raw, summed)",
+        };
+        let terms: Vec<String> = [
+            term(self.occupancy, "SoftIoU"),
+            term(self.feature, feature),
+            term(self.chamfer, "Chamfer-L1"),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        if terms.is_empty() {
+            "no loss term".into()
+        } else {
+            terms.join(" + ")
+        }
+    }
+}
+
 /// How the feature term measures ‖f̂_ℓ − f*_ℓ‖².
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
@@ -204,5 +233,30 @@ impl ReconNet {
             },
             out,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn describe_names_the_weighted_terms_and_drops_the_zero_ones() {
+        let w = LossWeights {
+            occupancy: 1.0,
+            feature: 1.0,
+            chamfer: 0.0,
+            feature_units: FeatureUnits::Raw,
+        };
+        assert_eq!(w.describe(), "SoftIoU + feature L2 (raw, summed)");
+        let w = LossWeights {
+            chamfer: 0.1,
+            feature_units: FeatureUnits::Standardised,
+            ..w
+        };
+        assert_eq!(
+            w.describe(),
+            "SoftIoU + feature L2 (standardised) + 0.1 Chamfer-L1"
+        );
     }
 }
