@@ -1,6 +1,6 @@
-//! What the prior's and the reconstructor's training share: the run folder,
-//! progress reports, global gradient-norm clipping, the warm-up + cosine
-//! schedule, and exact-resume checkpoints.
+//! What the prior's, the reconstructor's and the surrogate's training share: the
+//! run folder, config files over presets, progress reports, global gradient-norm
+//! clipping, the warm-up + cosine schedule, and exact-resume checkpoints.
 
 use std::path::{Path, PathBuf};
 
@@ -123,6 +123,52 @@ impl ModuleVisitor for Scale<'_> {
     fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.remove::<D>(p.id) {
             self.grads.register::<D>(p.id, g.mul_scalar(self.factor));
+        }
+    }
+}
+
+/// A config file's text over `preset`: the fields the file leaves out keep the
+/// preset's values, and a field the config does not have is an error that names
+/// it, except the `optional` ones (dotted paths a preset may leave out).
+pub fn config_over<C>(preset: &C, text: &str, optional: &[&str]) -> Result<C, String>
+where
+    C: serde::Serialize + serde::de::DeserializeOwned,
+{
+    let mut base = toml::Value::try_from(preset).map_err(|e| e.to_string())?;
+    let user: toml::Value = toml::from_str(text).map_err(|e| e.to_string())?;
+    merge_known(&mut base, user, "", optional)?;
+    base.try_into().map_err(|e: toml::de::Error| e.to_string())
+}
+
+/// Writes `over` into `base`; keys `base` lacks are refused (a misspelt field
+/// would otherwise be ignored without a word), except the `optional` ones.
+fn merge_known(
+    base: &mut toml::Value,
+    over: toml::Value,
+    path: &str,
+    optional: &[&str],
+) -> Result<(), String> {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                let here = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                match b.get_mut(&k) {
+                    Some(slot) => merge_known(slot, v, &here, optional)?,
+                    None if optional.contains(&here.as_str()) => {
+                        b.insert(k, v);
+                    }
+                    None => return Err(format!("unknown field `{here}`")),
+                }
+            }
+            Ok(())
+        }
+        (b, o) => {
+            *b = o;
+            Ok(())
         }
     }
 }

@@ -308,3 +308,16 @@ fn a_scans_file_without_prior_fields_is_refused_by_name() {
         .unwrap_err();
     assert!(e.to_string().contains("view 1"), "{e}");
 }
+
+#[test]
+fn a_surrogate_config_file_fills_in_the_preset_and_refuses_unknown_fields() {
+    use proximity3d_model::surrogate::trainer::TrainSurrogateConfig;
+    let cpu = TrainSurrogateConfig::cpu();
+    let c = TrainSurrogateConfig::from_toml_over(&cpu, "[train]\nsteps = 7\n[net]\nd_model = 16\n")
+        .unwrap();
+    assert_eq!((c.train.steps, c.net.d_model), (7, 16));
+    assert_eq!(c.train.lr, cpu.train.lr);
+    assert_eq!(c.net.global_layers, cpu.net.global_layers);
+    let e = TrainSurrogateConfig::from_toml_over(&cpu, "[net]\nglobal_layer = 1\n").unwrap_err();
+    assert!(e.contains("net.global_layer"), "{e}");
+}

@@ -29,10 +29,14 @@ impl LossWeights {
     /// The loss as a formula with its weights, for titles and logs: the terms
     /// with a zero weight are left out.
     pub fn describe(&self) -> String {
-        let term = |w: f64, name: &str| match w {
-            w if w == 0.0 => None,
-            w if w == 1.0 => Some(name.to_string()),
-            w => Some(format!("{w} {name}")),
+        let term = |w: f64, name: &str| {
+            if w == 0.0 {
+                None
+            } else if w == 1.0 {
+                Some(name.to_string())
+            } else {
+                Some(format!("{w} {name}"))
+            }
         };
         let feature = match self.feature_units {
             FeatureUnits::Standardised => "feature L2 (standardised)",

@@ -222,48 +222,12 @@ impl TrainReconConfig {
     /// A config file over `preset`: the fields it leaves out keep the preset's
     /// values, and a field the config does not have is an error that names it.
     pub fn from_toml_over(preset: &TrainReconConfig, text: &str) -> Result<Self, String> {
-        let mut base = toml::Value::try_from(preset).map_err(|e| e.to_string())?;
-        let user: toml::Value = toml::from_str(text).map_err(|e| e.to_string())?;
-        merge_known(&mut base, user, "", OPTIONAL_FIELDS)?;
-        base.try_into().map_err(|e: toml::de::Error| e.to_string())
+        crate::train::config_over(preset, text, OPTIONAL_FIELDS)
     }
 }
 
 /// Fields a preset may leave out (TOML has no "none"), which a file may still set.
 const OPTIONAL_FIELDS: &[&str] = &["train.split_views", "init_from"];
-
-/// Writes `over` into `base`; keys `base` lacks are refused (a misspelt field
-/// would otherwise be ignored without a word), except the `optional` ones.
-pub(crate) fn merge_known(
-    base: &mut toml::Value,
-    over: toml::Value,
-    path: &str,
-    optional: &[&str],
-) -> Result<(), String> {
-    match (base, over) {
-        (toml::Value::Table(b), toml::Value::Table(o)) => {
-            for (k, v) in o {
-                let here = if path.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{path}.{k}")
-                };
-                match b.get_mut(&k) {
-                    Some(slot) => merge_known(slot, v, &here, optional)?,
-                    None if optional.contains(&here.as_str()) => {
-                        b.insert(k, v);
-                    }
-                    None => return Err(format!("unknown field `{here}`")),
-                }
-            }
-            Ok(())
-        }
-        (b, o) => {
-            *b = o;
-            Ok(())
-        }
-    }
-}
 
 /// A reconstructor training run that could not go on.
 #[derive(Debug, thiserror::Error)]

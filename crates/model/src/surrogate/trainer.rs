@@ -136,10 +136,7 @@ impl TrainSurrogateConfig {
     /// A config file over `preset`; a field the config does not have is an
     /// error that names it.
     pub fn from_toml_over(preset: &TrainSurrogateConfig, text: &str) -> Result<Self, String> {
-        let mut base = toml::Value::try_from(preset).map_err(|e| e.to_string())?;
-        let user: toml::Value = toml::from_str(text).map_err(|e| e.to_string())?;
-        crate::recon::trainer::merge_known(&mut base, user, "", &[])?;
-        base.try_into().map_err(|e: toml::de::Error| e.to_string())
+        crate::train::config_over(preset, text, &[])
     }
 }
 
