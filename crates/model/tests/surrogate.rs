@@ -321,3 +321,17 @@ fn a_surrogate_config_file_fills_in_the_preset_and_refuses_unknown_fields() {
     let e = TrainSurrogateConfig::from_toml_over(&cpu, "[net]\nglobal_layer = 1\n").unwrap_err();
     assert!(e.contains("net.global_layer"), "{e}");
 }
+
+#[test]
+fn the_objective_names_what_the_network_regresses() {
+    use proximity3d_model::surrogate::net::SurrogateNetConfig;
+    let eps = SurrogateNetConfig::new();
+    assert!(eps.objective(false).starts_with("noise prediction"));
+    assert!(eps
+        .with_v_prediction(true)
+        .objective(false)
+        .starts_with("v-prediction"));
+    assert!(SurrogateNetConfig::new()
+        .objective(true)
+        .contains("distilled"));
+}

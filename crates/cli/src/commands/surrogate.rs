@@ -265,13 +265,7 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
     Surrogate::save(&shipped, file, &sensor, &a.out)?;
     super::save_loss_curve(
         &a.out.join("loss.png"),
-        if teacher.is_some() {
-            "surrogate, distilled: one-step ‖x̂₀ − x̂₀(teacher)‖²"
-        } else if cfg.net.v_prediction {
-            "surrogate: v-prediction ‖v − v̂‖²"
-        } else {
-            "surrogate: noise prediction ‖ε − ε̂‖²"
-        },
+        &format!("surrogate: {}", cfg.net.objective(teacher.is_some())),
         (
             "train",
             hist.train

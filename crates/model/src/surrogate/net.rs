@@ -57,6 +57,18 @@ pub struct SurrogateNetConfig {
 }
 
 impl SurrogateNetConfig {
+    /// The training objective as a formula, for titles and logs: what the
+    /// network regresses, or the distilled student's one-step target.
+    pub fn objective(&self, distilled: bool) -> &'static str {
+        if distilled {
+            "one-step ‖x̂₀ − x̂₀(teacher)‖² (distilled)"
+        } else if self.v_prediction {
+            "v-prediction ‖v − v̂‖²"
+        } else {
+            "noise prediction ‖ε − ε̂‖²"
+        }
+    }
+
     /// A network of this config with fresh, seeded weights.
     pub fn init(&self, device: &Device) -> SurrogateNet {
         let d = self.d_model;
