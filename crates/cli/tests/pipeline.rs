@@ -378,6 +378,80 @@ fn train_recon_then_reconstruct_and_refuse_what_does_not_fit() {
     );
 }
 
+#[test]
+fn train_recon_can_map_other_fields_into_the_priors_units_first() {
+    let f = fixture();
+    let d = tempfile::tempdir().unwrap();
+    // Fields drawn by the bundled surrogate, with g kept beside them.
+    let sur = d.path().join("sur");
+    run_ok(&[
+        "dataset",
+        "build",
+        "--procedural",
+        "4",
+        "--views",
+        "2",
+        "--resolution",
+        "32",
+        "--response",
+        "surrogate",
+        "--out",
+        s(&sur),
+    ]);
+    let rcfg = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/tiny_recon.toml");
+    let train = |out: &Path, calibrate_on: Option<&Path>| {
+        let mut a = vec![
+            "train",
+            "recon",
+            "--data",
+            s(&sur),
+            "--prior",
+            s(&f.prior),
+            "--config",
+            rcfg,
+            "--steps",
+            "2",
+            "--out",
+            s(out),
+        ];
+        if let Some(c) = calibrate_on {
+            a.extend(["--calibrate-on", s(c)]);
+        }
+        a.iter().map(|x| x.to_string()).collect::<Vec<_>>()
+    };
+    let go = |a: Vec<String>| run_json(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let fail = |a: Vec<String>| run_err(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let (cal, raw) = (d.path().join("cal"), d.path().join("raw"));
+    go(train(&cal, Some(&sur)));
+    go(train(&raw, None));
+    let load = |p: &Path| {
+        proximity3d_model::recon::Reconstructor::load(p)
+            .unwrap()
+            .file
+    };
+    let (c, r) = (load(&cal), load(&raw));
+    // The model and the run record the calibration; it changed what was learned.
+    let rec = c
+        .calibrated_on
+        .as_ref()
+        .expect("the calibration is recorded");
+    assert_eq!(rec.dataset, std::fs::canonicalize(&sur).unwrap());
+    assert_eq!(rec.sha256.len(), 64);
+    assert!(r.calibrated_on.is_none());
+    assert_ne!(
+        c.weights_sha256, r.weights_sha256,
+        "the map changed no field"
+    );
+    let config = std::fs::read_to_string(cal.join("config.toml")).unwrap();
+    assert!(config.contains(&rec.sha256), "{config}");
+    // Going on without it would mix units in one run, and is refused.
+    let e = fail(train(&cal, None));
+    assert!(e.contains("other settings"), "{e}");
+    // The prior's own fields have nothing to map.
+    let e = fail(train(&d.path().join("bad"), Some(&f.ds)));
+    assert!(e.contains("--calibrate-on") && e.contains("prior"), "{e}");
+}
+
 fn eval(f: &Fixture, report: &Path, extra: &[&str]) -> serde_json::Value {
     let mut a = vec![
         "eval",

@@ -136,6 +136,17 @@ impl Calibration {
         Calibration { gain, offset }
     }
 
+    /// SHA-256 of the coefficients (every a_j, then every b_j, as little-endian
+    /// f64), as hex: what a run records of the calibration it trained with.
+    pub fn sha256(&self) -> String {
+        use sha2::Digest;
+        let mut h = sha2::Sha256::new();
+        for v in self.gain.iter().chain(&self.offset) {
+            h.update(v.to_le_bytes());
+        }
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     /// y for the fields `x` \[V\]\[N\], kept in [0, 1].
     pub fn apply(&self, x: &[Vec<f32>]) -> Vec<Vec<f32>> {
         x.iter()

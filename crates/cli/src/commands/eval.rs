@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use proximity3d_eval::field_eval::Calibration;
 use proximity3d_eval::{gallery, write_report, EvalSpec, Method};
 use proximity3d_geometry::metrics::MetricOptions;
 use proximity3d_model::recon::{Reconstructor, RefineConfig};
@@ -132,7 +131,7 @@ pub fn run(a: Args) -> Result<()> {
         methods.push(Method::Hull);
     }
     let calibration = match &a.calibrate_on {
-        Some(d) => Some(calibration(d, &a.data)?),
+        Some(d) => Some(super::calibration(d, &a.data, "evaluated")?),
         None => None,
     };
     let spec = EvalSpec {
@@ -221,26 +220,4 @@ pub fn run(a: Args) -> Result<()> {
         a.out.display()
     );
     Ok(())
-}
-
-/// The map of `--calibrate-on DIR`'s fields into the prior's units, checked to
-/// share the evaluated dataset's sensor.
-fn calibration(dir: &std::path::Path, data: &std::path::Path) -> Result<Calibration> {
-    use proximity3d_sim::dataset::DatasetManifest;
-    let (c, d) = (DatasetManifest::read(dir)?, DatasetManifest::read(data)?);
-    anyhow::ensure!(
-        c.sensor_hash == d.sensor_hash,
-        "--calibrate-on {}: its sensor ({}) is not the evaluated dataset's ({})",
-        dir.display(),
-        c.sensor,
-        d.sensor
-    );
-    let (train, _) = proximity3d_model::surrogate::data::load_split(dir, "train", false)
-        .with_context(|| format!("--calibrate-on {}", dir.display()))?;
-    anyhow::ensure!(
-        !train.is_empty(),
-        "--calibrate-on {}: its train split has no objects",
-        dir.display()
-    );
-    Ok(Calibration::fit_to_prior(&train))
 }

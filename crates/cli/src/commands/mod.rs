@@ -250,6 +250,36 @@ pub fn bundled_model(kind: &str) -> anyhow::Result<std::path::PathBuf> {
     )
 }
 
+/// `--calibrate-on DIR`: the per-channel map g ≈ a·C + b of DIR's fields into
+/// the prior's units, fitted on its train split, checked to share the sensor of
+/// `data` (the `what` dataset: evaluated, training).
+pub fn calibration(
+    dir: &std::path::Path,
+    data: &std::path::Path,
+    what: &str,
+) -> anyhow::Result<proximity3d_eval::field_eval::Calibration> {
+    use anyhow::Context;
+    use proximity3d_sim::dataset::DatasetManifest;
+    let (c, d) = (DatasetManifest::read(dir)?, DatasetManifest::read(data)?);
+    anyhow::ensure!(
+        c.sensor_hash == d.sensor_hash,
+        "--calibrate-on {}: its sensor ({}) is not the {what} dataset's ({})",
+        dir.display(),
+        c.sensor,
+        d.sensor
+    );
+    let train = proximity3d_model::surrogate::data::load_pairs(dir, "train")
+        .with_context(|| format!("--calibrate-on {}", dir.display()))?;
+    anyhow::ensure!(
+        !train.is_empty(),
+        "--calibrate-on {}: its train split has no objects",
+        dir.display()
+    );
+    Ok(proximity3d_eval::field_eval::Calibration::fit_to_prior(
+        &train,
+    ))
+}
+
 /// What a model file records of the training run that made it: this command
 /// line, its data, the (train, val) objects, the steps and seed, the final
 /// (train, val) losses, the time since `t0` and the threads.

@@ -8,8 +8,8 @@ use proximity3d_geometry::TriMesh;
 use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::model::ReconModelFile;
 use proximity3d_model::recon::trainer::{
-    dataset_sensor, final_net, frozen_prior, load_objects, snapshot_net, train_recon, InitFrom,
-    ReconHistory, TrainReconConfig,
+    dataset_sensor, final_net, frozen_prior, load_objects, snapshot_net, train_recon, CalibrateOn,
+    InitFrom, ReconHistory, TrainReconConfig,
 };
 use proximity3d_model::recon::{Reconstructor, RefineConfig, RefineReport};
 use proximity3d_model::train::RunFolder;
@@ -57,6 +57,14 @@ pub struct ReconArgs {
     /// from that.
     #[arg(long, value_name = "DIR", conflicts_with = "aggregation")]
     init_from: Option<PathBuf>,
+    /// Train on the fields mapped into the prior's units, g ≈ a·C + b per
+    /// channel, fitted on this dataset's `train` split (its scans must keep g
+    /// beside C: physics, bench-stand-in, surrogate or imported). The cell
+    /// evidence reads fields in g's units (docs/recon.md), so train this way on
+    /// fields that are not g, and evaluate with `eval --calibrate-on`. Often
+    /// the training dataset itself. The run records it; resume with the same.
+    #[arg(long, value_name = "DATASET")]
+    calibrate_on: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -137,12 +145,28 @@ pub fn train(a: ReconArgs) -> Result<()> {
             weights_sha256: src.file.weights_sha256,
         });
     }
+    let calibration = match &a.calibrate_on {
+        Some(d) => {
+            let c = super::calibration(d, &a.data, "training")?;
+            cfg.calibrate_on = Some(CalibrateOn {
+                dataset: std::fs::canonicalize(d).with_context(|| d.display().to_string())?,
+                sha256: c.sha256(),
+            });
+            Some(c)
+        }
+        None => None,
+    };
     let run = RunFolder::open(&a.out, &cfg)?;
     let hist: Option<ReconHistory> = a.export.is_some().then(|| run.history()).transpose()?;
     let (manifest, sensor) = dataset_sensor(&a.data)?;
     eprintln!("encoding the dataset's objects with the prior …");
-    let train_objs = load_objects(&a.data, "train", &prior, cfg.train.surface_points)?;
-    let val_objs = load_objects(&a.data, "val", &prior, cfg.train.surface_points)?;
+    let mut train_objs = load_objects(&a.data, "train", &prior, cfg.train.surface_points)?;
+    let mut val_objs = load_objects(&a.data, "val", &prior, cfg.train.surface_points)?;
+    if let Some(c) = &calibration {
+        for o in train_objs.iter_mut().chain(val_objs.iter_mut()) {
+            o.fields = c.apply(&o.fields);
+        }
+    }
     if train_objs.is_empty() {
         bail!("{}: the dataset has no train split", a.data.display());
     }

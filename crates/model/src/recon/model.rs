@@ -75,6 +75,10 @@ pub struct ReconModelFile {
     /// (`train recon --init-from`); absent: trained from scratch.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initialised_from: Option<String>,
+    /// The calibration into g's units its training fields went through
+    /// (`train recon --calibrate-on`); absent: the fields as stored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibrated_on: Option<super::trainer::CalibrateOn>,
 }
 
 impl ReconModelFile {
@@ -110,6 +114,7 @@ impl ReconModelFile {
             field_units: FieldUnits::Proximity,
             training,
             initialised_from: cfg.init_from.as_ref().map(|i| i.weights_sha256.clone()),
+            calibrated_on: cfg.calibrate_on.clone(),
         }
     }
 

@@ -38,6 +38,20 @@ pub struct TrainReconConfig {
     /// another sensor layout, say); absent: a fresh initialisation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_from: Option<InitFrom>,
+    /// The calibration the training fields were mapped through into g's
+    /// units (`train recon --calibrate-on`); absent: the fields as stored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibrate_on: Option<CalibrateOn>,
+}
+
+/// The per-channel calibration g ≈ a·C + b a run's fields went through
+/// (`train recon --calibrate-on DATASET`), fitted on DATASET's train split.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct CalibrateOn {
+    /// The dataset it was fitted on.
+    pub dataset: PathBuf,
+    /// SHA-256 of its coefficients, checked when the run goes on.
+    pub sha256: String,
 }
 
 /// The model a run starts from (`train recon --init-from`).
@@ -140,6 +154,7 @@ impl TrainReconConfig {
                 split_views: None,
             },
             init_from: None,
+            calibrate_on: None,
         }
     }
 
@@ -161,6 +176,7 @@ impl TrainReconConfig {
                 ..p.train
             },
             init_from: None,
+            calibrate_on: None,
         }
     }
 
@@ -206,6 +222,7 @@ impl TrainReconConfig {
                 ..c.train
             },
             init_from: None,
+            calibrate_on: None,
         }
     }
 
@@ -227,7 +244,7 @@ impl TrainReconConfig {
 }
 
 /// Fields a preset may leave out (TOML has no "none"), which a file may still set.
-const OPTIONAL_FIELDS: &[&str] = &["train.split_views", "init_from"];
+const OPTIONAL_FIELDS: &[&str] = &["train.split_views", "init_from", "calibrate_on"];
 
 /// A reconstructor training run that could not go on.
 #[derive(Debug, thiserror::Error)]

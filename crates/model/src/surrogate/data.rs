@@ -124,6 +124,37 @@ pub fn load_split(
             ),
         ));
     }
+    read_split(dir, &m, split, skip_missing)
+}
+
+/// The (C, g) pairs of one split of any dataset whose scans keep g beside C:
+/// physics, the bench-sensor stand-in, imported captures, or fields a surrogate
+/// drew (`--response surrogate`). A per-channel calibration into g's units is
+/// fitted on such pairs (`--calibrate-on`). A dataset of the prior's own
+/// fields has nothing to fit and is refused.
+pub fn load_pairs(dir: &Path, split: &str) -> Result<Vec<SurrogateObject>, DataError> {
+    let m = DatasetManifest::read(dir).map_err(|e| derr(dir, e))?;
+    if m.physics.is_none() && m.learned.is_none() && m.imported.is_none() {
+        return Err(derr(
+            dir,
+            format!(
+                "its fields are the {} model's own g, so there is no field to map into \
+                 g's units; give a dataset of other fields (physics, bench-stand-in, \
+                 surrogate or imported captures)",
+                m.response_model
+            ),
+        ));
+    }
+    read_split(dir, &m, split, false).map(|(objects, _)| objects)
+}
+
+/// The pairs of `split`'s objects, in the manifest's order.
+fn read_split(
+    dir: &Path,
+    m: &DatasetManifest,
+    split: &str,
+    skip_missing: bool,
+) -> Result<(Vec<SurrogateObject>, usize), DataError> {
     let plans = m.split(split);
     let loaded: Vec<Option<SurrogateObject>> = plans
         .par_iter()

@@ -157,6 +157,7 @@ pub fn tiny_config(steps: usize) -> TrainReconConfig {
             split_views: None,
         },
         init_from: None,
+        calibrate_on: None,
     }
 }
 
