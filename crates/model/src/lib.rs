@@ -12,6 +12,7 @@
 pub mod alloc;
 pub mod extract;
 pub mod grid;
+pub mod host;
 pub mod kernels;
 pub mod prior;
 pub mod recon;

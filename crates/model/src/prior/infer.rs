@@ -67,11 +67,7 @@ impl<'a> DecodedShape<'a> {
             let n = chunk.len();
             let t = BatchTensors::queries_only(&q, n, &self.device);
             let d = self.decoder.query_from_cells(self.hidden.clone(), &t);
-            let v: Vec<f32> = d
-                .into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .unwrap_or_default();
+            let v = crate::host::host_f32(d.into_data());
             out.extend(v.into_iter().map(|x| x as f64));
         }
         out

@@ -37,12 +37,8 @@ pub struct QueryMlp {
 
 fn host(t: Tensor<2>) -> Array2<f32> {
     let [r, c] = t.dims();
-    let v: Vec<f32> = t
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_else(|_| vec![0.0; r * c]);
-    Array2::from_shape_vec((r, c), v).unwrap_or_else(|_| Array2::zeros((r, c)))
+    let v = crate::host::host_f32(t.into_data());
+    Array2::from_shape_vec((r, c), v).expect("a [r, c] tensor holds r · c values")
 }
 
 impl QueryMlp {

@@ -355,12 +355,7 @@ impl Reconstructor {
         let out = self
             .net
             .forward(f, x, &self.inputs, &terms, evidence.as_ref());
-        let host = |t: Tensor<3>| -> Vec<f32> {
-            t.into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .unwrap_or_default()
-        };
+        let host = |t: Tensor<3>| crate::host::host_f32(t.into_data());
         let occ = host(sigmoid(out.occupancy).unsqueeze_dim::<3>(2));
         let feats = host(out.features);
         let width = self.file.net.latent;

@@ -931,12 +931,7 @@ fn param(shape: [usize; 3], device: &Device) -> Param<Tensor<3>> {
 fn occupancy_head(d: usize, latent: usize, device: &Device) -> Linear {
     let mut lin = LinearConfig::new(d, 1 + latent).init(device);
     if let Some(b) = &lin.bias {
-        let mut v: Vec<f32> = b
-            .val()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_else(|_| vec![0.0; 1 + latent]);
+        let mut v = crate::host::host_f32(b.val().into_data());
         v[0] = (0.15f32 / 0.85).ln();
         lin.bias = Some(Param::from_tensor(Tensor::from_data(
             TensorData::new(v, [1 + latent]),

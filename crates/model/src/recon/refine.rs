@@ -1322,8 +1322,5 @@ fn decoder_inputs(grid: &LatentGrid, z: &Latent, q: Vec<DVec3>, device: &Device)
 }
 
 fn host(t: Tensor<3>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_default()
+    crate::host::host_f32(t.into_data())
 }

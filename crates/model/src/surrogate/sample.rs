@@ -87,12 +87,10 @@ fn draw_batch(
     let cond = Tensor::<2>::from_data(TensorData::new(g.to_vec(), [v, n]), &device);
     for &(t, up) in plan {
         let xt = Tensor::<2>::from_data(TensorData::new(x.clone(), [v, n]), &device);
-        let eps: Vec<f32> = net
-            .forward(xt, cond.clone(), &vec![t; v], sensor)
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_else(|_| vec![0.0; v * n]);
+        let eps = crate::host::host_f32(
+            net.forward(xt, cond.clone(), &vec![t; v], sensor)
+                .into_data(),
+        );
         for (i, r) in rngs.iter_mut().enumerate() {
             for j in 0..n {
                 let k = i * n + j;
