@@ -14,7 +14,7 @@
 #                       data-thin: 802 train and 40 val objects, 512 views),
 #                       fields drawn by models/surrogate-standin-distilled;
 #   OUT/recon-sur       models/recon-hemisphere trained STEPS more steps
-#                       (default 1000) with its own config on those fields,
+#                       (default 600) with its own config on those fields,
 #                       mapped into g's units (train recon --calibrate-on);
 #   OUT/s2r-g-raw, OUT/s2r-g-cal, OUT/s2r-sur  the evals at V = 64.
 # Rerun to resume: the builds skip built objects, the training resumes from its
@@ -27,7 +27,7 @@ fi
 corpus=$1
 out=$2
 p3d="${3:-target/release/proximity3d} --threads ${THREADS:-2}"
-steps=${STEPS:-1000}
+steps=${STEPS:-600}
 [ -d "$corpus/train" ] && [ -d "$corpus/val" ] || { echo "$corpus: no train/ and val/ folders" >&2; exit 1; }
 [ -f "$out/standin-finetune/dataset.toml" ] || { echo "$out/standin-finetune: build it first (bench/standin_sets.sh)" >&2; exit 1; }
 cal=$out/standin-finetune

@@ -805,6 +805,33 @@ fn simulate_draws_from_the_bundled_surrogates() {
         student.file.distilled_from.as_deref(),
         Some(teacher_file.weights_sha256.as_str())
     );
+    // The stand-in pair: the fine-tune of the bundled teacher, and its student,
+    // which draws as the stand-in reads: the floating object's fields, well
+    // under the grounded object's that the pre-trained student learned.
+    let load = |name: &str| {
+        proximity3d_model::surrogate::Surrogate::load(&std::path::Path::new(models).join(name))
+            .unwrap()
+            .file
+    };
+    let (ft, ft_student) = (
+        load("surrogate-standin"),
+        load("surrogate-standin-distilled"),
+    );
+    assert_eq!(ft.trained_on, "bench-stand-in");
+    assert_eq!(
+        ft.finetuned_from.as_deref(),
+        Some(teacher_file.weights_sha256.as_str())
+    );
+    assert_eq!(
+        ft_student.distilled_from.as_deref(),
+        Some(ft.weights_sha256.as_str())
+    );
+    let standin = format!("{models}/surrogate-standin-distilled");
+    let st = draw("standin", &["--surrogate", &standin]);
+    assert_eq!(st.prior_fields.as_ref(), Some(g));
+    let sum = |s: &proximity3d_sim::ScanSet| s.fields.iter().flatten().sum::<f32>();
+    let (felt, grounded) = (sum(&st), sum(&set));
+    assert!(felt > 0.0 && felt < 0.5 * grounded, "{felt} {grounded}");
     // It is refused for another sensor, and for g made with other settings.
     let out = dir.path().join("refused.safetensors");
     let refused = |extra: &[&str]| {
