@@ -144,7 +144,7 @@ impl Calibration {
         for v in self.gain.iter().chain(&self.offset) {
             h.update(v.to_le_bytes());
         }
-        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+        format!("{:x}", h.finalize())
     }
 
     /// y for the fields `x` \[V\]\[N\], kept in [0, 1].

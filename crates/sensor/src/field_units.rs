@@ -51,13 +51,8 @@ impl FieldUnits {
                 for x in [*multiplier, *bias].iter().chain(mean).chain(std) {
                     h.update(x.to_le_bytes());
                 }
-                let hex: String = h
-                    .finalize()
-                    .iter()
-                    .take(6)
-                    .map(|b| format!("{b:02x}"))
-                    .collect();
-                format!("standardised:{hex}")
+                let hex = format!("{:x}", h.finalize());
+                format!("standardised:{}", &hex[..12])
             }
         }
     }

@@ -442,8 +442,7 @@ impl SensingManifold {
                 }
             }
         }
-        let d = h.finalize();
-        d.iter().map(|b| format!("{b:02x}")).collect()
+        format!("{:x}", h.finalize())
     }
 
     /// A short form of the hash for file names and messages.

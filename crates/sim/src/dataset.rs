@@ -228,12 +228,8 @@ impl std::fmt::Debug for LearnedFields {
     }
 }
 
-fn hex(d: &[u8]) -> String {
-    d.iter().map(|b| format!("{b:02x}")).collect()
-}
-
 pub(crate) fn sha256(bytes: &[u8]) -> String {
-    hex(&Sha256::digest(bytes))
+    format!("{:x}", Sha256::digest(bytes))
 }
 
 pub(crate) fn object_seed(seed: u64, id: &str) -> u64 {

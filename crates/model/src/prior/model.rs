@@ -180,10 +180,7 @@ impl Prior {
         crate::store::save(model, &w).map_err(|e| ferr(&w, e))?;
         let bytes = std::fs::read(&w).map_err(|e| ferr(&w, e))?;
         use sha2::Digest;
-        file.weights_sha256 = sha2::Sha256::digest(&bytes)
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect();
+        file.weights_sha256 = format!("{:x}", sha2::Sha256::digest(&bytes));
         let text = toml::to_string(&file).map_err(|e| ferr(dir, e))?;
         proximity3d_geometry::io::atomic_write(&dir.join("model.toml"), text.as_bytes())
             .map_err(|e| ferr(dir, e))

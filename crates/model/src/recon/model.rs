@@ -502,8 +502,5 @@ impl Reconstructor {
 pub fn sha256_file(path: &Path) -> Result<String, ReconError> {
     use sha2::Digest;
     let bytes = std::fs::read(path).map_err(|e| ferr(path, e))?;
-    Ok(sha2::Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    Ok(format!("{:x}", sha2::Sha256::digest(&bytes)))
 }
