@@ -86,16 +86,15 @@ impl TrainSurrogateConfig {
         }
     }
 
-    /// Fine-tuning on a small measured (or stand-in) set: a tenth of the
-    /// learning rate and fewer steps.
+    /// Fine-tuning on a small measured (or stand-in) set: pre-training's
+    /// learning rate for 6,000 steps. A tenth of it for 3,000 steps (the
+    /// bundled `models/surrogate-standin`'s recipe) scored lower on all four
+    /// of Table 2's scores (docs/surrogate.md, "What limits the fine-tune").
     pub fn finetune() -> Self {
         let c = Self::cpu();
         TrainSurrogateConfig {
             train: SurrogateSettings {
-                steps: 3000,
-                lr: 1e-4,
-                warmup: 100,
-                val_every: 250,
+                steps: 6000,
                 ..c.train
             },
             ..c
