@@ -307,6 +307,19 @@ pub fn provenance(
 
 type Curve = (&'static str, Vec<(f64, f64)>);
 
+/// A named loss curve from a history's records: `f` gives each record's
+/// (step, loss).
+pub fn curve<T>(name: &'static str, records: &[T], f: impl Fn(&T) -> (usize, f32)) -> Curve {
+    let points = records
+        .iter()
+        .map(|r| {
+            let (step, loss) = f(r);
+            (step as f64, loss as f64)
+        })
+        .collect();
+    (name, points)
+}
+
 /// The training and validation losses over the steps, as a PNG.
 pub fn save_loss_curve(
     path: &std::path::Path,

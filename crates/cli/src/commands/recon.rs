@@ -253,20 +253,8 @@ pub fn train(a: ReconArgs) -> Result<()> {
     super::save_loss_curve(
         &a.out.join("loss.png"),
         &format!("reconstructor: {}", cfg.train.weights.describe()),
-        (
-            "train (total)",
-            hist.train
-                .iter()
-                .map(|x| (x.step as f64, x.total as f64))
-                .collect(),
-        ),
-        (
-            "val (total)",
-            hist.val
-                .iter()
-                .map(|x| (x.step as f64, x.total as f64))
-                .collect(),
-        ),
+        super::curve("train (total)", &hist.train, |x| (x.step, x.total)),
+        super::curve("val (total)", &hist.val, |x| (x.step, x.total)),
     )?;
     let s = TrainSummary {
         out: a.out.clone(),

@@ -266,20 +266,8 @@ pub fn train(a: SurrogateArgs) -> Result<()> {
     super::save_loss_curve(
         &a.out.join("loss.png"),
         &format!("surrogate: {}", cfg.net.objective(teacher.is_some())),
-        (
-            "train",
-            hist.train
-                .iter()
-                .map(|x| (x.step as f64, x.loss as f64))
-                .collect(),
-        ),
-        (
-            "val",
-            hist.val
-                .iter()
-                .map(|x| (x.step as f64, x.loss as f64))
-                .collect(),
-        ),
+        super::curve("train", &hist.train, |x| (x.step, x.loss)),
+        super::curve("val", &hist.val, |x| (x.step, x.loss)),
     )?;
     let s = Summary {
         out: a.out.clone(),

@@ -190,17 +190,8 @@ fn prior(a: PriorArgs) -> Result<()> {
     super::save_loss_curve(
         &a.out.join("loss.png"),
         "shape prior: weighted L1 of the truncated SDF",
-        (
-            "train (sdf, /tau)",
-            hist.train
-                .iter()
-                .map(|x| (x.step as f64, x.sdf as f64))
-                .collect(),
-        ),
-        (
-            "val (sdf, /tau)",
-            hist.val.iter().map(|x| (x.0 as f64, x.1 as f64)).collect(),
-        ),
+        super::curve("train (sdf, /tau)", &hist.train, |x| (x.step, x.sdf)),
+        super::curve("val (sdf, /tau)", &hist.val, |x| (x.0, x.1)),
     )?;
     let s = Summary {
         out: a.out.clone(),
