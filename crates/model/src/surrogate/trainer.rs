@@ -87,14 +87,15 @@ impl TrainSurrogateConfig {
     }
 
     /// Fine-tuning on a small measured (or stand-in) set: pre-training's
-    /// learning rate for 6,000 steps. A tenth of it for 3,000 steps (the
-    /// bundled `models/surrogate-standin`'s recipe) scored lower on all four
-    /// of Table 2's scores (docs/surrogate.md, "What limits the fine-tune").
+    /// learning rate for 12,000 steps. A tenth of it for 3,000 steps (the
+    /// bundled `models/surrogate-standin`'s recipe), and the same rate for
+    /// 6,000, scored lower on all four of Table 2's scores (docs/surrogate.md,
+    /// "What limits the fine-tune").
     pub fn finetune() -> Self {
         let c = Self::cpu();
         TrainSurrogateConfig {
             train: SurrogateSettings {
-                steps: 6000,
+                steps: 12_000,
                 ..c.train
             },
             ..c
