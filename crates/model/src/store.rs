@@ -18,6 +18,13 @@ pub enum StoreError {
     },
 }
 
+/// The SHA-256 of a file's bytes, as lower-case hex: the `weights_sha256` that
+/// every model.toml records for its weights.
+pub fn sha256_file(path: &Path) -> std::io::Result<String> {
+    use sha2::Digest;
+    Ok(format!("{:x}", sha2::Sha256::digest(std::fs::read(path)?)))
+}
+
 /// Writes the weights atomically (a temporary file, then a rename over `path`).
 pub fn save<M: Module>(model: &M, path: &Path) -> Result<(), StoreError> {
     let err = |e: String| StoreError::Weights {

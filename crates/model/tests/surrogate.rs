@@ -13,10 +13,11 @@ use proximity3d_model::recon::model::SensorRecord;
 use proximity3d_model::recon::net::SensorInputs;
 use proximity3d_model::surrogate::data::SurrogateObject;
 use proximity3d_model::surrogate::model::KIND;
-use proximity3d_model::surrogate::trainer::field_agreement;
+use proximity3d_model::surrogate::trainer::{field_agreement, Start, SurrogateScales};
 use proximity3d_model::surrogate::{
-    train_surrogate, Sampler, Schedule, Surrogate, SurrogateModelFile,
+    train_surrogate, Sampler, Schedule, Surrogate, SurrogateModelFile, TrainSurrogateConfig,
 };
+use proximity3d_sensor::SensingManifold;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -145,35 +146,7 @@ fn a_tiny_run_learns_a_field_that_needs_the_neighbours() {
 
     // Saved and loaded, the model draws the validation fields well, and beats the
     // baseline of g itself.
-    let file = SurrogateModelFile {
-        kind: KIND.into(),
-        version: 1,
-        net: cfg.net.clone(),
-        sensor: SensorRecord {
-            name: sensor.name.clone(),
-            hash: sensor.content_hash(),
-            channels: sensor.len(),
-        },
-        prior: Default::default(),
-        scales,
-        trained_on: "synthetic".into(),
-        finetuned_from: None,
-        distilled_from: None,
-        sampler_steps: None,
-        weights_sha256: String::new(),
-        training: Provenance {
-            command: "test".into(),
-            data: vec![],
-            train_objects: 4,
-            val_objects: 1,
-            steps: 300,
-            seed: 5,
-            final_train_loss: late,
-            final_val_loss: v.loss,
-            seconds: 0.0,
-            machine: "test".into(),
-        },
-    };
+    let file = model_file(&cfg, &sensor, scales, late, v.loss);
     let model_dir = dir.join("model");
     Surrogate::save(&net.no_grad(), file, &sensor, &model_dir).unwrap();
     let s = Surrogate::load(&model_dir).unwrap();
@@ -248,6 +221,141 @@ fn a_tiny_run_learns_a_field_that_needs_the_neighbours() {
     .unwrap();
     let e = Surrogate::load(&model_dir).err().unwrap();
     assert!(e.to_string().contains("not a surrogate"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The model.toml of a tiny test run.
+fn model_file(
+    cfg: &TrainSurrogateConfig,
+    sensor: &SensingManifold,
+    scales: SurrogateScales,
+    train_loss: f32,
+    val_loss: f32,
+) -> SurrogateModelFile {
+    SurrogateModelFile {
+        kind: KIND.into(),
+        version: 1,
+        net: cfg.net.clone(),
+        sensor: SensorRecord {
+            name: sensor.name.clone(),
+            hash: sensor.content_hash(),
+            channels: sensor.len(),
+        },
+        prior: Default::default(),
+        scales,
+        trained_on: "synthetic".into(),
+        finetuned_from: None,
+        distilled_from: None,
+        sampler_steps: None,
+        weights_sha256: String::new(),
+        training: Provenance {
+            command: "test".into(),
+            data: vec![],
+            train_objects: 4,
+            val_objects: 1,
+            steps: cfg.train.steps,
+            seed: cfg.train.seed,
+            final_train_loss: train_loss,
+            final_val_loss: val_loss,
+            seconds: 0.0,
+            machine: "test".into(),
+        },
+    }
+}
+
+#[test]
+fn a_field_power_round_trips_and_a_tiny_run_learns_at_it() {
+    let sensor = common::sensor();
+    let train: Vec<_> = (0..4).map(|i| synthetic(&sensor, 64, i)).collect();
+    let val = vec![synthetic(&sensor, 48, 99)];
+    // C^p standardised, then undone, gives C back; C = 0 stays 0.
+    let scales = SurrogateScales::of(&train, 0.5);
+    assert_eq!(scales.field_power, 0.5);
+    let c: Vec<f32> = train[0].fields[..3].iter().flatten().copied().collect();
+    let mut x = c.clone();
+    scales.encode_fields(&mut x);
+    scales.decode_fields(&mut x);
+    for (a, b) in c.iter().zip(&x) {
+        assert!((a - b).abs() < 1e-5 * (1.0 + a.abs()), "{a} → {b}");
+    }
+    // The standardisation is of C^p: its mean per channel is that of √C.
+    let root_mean = train
+        .iter()
+        .flat_map(|o| &o.fields)
+        .map(|v| v[7].sqrt())
+        .sum::<f32>()
+        / train.iter().map(|o| o.fields.len()).sum::<usize>() as f32;
+    assert!((scales.field.mean[7] - root_mean).abs() < 1e-5);
+
+    let dir = scratch("tiny-power");
+    let mut cfg = tiny_config(300);
+    cfg.net.v_prediction = true;
+    cfg.train.field_power = 0.5;
+    let (net, hist, scales) =
+        train_surrogate(&cfg, &train, &val, &sensor, None, &dir, &mut ()).unwrap();
+    assert_eq!(scales.field_power, 0.5);
+    let early: f32 = hist.train[..20].iter().map(|s| s.loss).sum::<f32>() / 20.0;
+    let late: f32 = hist.train[280..].iter().map(|s| s.loss).sum::<f32>() / 20.0;
+    assert!(late < 0.5 * early, "loss {early} → {late}");
+    // Validation scores the draws in proximity units, raised back to 1/p.
+    let v = hist.val.last().unwrap();
+    assert!(v.pearson > 0.9, "{v:?}");
+
+    // The power is recorded, loaded back, and used: the draws agree with the
+    // validation fields in proximity units.
+    let model_dir = dir.join("model");
+    let file = model_file(&cfg, &sensor, scales, late, v.loss);
+    Surrogate::save(&net.no_grad(), file, &sensor, &model_dir).unwrap();
+    let text = std::fs::read_to_string(model_dir.join("model.toml")).unwrap();
+    assert!(text.contains("field_power = 0.5"), "{text}");
+    let s = Surrogate::load(&model_dir).unwrap();
+    assert_eq!(s.file.scales.field_power, 0.5);
+    let drawn = s
+        .generate(&val[0].prior, &Sampler::Ddim { steps: 10 }, 1, 0)
+        .unwrap();
+    let flat = |x: &[Vec<f32>]| x.iter().flatten().copied().collect::<Vec<f32>>();
+    let (_, r) = field_agreement(&flat(&drawn), &flat(&val[0].fields), sensor.len());
+    assert!(r > 0.9, "r {r}");
+    // A fine-tune keeps its start's power: asking for another is refused.
+    let weights = model_dir.join("weights.safetensors");
+    let start = Start {
+        weights: &weights,
+        scales: s.file.scales.clone(),
+    };
+    cfg.train.field_power = 0.7;
+    let e = train_surrogate(
+        &cfg,
+        &train,
+        &val,
+        &sensor,
+        Some(start),
+        &scratch("power-ft"),
+        &mut (),
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("keeps its start's (0.5)"), "{e}");
+    // A power outside (0, 1] is refused, in a file and in a config.
+    std::fs::write(
+        model_dir.join("model.toml"),
+        text.replace("field_power = 0.5", "field_power = 2.0"),
+    )
+    .unwrap();
+    let e = Surrogate::load(&model_dir).err().unwrap();
+    assert!(e.to_string().contains("field_power"), "{e}");
+    cfg.train.field_power = 0.0;
+    let e = train_surrogate(
+        &cfg,
+        &train,
+        &val,
+        &sensor,
+        None,
+        &scratch("power-0"),
+        &mut (),
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("field_power"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

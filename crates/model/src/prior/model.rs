@@ -178,9 +178,7 @@ impl Prior {
         std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e))?;
         let w = dir.join("weights.safetensors");
         crate::store::save(model, &w).map_err(|e| ferr(&w, e))?;
-        let bytes = std::fs::read(&w).map_err(|e| ferr(&w, e))?;
-        use sha2::Digest;
-        file.weights_sha256 = format!("{:x}", sha2::Sha256::digest(&bytes));
+        file.weights_sha256 = crate::store::sha256_file(&w).map_err(|e| ferr(&w, e))?;
         let text = toml::to_string(&file).map_err(|e| ferr(dir, e))?;
         proximity3d_geometry::io::atomic_write(&dir.join("model.toml"), text.as_bytes())
             .map_err(|e| ferr(dir, e))

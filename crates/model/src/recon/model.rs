@@ -500,7 +500,5 @@ impl Reconstructor {
 
 /// The SHA-256 of a file, as hex.
 pub fn sha256_file(path: &Path) -> Result<String, ReconError> {
-    use sha2::Digest;
-    let bytes = std::fs::read(path).map_err(|e| ferr(path, e))?;
-    Ok(format!("{:x}", sha2::Sha256::digest(&bytes)))
+    crate::store::sha256_file(path).map_err(|e| ferr(path, e))
 }

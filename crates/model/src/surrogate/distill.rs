@@ -312,10 +312,7 @@ pub fn distill_surrogate(
                 Some((&lo, &hi)),
                 &inputs,
             );
-            scales.field.restore(&mut x);
-            for v in &mut x {
-                *v = v.clamp(0.0, 1.0);
-            }
+            scales.decode_fields(&mut x);
             let (rmse, pearson) = field_agreement(&x, &truth, n);
             let v = SurrogateVal {
                 step: hist.step,
@@ -363,7 +360,7 @@ mod tests {
         let sensor = proximity3d_sensor::Preset::Hemisphere.build();
         let n = sensor.len();
         let objects = fixture(2, 3, n);
-        let scales = SurrogateScales::of(&objects);
+        let scales = SurrogateScales::of(&objects, 1.0);
         let pairs = vec![(0, 0), (0, 2), (1, 1)];
         let views = Views::of(&objects, pairs, &scales, 7);
         let cfg = super::super::net::SurrogateNetConfig::new()
@@ -400,7 +397,7 @@ mod tests {
         // Over two chunks of views.
         let per = 2 * CHUNK / 3 + 20;
         let objects = fixture(3, per, n);
-        let scales = SurrogateScales::of(&objects);
+        let scales = SurrogateScales::of(&objects, 1.0);
         let pairs: Vec<(u32, u32)> = (0..3u32)
             .flat_map(|o| (0..per as u32).map(move |v| (o, v)))
             .collect();

@@ -144,6 +144,13 @@ impl Surrogate {
                 ));
             }
         }
+        let p = file.scales.field_power;
+        if !(p > 0.0 && p <= 1.0) {
+            return Err(ferr(
+                &mt,
+                format!("scales.field_power is {p}; it must be in (0, 1]"),
+            ));
+        }
         let range = &file.scales.field_range;
         if range.len() != n
             || range
@@ -186,7 +193,7 @@ impl Surrogate {
         std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e))?;
         let w = dir.join("weights.safetensors");
         crate::store::save(net, &w).map_err(|e| ferr(&w, e))?;
-        file.weights_sha256 = crate::recon::model::sha256_file(&w).map_err(|e| ferr(&w, e))?;
+        file.weights_sha256 = crate::store::sha256_file(&w).map_err(|e| ferr(&w, e))?;
         sensor
             .write(&dir.join("sensor.json"))
             .map_err(|e| ferr(dir, e))?;
@@ -234,9 +241,9 @@ impl Surrogate {
                 Some((&lo, &hi)),
                 &self.inputs,
             );
-            self.file.scales.field.restore(&mut x);
+            self.file.scales.decode_fields(&mut x);
             for (m, v) in mean.iter_mut().zip(x) {
-                *m += v.clamp(0.0, 1.0) / k as f32;
+                *m += v / k as f32;
             }
         }
         Ok(mean.chunks(n).map(<[f32]>::to_vec).collect())

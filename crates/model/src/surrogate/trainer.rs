@@ -58,6 +58,15 @@ pub struct SurrogateSettings {
     pub val_views: usize,
     /// DDIM steps of the validation samples.
     pub val_sampler_steps: usize,
+    /// The power p the network sees the fields at (C^p, in (0, 1]; 1: C
+    /// itself). Training from fresh weights only: a fine-tune or a student
+    /// keeps its start's.
+    #[serde(default = "unit_power_f64")]
+    pub field_power: f64,
+}
+
+fn unit_power_f64() -> f64 {
+    1.0
 }
 
 impl TrainSurrogateConfig {
@@ -82,6 +91,7 @@ impl TrainSurrogateConfig {
                 checkpoint_every: 250,
                 val_views: 256,
                 val_sampler_steps: 20,
+                field_power: 1.0,
             },
         }
     }
@@ -152,6 +162,29 @@ pub struct SurrogateScales {
     /// The smallest and largest field each channel took in training (proximity
     /// units).
     pub field_range: Vec<[f32; 2]>,
+    /// The power p the network sees the field at: it is trained on C^p,
+    /// standardised, and its draws are raised to 1/p (1: C itself). A p below
+    /// 1 spreads the weak readings of channels far from the object, whose ranks
+    /// weigh on Spearman as much as the strong ones' (docs/surrogate.md).
+    #[serde(default = "unit_power", skip_serializing_if = "is_unit_power")]
+    pub field_power: f32,
+}
+
+fn unit_power() -> f32 {
+    1.0
+}
+
+fn is_unit_power(p: &f32) -> bool {
+    *p == 1.0
+}
+
+/// C^p for C in proximity units (negative readings count as 0).
+fn to_power(c: f32, p: f32) -> f32 {
+    if p == 1.0 {
+        c
+    } else {
+        c.max(0.0).powf(p)
+    }
 }
 
 impl SurrogateScales {
@@ -165,7 +198,9 @@ impl SurrogateScales {
     /// run sampled this way had an RMSE of 0.18 against fields of σ 0.01).
     pub fn field_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let f = &self.field;
+        let p = self.field_power;
         let widen = |[lo, hi]: [f32; 2]| {
+            let (lo, hi) = (to_power(lo, p), to_power(hi, p));
             let pad = 0.1 * (hi - lo);
             ((lo - pad).max(0.0), (hi + pad).min(1.0))
         };
@@ -179,8 +214,32 @@ impl SurrogateScales {
             .unzip()
     }
 
-    /// From every view of `objects`.
-    pub fn of(objects: &[SurrogateObject]) -> Self {
+    /// Fields C [V · N] (proximity units) as the network sees them: C^p,
+    /// standardised.
+    pub fn encode_fields(&self, c: &mut [f32]) {
+        let p = self.field_power;
+        if p != 1.0 {
+            c.iter_mut().for_each(|x| *x = to_power(*x, p));
+        }
+        self.field.apply(c);
+    }
+
+    /// [`SurrogateScales::encode_fields`] undone on a draw, kept inside the
+    /// physical [0, 1].
+    pub fn decode_fields(&self, x: &mut [f32]) {
+        self.field.restore(x);
+        let q = 1.0 / self.field_power;
+        for v in x {
+            *v = v.clamp(0.0, 1.0);
+            if q != 1.0 {
+                *v = v.powf(q);
+            }
+        }
+    }
+
+    /// From every view of `objects`, the network seeing C at `field_power`
+    /// (in (0, 1]).
+    pub fn of(objects: &[SurrogateObject], field_power: f32) -> Self {
         let n = objects
             .iter()
             .flat_map(|o| &o.fields)
@@ -192,10 +251,16 @@ impl SurrogateScales {
                 *r = [r[0].min(x), r[1].max(x)];
             }
         }
+        let powered: Vec<Vec<f32>> = objects
+            .iter()
+            .flat_map(|o| &o.fields)
+            .map(|v| v.iter().map(|&x| to_power(x, field_power)).collect())
+            .collect();
         SurrogateScales {
-            field: InputScale::of_views(objects.iter().flat_map(|o| &o.fields)),
+            field: InputScale::of_views(powered.iter()),
             prior: InputScale::of_views(objects.iter().flat_map(|o| &o.prior)),
             field_range,
+            field_power,
         }
     }
 }
@@ -291,7 +356,7 @@ fn gather(
         c.extend_from_slice(&objects[o as usize].fields[v as usize]);
         g.extend_from_slice(&objects[o as usize].prior[v as usize]);
     }
-    scales.field.apply(&mut c);
+    scales.encode_fields(&mut c);
     scales.prior.apply(&mut g);
     (c, g)
 }
@@ -441,6 +506,21 @@ pub fn train_surrogate(
             o.name
         )));
     }
+    if !(t.field_power > 0.0 && t.field_power <= 1.0) {
+        return Err(SurrogateTrainError::Data(format!(
+            "train.field_power is {}; it must be in (0, 1]",
+            t.field_power
+        )));
+    }
+    if let Some(s) = &start {
+        let p = s.scales.field_power;
+        if t.field_power != 1.0 && t.field_power as f32 != p {
+            return Err(SurrogateTrainError::Data(format!(
+                "train.field_power is {}, but a fine-tune keeps its start's ({p}): leave it out",
+                t.field_power
+            )));
+        }
+    }
     let device = Device::flex().autodiff();
     std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
     let ckpt = out.join("checkpoint");
@@ -455,13 +535,13 @@ pub fn train_surrogate(
             for (r, new) in scales
                 .field_range
                 .iter_mut()
-                .zip(SurrogateScales::of(train).field_range)
+                .zip(SurrogateScales::of(train, 1.0).field_range)
             {
                 *r = [r[0].min(new[0]), r[1].max(new[1])];
             }
             scales
         }
-        None => SurrogateScales::of(train),
+        None => SurrogateScales::of(train, t.field_power as f32),
     };
     let mut opt = AdamWConfig::new()
         .with_weight_decay(t.weight_decay as f32)
@@ -595,10 +675,7 @@ fn validate(
         Some((&lo, &hi)),
         inputs,
     );
-    scales.field.restore(&mut x);
-    for v in &mut x {
-        *v = v.clamp(0.0, 1.0);
-    }
+    scales.decode_fields(&mut x);
     let truth: Vec<f32> = picked
         .iter()
         .flat_map(|&(o, v)| val[o as usize].fields[v as usize].iter().copied())

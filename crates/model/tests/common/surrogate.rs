@@ -70,6 +70,7 @@ pub fn tiny_config(steps: usize) -> TrainSurrogateConfig {
             checkpoint_every: 10,
             val_views: 48,
             val_sampler_steps: 10,
+            field_power: 1.0,
         },
     }
 }
