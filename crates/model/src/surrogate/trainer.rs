@@ -61,12 +61,8 @@ pub struct SurrogateSettings {
     /// The power p the network sees the fields at (C^p, in (0, 1]; 1: C
     /// itself). Training from fresh weights only: a fine-tune or a student
     /// keeps its start's.
-    #[serde(default = "unit_power_f64")]
-    pub field_power: f64,
-}
-
-fn unit_power_f64() -> f64 {
-    1.0
+    #[serde(default = "unit_power")]
+    pub field_power: f32,
 }
 
 impl TrainSurrogateConfig {
@@ -217,10 +213,8 @@ impl SurrogateScales {
     /// Fields C [V · N] (proximity units) as the network sees them: C^p,
     /// standardised.
     pub fn encode_fields(&self, c: &mut [f32]) {
-        let p = self.field_power;
-        if p != 1.0 {
-            c.iter_mut().for_each(|x| *x = to_power(*x, p));
-        }
+        c.iter_mut()
+            .for_each(|x| *x = to_power(*x, self.field_power));
         self.field.apply(c);
     }
 
@@ -240,17 +234,6 @@ impl SurrogateScales {
     /// From every view of `objects`, the network seeing C at `field_power`
     /// (in (0, 1]).
     pub fn of(objects: &[SurrogateObject], field_power: f32) -> Self {
-        let n = objects
-            .iter()
-            .flat_map(|o| &o.fields)
-            .next()
-            .map_or(0, Vec::len);
-        let mut field_range = vec![[f32::INFINITY, f32::NEG_INFINITY]; n];
-        for view in objects.iter().flat_map(|o| &o.fields) {
-            for (r, &x) in field_range.iter_mut().zip(view) {
-                *r = [r[0].min(x), r[1].max(x)];
-            }
-        }
         let powered: Vec<Vec<f32>> = objects
             .iter()
             .flat_map(|o| &o.fields)
@@ -259,10 +242,27 @@ impl SurrogateScales {
         SurrogateScales {
             field: InputScale::of_views(powered.iter()),
             prior: InputScale::of_views(objects.iter().flat_map(|o| &o.prior)),
-            field_range,
+            field_range: field_range(objects),
             field_power,
         }
     }
+}
+
+/// The smallest and largest field each channel took in `objects` (proximity
+/// units).
+fn field_range(objects: &[SurrogateObject]) -> Vec<[f32; 2]> {
+    let n = objects
+        .iter()
+        .flat_map(|o| &o.fields)
+        .next()
+        .map_or(0, Vec::len);
+    let mut range = vec![[f32::INFINITY, f32::NEG_INFINITY]; n];
+    for view in objects.iter().flat_map(|o| &o.fields) {
+        for (r, &x) in range.iter_mut().zip(view) {
+            *r = [r[0].min(x), r[1].max(x)];
+        }
+    }
+    range
 }
 
 /// A surrogate training run that could not go on.
@@ -514,7 +514,7 @@ pub fn train_surrogate(
     }
     if let Some(s) = &start {
         let p = s.scales.field_power;
-        if t.field_power != 1.0 && t.field_power as f32 != p {
+        if t.field_power != 1.0 && t.field_power != p {
             return Err(SurrogateTrainError::Data(format!(
                 "train.field_power is {}, but a fine-tune keeps its start's ({p}): leave it out",
                 t.field_power
@@ -532,16 +532,12 @@ pub fn train_surrogate(
             // The standardisations stay (g keeps its meaning); the range grows to
             // hold the new fields too.
             let mut scales = s.scales;
-            for (r, new) in scales
-                .field_range
-                .iter_mut()
-                .zip(SurrogateScales::of(train, 1.0).field_range)
-            {
+            for (r, new) in scales.field_range.iter_mut().zip(field_range(train)) {
                 *r = [r[0].min(new[0]), r[1].max(new[1])];
             }
             scales
         }
-        None => SurrogateScales::of(train, t.field_power as f32),
+        None => SurrogateScales::of(train, t.field_power),
     };
     let mut opt = AdamWConfig::new()
         .with_weight_decay(t.weight_decay as f32)
