@@ -224,23 +224,25 @@ impl SurrogateScales {
         self.field.restore(x);
         let q = 1.0 / self.field_power;
         for v in x {
-            *v = v.clamp(0.0, 1.0);
-            if q != 1.0 {
-                *v = v.powf(q);
-            }
+            *v = to_power(v.clamp(0.0, 1.0), q);
         }
     }
 
     /// From every view of `objects`, the network seeing C at `field_power`
     /// (in (0, 1]).
     pub fn of(objects: &[SurrogateObject], field_power: f32) -> Self {
-        let powered: Vec<Vec<f32>> = objects
-            .iter()
-            .flat_map(|o| &o.fields)
-            .map(|v| v.iter().map(|&x| to_power(x, field_power)).collect())
-            .collect();
+        let fields = objects.iter().flat_map(|o| &o.fields);
+        // A powered copy of the fields only when the power changes them.
+        let field = if field_power == 1.0 {
+            InputScale::of_views(fields)
+        } else {
+            let powered: Vec<Vec<f32>> = fields
+                .map(|v| v.iter().map(|&x| to_power(x, field_power)).collect())
+                .collect();
+            InputScale::of_views(powered.iter())
+        };
         SurrogateScales {
-            field: InputScale::of_views(powered.iter()),
+            field,
             prior: InputScale::of_views(objects.iter().flat_map(|o| &o.prior)),
             field_range: field_range(objects),
             field_power,
