@@ -725,3 +725,58 @@ fn demo_takes_a_sensor_and_render_grid_draws_the_comparison() {
     ]);
     assert!(e.contains("missing.ply") && e.contains("--row 1"), "{e}");
 }
+
+/// `train average`: the bundled reconstructor averaged with itself is itself,
+/// and loads as a model with its members recorded; a weight count that does not
+/// match the folders is refused.
+#[test]
+fn train_average_of_a_model_with_itself_is_the_model() {
+    let d = tempfile::tempdir().unwrap();
+    let m = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/recon-hemisphere");
+    let out = d.path().join("avg");
+    let v = run_json(&[
+        "train",
+        "average",
+        "--model",
+        m,
+        "--model",
+        m,
+        "--weights",
+        "1,3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(v["members"].as_array().unwrap().len(), 2, "{v}");
+    assert_eq!(v["members"][1]["weight"], 0.75, "{v}");
+    assert_eq!(v["input_scale_shift"], 0.0, "{v}");
+    let bytes = |p: &Path| {
+        let b = std::fs::read(p).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&b).unwrap();
+        let mut t: Vec<(String, Vec<u8>)> = st
+            .tensors()
+            .into_iter()
+            .map(|(n, x)| (n, x.data().to_vec()))
+            .collect();
+        t.sort();
+        t
+    };
+    assert_eq!(
+        bytes(&Path::new(m).join("weights.safetensors")),
+        bytes(&out.join("weights.safetensors"))
+    );
+    let toml = std::fs::read_to_string(out.join("model.toml")).unwrap();
+    assert!(toml.contains("[[averaged_from]]"), "{toml}");
+    let e = run_err(&[
+        "train",
+        "average",
+        "--model",
+        m,
+        "--model",
+        m,
+        "--weights",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.contains("--weights has 1 values for 2"), "{e}");
+}

@@ -125,6 +125,7 @@ fn a_model_accepts_the_priors_that_share_its_latent_space() {
         training: Default::default(),
         initialised_from: None,
         calibrated_on: None,
+        averaged_from: None,
     };
     // Trained against the base prior: every prior of its latent space decodes it.
     let on_base = file(&base, Some(space.clone()));

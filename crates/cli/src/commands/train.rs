@@ -36,6 +36,33 @@ pub enum TrainCommand {
     /// resumes exactly when the same command is run again. Validation scores
     /// DDIM samples of fixed validation views against their true fields.
     Surrogate(super::surrogate::SurrogateArgs),
+    /// Average the weights of reconstructors trained from one start (a model
+    /// soup; docs/recon.md, "A weight-space average").
+    ///
+    /// θ = Σ w_i θ_i over the --model folders, the weights normalised to sum to 1.
+    /// They must share the network's settings, grid, sensor, prior and field
+    /// units: a fine-tune (`train recon --init-from`) and its start, say. Each
+    /// member's output head is first rewritten into the first model's feature
+    /// scale, so its raw predictions are unchanged; the result keeps the first
+    /// model's model.toml and lists the members in `averaged_from`.
+    Average(AverageArgs),
+}
+
+#[derive(clap::Args)]
+pub struct AverageArgs {
+    /// A reconstructor's folder; give two or more. The first one's scales and
+    /// training record are kept.
+    #[arg(long = "model", value_name = "DIR", required = true, num_args = 1)]
+    models: Vec<PathBuf>,
+    /// The members' weights, comma-separated, in --model order (default: equal).
+    #[arg(long, value_delimiter = ',', value_name = "W,W,…")]
+    weights: Vec<f64>,
+    /// The model folder to write (model.toml, weights.safetensors, sensor.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -99,7 +126,42 @@ pub fn run(c: TrainCommand) -> Result<()> {
         TrainCommand::Prior(a) => prior(a),
         TrainCommand::Recon(a) => super::recon::train(a),
         TrainCommand::Surrogate(a) => super::surrogate::train(a),
+        TrainCommand::Average(a) => average(a),
     }
+}
+
+fn average(a: AverageArgs) -> Result<()> {
+    let weights = if a.weights.is_empty() {
+        vec![1.0; a.models.len()]
+    } else {
+        a.weights.clone()
+    };
+    if weights.len() != a.models.len() {
+        anyhow::bail!(
+            "--weights has {} values for {} --model folders",
+            weights.len(),
+            a.models.len()
+        );
+    }
+    let members: Vec<(PathBuf, f64)> = a.models.iter().cloned().zip(weights).collect();
+    let r = proximity3d_model::recon::average(&members, &a.out)
+        .with_context(|| format!("averaging into {}", a.out.display()))?;
+    if a.json {
+        return super::print_json(&r);
+    }
+    let list: Vec<String> = r
+        .members
+        .iter()
+        .map(|m| format!("{:.3} × {}…", m.weight, &m.weights_sha256[..12]))
+        .collect();
+    println!(
+        "averaged {} into {} (weights {}…; inputs standardised as the first model's, the others' differ by up to {:.3} σ)",
+        list.join(" + "),
+        r.out.display(),
+        &r.weights_sha256[..12],
+        r.input_scale_shift
+    );
+    Ok(())
 }
 
 fn prior(a: PriorArgs) -> Result<()> {

@@ -1,6 +1,7 @@
 //! The reconstructor (docs/recon.md): posed proximity fields → the sparse latent ẑ of
 //! the frozen shape prior → a mesh.
 
+pub mod average;
 pub mod batch;
 pub mod evidence;
 pub mod loss;
@@ -10,6 +11,7 @@ pub mod refine;
 pub mod trainer;
 
 pub use crate::kernels::nbhd::{neighbourhood_attention, Neighbourhood};
+pub use average::{average, AverageReport, AveragedMember};
 pub use batch::{make_batch, FeatureScale, FieldNoise, InputScale, ReconBatch, ReconObject};
 pub use evidence::{cell_evidence, CellEvidence, EvidenceHost, EvidenceOptions};
 pub use loss::{FeatureUnits, LossWeights, ReconLoss, ReconTensors};

@@ -79,6 +79,10 @@ pub struct ReconModelFile {
     /// (`train recon --calibrate-on`); absent: the fields as stored.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibrated_on: Option<super::trainer::CalibrateOn>,
+    /// The models whose weights were averaged into this one (`train
+    /// average`); absent: trained. `training` then describes the first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub averaged_from: Option<Vec<super::average::AveragedMember>>,
 }
 
 impl ReconModelFile {
@@ -115,6 +119,7 @@ impl ReconModelFile {
             training,
             initialised_from: cfg.init_from.as_ref().map(|i| i.weights_sha256.clone()),
             calibrated_on: cfg.calibrate_on.clone(),
+            averaged_from: None,
         }
     }
 
