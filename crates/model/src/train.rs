@@ -1,10 +1,11 @@
 //! What the prior's, the reconstructor's and the surrogate's training share: the
 //! run folder, config files over presets, progress reports, global gradient-norm
-//! clipping, the warm-up + cosine schedule, and exact-resume checkpoints.
+//! clipping, the warm-up + cosine schedule, exact-resume checkpoints, and the
+//! exponential moving average of the weights.
 
 use std::path::{Path, PathBuf};
 
-use burn::module::{Module, ModuleVisitor, Param};
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 
@@ -198,10 +199,99 @@ pub fn learning_rate(step: usize, peak: f64, warmup: usize, total: usize, floor:
     peak * (floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
 }
 
+/// The start of a moving average of `online` ([`ema_update`]): a copy of its
+/// weights that tracks no gradients. (`clone().no_grad()` would not do: a
+/// clone shares its parameters' state with `online`, and switching off the
+/// copy's gradients switches off the original's.) A freshly initialised
+/// network's parameters are drawn lazily, at first use; this draws every one
+/// of them now, in the module's order, so a run with the average starts from
+/// other (equally seeded and deterministic) weights than one without.
+pub fn ema_start<M: Module>(online: &M) -> M {
+    struct Detach;
+    impl ModuleMapper for Detach {
+        fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            p.map(|t| t.detach()).set_require_grad(false)
+        }
+    }
+    online.clone().map(&mut Detach)
+}
+
+/// One step of the exponential moving average of `online`'s float parameters
+/// (Polyak averaging, as diffusion and vision models ship): θ̄ ← β θ̄ + (1 − β) θ,
+/// returned as the new `avg`. Both modules must have the same structure (a
+/// clone of one network); parameters are paired in visiting order. `avg` keeps
+/// its parameter ids and tracks no gradients.
+pub fn ema_update<M: Module>(avg: M, online: &M, decay: f64) -> Result<M, String> {
+    struct Collect(Vec<Tensor<1>>);
+    impl ModuleVisitor for Collect {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            let t = p.val().detach();
+            let n = t.shape().num_elements();
+            self.0.push(t.reshape([n]));
+        }
+    }
+    struct Blend {
+        online: std::vec::IntoIter<Tensor<1>>,
+        decay: f64,
+        short: bool,
+    }
+    impl ModuleMapper for Blend {
+        fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let Some(x) = self.online.next() else {
+                self.short = true;
+                return p;
+            };
+            let b = self.decay;
+            p.map(|t| {
+                let dims = t.dims();
+                if x.shape().num_elements() != t.shape().num_elements() {
+                    return t;
+                }
+                (t.mul_scalar(b) + x.reshape(dims).mul_scalar(1.0 - b)).detach()
+            })
+        }
+    }
+    let mut c = Collect(Vec::new());
+    online.visit(&mut c);
+    let sizes: Vec<usize> = c.0.iter().map(|t| t.shape().num_elements()).collect();
+    let mut mine = Collect(Vec::new());
+    avg.visit(&mut mine);
+    let own: Vec<usize> = mine.0.iter().map(|t| t.shape().num_elements()).collect();
+    if sizes != own {
+        return Err(format!(
+            "the averaged module's {} parameters do not match the online module's {}",
+            own.len(),
+            sizes.len()
+        ));
+    }
+    let mut m = Blend {
+        online: c.0.into_iter(),
+        decay,
+        short: false,
+    };
+    let out = avg.map(&mut m);
+    if m.short || m.online.next().is_some() {
+        return Err("the averaged module's parameters do not match the online module's".into());
+    }
+    Ok(out)
+}
+
 /// Writes model, optimizer state and history into `dir` atomically (a new
 /// folder, then a rename): a kill at any moment leaves the old or the new one.
 pub fn save_checkpoint<M: Module, H: serde::Serialize>(
     model: &M,
+    opt: &burn::optim::ModuleOptimizer,
+    hist: &H,
+    dir: &std::path::Path,
+) -> Result<(), String> {
+    save_checkpoint_with(model, None, opt, hist, dir)
+}
+
+/// [`save_checkpoint`] with the weights' moving average ([`ema_update`]) as
+/// `ema.bpk` beside the model, in the same atomic folder.
+pub fn save_checkpoint_with<M: Module, H: serde::Serialize>(
+    model: &M,
+    ema: Option<&M>,
     opt: &burn::optim::ModuleOptimizer,
     hist: &H,
     dir: &std::path::Path,
@@ -212,6 +302,10 @@ pub fn save_checkpoint<M: Module, H: serde::Serialize>(
     std::fs::create_dir_all(&tmp).map_err(|e| e.to_string())?;
     let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
     model.save_into(&mut store).map_err(|e| e.to_string())?;
+    if let Some(e) = ema {
+        let mut store = BurnpackStore::from_file(tmp.join(EMA_FILE));
+        e.save_into(&mut store).map_err(|e| e.to_string())?;
+    }
     opt.to_record()
         .save(tmp.join("optimizer.bpk"))
         .map_err(|e| format!("{e:?}"))?;
@@ -314,6 +408,25 @@ pub fn final_weights<M: Module>(fresh: M, out: &Path, last: &M) -> Result<M, Run
         let _ = std::fs::remove_file(&path);
     }
     net
+}
+
+/// The moving average's file in a checkpoint folder ([`save_checkpoint_with`]).
+pub const EMA_FILE: &str = "ema.bpk";
+
+/// The moving average a checkpoint holds ([`save_checkpoint_with`]), into a
+/// fresh `model`; `None` when it holds none (a run without the average, or
+/// from before it).
+pub fn checkpoint_ema<M: Module>(mut model: M, dir: &std::path::Path) -> Result<Option<M>, String> {
+    use burn::store::{BurnpackStore, ModuleSnapshot};
+    let path = dir.join(EMA_FILE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let mut store = BurnpackStore::from_file(&path);
+    model
+        .load_from(&mut store)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(Some(model))
 }
 
 /// The model of a checkpoint [`save_checkpoint`] wrote, into a fresh `model`

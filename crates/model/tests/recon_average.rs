@@ -166,3 +166,40 @@ fn averages_keep_their_members_predictions_and_refuse_other_settings() {
     assert!(!dir.join("x").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// One step of the moving average is β θ̄ + (1 − β) θ, parameter by parameter.
+#[test]
+fn the_moving_average_blends_every_parameter() {
+    let cfg = common::tiny_config(1);
+    let device = Device::flex();
+    let (a, b) = (cfg.net.init(&device), cfg.net.init(&device));
+    let host = |m: &proximity3d_model::recon::ReconNet| {
+        let dir = scratch(&format!(
+            "ema-{}",
+            std::thread::current().name().unwrap_or("t").len()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("w.safetensors");
+        proximity3d_model::store::save(m, &p).unwrap();
+        let t = tensors(&p);
+        let _ = std::fs::remove_dir_all(&dir);
+        t
+    };
+    let (ha, hb) = (host(&a), host(&b));
+    assert_ne!(ha, hb, "two initialisations must differ");
+    let avg =
+        proximity3d_model::train::ema_update(proximity3d_model::train::ema_start(&a), &b, 0.75)
+            .unwrap();
+    for (((n, x), (_, y)), (_, m)) in ha.iter().zip(&hb).zip(&host(&avg)) {
+        for ((x, y), m) in x.iter().zip(y).zip(m) {
+            let want = 0.75 * x + 0.25 * y;
+            assert!(
+                (m - want).abs() <= 1e-6 * (1.0 + want.abs()),
+                "{n}: {m} against {want}"
+            );
+        }
+    }
+    // Another network's parameters are refused.
+    let other = cfg.net.clone().with_d_model(16).init(&device);
+    assert!(proximity3d_model::train::ema_update(other, &b, 0.5).is_err());
+}

@@ -69,5 +69,61 @@ fn training_resumes_exactly_from_a_checkpoint() {
             "{n} differs"
         );
     }
+
+    // With the weights' moving average: the same exact resume (the checkpoint
+    // keeps it), and validation and best/ use the average, not the last weights.
+    let mut cfg = cfg.clone();
+    cfg.train.ema = 0.75;
+    cfg.train.val_every = 8;
+    let run = |out: &str, stop: &mut dyn Monitor<ReconHistory>| {
+        train_recon(
+            &cfg,
+            train,
+            val,
+            &sensor,
+            &frozen,
+            &prior.file.grid,
+            &dir.join(out),
+            stop,
+        )
+        .unwrap()
+    };
+    let (last, whole_ema) = run("c", &mut ());
+    let partial = run("d", &mut StopAt(6)).1;
+    assert_eq!(partial.step, 6);
+    assert!(dir.join("d/checkpoint/ema.bpk").exists());
+    let resumed = run("d", &mut ()).1;
+    assert_eq!(resumed.train, whole_ema.train);
+    assert_eq!(resumed.val, whole_ema.val);
+    assert_eq!(resumed.best, whole_ema.best);
+    assert_eq!(whole_ema.best.map(|b| b.0), Some(8));
+    let host = |p: &std::path::Path| {
+        let b = std::fs::read(p).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&b).unwrap();
+        let mut t: Vec<(String, Vec<u8>)> = st
+            .tensors()
+            .into_iter()
+            .map(|(n, x)| (n, x.data().to_vec()))
+            .collect();
+        t.sort();
+        t
+    };
+    let best = host(&dir.join("c/best/weights.safetensors"));
+    assert_eq!(best, host(&dir.join("d/best/weights.safetensors")));
+    // best/ (validated at the last step) is the average the run returns, and
+    // not the last step's weights.
+    let save = |net: &proximity3d_model::recon::ReconNet, name: &str| {
+        let p = dir.join(name);
+        proximity3d_model::store::save(net, &p).unwrap();
+        host(&p)
+    };
+    assert_eq!(save(&last, "returned.safetensors"), best);
+    let ckpt = dir.join("c/checkpoint");
+    let online = proximity3d_model::train::checkpoint_model(
+        cfg.net.init(&burn::prelude::Device::flex()),
+        &ckpt,
+    )
+    .unwrap();
+    assert_ne!(save(&online, "online.safetensors"), best);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -31,4 +31,32 @@ fn a_resumed_run_is_the_run_never_stopped() {
     assert_eq!(h_whole, h_split);
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&split);
+
+    // With the weights' moving average: the same exact resume (the checkpoint
+    // keeps the average), and the run returns and validates the average.
+    let mut cfg = cfg;
+    cfg.train.ema = 0.8;
+    let whole = scratch("whole-ema");
+    let (net, h_whole, _) =
+        train_surrogate(&cfg, &train, &val, &sensor, None, &whole, &mut ()).unwrap();
+    let split = scratch("split-ema");
+    train_surrogate(&cfg, &train, &val, &sensor, None, &split, &mut StopAt(10)).unwrap();
+    assert!(split.join("checkpoint/ema.bpk").exists());
+    let (net2, h_split, _) =
+        train_surrogate(&cfg, &train, &val, &sensor, None, &split, &mut ()).unwrap();
+    assert_eq!(h_whole, h_split);
+    let bytes = |n: &proximity3d_model::surrogate::SurrogateNet, p: std::path::PathBuf| {
+        proximity3d_model::store::save(n, &p).unwrap();
+        std::fs::read(p).unwrap()
+    };
+    let returned = bytes(&net, whole.join("returned.safetensors"));
+    assert_eq!(returned, bytes(&net2, split.join("returned.safetensors")));
+    let online = proximity3d_model::train::checkpoint_model(
+        cfg.net.init(&burn::prelude::Device::flex()),
+        &whole.join("checkpoint"),
+    )
+    .unwrap();
+    assert_ne!(returned, bytes(&online, whole.join("online.safetensors")));
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&split);
 }

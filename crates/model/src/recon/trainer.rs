@@ -24,7 +24,9 @@ use super::loss::{FeatureUnits, LossWeights, ReconTensors};
 use super::net::{ReconNet, ReconNetConfig, SensorInputs};
 use crate::prior::net::ShapePrior;
 use crate::prior::Prior;
-use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint, Monitor};
+use crate::train::{
+    clip_global_norm, learning_rate, load_checkpoint, save_checkpoint_with, Monitor,
+};
 
 /// Everything a reconstructor training run is made of (`config.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -105,6 +107,18 @@ pub struct ReconSettings {
     /// averaged, so one step sees two view counts. Absent: one pass.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub split_views: Option<[usize; 2]>,
+    /// β of the weights' exponential moving average: after every step
+    /// θ̄ ← β θ̄ + (1 − β) θ, starting from the first weights, and validation,
+    /// `best/` and the model folder use θ̄ (the checkpoint keeps both). 0, the
+    /// default (and absent in older files): off. From scratch, a run with the
+    /// average draws its initial weights in another order than one without
+    /// (`train::ema_start`); from `init_from` both start alike.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub ema: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl ReconSettings {
@@ -152,6 +166,7 @@ impl TrainReconConfig {
                 checkpoint_every: 250,
                 lr_floor: default_lr_floor(),
                 split_views: None,
+                ema: 0.0,
             },
             init_from: None,
             calibrate_on: None,
@@ -556,12 +571,27 @@ pub fn train_recon(
         .with_weight_decay(t.weight_decay as f32)
         .init();
     let mut hist = ReconHistory::default();
+    if !(0.0..1.0).contains(&t.ema) {
+        return Err(ReconTrainError::Data(format!(
+            "train.ema is {}; it must lie in [0, 1)",
+            t.ema
+        )));
+    }
+    let mut ema = None;
     if ckpt.join("state.json").exists() {
         (net, opt, hist) = load_checkpoint(net, opt, &ckpt).map_err(|e| ferr(&ckpt, e))?;
+        if t.ema > 0.0 {
+            ema = crate::train::checkpoint_ema(crate::train::ema_start(&net), &ckpt)
+                .map_err(|e| ferr(&ckpt, e))?
+                .map(|m| crate::train::ema_start(&m));
+        }
         monitor.message(&format!("resuming at step {}", hist.step));
     } else if let Some(init) = &cfg.init_from {
         net = init_weights(net, init)?;
         monitor.message(&format!("starting from {}", init.model.display()));
+    }
+    if t.ema > 0.0 && ema.is_none() {
+        ema = Some(crate::train::ema_start(&net));
     }
     let prior = prior.clone().no_grad();
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
@@ -618,6 +648,12 @@ pub fn train_recon(
         let gnorm = clip_global_norm(&net, &mut grads, t.clip);
         let lr = learning_rate(step, t.lr, t.warmup, t.steps, t.lr_floor);
         net = opt.step(lr, net, grads);
+        if let Some(avg) = ema.take() {
+            ema = Some(
+                crate::train::ema_update(avg, &net, t.ema)
+                    .map_err(|e| ReconTrainError::Data(format!("step {step}: {e}")))?,
+            );
+        }
         hist.train.push(ReconStep {
             step,
             total: vals[0],
@@ -631,7 +667,8 @@ pub fn train_recon(
         hist.step = step + 1;
         let last = hist.step == t.steps;
         if (hist.step % t.val_every.max(1) == 0 || last) && !val_batches.is_empty() {
-            let v = validate(&net, &val_batches, &inputs, &prior, &t.weights);
+            let shipped = ema.as_ref().unwrap_or(&net);
+            let v = validate(shipped, &val_batches, &inputs, &prior, &t.weights);
             hist.val.push(ReconVal {
                 step: hist.step,
                 total: v.0,
@@ -639,19 +676,20 @@ pub fn train_recon(
                 feature: v.2,
                 chamfer: v.3,
             });
-            crate::train::keep_best(&net, &mut hist.best, hist.step, v.0, out)?;
+            crate::train::keep_best(shipped, &mut hist.best, hist.step, v.0, out)?;
         }
         if hist.step % t.checkpoint_every.max(1) == 0 || last {
             hist.seconds += mark.elapsed().as_secs_f64();
             mark = std::time::Instant::now();
-            save_checkpoint(&net, &opt, &hist, &ckpt).map_err(|e| ferr(&ckpt, e))?;
+            save_checkpoint_with(&net, ema.as_ref(), &opt, &hist, &ckpt)
+                .map_err(|e| ferr(&ckpt, e))?;
         }
         if !monitor.step(&hist) {
             break;
         }
     }
     hist.seconds += mark.elapsed().as_secs_f64();
-    Ok((net, hist))
+    Ok((ema.unwrap_or(net), hist))
 }
 
 /// `init`'s weights in `net` (its hash checked, so a model replaced since the
@@ -697,8 +735,13 @@ pub fn snapshot_net(
         Some((step, loss)) => Ok((best_net(cfg, out)?, step, Some(loss))),
         None => {
             let ckpt = out.join("checkpoint");
-            let net = crate::train::checkpoint_model(cfg.net.init(&Device::flex()), &ckpt)
+            let ema = crate::train::checkpoint_ema(cfg.net.init(&Device::flex()), &ckpt)
                 .map_err(|e| ferr(&ckpt, e))?;
+            let net = match ema {
+                Some(m) if cfg.train.ema > 0.0 => m,
+                _ => crate::train::checkpoint_model(cfg.net.init(&Device::flex()), &ckpt)
+                    .map_err(|e| ferr(&ckpt, e))?,
+            };
             Ok((net, hist.step, None))
         }
     }

@@ -214,6 +214,11 @@ pub fn distill_surrogate(
             "a distilled student predicts v (net.v_prediction = true)".into(),
         ));
     }
+    if t.ema != 0.0 {
+        return Err(SurrogateTrainError::Data(
+            "train.ema is for training and fine-tuning, not for distillation: leave it out".into(),
+        ));
+    }
     let n = sensor.len();
     if let Some(o) = train
         .iter()
@@ -326,7 +331,7 @@ pub fn distill_surrogate(
             ));
             keep_validation(&net, &mut hist, v, out)?;
         }
-        if !end_step(&net, &opt, &hist, &ckpt, t, monitor)? {
+        if !end_step(&net, None, &opt, &hist, &ckpt, t, monitor)? {
             break;
         }
     }

@@ -19,7 +19,9 @@ use super::sample::{normal, sample_standardised};
 use super::schedule::{Sampler, Schedule};
 use crate::recon::batch::InputScale;
 use crate::recon::net::SensorInputs;
-use crate::train::{clip_global_norm, learning_rate, load_checkpoint, save_checkpoint, Monitor};
+use crate::train::{
+    clip_global_norm, learning_rate, load_checkpoint, save_checkpoint_with, Monitor,
+};
 use proximity3d_sensor::SensingManifold;
 
 /// Everything a surrogate training run is made of (`config.toml`).
@@ -63,6 +65,16 @@ pub struct SurrogateSettings {
     /// keeps its start's.
     #[serde(default = "unit_power")]
     pub field_power: f32,
+    /// β of the weights' exponential moving average (as `train recon`'s):
+    /// after every step θ̄ ← β θ̄ + (1 − β) θ, and validation, `best/` and the
+    /// model folder use θ̄ (the checkpoint keeps both). 0, the default (and
+    /// absent in older files): off. Not for `--distill-from`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub ema: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl TrainSurrogateConfig {
@@ -88,6 +100,7 @@ impl TrainSurrogateConfig {
                 val_views: 256,
                 val_sampler_steps: 20,
                 field_power: 1.0,
+                ema: 0.0,
             },
         }
     }
@@ -545,9 +558,24 @@ pub fn train_surrogate(
         .with_weight_decay(t.weight_decay as f32)
         .init();
     let mut hist = SurrogateHistory::default();
+    if !(0.0..1.0).contains(&t.ema) {
+        return Err(SurrogateTrainError::Data(format!(
+            "train.ema is {}; it must lie in [0, 1)",
+            t.ema
+        )));
+    }
+    let mut ema = None;
     if ckpt.join("state.json").exists() {
         (net, opt, hist) = load_checkpoint(net, opt, &ckpt).map_err(|e| ferr(&ckpt, e))?;
+        if t.ema > 0.0 {
+            ema = crate::train::checkpoint_ema(crate::train::ema_start(&net), &ckpt)
+                .map_err(|e| ferr(&ckpt, e))?
+                .map(|m| crate::train::ema_start(&m));
+        }
         monitor.message(&format!("resuming at step {}", hist.step));
+    }
+    if t.ema > 0.0 && ema.is_none() {
+        ema = Some(crate::train::ema_start(&net));
     }
     let schedule = Schedule::cosine(cfg.net.diffusion_steps);
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
@@ -565,23 +593,30 @@ pub fn train_surrogate(
         let batch = LossBatch::draw(train, &picked, &scales, schedule.len(), &mut rng);
         let loss = batch.loss(&net, &inputs, &schedule);
         net = optimise(net, &mut opt, loss, t, &mut hist)?;
+        if let Some(avg) = ema.take() {
+            ema = Some(
+                crate::train::ema_update(avg, &net, t.ema)
+                    .map_err(|e| SurrogateTrainError::Data(format!("step {step}: {e}")))?,
+            );
+        }
+        let shipped = ema.as_ref().unwrap_or(&net);
         let last = hist.step == t.steps;
         if let (true, Some(vb)) = (hist.step % t.val_every.max(1) == 0 || last, &val_batch) {
             let v = validate(
-                &net, vb, val, &val_pairs, &scales, t, &schedule, &inputs, hist.step,
+                shipped, vb, val, &val_pairs, &scales, t, &schedule, &inputs, hist.step,
             )
             .map_err(|e| ferr(out, e))?;
             monitor.message(&format!(
                 "step {}: val loss {:.4}, samples RMSE {:.4}, Pearson {:.4}",
                 hist.step, v.loss, v.rmse, v.pearson
             ));
-            keep_validation(&net, &mut hist, v, out)?;
+            keep_validation(shipped, &mut hist, v, out)?;
         }
-        if !end_step(&net, &opt, &hist, &ckpt, t, monitor)? {
+        if !end_step(&net, ema.as_ref(), &opt, &hist, &ckpt, t, monitor)? {
             break;
         }
     }
-    Ok((net, hist, scales))
+    Ok((ema.unwrap_or(net), hist, scales))
 }
 
 /// One optimiser step on `loss` (refused when it is not finite): clipping, the
@@ -630,6 +665,7 @@ pub(crate) fn keep_validation(
 /// then the monitor; false when the monitor asks to stop.
 pub(crate) fn end_step(
     net: &SurrogateNet,
+    ema: Option<&SurrogateNet>,
     opt: &burn::optim::ModuleOptimizer,
     hist: &SurrogateHistory,
     ckpt: &Path,
@@ -637,7 +673,7 @@ pub(crate) fn end_step(
     monitor: &mut dyn Monitor<SurrogateHistory>,
 ) -> Result<bool, SurrogateTrainError> {
     if hist.step.is_multiple_of(t.checkpoint_every.max(1)) || hist.step == t.steps {
-        save_checkpoint(net, opt, hist, ckpt).map_err(|e| ferr(ckpt, e))?;
+        save_checkpoint_with(net, ema, opt, hist, ckpt).map_err(|e| ferr(ckpt, e))?;
     }
     Ok(monitor.step(hist))
 }

@@ -155,6 +155,7 @@ pub fn tiny_config(steps: usize) -> TrainReconConfig {
             checkpoint_every: 1_000_000,
             lr_floor: 0.05,
             split_views: None,
+            ema: 0.0,
         },
         init_from: None,
         calibrate_on: None,

@@ -71,6 +71,7 @@ pub fn tiny_config(steps: usize) -> TrainSurrogateConfig {
             val_views: 48,
             val_sampler_steps: 10,
             field_power: 1.0,
+            ema: 0.0,
         },
     }
 }
