@@ -4,7 +4,9 @@
 mod common;
 
 use proximity3d_geometry::procedural::Family;
-use proximity3d_model::recon::trainer::{frozen_prior, train_recon, ReconHistory};
+use proximity3d_model::recon::trainer::{
+    frozen_prior, train_recon, ReconHistory, TrainReconConfig,
+};
 use proximity3d_model::train::Monitor;
 
 struct StopAt(usize);
@@ -27,9 +29,9 @@ fn training_resumes_exactly_from_a_checkpoint() {
     cfg.train.checkpoint_every = 4;
     cfg.train.val_every = 4;
     let (train, val) = objs.split_at(2);
-    let run = |out: &str, stop: &mut dyn Monitor<ReconHistory>| {
+    let train_as = |cfg: &TrainReconConfig, out: &str, stop: &mut dyn Monitor<ReconHistory>| {
         train_recon(
-            &cfg,
+            cfg,
             train,
             val,
             &sensor,
@@ -39,8 +41,8 @@ fn training_resumes_exactly_from_a_checkpoint() {
             stop,
         )
         .unwrap()
-        .1
     };
+    let run = |out: &str, stop: &mut dyn Monitor<ReconHistory>| train_as(&cfg, out, stop).1;
     let whole = run("a", &mut ());
     // Stopped after step 6: the checkpoint holds step 4; the rerun goes on from it.
     let partial = run("b", &mut StopAt(6));
@@ -75,19 +77,7 @@ fn training_resumes_exactly_from_a_checkpoint() {
     let mut cfg = cfg.clone();
     cfg.train.ema = 0.75;
     cfg.train.val_every = 8;
-    let run = |out: &str, stop: &mut dyn Monitor<ReconHistory>| {
-        train_recon(
-            &cfg,
-            train,
-            val,
-            &sensor,
-            &frozen,
-            &prior.file.grid,
-            &dir.join(out),
-            stop,
-        )
-        .unwrap()
-    };
+    let run = |out: &str, stop: &mut dyn Monitor<ReconHistory>| train_as(&cfg, out, stop);
     let (last, whole_ema) = run("c", &mut ());
     let partial = run("d", &mut StopAt(6)).1;
     assert_eq!(partial.step, 6);
