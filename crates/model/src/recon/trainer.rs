@@ -259,7 +259,12 @@ impl TrainReconConfig {
 }
 
 /// Fields a preset may leave out (TOML has no "none"), which a file may still set.
-const OPTIONAL_FIELDS: &[&str] = &["train.split_views", "init_from", "calibrate_on"];
+const OPTIONAL_FIELDS: &[&str] = &[
+    "train.split_views",
+    "train.ema",
+    "init_from",
+    "calibrate_on",
+];
 
 /// A reconstructor training run that could not go on.
 #[derive(Debug, thiserror::Error)]

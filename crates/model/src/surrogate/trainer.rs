@@ -155,7 +155,8 @@ impl TrainSurrogateConfig {
     /// A config file over `preset`; a field the config does not have is an
     /// error that names it.
     pub fn from_toml_over(preset: &TrainSurrogateConfig, text: &str) -> Result<Self, String> {
-        crate::train::config_over(preset, text, &[])
+        // A preset leaves `train.ema` out when it is 0 (off).
+        crate::train::config_over(preset, text, &["train.ema"])
     }
 }
 
