@@ -357,10 +357,12 @@ fn a_tiny_run_with_the_reference_switches_learns_and_reloads_exactly() {
 fn a_config_file_may_set_the_split_over_a_preset_without_one() {
     let c = TrainReconConfig::from_toml_over(
         &TrainReconConfig::cpu(),
-        "[train]\nsplit_views = [8, 24]\nlr_floor = 0.2\n",
+        "[train]\nsplit_views = [8, 24]\nlr_floor = 0.2\nema = 0.99\n",
     )
     .unwrap();
     assert_eq!(c.train.split_views, Some([8, 24]));
+    assert_eq!(c.train.ema, 0.99);
+    assert_eq!(TrainReconConfig::cpu().train.ema, 0.0);
     assert_eq!(c.train.lr_floor, 0.2);
     let e = TrainReconConfig::from_toml_over(&TrainReconConfig::cpu(), "[train]\nsplit = 3\n")
         .unwrap_err();

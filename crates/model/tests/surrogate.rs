@@ -428,6 +428,10 @@ fn a_surrogate_config_file_fills_in_the_preset_and_refuses_unknown_fields() {
     assert_eq!(c.net.global_layers, cpu.net.global_layers);
     let e = TrainSurrogateConfig::from_toml_over(&cpu, "[net]\nglobal_layer = 1\n").unwrap_err();
     assert!(e.contains("net.global_layer"), "{e}");
+    // The weights' moving average is off in the presets, and a file may set it.
+    assert_eq!(cpu.train.ema, 0.0);
+    let c = TrainSurrogateConfig::from_toml_over(&cpu, "[train]\nema = 0.999\n").unwrap();
+    assert_eq!(c.train.ema, 0.999);
 }
 
 #[test]
