@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::model::{ReconError, ReconModelFile, Reconstructor};
+use super::model::{ferr, ReconError, ReconModelFile, Reconstructor};
 
 /// The output head's tensors: column 0 is the occupancy logit, columns
 /// 1..=latent the standardised features (`ReconNet::forward`).
@@ -59,13 +59,6 @@ fn mismatch(dir: &Path, what: &str) -> ReconError {
         "{}: {what} differs from the first model's; only models trained from one start can be averaged",
         dir.display()
     ))
-}
-
-fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconError {
-    ReconError::File {
-        path: path.into(),
-        reason: e.to_string(),
-    }
 }
 
 struct Weights {

@@ -149,7 +149,7 @@ pub enum ReconError {
     Mismatch(String),
 }
 
-fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconError {
+pub(super) fn ferr(path: &Path, e: impl std::fmt::Display) -> ReconError {
     ReconError::File {
         path: path.into(),
         reason: e.to_string(),
