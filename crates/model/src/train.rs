@@ -230,23 +230,26 @@ pub fn ema_update<M: Module>(avg: M, online: &M, decay: f64) -> Result<M, String
             self.0.push(t.reshape([n]));
         }
     }
+    struct Sizes(Vec<usize>);
+    impl ModuleVisitor for Sizes {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            self.0.push(p.shape().num_elements());
+        }
+    }
     struct Blend {
         online: std::vec::IntoIter<Tensor<1>>,
         decay: f64,
-        short: bool,
     }
     impl ModuleMapper for Blend {
         fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
-            let Some(x) = self.online.next() else {
-                self.short = true;
-                return p;
-            };
+            // Paired in visiting order; the sizes were checked to match.
+            let x = self
+                .online
+                .next()
+                .expect("as many parameters as the online module");
             let b = self.decay;
             p.map(|t| {
                 let dims = t.dims();
-                if x.shape().num_elements() != t.shape().num_elements() {
-                    return t;
-                }
                 (t.mul_scalar(b) + x.reshape(dims).mul_scalar(1.0 - b)).detach()
             })
         }
@@ -254,26 +257,51 @@ pub fn ema_update<M: Module>(avg: M, online: &M, decay: f64) -> Result<M, String
     let mut c = Collect(Vec::new());
     online.visit(&mut c);
     let sizes: Vec<usize> = c.0.iter().map(|t| t.shape().num_elements()).collect();
-    let mut mine = Collect(Vec::new());
-    avg.visit(&mut mine);
-    let own: Vec<usize> = mine.0.iter().map(|t| t.shape().num_elements()).collect();
-    if sizes != own {
+    let mut own = Sizes(Vec::new());
+    avg.visit(&mut own);
+    if sizes != own.0 {
         return Err(format!(
             "the averaged module's {} parameters do not match the online module's {}",
-            own.len(),
+            own.0.len(),
             sizes.len()
         ));
     }
-    let mut m = Blend {
+    Ok(avg.map(&mut Blend {
         online: c.0.into_iter(),
         decay,
-        short: false,
-    };
-    let out = avg.map(&mut m);
-    if m.short || m.online.next().is_some() {
-        return Err("the averaged module's parameters do not match the online module's".into());
+    }))
+}
+
+/// The moving average a trainer keeps of `net` with β = `decay`
+/// ([`ema_update`]; `None` when `decay` is 0): the checkpoint's when the run
+/// resumes (`resumed`) and the checkpoint in `ckpt` holds one, else a fresh
+/// start from `net` ([`ema_start`]). A `decay` outside [0, 1) is refused.
+pub fn ema_resume<M: Module>(
+    net: &M,
+    decay: f64,
+    ckpt: &Path,
+    resumed: bool,
+) -> Result<Option<M>, String> {
+    if !(0.0..1.0).contains(&decay) {
+        return Err(format!("train.ema is {decay}; it must lie in [0, 1)"));
     }
-    Ok(out)
+    if decay == 0.0 {
+        return Ok(None);
+    }
+    let saved = if resumed {
+        checkpoint_ema(ema_start(net), ckpt)?.map(|m| ema_start(&m))
+    } else {
+        None
+    };
+    Ok(Some(saved.unwrap_or_else(|| ema_start(net))))
+}
+
+/// One step of the moving average in `ema`, if the run keeps one.
+pub fn ema_step<M: Module>(ema: &mut Option<M>, net: &M, decay: f64) -> Result<(), String> {
+    if let Some(avg) = ema.take() {
+        *ema = Some(ema_update(avg, net, decay)?);
+    }
+    Ok(())
 }
 
 /// Writes model, optimizer state and history into `dir` atomically (a new

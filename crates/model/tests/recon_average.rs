@@ -13,7 +13,6 @@ use proximity3d_model::prior::Prior;
 use proximity3d_model::recon::model::ReconModelFile;
 use proximity3d_model::recon::{average, FeatureScale, InputScale, ReconObject, Reconstructor};
 use proximity3d_sim::scan_set::ScanSet;
-use safetensors::SafeTensors;
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("p3d-average-{name}-{}", std::process::id()));
@@ -46,26 +45,6 @@ fn member(
         Default::default(),
     );
     Reconstructor::save(&net, file, &sensor, dir).unwrap();
-}
-
-fn tensors(path: &Path) -> Vec<(String, Vec<f32>)> {
-    let bytes = std::fs::read(path).unwrap();
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let mut names: Vec<String> = st.names().into_iter().map(str::to_string).collect();
-    names.sort();
-    names
-        .into_iter()
-        .map(|n| {
-            let data = st
-                .tensor(&n)
-                .unwrap()
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
-            (n, data)
-        })
-        .collect()
 }
 
 #[test]
@@ -125,8 +104,8 @@ fn averages_keep_their_members_predictions_and_refuse_other_settings() {
     let twice = dir.join("twice");
     average(&[(a.clone(), 1.0), (a.clone(), 1.0)], &twice).unwrap();
     assert_eq!(
-        tensors(&a.join("weights.safetensors")),
-        tensors(&twice.join("weights.safetensors"))
+        common::tensors(&a.join("weights.safetensors")),
+        common::tensors(&twice.join("weights.safetensors"))
     );
     assert_eq!(predict(&a).pool, predict(&twice).pool);
 
@@ -134,9 +113,9 @@ fn averages_keep_their_members_predictions_and_refuse_other_settings() {
     let mid = dir.join("mid");
     average(&[(a.clone(), 1.0), (b.clone(), 1.0)], &mid).unwrap();
     let (ta, tb, tm) = (
-        tensors(&a.join("weights.safetensors")),
-        tensors(&only_b.join("weights.safetensors")),
-        tensors(&mid.join("weights.safetensors")),
+        common::tensors(&a.join("weights.safetensors")),
+        common::tensors(&only_b.join("weights.safetensors")),
+        common::tensors(&mid.join("weights.safetensors")),
     );
     for (((n, x), (_, y)), (_, m)) in ta.iter().zip(&tb).zip(&tm) {
         for ((x, y), m) in x.iter().zip(y).zip(m) {
@@ -181,7 +160,7 @@ fn the_moving_average_blends_every_parameter() {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("w.safetensors");
         proximity3d_model::store::save(m, &p).unwrap();
-        let t = tensors(&p);
+        let t = common::tensors(&p);
         let _ = std::fs::remove_dir_all(&dir);
         t
     };

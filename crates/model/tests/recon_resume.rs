@@ -87,16 +87,12 @@ fn training_resumes_exactly_from_a_checkpoint() {
     assert_eq!(resumed.val, whole_ema.val);
     assert_eq!(resumed.best, whole_ema.best);
     assert_eq!(whole_ema.best.map(|b| b.0), Some(8));
+    // Bit for bit: the tensors' values as their bit patterns.
     let host = |p: &std::path::Path| {
-        let b = std::fs::read(p).unwrap();
-        let st = safetensors::SafeTensors::deserialize(&b).unwrap();
-        let mut t: Vec<(String, Vec<u8>)> = st
-            .tensors()
+        common::tensors(p)
             .into_iter()
-            .map(|(n, x)| (n, x.data().to_vec()))
-            .collect();
-        t.sort();
-        t
+            .map(|(n, v)| (n, v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()))
+            .collect::<Vec<_>>()
     };
     let best = host(&dir.join("c/best/weights.safetensors"));
     assert_eq!(best, host(&dir.join("d/best/weights.safetensors")));

@@ -576,28 +576,17 @@ pub fn train_recon(
         .with_weight_decay(t.weight_decay as f32)
         .init();
     let mut hist = ReconHistory::default();
-    if !(0.0..1.0).contains(&t.ema) {
-        return Err(ReconTrainError::Data(format!(
-            "train.ema is {}; it must lie in [0, 1)",
-            t.ema
-        )));
-    }
-    let mut ema = None;
-    if ckpt.join("state.json").exists() {
+    let resumed = ckpt.join("state.json").exists();
+    if resumed {
         (net, opt, hist) = load_checkpoint(net, opt, &ckpt).map_err(|e| ferr(&ckpt, e))?;
-        if t.ema > 0.0 {
-            ema = crate::train::checkpoint_ema(crate::train::ema_start(&net), &ckpt)
-                .map_err(|e| ferr(&ckpt, e))?
-                .map(|m| crate::train::ema_start(&m));
-        }
         monitor.message(&format!("resuming at step {}", hist.step));
     } else if let Some(init) = &cfg.init_from {
         net = init_weights(net, init)?;
         monitor.message(&format!("starting from {}", init.model.display()));
     }
-    if t.ema > 0.0 && ema.is_none() {
-        ema = Some(crate::train::ema_start(&net));
-    }
+    // The errors name the checkpoint's file, or the config field.
+    let mut ema =
+        crate::train::ema_resume(&net, t.ema, &ckpt, resumed).map_err(ReconTrainError::Data)?;
     let prior = prior.clone().no_grad();
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
     // Targets are standardised by the training objects' statistics (the same on resume).
@@ -653,12 +642,8 @@ pub fn train_recon(
         let gnorm = clip_global_norm(&net, &mut grads, t.clip);
         let lr = learning_rate(step, t.lr, t.warmup, t.steps, t.lr_floor);
         net = opt.step(lr, net, grads);
-        if let Some(avg) = ema.take() {
-            ema = Some(
-                crate::train::ema_update(avg, &net, t.ema)
-                    .map_err(|e| ReconTrainError::Data(format!("step {step}: {e}")))?,
-            );
-        }
+        crate::train::ema_step(&mut ema, &net, t.ema)
+            .map_err(|e| ReconTrainError::Data(format!("step {step}: {e}")))?;
         hist.train.push(ReconStep {
             step,
             total: vals[0],
@@ -740,12 +725,17 @@ pub fn snapshot_net(
         Some((step, loss)) => Ok((best_net(cfg, out)?, step, Some(loss))),
         None => {
             let ckpt = out.join("checkpoint");
-            let ema = crate::train::checkpoint_ema(cfg.net.init(&Device::flex()), &ckpt)
-                .map_err(|e| ferr(&ckpt, e))?;
+            let fresh = || cfg.net.init(&Device::flex());
+            let ema = if cfg.train.ema > 0.0 {
+                crate::train::checkpoint_ema(fresh(), &ckpt).map_err(|e| ferr(&ckpt, e))?
+            } else {
+                None
+            };
             let net = match ema {
-                Some(m) if cfg.train.ema > 0.0 => m,
-                _ => crate::train::checkpoint_model(cfg.net.init(&Device::flex()), &ckpt)
-                    .map_err(|e| ferr(&ckpt, e))?,
+                Some(m) => m,
+                None => {
+                    crate::train::checkpoint_model(fresh(), &ckpt).map_err(|e| ferr(&ckpt, e))?
+                }
             };
             Ok((net, hist.step, None))
         }

@@ -559,25 +559,14 @@ pub fn train_surrogate(
         .with_weight_decay(t.weight_decay as f32)
         .init();
     let mut hist = SurrogateHistory::default();
-    if !(0.0..1.0).contains(&t.ema) {
-        return Err(SurrogateTrainError::Data(format!(
-            "train.ema is {}; it must lie in [0, 1)",
-            t.ema
-        )));
-    }
-    let mut ema = None;
-    if ckpt.join("state.json").exists() {
+    let resumed = ckpt.join("state.json").exists();
+    if resumed {
         (net, opt, hist) = load_checkpoint(net, opt, &ckpt).map_err(|e| ferr(&ckpt, e))?;
-        if t.ema > 0.0 {
-            ema = crate::train::checkpoint_ema(crate::train::ema_start(&net), &ckpt)
-                .map_err(|e| ferr(&ckpt, e))?
-                .map(|m| crate::train::ema_start(&m));
-        }
         monitor.message(&format!("resuming at step {}", hist.step));
     }
-    if t.ema > 0.0 && ema.is_none() {
-        ema = Some(crate::train::ema_start(&net));
-    }
+    // The errors name the checkpoint's file, or the config field.
+    let mut ema =
+        crate::train::ema_resume(&net, t.ema, &ckpt, resumed).map_err(SurrogateTrainError::Data)?;
     let schedule = Schedule::cosine(cfg.net.diffusion_steps);
     let inputs = SensorInputs::new(sensor, cfg.net.position_scale, &device);
     let val_pairs = validation_pairs(val, t.val_views, t.seed);
@@ -594,12 +583,8 @@ pub fn train_surrogate(
         let batch = LossBatch::draw(train, &picked, &scales, schedule.len(), &mut rng);
         let loss = batch.loss(&net, &inputs, &schedule);
         net = optimise(net, &mut opt, loss, t, &mut hist)?;
-        if let Some(avg) = ema.take() {
-            ema = Some(
-                crate::train::ema_update(avg, &net, t.ema)
-                    .map_err(|e| SurrogateTrainError::Data(format!("step {step}: {e}")))?,
-            );
-        }
+        crate::train::ema_step(&mut ema, &net, t.ema)
+            .map_err(|e| SurrogateTrainError::Data(format!("step {step}: {e}")))?;
         let shipped = ema.as_ref().unwrap_or(&net);
         let last = hist.step == t.steps;
         if let (true, Some(vb)) = (hist.step % t.val_every.max(1) == 0 || last, &val_batch) {

@@ -209,3 +209,24 @@ pub fn cell_iou(truth: &[usize], found: &[usize]) -> f64 {
     let f: std::collections::HashSet<usize> = found.iter().copied().collect();
     t.intersection(&f).count() as f64 / t.union(&f).count().max(1) as f64
 }
+
+/// The f32 tensors of a safetensors file, by name in sorted order.
+pub fn tensors(path: &Path) -> Vec<(String, Vec<f32>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut names: Vec<String> = st.names().into_iter().map(str::to_string).collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let data = st
+                .tensor(&n)
+                .unwrap()
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            (n, data)
+        })
+        .collect()
+}
