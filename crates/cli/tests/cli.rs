@@ -328,6 +328,35 @@ fn dataset_build_resumes_after_kill_and_shards_agree() {
     assert_eq!(v["objects"], 6);
     assert_eq!(v["built"], 6);
     run_ok(&["dataset", "verify", full.to_str().unwrap()]);
+    // A subset by id globs verifies, with the rest left out.
+    let sub = d.path().join("sub");
+    let v = run_json(&[
+        "dataset",
+        "subset",
+        "--data",
+        full.to_str().unwrap(),
+        "--out",
+        sub.to_str().unwrap(),
+        "--drop",
+        "proc_0000[0-1]_*",
+    ]);
+    assert_eq!(
+        (&v["objects"], &v["left_out"]),
+        (&4.into(), &2.into()),
+        "{v}"
+    );
+    run_ok(&["dataset", "verify", sub.to_str().unwrap()]);
+    let e = run_err(&[
+        "dataset",
+        "subset",
+        "--data",
+        full.to_str().unwrap(),
+        "--out",
+        d.path().join("none").to_str().unwrap(),
+        "--keep",
+        "nothing_*",
+    ]);
+    assert!(e.contains("keeps none of its 6 objects"), "{e}");
     // Other settings in the same folder are refused.
     let out = bin()
         .args([

@@ -13,6 +13,7 @@ pub mod readout;
 pub mod response;
 pub mod scan_set;
 pub mod scanner;
+pub mod subset;
 
 pub use response::{GeometricPrior, GeometricPriorConfig, ResponseModel, Scene};
 pub use scan_set::{RawCapacitance, ReferenceSensor, ScanSet, ScansError};

@@ -367,3 +367,91 @@ fn procedural_train_shapes_come_after_the_others_and_leave_them_as_they_were() {
     assert_eq!((r.built, r.failed.len()), (1, 0), "{r:?}");
     assert!(problems(d.path()).is_empty());
 }
+
+#[test]
+fn a_subset_keeps_the_selected_objects_files_verifies_and_resumes() {
+    use proximity3d_sim::subset::{subset, Selection};
+    let d = tempfile::tempdir().unwrap();
+    let src = d.path().join("ds");
+    let sensor = Preset::Hemisphere.build();
+    let r = build(&spec(vec![], 4), &sensor, &src, (0, 1), &|_, _, _| {}).unwrap();
+    assert_eq!(r.built, 4, "{r:?}");
+    let m = DatasetManifest::read(&src).unwrap();
+    let left_out = m.objects[1].id.clone();
+
+    let sub = d.path().join("sub");
+    let sel = Selection::parse(&[], std::slice::from_ref(&left_out)).unwrap();
+    let r = subset(&src, &sub, &sel).unwrap();
+    assert_eq!((r.objects, r.left_out, r.existing), (3, 1, 0), "{r:?}");
+    assert_eq!(r.linked + r.copied, 3, "{r:?}");
+    let s = DatasetManifest::read(&sub).unwrap();
+    let ids = |m: &DatasetManifest| m.objects.iter().map(|o| o.id.clone()).collect::<Vec<_>>();
+    let mut want = ids(&m);
+    want.retain(|id| *id != left_out);
+    assert_eq!(ids(&s), want);
+    assert!(s
+        .sources
+        .last()
+        .unwrap()
+        .contains(&format!("drop {left_out}")));
+    // Everything else is the source's, object plans included.
+    let mut same = m.clone();
+    same.objects.retain(|o| o.id != left_out);
+    same.sources = s.sources.clone();
+    assert_eq!(s, same);
+    assert!(problems(&sub).is_empty(), "{:?}", problems(&sub));
+    for id in &want {
+        for path in [DatasetManifest::scans_path, DatasetManifest::mesh_path] {
+            assert_eq!(
+                std::fs::read(path(&src, id)).unwrap(),
+                std::fs::read(path(&sub, id)).unwrap()
+            );
+        }
+    }
+    assert!(!DatasetManifest::scans_path(&sub, &left_out).exists());
+
+    // Run again: nothing to do. Another selection into the same folder: refused.
+    let r = subset(&src, &sub, &sel).unwrap();
+    assert_eq!((r.existing, r.linked + r.copied), (3, 0), "{r:?}");
+    let other = Selection::parse(std::slice::from_ref(&m.objects[0].id), &[]).unwrap();
+    let e = subset(&src, &sub, &other).unwrap_err().to_string();
+    assert!(e.contains("another source or selection"), "{e}");
+    // Into the source itself: refused.
+    let e = subset(&src, &src, &other).unwrap_err().to_string();
+    assert!(e.contains("source dataset itself"), "{e}");
+
+    // A selection of nothing, an object not built, a malformed glob.
+    let none = Selection::parse(&["no_such_*".into()], &[]).unwrap();
+    let e = subset(&src, &d.path().join("none"), &none)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("keeps none of its 4 objects"), "{e}");
+    std::fs::remove_file(DatasetManifest::record_path(&src, &m.objects[2].id)).unwrap();
+    let e = subset(&src, &d.path().join("unbuilt"), &Selection::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(&m.objects[2].id) && e.contains("not built"),
+        "{e}"
+    );
+    let e = Selection::parse(&["proc_[".into()], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("--keep proc_[") && e.contains("not a glob"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_selection_keeps_what_matches_a_keep_glob_and_no_drop_glob() {
+    use proximity3d_sim::subset::Selection;
+    let s = Selection::parse(&["proc_*".into()], &["proc_00[5-6]*".into()]).unwrap();
+    assert!(s.admits("proc_00499_thin_part"));
+    assert!(!s.admits("proc_00500_thin_part"));
+    assert!(!s.admits("proc_00699_concave"));
+    assert!(s.admits("proc_00700_concave"));
+    assert!(!s.admits("train__cgal_data__anchor"));
+    let all = Selection::parse(&[], &[]).unwrap();
+    assert!(all.admits("train__cgal_data__anchor"));
+}

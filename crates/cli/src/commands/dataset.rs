@@ -32,6 +32,15 @@ pub enum DatasetCommand {
     /// Every capture is checked before anything is written; an interrupted
     /// import resumes.
     Import(ImportArgs),
+    /// Write a dataset of some of another's built objects, chosen by id,
+    /// without simulating again (docs/formats.md, "Subsets").
+    ///
+    /// For training mixtures: leave out part of a large dataset's train split,
+    /// say, and train on the rest. The objects' files are hard-linked (copied
+    /// where the file system cannot link), so a subset costs no disk; its
+    /// `dataset.toml` is the source's with the other objects left out and the
+    /// selection added to `sources`. Resumable.
+    Subset(SubsetArgs),
     /// Summarise a dataset: settings, splits, how much is built.
     Info {
         /// The dataset folder.
@@ -164,6 +173,53 @@ pub struct ImportArgs {
     json: bool,
 }
 
+#[derive(clap::Args)]
+pub struct SubsetArgs {
+    /// The source dataset (`dataset build` or `dataset import`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Keep only the objects whose id matches this shell glob (`*`, `?`,
+    /// `[0-4]`; ids as `dataset info` and `objects/` show them). Repeatable:
+    /// an object matching any is kept. Default: every object.
+    #[arg(long, value_name = "GLOB")]
+    keep: Vec<String>,
+    /// Leave out the objects whose id matches this glob, after --keep, such as
+    /// `proc_00[5-6]*`. Repeatable.
+    #[arg(long, value_name = "GLOB")]
+    drop: Vec<String>,
+    /// Print the result as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+fn subset(a: SubsetArgs) -> Result<()> {
+    use proximity3d_sim::subset::{subset, Selection};
+    let sel = Selection::parse(&a.keep, &a.drop)?;
+    let r = subset(&a.data, &a.out, &sel)?;
+    if a.json {
+        return super::print_json(&r);
+    }
+    let splits = r
+        .splits
+        .iter()
+        .map(|(s, n)| format!("{n} {s}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    println!(
+        "wrote {}: {} objects ({splits}), {} of the source's left out; {} linked, {} copied, {} already there",
+        a.out.display(),
+        r.objects,
+        r.left_out,
+        r.linked,
+        r.copied,
+        r.existing
+    );
+    Ok(())
+}
+
 fn parse_shard(s: &str) -> Result<(usize, usize)> {
     let (i, n) = s
         .split_once('/')
@@ -223,6 +279,7 @@ pub fn run(c: DatasetCommand) -> Result<()> {
     match c {
         DatasetCommand::Build(a) => build(*a),
         DatasetCommand::Import(a) => import(a),
+        DatasetCommand::Subset(a) => subset(a),
         DatasetCommand::Info { dir, json } => info(&dir, json),
         DatasetCommand::Verify { dir, json } => verify(&dir, json),
     }
