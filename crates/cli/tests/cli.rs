@@ -345,6 +345,9 @@ fn dataset_build_resumes_after_kill_and_shards_agree() {
         (&4.into(), &2.into()),
         "{v}"
     );
+    let n = |s: &serde_json::Value| s["objects"].as_u64().unwrap();
+    let splits = v["splits"].as_array().unwrap();
+    assert_eq!(splits.iter().map(n).sum::<u64>(), 4, "{v}");
     run_ok(&["dataset", "verify", sub.to_str().unwrap()]);
     let e = run_err(&[
         "dataset",

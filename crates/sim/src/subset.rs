@@ -7,7 +7,9 @@
 
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
 use serde::Serialize;
+use std::sync::atomic::Ordering;
 
 use crate::dataset::{DatasetError, DatasetManifest};
 
@@ -62,6 +64,15 @@ impl Selection {
     }
 }
 
+/// One split's size, as `dataset info --json` gives it.
+#[derive(Debug, Clone, Serialize)]
+pub struct SplitCount {
+    /// The split.
+    pub name: String,
+    /// Its objects.
+    pub objects: usize,
+}
+
 /// What [`subset`] did.
 #[derive(Debug, Clone, Serialize)]
 pub struct SubsetReport {
@@ -70,7 +81,7 @@ pub struct SubsetReport {
     /// Objects of the source left out.
     pub left_out: usize,
     /// Objects per split in the subset, in the manifest's order.
-    pub splits: Vec<(String, usize)>,
+    pub splits: Vec<SplitCount>,
     /// Objects whose files were hard-linked.
     pub linked: usize,
     /// Objects whose files were copied (the file system refused a link).
@@ -80,10 +91,17 @@ pub struct SubsetReport {
 }
 
 /// Writes the objects of the dataset `src` that `sel` keeps as a dataset in
-/// `dst`. Every kept object must be built in `src`. Resumable: objects already
+/// `dst`. Every kept object must be built in `src` (its files are checked
+/// against their records first, on every thread). Resumable: objects already
 /// in `dst` (with matching files) are kept, and a `dst` that holds another
-/// selection or another dataset is refused.
-pub fn subset(src: &Path, dst: &Path, sel: &Selection) -> Result<SubsetReport, DatasetError> {
+/// selection or another dataset is refused. `tick(done, total)` follows the
+/// checks and the writes, one step per object each.
+pub fn subset(
+    src: &Path,
+    dst: &Path,
+    sel: &Selection,
+    tick: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SubsetReport, DatasetError> {
     let m = DatasetManifest::read(src)?;
     let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
@@ -107,17 +125,22 @@ pub fn subset(src: &Path, dst: &Path, sel: &Selection) -> Result<SubsetReport, D
             ),
         });
     }
-    for o in &out.objects {
-        if !DatasetManifest::is_built(src, &o.id) {
-            return Err(DatasetError::Object {
-                id: o.id.clone(),
-                source_path: o.source.clone(),
-                reason: format!(
-                    "not built in {}: finish its build first, or drop it",
-                    src.display()
-                ),
-            });
-        }
+    let total = 2 * out.objects.len();
+    let checked = std::sync::atomic::AtomicUsize::new(0);
+    let unbuilt = out.objects.par_iter().find_first(|o| {
+        let built = DatasetManifest::is_built(src, &o.id);
+        tick(checked.fetch_add(1, Ordering::Relaxed) + 1, total);
+        !built
+    });
+    if let Some(o) = unbuilt {
+        return Err(DatasetError::Object {
+            id: o.id.clone(),
+            source_path: o.source.clone(),
+            reason: format!(
+                "not built in {}: finish its build first, or drop it",
+                src.display()
+            ),
+        });
     }
     out.sources.push(format!(
         "subset of {}: {} of {} objects ({})",
@@ -135,12 +158,17 @@ pub fn subset(src: &Path, dst: &Path, sel: &Selection) -> Result<SubsetReport, D
     let mut report = SubsetReport {
         objects: out.objects.len(),
         left_out: m.objects.len() - out.objects.len(),
-        splits: out.split_counts(),
+        splits: out
+            .split_counts()
+            .into_iter()
+            .map(|(name, objects)| SplitCount { name, objects })
+            .collect(),
         linked: 0,
         copied: 0,
         existing: 0,
     };
-    for o in &out.objects {
+    for (i, o) in out.objects.iter().enumerate() {
+        tick(out.objects.len() + i + 1, total);
         if DatasetManifest::is_built(dst, &o.id) {
             report.existing += 1;
             continue;

@@ -381,8 +381,16 @@ fn a_subset_keeps_the_selected_objects_files_verifies_and_resumes() {
 
     let sub = d.path().join("sub");
     let sel = Selection::parse(&[], std::slice::from_ref(&left_out)).unwrap();
-    let r = subset(&src, &sub, &sel).unwrap();
+    let ticks = std::sync::Mutex::new(vec![]);
+    let r = subset(&src, &sub, &sel, &|done, total| {
+        ticks.lock().unwrap().push((done, total))
+    })
+    .unwrap();
     assert_eq!((r.objects, r.left_out, r.existing), (3, 1, 0), "{r:?}");
+    // One tick per object for the checks and one for the writes.
+    let mut ticks = ticks.into_inner().unwrap();
+    ticks.sort();
+    assert_eq!(ticks, (1..=6).map(|i| (i, 6)).collect::<Vec<_>>());
     assert_eq!(r.linked + r.copied, 3, "{r:?}");
     let s = DatasetManifest::read(&sub).unwrap();
     let ids = |m: &DatasetManifest| m.objects.iter().map(|o| o.id.clone()).collect::<Vec<_>>();
@@ -411,25 +419,34 @@ fn a_subset_keeps_the_selected_objects_files_verifies_and_resumes() {
     assert!(!DatasetManifest::scans_path(&sub, &left_out).exists());
 
     // Run again: nothing to do. Another selection into the same folder: refused.
-    let r = subset(&src, &sub, &sel).unwrap();
+    let r = subset(&src, &sub, &sel, &|_, _| {}).unwrap();
     assert_eq!((r.existing, r.linked + r.copied), (3, 0), "{r:?}");
     let other = Selection::parse(std::slice::from_ref(&m.objects[0].id), &[]).unwrap();
-    let e = subset(&src, &sub, &other).unwrap_err().to_string();
+    let e = subset(&src, &sub, &other, &|_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("another source or selection"), "{e}");
     // Into the source itself: refused.
-    let e = subset(&src, &src, &other).unwrap_err().to_string();
+    let e = subset(&src, &src, &other, &|_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("source dataset itself"), "{e}");
 
     // A selection of nothing, an object not built, a malformed glob.
     let none = Selection::parse(&["no_such_*".into()], &[]).unwrap();
-    let e = subset(&src, &d.path().join("none"), &none)
+    let e = subset(&src, &d.path().join("none"), &none, &|_, _| {})
         .unwrap_err()
         .to_string();
     assert!(e.contains("keeps none of its 4 objects"), "{e}");
     std::fs::remove_file(DatasetManifest::record_path(&src, &m.objects[2].id)).unwrap();
-    let e = subset(&src, &d.path().join("unbuilt"), &Selection::default())
-        .unwrap_err()
-        .to_string();
+    let e = subset(
+        &src,
+        &d.path().join("unbuilt"),
+        &Selection::default(),
+        &|_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
     assert!(
         e.contains(&m.objects[2].id) && e.contains("not built"),
         "{e}"

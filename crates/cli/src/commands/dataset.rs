@@ -198,14 +198,19 @@ pub struct SubsetArgs {
 fn subset(a: SubsetArgs) -> Result<()> {
     use proximity3d_sim::subset::{subset, Selection};
     let sel = Selection::parse(&a.keep, &a.drop)?;
-    let r = subset(&a.data, &a.out, &sel)?;
+    let pb = super::progress(0, "subset");
+    let r = subset(&a.data, &a.out, &sel, &|done, total| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    })?;
+    pb.finish_and_clear();
     if a.json {
         return super::print_json(&r);
     }
     let splits = r
         .splits
         .iter()
-        .map(|(s, n)| format!("{n} {s}"))
+        .map(|s| format!("{} {}", s.objects, s.name))
         .collect::<Vec<_>>()
         .join(", ");
     println!(
