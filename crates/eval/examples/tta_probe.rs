@@ -9,6 +9,9 @@
 //! turn alone (the network as `eval` runs it), the mean over the turns alone,
 //! the ensemble, and the surface error of the ensemble and of the first turn.
 //!
+//! With `LEVEL=δ` in the environment the ensemble is meshed at the level set
+//! δ (m) of the mean distance instead of its zero set.
+//!
 //! cargo run --release -p proximity3d-eval --example tta_probe -- MODEL PRIOR DATA SPLIT V TURNS [LIMIT]
 
 use glam::{DMat3, DVec3};
@@ -24,11 +27,13 @@ use proximity3d_sim::ScanSet;
 
 struct Mean<'a> {
     shapes: Vec<(proximity3d_model::prior::DecodedShape<'a>, DMat3)>,
+    /// The level meshed (m): the zero set of the mean minus this.
+    level: f64,
 }
 
 impl ScalarField for Mean<'_> {
     fn eval(&self, points: &[DVec3], out: &mut [f64]) {
-        out.iter_mut().for_each(|x| *x = 0.0);
+        out.iter_mut().for_each(|x| *x = -self.level);
         for (s, r) in &self.shapes {
             let q: Vec<DVec3> = points.iter().map(|p| *r * *p).collect();
             for (o, d) in out.iter_mut().zip(s.distances(&q)) {
@@ -58,6 +63,9 @@ fn main() -> Result<(), Error> {
         .map(|x| x.parse())
         .transpose()?
         .unwrap_or(usize::MAX);
+    // `LEVEL` (m, default 0): mesh the ensemble's level set at this distance
+    // instead of its zero set (positive: outwards).
+    let level: f64 = std::env::var("LEVEL").map_or(Ok(0.0), |s| s.parse())?;
     let m = DatasetManifest::read(data)?;
     let opts = MetricOptions::default();
     let g = model.file.grid;
@@ -103,7 +111,7 @@ fn main() -> Result<(), Error> {
                 })
             })
             .collect();
-        let field = Mean { shapes };
+        let field = Mean { shapes, level };
         let (mesh, _) = extract_in_support(&field, &g, &support, 128, 1.5);
         let e = evaluate(&mesh, &gt, &opts)
             .map(|x| (x.cd_l2, x.surface_error))
